@@ -1,0 +1,42 @@
+"""Command-line entry points. Each module has `build_parser()` and `main(argv) -> int`.
+
+Every `main` is wrapped by `entry_point`, which turns an `RdcError` into a
+one-line message on stderr and exit status 2, without a traceback.
+"""
+
+from __future__ import annotations
+
+import functools
+import logging
+import sys
+from collections.abc import Callable, Sequence
+
+from rdc.errors import RdcError
+
+EXIT_USER_ERROR = 2
+EXIT_NOT_BUILT = 3
+
+MainFunction = Callable[[Sequence[str] | None], int]
+
+
+def entry_point(main: MainFunction) -> MainFunction:
+    """Wrap a script's `main(argv) -> int` so user errors exit cleanly."""
+
+    @functools.wraps(main)
+    def wrapped(argv: Sequence[str] | None = None) -> int:
+        try:
+            return main(argv)
+        except RdcError as error:
+            logging.getLogger("rdc").debug("user error", exc_info=True)
+            print(f"error: {error}", file=sys.stderr)
+            return EXIT_USER_ERROR
+        except KeyboardInterrupt:
+            print("interrupted", file=sys.stderr)
+            return 130
+
+    return wrapped
+
+
+def run(main: MainFunction) -> None:
+    """`if __name__ == "__main__": run(main)` for the top-level scripts."""
+    sys.exit(main(sys.argv[1:]))
