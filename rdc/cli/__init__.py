@@ -11,7 +11,7 @@ import logging
 import sys
 from collections.abc import Callable, Sequence
 
-from rdc.errors import RdcError
+from rdc.errors import NotBuiltError, RdcError
 
 EXIT_USER_ERROR = 2
 EXIT_NOT_BUILT = 3
@@ -26,6 +26,9 @@ def entry_point(main: MainFunction) -> MainFunction:
     def wrapped(argv: Sequence[str] | None = None) -> int:
         try:
             return main(argv)
+        except NotBuiltError as error:
+            print(f"error: {error}", file=sys.stderr)
+            return EXIT_NOT_BUILT
         except RdcError as error:
             logging.getLogger("rdc").debug("user error", exc_info=True)
             print(f"error: {error}", file=sys.stderr)

@@ -1,0 +1,38 @@
+"""`add_video_to_db.py`: add a list of frames to a copy of the database with their reserved ids."""
+
+from __future__ import annotations
+
+import argparse
+from collections.abc import Sequence
+from pathlib import Path
+
+from rdc.cli import entry_point
+from rdc.cli._common import add_verbosity, not_built, parser
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = parser(
+        "Add video frames to a COLMAP database with the image ids and camera ids reserved for "
+        "them by videos_to_colmap.py."
+    )
+    p.add_argument(
+        "--frame_list",
+        type=Path,
+        required=True,
+        metavar="FILE",
+        help="frames to add, one image path (relative to the image root) a line",
+    )
+    p.add_argument(
+        "--metadata", type=Path, required=True, metavar="FILE", help="the video's metadata.csv"
+    )
+    p.add_argument(
+        "--database", type=Path, required=True, metavar="FILE", help="database to add the frames to"
+    )
+    add_verbosity(p)
+    return p
+
+
+@entry_point
+def main(argv: Sequence[str] | None = None) -> int:
+    build_parser().parse_args(argv)
+    raise not_built("add_video_to_db.py", "the video database rows (issue 5)")

@@ -1,0 +1,124 @@
+"""`videos_to_colmap.py`: video frames, metadata, optimal sampling and the COLMAP database."""
+
+from __future__ import annotations
+
+import argparse
+from collections.abc import Sequence
+from pathlib import Path
+
+from rdc.cli import entry_point
+from rdc.cli._common import add_verbosity, not_built, parser
+from rdc.options import FIELDS
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = parser(
+        "Take all the videos of a folder, extract their metadata and frames, select an optimal "
+        "subset for the thorough photogrammetry and fill the COLMAP database."
+    )
+    p.add_argument(
+        "--video_folder",
+        type=Path,
+        required=True,
+        metavar="DIR",
+        help="folder of the videos (searched recursively)",
+    )
+    p.add_argument(
+        "--system",
+        default=FIELDS["system"].default,
+        help="projected coordinate system of the GPS conversion (the LAS files')",
+    )
+    p.add_argument(
+        "--centroid_path",
+        type=Path,
+        default=None,
+        metavar="FILE",
+        help="centroid written by las2ply.py",
+    )
+    p.add_argument(
+        "--colmap_img_root",
+        type=Path,
+        required=True,
+        metavar="DIR",
+        help="image root of every COLMAP call",
+    )
+    p.add_argument(
+        "--output_format",
+        default="bin",
+        choices=["bin", "txt"],
+        help="format of the inspection model written at <colmap_img_root>/Videos",
+    )
+    p.add_argument("--vid_ext", nargs="+", default=[".mp4", ".MP4"], help="video extensions")
+    p.add_argument(
+        "--pic_ext",
+        nargs="+",
+        default=[".jpg", ".JPG", ".png", ".PNG"],
+        help="extensions of pictures already in the image root",
+    )
+    p.add_argument(
+        "--nw",
+        type=Path,
+        default=None,
+        metavar="FILE",
+        help="PDrAW native-wrapper.sh (Anafi metadata through vmeta-extract)",
+    )
+    p.add_argument(
+        "--ffmpeg",
+        type=Path,
+        default=None,
+        metavar="EXE",
+        help="ffmpeg executable; without it PyAV decodes",
+    )
+    p.add_argument(
+        "--fps",
+        type=int,
+        default=1,
+        help="framerate of the low-fps frames mapped with the reconstruction",
+    )
+    p.add_argument(
+        "--total_frames", type=int, default=200, help="frames used for the thorough photogrammetry"
+    )
+    p.add_argument(
+        "--max_sequence_length", type=int, default=1000, help="most frames in a localization chunk"
+    )
+    p.add_argument(
+        "--num_neighbours", type=int, default=10, help="frames shared by consecutive chunks"
+    )
+    p.add_argument(
+        "--orientation_weight",
+        type=float,
+        default=1.0,
+        help="weight of orientation in the optimal sampling",
+    )
+    p.add_argument(
+        "--resolution_weight",
+        type=float,
+        default=1.0,
+        help="weight of image quality in the optimal sampling",
+    )
+    p.add_argument(
+        "--save_space", action="store_true", help="extract only the sampled and low-fps frames"
+    )
+    p.add_argument(
+        "--include_lowfps_thorough",
+        action="store_true",
+        help="use low-fps frames of videos without GPS in the thorough scan",
+    )
+    p.add_argument(
+        "--thorough_db",
+        type=Path,
+        required=True,
+        metavar="FILE",
+        help="database of the thorough photogrammetry",
+    )
+    p.add_argument(
+        "--generic_model", default="OPENCV", help="COLMAP camera model of videos without metadata"
+    )
+    add_verbosity(p)
+    return p
+
+
+@entry_point
+def main(argv: Sequence[str] | None = None) -> int:
+    build_parser().parse_args(argv)
+    raise not_built("videos_to_colmap.py", "video ingestion (issue 5)")

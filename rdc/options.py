@@ -1,0 +1,533 @@
+"""The pipeline's options: the seed's option groups, names, meanings and defaults, in one place.
+
+Every option is a field of the frozen dataclass `PipelineOptions`; its metadata
+(argument group, help text, argparse details) builds the command line, so the
+`--help` text and the typed object cannot drift apart. The scripts
+`main_pipeline.py`, `main_pipeline_no_lidar.py` and `picture_localization.py`
+each take a subset of the groups (`full_parser`, `no_lidar_parser`,
+`new_images_parser`); `options_from_args` turns their parse into the object.
+
+Where we differ from the seed's defaults, on purpose:
+- the executables (`--colmap`, `--ffmpeg`, `--eth3d`, `--pcl_util`, `--nw`)
+  default to none: the embedded libraries do the work, and a program is used
+  only when its path is given;
+- `--vocab_tree` defaults to none: no tree can be downloaded, so one is built
+  from the database's own descriptors when vocabulary-tree matching needs it;
+- `--match_method` also offers `spatial` (GPS priors).
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+from dataclasses import dataclass, field
+from enum import StrEnum
+from pathlib import Path
+from typing import Any
+
+
+class RegistrationMethod(StrEnum):
+    SIMPLE = "simple"
+    ETH3D = "eth3d"
+    INTERACTIVE = "interactive"
+
+
+class MatchMethod(StrEnum):
+    VOCAB_TREE = "vocab_tree"
+    EXHAUSTIVE = "exhaustive"
+    SPATIAL = "spatial"
+
+
+class NormalsMethod(StrEnum):
+    RADIUS = "radius"
+    NEIGHBOURS = "neighbours"
+
+
+# Argument group titles, in the seed's order.
+MAIN = "Main options"
+LIDAR = "Lidar point cloud preparation"
+VIDEO = "Video extractor"
+EXECUTABLES = "Executable files"
+PHOTOGRAMMETRY = "Photogrammetry"
+OCCLUSION = "Occlusion mesh"
+GROUND_TRUTH = "Ground truth creation"
+NO_LIDAR = "Main pipeline no lidar specific options"
+NEW_IMAGES = "Add new pictures specific options"
+
+
+def _opt(default: Any, group: str, help: str, **argparse_kwargs: Any) -> Any:
+    """A dataclass field carrying what argparse needs to expose it."""
+    meta = {"group": group, "help": help, **argparse_kwargs}
+    if isinstance(default, list | tuple):
+        return field(default_factory=lambda: tuple(default), metadata=meta)
+    return field(default=default, metadata=meta)
+
+
+@dataclass(frozen=True, kw_only=True)
+class PipelineOptions:
+    """Everything a pipeline run is configured with. Paths are `Path`, lists are tuples."""
+
+    # ---- Main options
+    input_folder: Path = _opt(
+        Path("."),
+        MAIN,
+        "Input folder with Lidar/ (LAS/LAZ/PLY point clouds), Pictures/ and Videos/. "
+        "Never written to.",
+        metavar="PATH",
+        type=Path,
+    )
+    workspace: Path = _opt(
+        Path("."),
+        MAIN,
+        "Workspace where photogrammetry runs (an SSD, 20 GB or more). Not inside the input folder.",
+        metavar="PATH",
+        type=Path,
+    )
+    raw_output_folder: Path = _opt(
+        Path("."),
+        MAIN,
+        "Output folder for full-size depth maps and models: must be big "
+        "(about 60 GB per minute of 4K30 video).",
+        metavar="PATH",
+        type=Path,
+    )
+    converted_output_folder: Path = _opt(
+        Path("."),
+        MAIN,
+        "Output folder for the converted dataset (resized images, .npy depth) and visualizations.",
+        metavar="PATH",
+        type=Path,
+    )
+    show_steps: bool = _opt(False, MAIN, "List the steps and their numbers, then stop (dry run).")
+    skip_step: tuple[int, ...] = _opt(
+        (), MAIN, "Skip these steps (e.g. one done by hand).", metavar="N", nargs="*", type=int
+    )
+    begin_step: int | None = _opt(
+        None, MAIN, "Skip every step before this one (e.g. after a failure).", metavar="N", type=int
+    )
+    add_new_videos: bool = _opt(
+        False,
+        MAIN,
+        "Skip the mapping steps and register new videos in the existing reconstruction.",
+    )
+    gt_images: bool = _opt(
+        False,
+        MAIN,
+        "Also generate ground truth for the individual pictures, as for the videos.",
+        flags=("--generate_groundtruth_for_individual_images", "--gt_images"),
+    )
+    save_space: bool = _opt(
+        False,
+        MAIN,
+        "Extract only the frames needed now and delete them once no longer needed. "
+        "Strongly advised.",
+    )
+    verbose: int = _opt(
+        0,
+        MAIN,
+        "Terminal verbosity: -v for progress, -vv for details.",
+        flags=("-v", "--verbose"),
+        action="count",
+    )
+    resume_work: bool = _opt(
+        False,
+        MAIN,
+        "Skip steps (and videos) already finished with the same options; redo those whose "
+        "options changed.",
+    )
+    inspect_dataset: bool = _opt(
+        False,
+        MAIN,
+        "Write inspection images (lidar points coloured by depth over sampled frames) at the "
+        "key steps, in place of ETH3D's DatasetInspector window.",
+    )
+    vid_ext: tuple[str, ...] = _opt(
+        (".mp4", ".MP4"), MAIN, "Video extensions to scrape from the input folder.", nargs="+"
+    )
+    pic_ext: tuple[str, ...] = _opt(
+        (".jpg", ".JPG", ".png", ".PNG"),
+        MAIN,
+        "Picture extensions to scrape from the input folder.",
+        nargs="+",
+    )
+    raw_ext: tuple[str, ...] = _opt(
+        (".ARW", ".NEF", ".DNG"),
+        MAIN,
+        "RAW picture extensions to scrape from the input folder (developed to JPEG).",
+        nargs="+",
+    )
+
+    # ---- Executable files
+    log: Path | None = _opt(
+        None,
+        EXECUTABLES,
+        "Log file receiving everything, including the output of external programs "
+        "(follow it with tail -f).",
+        metavar="FILE",
+        type=Path,
+    )
+    nw: Path | None = _opt(
+        None,
+        EXECUTABLES,
+        "PDrAW native-wrapper.sh, to read Anafi metadata with vmeta-extract. "
+        "Without it, <video>_metadata.csv files are read when present.",
+        metavar="FILE",
+        type=Path,
+    )
+    colmap: Path | None = _opt(
+        None,
+        EXECUTABLES,
+        "COLMAP executable. Without it, pycolmap does the photogrammetry.",
+        metavar="EXE",
+        type=Path,
+    )
+    eth3d: Path | None = _opt(
+        None,
+        EXECUTABLES,
+        "ETH3D dataset-pipeline build folder. Without it, rdc's own code does its jobs.",
+        metavar="DIR",
+        type=Path,
+    )
+    ffmpeg: Path | None = _opt(
+        None,
+        EXECUTABLES,
+        "ffmpeg executable. Without it, PyAV decodes the videos.",
+        metavar="EXE",
+        type=Path,
+    )
+    pcl_util: Path | None = _opt(
+        None,
+        EXECUTABLES,
+        "pcl_util build folder. Without it, rdc's own code does its jobs.",
+        metavar="DIR",
+        type=Path,
+    )
+
+    # ---- Lidar point cloud preparation
+    pointcloud_resolution: float | None = _opt(
+        None,
+        LIDAR,
+        "If set, subsample the lidar point clouds at this resolution (metres).",
+        metavar="M",
+        type=float,
+    )
+    SOR: tuple[float, float] = _opt(
+        (10.0, 6.0),
+        LIDAR,
+        "Statistical outlier removal: number of nearest neighbours, and max distance in "
+        "standard deviations.",
+        nargs=2,
+        type=float,
+        metavar=("K", "STD"),
+    )
+    registration_method: RegistrationMethod = _opt(
+        RegistrationMethod.SIMPLE,
+        LIDAR,
+        "Lidar/reconstruction registration: simple (automatic ICP with scale from the "
+        "georegistered start), eth3d (multi-scan ICP), interactive (you give the matrix).",
+        type=RegistrationMethod,
+        choices=list(RegistrationMethod),
+    )
+
+    # ---- Video extractor
+    total_frames: int = _opt(
+        500,
+        VIDEO,
+        "Frames (pictures included) for the thorough photogrammetry; keep it below 1000.",
+        type=int,
+    )
+    orientation_weight: float = _opt(
+        1.0,
+        VIDEO,
+        "Weight of orientation in the optimal sampling: higher means two frames at the same "
+        "place but looking elsewhere count as further apart.",
+        type=float,
+    )
+    resolution_weight: float = _opt(
+        1.0,
+        VIDEO,
+        "Same as orientation weight, for image quality (width * height / framerate).",
+        type=float,
+    )
+    num_neighbours: int = _opt(
+        10, VIDEO, "Frames shared by consecutive chunks (for merging).", type=int
+    )
+    system: str = _opt(
+        "epsg:2154",
+        VIDEO,
+        "Projected coordinate system of the GPS conversion; the same as the LAS files'.",
+    )
+    lowfps: int = _opt(
+        1, VIDEO, "Framerate at which videos are mapped WITH the reconstruction.", type=int
+    )
+    max_sequence_length: int = _opt(
+        4000,
+        VIDEO,
+        "Most frames in a localization chunk (about 500 frames per GB of RAM).",
+        type=int,
+    )
+    include_lowfps_thorough: bool = _opt(
+        False,
+        VIDEO,
+        "Also use low-fps frames of videos without GPS in the thorough photogrammetry (longer).",
+    )
+    generic_model: str = _opt(
+        "OPENCV",
+        VIDEO,
+        "COLMAP camera model for videos and pictures without known calibration "
+        "(same zoom throughout a video or folder).",
+    )
+    full_metadata: Path | None = _opt(
+        None,
+        VIDEO,
+        "Where to save all videos' metadata in one file, for adding videos later. "
+        "Default: the workspace root.",
+        metavar="FILE",
+        type=Path,
+    )
+
+    # ---- Photogrammetry
+    max_num_matches: int = _opt(32768, PHOTOGRAMMETRY, "Most matches per image pair.", type=int)
+    match_method: MatchMethod = _opt(
+        MatchMethod.VOCAB_TREE,
+        PHOTOGRAMMETRY,
+        "Matching for the thorough photogrammetry: vocab_tree, exhaustive, or spatial (from GPS).",
+        type=MatchMethod,
+        choices=list(MatchMethod),
+    )
+    vocab_tree: Path | None = _opt(
+        None,
+        PHOTOGRAMMETRY,
+        "Vocabulary tree file. Without it, one is built from the database's own descriptors.",
+        metavar="FILE",
+        type=Path,
+    )
+    triangulate: bool = _opt(
+        False,
+        PHOTOGRAMMETRY,
+        "Re-triangulate the points of each video's model after localization.",
+    )
+    multiple_models: bool = _opt(
+        False,
+        PHOTOGRAMMETRY,
+        "Let the mapper build several models and keep the one with the most images.",
+    )
+    more_sift_features: bool = _opt(
+        False,
+        PHOTOGRAMMETRY,
+        "Domain-size pooling and affine shape in SIFT extraction: more matches, much slower.",
+    )
+    filter_models: bool = _opt(
+        False,
+        PHOTOGRAMMETRY,
+        "Filter video localizations to a physically smooth trajectory.",
+    )
+    stereo_min_depth: float = _opt(
+        0.1, PHOTOGRAMMETRY, "Minimum depth for patch-match stereo (metres).", type=float
+    )
+    stereo_max_depth: float = _opt(
+        100.0, PHOTOGRAMMETRY, "Maximum depth for patch-match stereo (metres).", type=float
+    )
+
+    # ---- Occlusion mesh
+    normals_method: NormalsMethod = _opt(
+        NormalsMethod.RADIUS,
+        OCCLUSION,
+        "Normals from neighbours within a radius, or from the k nearest neighbours.",
+        type=NormalsMethod,
+        choices=list(NormalsMethod),
+    )
+    normals_radius: float = _opt(
+        0.2, OCCLUSION, "Radius for the radius normals method (metres).", type=float
+    )
+    normals_neighbours: int = _opt(
+        8, OCCLUSION, "Neighbours for the nearest-neighbours normals method.", type=int
+    )
+    mesh_resolution: float = _opt(
+        0.2, OCCLUSION, "Occlusion mesh resolution (metres): higher is coarser.", type=float
+    )
+    splats: bool = _opt(
+        False, OCCLUSION, "Create splats for lidar points far from the occlusion mesh."
+    )
+    splat_threshold: float = _opt(
+        0.1,
+        OCCLUSION,
+        "Distance from the occlusion mesh beyond which a point gets a splat (metres).",
+        type=float,
+    )
+    max_splat_size: float | None = _opt(
+        None,
+        OCCLUSION,
+        "Largest splat (metres), for isolated points. Default: 2.5 * splat_threshold.",
+        type=float,
+    )
+
+    # ---- Ground truth creation
+    max_occlusion_depth: float = _opt(
+        250.0,
+        GROUND_TRUTH,
+        "Max depth for occlusion (metres); anything further counts as infinitely far.",
+        type=float,
+    )
+    eth3d_splat_radius: float = _opt(
+        0.01,
+        GROUND_TRUTH,
+        "Radius around occlusion boundaries marked invalid (metres); about the lidar's precision.",
+        type=float,
+    )
+    output_rescale: float = _opt(
+        1.0,
+        GROUND_TRUTH,
+        "Rescale cameras before creating depth maps (between 0 and 1 to save space).",
+        type=float,
+        exclusive="output_size",
+    )
+    output_width: int | None = _opt(
+        None,
+        GROUND_TRUTH,
+        "Rescale cameras to this width (same height for the same aspect ratio).",
+        type=int,
+        exclusive="output_size",
+    )
+
+    # ---- picture_localization.py
+    map_new_images: bool = _opt(
+        False, NEW_IMAGES, "Map the new pictures fully instead of only registering them."
+    )
+    bundle_adjuster_steps: int = _opt(
+        100, NEW_IMAGES, "Bundle adjustment iterations after registering new pictures.", type=int
+    )
+    rebuild_occlusion_mesh: bool = _opt(
+        False,
+        NEW_IMAGES,
+        "Rebuild the dense cloud and occlusion mesh (when new pictures see new parts).",
+    )
+
+    @property
+    def effective_max_splat_size(self) -> float:
+        """`max_splat_size`, or 2.5 * `splat_threshold` when unset (the seed's rule)."""
+        if self.max_splat_size is not None:
+            return self.max_splat_size
+        return 2.5 * self.splat_threshold
+
+
+FIELDS = {f.name: f for f in dataclasses.fields(PipelineOptions)}
+
+
+def default_of(name: str) -> Any:
+    """The default value of option `name`."""
+    f = FIELDS[name]
+    if f.default_factory is not dataclasses.MISSING:
+        return f.default_factory()
+    return f.default
+
+
+def _flags(f: dataclasses.Field[Any]) -> tuple[str, ...]:
+    return tuple(f.metadata.get("flags", (f"--{f.name}",)))
+
+
+def add_option_groups(
+    parser: argparse.ArgumentParser,
+    groups: list[str],
+    *,
+    group_titles: dict[str, str] | None = None,
+    exclude: frozenset[str] = frozenset(),
+) -> dict[str, argparse._ArgumentGroup]:
+    """Add the options of `groups` to `parser`, one argparse group each, in that order."""
+    added: dict[str, argparse._ArgumentGroup] = {}
+    for group in groups:
+        title = (group_titles or {}).get(group, group)
+        arg_group = added[group] = parser.add_argument_group(title)
+        exclusive: dict[str, argparse._MutuallyExclusiveGroup] = {}
+        for f in dataclasses.fields(PipelineOptions):
+            if f.metadata["group"] != group or f.name in exclude:
+                continue
+            meta = dict(f.metadata)
+            meta.pop("group")
+            flags = meta.pop("flags", (f"--{f.name}",))
+            target: Any = arg_group
+            if "exclusive" in meta:
+                key = meta.pop("exclusive")
+                if key not in exclusive:
+                    exclusive[key] = arg_group.add_mutually_exclusive_group()
+                target = exclusive[key]
+            default = default_of(f.name)
+            if meta.get("action") is None and default is False:
+                meta["action"] = "store_true"
+            if isinstance(default, tuple):
+                default = list(default)
+            target.add_argument(*flags, dest=f.name, default=default, **meta)
+    return added
+
+
+def options_from_args(args: argparse.Namespace) -> PipelineOptions:
+    """The typed options from a parse; options the parser lacked keep their defaults."""
+    values: dict[str, Any] = {}
+    for name in FIELDS:
+        if hasattr(args, name):
+            value = getattr(args, name)
+            values[name] = tuple(value) if isinstance(value, list) else value
+    return PipelineOptions(**values)
+
+
+def _parser(description: str) -> argparse.ArgumentParser:
+    return argparse.ArgumentParser(
+        description=description, formatter_class=argparse.ArgumentDefaultsHelpFormatter
+    )
+
+
+def full_parser() -> argparse.ArgumentParser:
+    """Options of `main_pipeline.py`: every group."""
+    parser = _parser(
+        "Main pipeline: from a lidar scan, pictures and videos to ground-truth depth for every "
+        "video frame."
+    )
+    add_option_groups(
+        parser, [MAIN, LIDAR, VIDEO, EXECUTABLES, PHOTOGRAMMETRY, OCCLUSION, GROUND_TRUTH]
+    )
+    return parser
+
+
+def no_lidar_parser() -> argparse.ArgumentParser:
+    """Options of `main_pipeline_no_lidar.py`: no lidar preparation; SOR filters the dense cloud."""
+    parser = _parser(
+        "Main pipeline without lidar: the ground truth comes from the reconstruction's own "
+        "(dense, or without CUDA sparse) point cloud."
+    )
+    add_option_groups(parser, [MAIN, VIDEO, EXECUTABLES, PHOTOGRAMMETRY, OCCLUSION, GROUND_TRUTH])
+    group = parser.add_argument_group(NO_LIDAR)
+    group.add_argument(
+        "--SOR",
+        dest="SOR",
+        default=list(default_of("SOR")),
+        nargs=2,
+        type=float,
+        metavar=("K", "STD"),
+        help="Statistical outlier removal of the reconstructed cloud: number of nearest "
+        "neighbours, and max distance in standard deviations.",
+    )
+    return parser
+
+
+def new_images_parser() -> argparse.ArgumentParser:
+    """Options of `picture_localization.py`."""
+    parser = _parser(
+        "Add new pictures to a finished workspace (the main pipeline must have run at least "
+        "until the lidar registration) and produce their ground truth."
+    )
+    groups = add_option_groups(
+        parser, [MAIN, EXECUTABLES, PHOTOGRAMMETRY, OCCLUSION, GROUND_TRUTH, NEW_IMAGES]
+    )
+    groups[NEW_IMAGES].add_argument(
+        "--generic_model",
+        dest="generic_model",
+        default=default_of("generic_model"),
+        help="COLMAP camera model of the new pictures' folders (same zoom throughout a folder).",
+    )
+    return parser
+
+
+def parse_options(
+    parser: argparse.ArgumentParser, argv: list[str] | None = None
+) -> PipelineOptions:
+    return options_from_args(parser.parse_args(argv))

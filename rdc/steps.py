@@ -1,0 +1,505 @@
+"""The pipeline's ordered steps, and a runner that can skip, begin late and resume.
+
+A step is a function of a `Context` (options + layout). It writes its outputs
+through `rdc.fsutil.atomic_path`, so what is on disk is either complete or
+absent. When it returns, the runner records a *marker*,
+`Workspace/.rdc/steps/<NN>_<key>.json`, holding the options the step depends on,
+a fingerprint of its inputs, a digest of the markers of the steps before it, the
+time taken and the outputs it reported. The marker is written atomically and
+removed before a step starts, so a step killed mid-way has no marker.
+
+With `--resume_work`, a step is skipped when its marker is there with the same
+options, the same inputs, the same earlier steps, and its outputs still exist;
+otherwise it is redone and the log says why. Steps with units (one per video)
+keep a marker per unit, so a resumed run also skips videos already done.
+
+Implementations are named by dotted path (`"rdc.lidar.step:run"`) and imported
+only when the step runs: `--show_steps` stays instant, and a stage that is not
+built yet has `None` and stops the run with a message saying so.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import enum
+import hashlib
+import importlib
+import json
+import logging
+import os
+import time
+from collections.abc import Callable, Iterable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from rdc.errors import NotBuiltError, RdcError
+from rdc.fsutil import write_text_atomic
+from rdc.layout import Layout
+from rdc.options import PipelineOptions
+
+logger = logging.getLogger(__name__)
+
+MARKER_VERSION = 1
+
+
+@dataclass(frozen=True)
+class Context:
+    """What one run hands to every step: its options, its paths, its bookkeeping."""
+
+    options: PipelineOptions
+    layout: Layout
+    runner: StepRunner | None = None
+
+    def units(self, step: Step) -> UnitTracker:
+        """Per-unit (per video) resume bookkeeping for `step`."""
+        if self.runner is None:
+            raise RuntimeError("units() needs a context created by a StepRunner")
+        return self.runner.unit_tracker(step, self)
+
+
+StepFunction = Callable[[Context], Iterable[Path] | None]
+"""A step: does its work, returns the main paths it wrote (checked when resuming)."""
+
+
+@dataclass(frozen=True)
+class Step:
+    """One numbered step of the pipeline."""
+
+    number: int
+    key: str
+    title: str
+    implementation: str | StepFunction | None
+    """`"module:function"`, a function, or None while the stage is not built."""
+    options: tuple[str, ...] = ()
+    """Names of the options the step's outputs depend on (a change redoes the step)."""
+    substeps: tuple[str, ...] = ()
+    """What the step does for each of its units (videos), for `--show_steps`."""
+    reads_input: bool = False
+    """True when the step reads the input folder: its files' sizes and times are fingerprinted."""
+    built_by: str = ""
+    """Where the stage is (to be) built, for the not-built message."""
+
+    @property
+    def marker_name(self) -> str:
+        return f"{self.number:02d}_{self.key}"
+
+    @property
+    def is_built(self) -> bool:
+        return self.implementation is not None
+
+    def resolve(self) -> StepFunction:
+        impl = self.implementation
+        if impl is None:
+            raise NotBuiltError(
+                f"step {self.number} ({self.title}) is not built yet in this version of rdc"
+                + (f" ({self.built_by})" if self.built_by else ""),
+                fix=f"do this step by hand as in the seed's guide and pass --skip_step "
+                f"{self.number}, or stop the run before it",
+            )
+        if callable(impl):
+            return impl
+        module_name, _, function_name = impl.partition(":")
+        function: StepFunction = getattr(importlib.import_module(module_name), function_name)
+        return function
+
+
+# --------------------------------------------------------------------------- markers
+
+
+def _jsonable(value: Any) -> Any:
+    if isinstance(value, enum.Enum):
+        return value.value
+    if isinstance(value, Path):
+        return str(value)
+    if isinstance(value, tuple | list):
+        return [_jsonable(v) for v in value]
+    if isinstance(value, dict):
+        return {str(k): _jsonable(v) for k, v in value.items()}
+    return value
+
+
+def options_snapshot(options: PipelineOptions, names: Sequence[str]) -> dict[str, Any]:
+    """The values of `names` in `options`, as JSON values."""
+    return {name: _jsonable(getattr(options, name)) for name in sorted(names)}
+
+
+def folder_fingerprint(root: Path) -> str:
+    """A digest of every file's relative path, size and modification time under `root`."""
+    digest = hashlib.sha256()
+    if root.exists():
+        for dirpath, dirnames, filenames in os.walk(root):
+            dirnames.sort()
+            for name in sorted(filenames):
+                path = Path(dirpath) / name
+                stat = path.stat()
+                rel = path.relative_to(root).as_posix()
+                digest.update(f"{rel}\0{stat.st_size}\0{stat.st_mtime_ns}\n".encode())
+    return digest.hexdigest()
+
+
+def _digest(text: str) -> str:
+    return hashlib.sha256(text.encode()).hexdigest()
+
+
+@dataclass
+class Marker:
+    step: int
+    key: str
+    options: dict[str, Any]
+    inputs: str
+    upstream: str
+    outputs: list[str]
+    started: float
+    duration_s: float
+    version: int = MARKER_VERSION
+
+    def dumps(self) -> str:
+        return json.dumps(dataclasses.asdict(self), indent=2, sort_keys=True) + "\n"
+
+    @classmethod
+    def load(cls, path: Path) -> Marker | None:
+        """The marker at `path`, or None if absent or unreadable (then the step is redone)."""
+        try:
+            data = json.loads(path.read_text())
+            if data.get("version") != MARKER_VERSION:
+                return None
+            return cls(**data)
+        except (OSError, ValueError, TypeError):
+            return None
+
+
+def _differences(old: dict[str, Any], new: dict[str, Any]) -> list[str]:
+    return [
+        f"{name}: {old.get(name)!r} -> {new.get(name)!r}"
+        for name in sorted(set(old) | set(new))
+        if old.get(name) != new.get(name)
+    ]
+
+
+@dataclass
+class StepReport:
+    number: int
+    title: str
+    status: str  # "done", "skipped", "already done"
+    duration_s: float = 0.0
+    reason: str = ""
+
+
+@dataclass
+class UnitTracker:
+    """Resume bookkeeping of the units (videos) of one step.
+
+    Usage, inside a step:
+
+        units = ctx.units(step)
+        for video in videos:
+            if units.is_done(video.stem, options=..., outputs=[...]):
+                continue
+            ...  # work, written atomically
+            units.mark_done(video.stem, outputs=[...])
+    """
+
+    folder: Path
+    resume: bool
+    upstream: str
+    options: dict[str, Any]
+
+    def _path(self, unit: str) -> Path:
+        safe = unit.replace(os.sep, "__")
+        return self.folder / f"{safe}.json"
+
+    def is_done(self, unit: str, extra_options: dict[str, Any] | None = None) -> bool:
+        """True when resuming and `unit` finished before with the same options and upstream."""
+        options = {**self.options, **_jsonable(extra_options or {})}
+        marker = Marker.load(self._path(unit))
+        if not self.resume or marker is None:
+            self._path(unit).unlink(missing_ok=True)
+            return False
+        if marker.options != options or marker.upstream != self.upstream:
+            logger.info("redoing %s: its options or an earlier step changed", unit)
+            self._path(unit).unlink(missing_ok=True)
+            return False
+        if not all(Path(p).exists() for p in marker.outputs):
+            logger.info("redoing %s: some of its outputs are missing", unit)
+            self._path(unit).unlink(missing_ok=True)
+            return False
+        logger.info("%s already done, skipped", unit)
+        return True
+
+    def mark_done(
+        self,
+        unit: str,
+        outputs: Iterable[Path] = (),
+        extra_options: dict[str, Any] | None = None,
+        started: float | None = None,
+    ) -> None:
+        now = time.time()
+        marker = Marker(
+            step=-1,
+            key=unit,
+            options={**self.options, **_jsonable(extra_options or {})},
+            inputs="",
+            upstream=self.upstream,
+            outputs=[str(p) for p in outputs],
+            started=started if started is not None else now,
+            duration_s=now - started if started is not None else 0.0,
+        )
+        write_text_atomic(self._path(unit), marker.dumps())
+
+
+@dataclass
+class StepRunner:
+    """Runs `steps` in order with `--skip_step`, `--begin_step` and `--resume_work`."""
+
+    steps: Sequence[Step]
+    state_folder: Path
+    reports: list[StepReport] = field(default_factory=list)
+    _upstream: dict[int, str] = field(default_factory=dict)
+
+    def marker_path(self, step: Step) -> Path:
+        return self.state_folder / "steps" / f"{step.marker_name}.json"
+
+    def _upstream_digest(self, step: Step) -> str:
+        parts = []
+        for earlier in self.steps:
+            if earlier.number >= step.number:
+                break
+            path = self.marker_path(earlier)
+            parts.append(f"{earlier.number}:{_digest(path.read_text()) if path.exists() else '-'}")
+        return _digest("\n".join(parts))
+
+    def unit_tracker(self, step: Step, ctx: Context) -> UnitTracker:
+        return UnitTracker(
+            folder=self.state_folder / "steps" / step.marker_name,
+            resume=ctx.options.resume_work,
+            upstream=self._upstream_digest(step),
+            options=options_snapshot(ctx.options, step.options),
+        )
+
+    def _why_redo(self, step: Step, ctx: Context, marker: Marker | None) -> str | None:
+        """None when `step` can be skipped as already done, else the reason to redo it."""
+        if marker is None:
+            return "not done before"
+        changed = _differences(marker.options, options_snapshot(ctx.options, step.options))
+        if changed:
+            return "options changed (" + "; ".join(changed) + ")"
+        if step.reads_input and marker.inputs != folder_fingerprint(ctx.layout.input.root):
+            return "the input folder changed"
+        if marker.upstream != self._upstream_digest(step):
+            return "an earlier step was redone"
+        missing = [p for p in marker.outputs if not Path(p).exists()]
+        if missing:
+            return f"outputs missing ({missing[0]}{', ...' if len(missing) > 1 else ''})"
+        return None
+
+    def selected(self, options: PipelineOptions) -> list[Step]:
+        """The steps this run will consider, after `--skip_step` and `--begin_step`."""
+        unknown = set(options.skip_step) - {s.number for s in self.steps}
+        numbers = [s.number for s in self.steps]
+        if unknown:
+            raise RdcError(
+                f"--skip_step {sorted(unknown)}: no such step", fix=f"steps are {numbers}"
+            )
+        if options.begin_step is not None and options.begin_step not in numbers:
+            raise RdcError(
+                f"--begin_step {options.begin_step}: no such step", fix=f"steps are {numbers}"
+            )
+        return [
+            s
+            for s in self.steps
+            if s.number not in options.skip_step
+            and (options.begin_step is None or s.number >= options.begin_step)
+        ]
+
+    def run(self, options: PipelineOptions, layout: Layout) -> list[StepReport]:
+        ctx = Context(options=options, layout=layout, runner=self)
+        chosen = {s.number for s in self.selected(options)}
+        for step in self.steps:
+            if step.number not in chosen:
+                reason = (
+                    "--skip_step" if step.number in options.skip_step else "before --begin_step"
+                )
+                logger.info("step %d (%s): skipped (%s)", step.number, step.title, reason)
+                self.reports.append(StepReport(step.number, step.title, "skipped", reason=reason))
+                continue
+            function = step.resolve()
+            marker_path = self.marker_path(step)
+            marker = Marker.load(marker_path)
+            why = self._why_redo(step, ctx, marker)
+            if options.resume_work and why is None:
+                logger.warning("step %d (%s): already done, skipped", step.number, step.title)
+                self.reports.append(StepReport(step.number, step.title, "already done"))
+                continue
+            if options.resume_work and marker is not None:
+                logger.warning("step %d (%s): redone, %s", step.number, step.title, why)
+            logger.warning("step %d: %s", step.number, step.title)
+            upstream = self._upstream_digest(step)
+            marker_path.unlink(missing_ok=True)
+            started = time.time()
+            outputs = function(ctx)
+            duration = time.time() - started
+            done = Marker(
+                step=step.number,
+                key=step.key,
+                options=options_snapshot(options, step.options),
+                inputs=folder_fingerprint(layout.input.root) if step.reads_input else "",
+                upstream=upstream,
+                outputs=[str(p) for p in (outputs or [])],
+                started=started,
+                duration_s=duration,
+            )
+            write_text_atomic(marker_path, done.dumps())
+            logger.info("step %d done in %.1f s", step.number, duration)
+            self.reports.append(StepReport(step.number, step.title, "done", duration))
+        return self.reports
+
+
+def format_steps(steps: Sequence[Step]) -> str:
+    """The `--show_steps` listing."""
+    lines = ["Steps:"]
+    for step in steps:
+        flag = "" if step.is_built else "   (not built yet)"
+        lines.append(f"{step.number:>3}) {step.title}{flag}")
+        lines.extend(f"       {chr(ord('a') + i)}. {sub}" for i, sub in enumerate(step.substeps))
+    return "\n".join(lines)
+
+
+# --------------------------------------------------------------------------- the pipeline
+
+_VIDEO_OPTIONS = (
+    "total_frames",
+    "orientation_weight",
+    "resolution_weight",
+    "num_neighbours",
+    "system",
+    "lowfps",
+    "max_sequence_length",
+    "include_lowfps_thorough",
+    "generic_model",
+    "save_space",
+    "vid_ext",
+    "pic_ext",
+    "raw_ext",
+)
+_SFM_OPTIONS = ("max_num_matches", "match_method", "vocab_tree", "multiple_models")
+_OCCLUSION_OPTIONS = (
+    "normals_method",
+    "normals_radius",
+    "normals_neighbours",
+    "mesh_resolution",
+    "splats",
+    "splat_threshold",
+    "max_splat_size",
+)
+_GT_OPTIONS = ("max_occlusion_depth", "eth3d_splat_radius", "output_rescale", "output_width")
+
+PIPELINE_STEPS: tuple[Step, ...] = (
+    Step(
+        1,
+        "lidar_preparation",
+        "Lidar point cloud preparation",
+        None,
+        options=("SOR", "pointcloud_resolution", "system"),
+        reads_input=True,
+        built_by="issue 4",
+    ),
+    Step(
+        2,
+        "pictures",
+        "Pictures preparation",
+        None,
+        options=("system", "pic_ext", "raw_ext", "generic_model"),
+        reads_input=True,
+        built_by="issue 5",
+    ),
+    Step(
+        3,
+        "videos",
+        "Extracting videos and selecting optimal frames for a thorough scan",
+        None,
+        options=_VIDEO_OPTIONS,
+        reads_input=True,
+        built_by="issue 5",
+    ),
+    Step(
+        4,
+        "thorough_photogrammetry",
+        "First thorough photogrammetry",
+        None,
+        options=(*_SFM_OPTIONS, "more_sift_features"),
+        built_by="issue 6",
+    ),
+    Step(
+        5,
+        "georegistration",
+        "Alignment of the photogrammetric reconstruction with GPS",
+        None,
+        built_by="issue 6",
+    ),
+    Step(
+        6,
+        "video_localization",
+        "Video localization with respect to the reconstruction",
+        None,
+        options=(
+            *_SFM_OPTIONS,
+            "lowfps",
+            "max_sequence_length",
+            "num_neighbours",
+            "filter_models",
+            "triangulate",
+            "save_space",
+        ),
+        substeps=(
+            "Full video extraction",
+            "Sky mask generation",
+            "Complete photogrammetry with video at low fps",
+            "Localizing remaining frames",
+            "Extracting the video's frames from the model, trajectory filtering",
+        ),
+        built_by="issue 6",
+    ),
+    Step(
+        7,
+        "densification",
+        "Full reconstruction point cloud densification",
+        None,
+        options=("stereo_min_depth", "stereo_max_depth"),
+        built_by="issue 7",
+    ),
+    Step(
+        8,
+        "lidar_registration",
+        "Alignment of the photogrammetric reconstruction with the lidar point cloud",
+        None,
+        options=("registration_method",),
+        built_by="issue 7",
+    ),
+    Step(
+        9,
+        "occlusion_mesh",
+        "Occlusion mesh and splats",
+        None,
+        options=_OCCLUSION_OPTIONS,
+        built_by="issue 7",
+    ),
+    Step(
+        10,
+        "ground_truth",
+        "Ground truth creation",
+        None,
+        options=(*_GT_OPTIONS, "gt_images"),
+        substeps=("Creating ground-truth depth and occlusion depth",),
+        built_by="issue 7",
+    ),
+    Step(
+        11,
+        "conversion",
+        "Dataset conversion, visualization and evaluation list",
+        None,
+        options=("gt_images",),
+        substeps=("Convert to the KITTI-like dataset", "Visualization video"),
+        built_by="issue 8",
+    ),
+)

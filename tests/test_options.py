@@ -1,0 +1,169 @@
+"""The seed's options: names, defaults, groups, and the typed object they parse into."""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+
+import pytest
+
+from rdc.options import (
+    MatchMethod,
+    NormalsMethod,
+    PipelineOptions,
+    RegistrationMethod,
+    full_parser,
+    new_images_parser,
+    no_lidar_parser,
+    options_from_args,
+)
+
+# The seed's defaults (its cli_utils.py and README). Executables and the vocabulary
+# tree are the documented exceptions (None: use the embedded library / build a tree).
+SEED_DEFAULTS = {
+    "input_folder": Path("."),
+    "workspace": Path("."),
+    "raw_output_folder": Path("."),
+    "converted_output_folder": Path("."),
+    "show_steps": False,
+    "skip_step": (),
+    "begin_step": None,
+    "add_new_videos": False,
+    "gt_images": False,
+    "save_space": False,
+    "verbose": 0,
+    "resume_work": False,
+    "inspect_dataset": False,
+    "vid_ext": (".mp4", ".MP4"),
+    "pic_ext": (".jpg", ".JPG", ".png", ".PNG"),
+    "raw_ext": (".ARW", ".NEF", ".DNG"),
+    "log": None,
+    "pointcloud_resolution": None,
+    "SOR": (10.0, 6.0),
+    "registration_method": "simple",
+    "total_frames": 500,
+    "orientation_weight": 1.0,
+    "resolution_weight": 1.0,
+    "num_neighbours": 10,
+    "system": "epsg:2154",
+    "lowfps": 1,
+    "max_sequence_length": 4000,
+    "include_lowfps_thorough": False,
+    "generic_model": "OPENCV",
+    "full_metadata": None,
+    "max_num_matches": 32768,
+    "match_method": "vocab_tree",
+    "triangulate": False,
+    "multiple_models": False,
+    "more_sift_features": False,
+    "filter_models": False,
+    "stereo_min_depth": 0.1,
+    "stereo_max_depth": 100.0,
+    "normals_method": "radius",
+    "normals_radius": 0.2,
+    "normals_neighbours": 8,
+    "mesh_resolution": 0.2,
+    "splats": False,
+    "splat_threshold": 0.1,
+    "max_splat_size": None,
+    "max_occlusion_depth": 250.0,
+    "eth3d_splat_radius": 0.01,
+    "output_rescale": 1.0,
+    "output_width": None,
+    "map_new_images": False,
+    "bundle_adjuster_steps": 100,
+    "rebuild_occlusion_mesh": False,
+}
+OUR_DEFAULTS = {"nw": None, "colmap": None, "eth3d": None, "ffmpeg": None, "pcl_util": None,
+                "vocab_tree": None}  # fmt: skip
+
+
+def test_every_option_has_a_known_default() -> None:
+    names = {f.name for f in dataclasses.fields(PipelineOptions)}
+    assert names == set(SEED_DEFAULTS) | set(OUR_DEFAULTS)
+
+
+def test_defaults_parsed_from_an_empty_command_line_equal_the_seeds() -> None:
+    options = options_from_args(full_parser().parse_args([]))
+    for name, expected in {**SEED_DEFAULTS, **OUR_DEFAULTS}.items():
+        assert getattr(options, name) == expected, name
+    assert options == PipelineOptions()
+
+
+def test_the_seeds_option_names_are_accepted() -> None:
+    argv = [
+        "--input_folder", "in", "--workspace", "ws", "--raw_output_folder", "raw",
+        "--converted_output_folder", "conv", "--total_frames", "1000", "--SOR", "10", "5",
+        "--max_num_matches", "25000", "--multiple_models", "--registration_method",
+        "interactive", "--mesh_resolution", "0.1", "--splat_threshold", "0.05", "--lowfps",
+        "1", "--save_space", "--splats", "--gt_images", "--match_method", "exhaustive",
+        "-vv", "--log", "out.log", "--skip_step", "3", "4", "--begin_step", "2",
+        "--system", "epsg:3949", "--generic_model", "OPENCV", "--normals_method",
+        "neighbours", "--eth3d_splat_radius", "0.02", "--output_width", "416",
+        "--vocab_tree", "tree.bin", "--colmap", "/usr/bin/colmap",
+    ]  # fmt: skip
+    options = options_from_args(full_parser().parse_args(argv))
+    assert options.input_folder == Path("in")
+    assert options.SOR == (10.0, 5.0)
+    assert options.registration_method is RegistrationMethod.INTERACTIVE
+    assert options.match_method is MatchMethod.EXHAUSTIVE
+    assert options.normals_method is NormalsMethod.NEIGHBOURS
+    assert options.verbose == 2
+    assert options.skip_step == (3, 4)
+    assert options.begin_step == 2
+    assert options.gt_images and options.splats and options.save_space
+    assert options.output_width == 416
+    assert options.colmap == Path("/usr/bin/colmap")
+    assert options.effective_max_splat_size == pytest.approx(0.125)
+
+
+def test_options_are_frozen_and_typed() -> None:
+    options = options_from_args(full_parser().parse_args(["--skip_step", "1"]))
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        options.total_frames = 3  # type: ignore[misc]
+    assert isinstance(options.skip_step, tuple)
+    hash(options.skip_step)
+
+
+def test_long_flag_for_gt_images() -> None:
+    parsed = full_parser().parse_args(["--generate_groundtruth_for_individual_images"])
+    assert options_from_args(parsed).gt_images
+
+
+def test_output_size_options_are_exclusive(capsys: pytest.CaptureFixture[str]) -> None:
+    with pytest.raises(SystemExit):
+        full_parser().parse_args(["--output_rescale", "0.5", "--output_width", "416"])
+    assert "not allowed with" in capsys.readouterr().err
+
+
+def test_bad_choice_is_refused(capsys: pytest.CaptureFixture[str]) -> None:
+    with pytest.raises(SystemExit):
+        full_parser().parse_args(["--registration_method", "magic"])
+    assert "--registration_method" in capsys.readouterr().err
+
+
+def test_groups_follow_the_seed() -> None:
+    titles = [g.title for g in full_parser()._action_groups]
+    for title in ["Main options", "Lidar point cloud preparation", "Video extractor",
+                  "Executable files", "Photogrammetry", "Occlusion mesh",
+                  "Ground truth creation"]:  # fmt: skip
+        assert title in titles
+
+
+def test_no_lidar_parser_has_sor_but_no_lidar_group() -> None:
+    parser = no_lidar_parser()
+    titles = [g.title for g in parser._action_groups]
+    assert "Lidar point cloud preparation" not in titles
+    options = options_from_args(parser.parse_args(["--SOR", "8", "3"]))
+    assert options.SOR == (8.0, 3.0)
+    with pytest.raises(SystemExit):
+        parser.parse_args(["--registration_method", "simple"])
+
+
+def test_new_images_parser_options() -> None:
+    argv = ["--map_new_images", "--bundle_adjuster_steps", "10", "--rebuild_occlusion_mesh",
+            "--generic_model", "PINHOLE"]  # fmt: skip
+    options = options_from_args(new_images_parser().parse_args(argv))
+    assert options.map_new_images and options.rebuild_occlusion_mesh
+    assert options.bundle_adjuster_steps == 10
+    assert options.generic_model == "PINHOLE"

@@ -1,0 +1,252 @@
+"""The step registry and runner: order, skip, begin, resume, markers, a killed step."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import textwrap
+import time
+from dataclasses import replace
+from pathlib import Path
+
+import pytest
+
+from rdc.errors import NotBuiltError, RdcError
+from rdc.fsutil import atomic_path
+from rdc.layout import Layout
+from rdc.options import PipelineOptions
+from rdc.steps import PIPELINE_STEPS, Context, Step, StepRunner, format_steps
+
+PROJECT_ROOT = Path(__file__).resolve().parents[1]
+
+
+def test_pipeline_has_the_seeds_steps_in_order() -> None:
+    assert [s.number for s in PIPELINE_STEPS] == list(range(1, 12))
+    keys = [s.key for s in PIPELINE_STEPS]
+    assert keys == [
+        "lidar_preparation", "pictures", "videos", "thorough_photogrammetry",
+        "georegistration", "video_localization", "densification", "lidar_registration",
+        "occlusion_mesh", "ground_truth", "conversion",
+    ]  # fmt: skip
+    assert PIPELINE_STEPS[5].substeps  # per-video sub-steps of video localization
+    listing = format_steps(PIPELINE_STEPS)
+    assert "6) Video localization" in listing and "Sky mask generation" in listing
+
+
+def test_step_options_are_real_options() -> None:
+    for step in PIPELINE_STEPS:
+        for name in step.options:
+            assert hasattr(PipelineOptions(), name), (step.key, name)
+
+
+class Recorder:
+    """Fake steps that write one output file each and record that they ran."""
+
+    def __init__(self, root: Path):
+        self.root = root
+        self.calls: list[int] = []
+
+    def step(self, number: int, options: tuple[str, ...] = ()) -> Step:
+        def run(ctx: Context) -> list[Path]:
+            self.calls.append(number)
+            out = self.root / f"out{number}.txt"
+            with atomic_path(out) as tmp:
+                tmp.write_text(f"{number} {ctx.options.total_frames}")
+            return [out]
+
+        return Step(number, f"fake{number}", f"Fake step {number}", run, options=options)
+
+
+@pytest.fixture
+def setup(tmp_path: Path) -> tuple[Recorder, StepRunner, Layout]:
+    recorder = Recorder(tmp_path / "outputs")
+    steps = [recorder.step(1), recorder.step(2, ("total_frames",)), recorder.step(3)]
+    layout = Layout.from_folders(tmp_path / "in", tmp_path / "ws", tmp_path / "r", tmp_path / "c")
+    (tmp_path / "in").mkdir()
+    return recorder, StepRunner(steps, layout.workspace.state), layout
+
+
+def _fresh(runner: StepRunner) -> StepRunner:
+    return StepRunner(runner.steps, runner.state_folder)
+
+
+def test_runs_every_step_in_order_and_writes_markers(setup) -> None:
+    recorder, runner, layout = setup
+    reports = runner.run(PipelineOptions(), layout)
+    assert recorder.calls == [1, 2, 3]
+    assert [r.status for r in reports] == ["done"] * 3
+    marker = json.loads((layout.workspace.state / "steps" / "02_fake2.json").read_text())
+    assert marker["options"] == {"total_frames": 500}
+    assert marker["outputs"] == [str(recorder.root / "out2.txt")]
+
+
+def test_skip_step_and_begin_step(setup) -> None:
+    recorder, runner, layout = setup
+    reports = runner.run(PipelineOptions(skip_step=(2,)), layout)
+    assert recorder.calls == [1, 3]
+    assert reports[1].status == "skipped" and reports[1].reason == "--skip_step"
+    recorder.calls.clear()
+    _fresh(runner).run(PipelineOptions(begin_step=2), layout)
+    assert recorder.calls == [2, 3]
+
+
+def test_unknown_step_numbers_are_refused(setup) -> None:
+    _, runner, layout = setup
+    with pytest.raises(RdcError, match="no such step"):
+        runner.run(PipelineOptions(skip_step=(7,)), layout)
+    with pytest.raises(RdcError, match="no such step"):
+        runner.run(PipelineOptions(begin_step=0), layout)
+
+
+def test_resume_skips_finished_steps(setup) -> None:
+    recorder, runner, layout = setup
+    runner.run(PipelineOptions(), layout)
+    recorder.calls.clear()
+    reports = _fresh(runner).run(PipelineOptions(resume_work=True), layout)
+    assert recorder.calls == []
+    assert [r.status for r in reports] == ["already done"] * 3
+
+
+def test_without_resume_everything_is_redone(setup) -> None:
+    recorder, runner, layout = setup
+    runner.run(PipelineOptions(), layout)
+    recorder.calls.clear()
+    _fresh(runner).run(PipelineOptions(), layout)
+    assert recorder.calls == [1, 2, 3]
+
+
+def test_resume_redoes_a_step_whose_options_changed_and_the_steps_after_it(
+    setup, caplog: pytest.LogCaptureFixture
+) -> None:
+    recorder, runner, layout = setup
+    runner.run(PipelineOptions(), layout)
+    recorder.calls.clear()
+    _fresh(runner).run(PipelineOptions(resume_work=True, total_frames=800), layout)
+    assert recorder.calls == [2, 3]
+    assert "options changed (total_frames: 500 -> 800)" in caplog.text
+    assert "an earlier step was redone" in caplog.text
+
+
+def test_options_a_step_does_not_depend_on_do_not_redo_it(setup) -> None:
+    recorder, runner, layout = setup
+    runner.run(PipelineOptions(), layout)
+    recorder.calls.clear()
+    _fresh(runner).run(PipelineOptions(resume_work=True, lowfps=3), layout)
+    assert recorder.calls == []
+
+
+def test_resume_redoes_a_step_whose_outputs_are_missing(setup) -> None:
+    recorder, runner, layout = setup
+    runner.run(PipelineOptions(), layout)
+    (recorder.root / "out3.txt").unlink()
+    recorder.calls.clear()
+    _fresh(runner).run(PipelineOptions(resume_work=True), layout)
+    assert recorder.calls == [3]
+
+
+def test_a_failing_step_leaves_no_marker(setup) -> None:
+    recorder, runner, layout = setup
+
+    def boom(ctx: Context) -> None:
+        raise RuntimeError("boom")
+
+    steps = [runner.steps[0], replace(runner.steps[1], implementation=boom)]
+    failing = StepRunner(steps, runner.state_folder)
+    with pytest.raises(RuntimeError):
+        failing.run(PipelineOptions(), layout)
+    assert (runner.state_folder / "steps" / "01_fake1.json").exists()
+    assert not (runner.state_folder / "steps" / "02_fake2.json").exists()
+
+
+def test_a_step_not_built_says_so(setup) -> None:
+    _, runner, layout = setup
+    steps = [runner.steps[0], replace(runner.steps[1], implementation=None, built_by="issue 9")]
+    with pytest.raises(NotBuiltError, match=r"step 2 \(Fake step 2\) is not built yet.*issue 9"):
+        StepRunner(steps, runner.state_folder).run(PipelineOptions(), layout)
+
+
+def test_unit_tracker_resumes_per_unit(setup) -> None:
+    _, runner, layout = setup
+    ctx = Context(PipelineOptions(resume_work=True), layout, runner)
+    units = ctx.units(runner.steps[1])
+    out = layout.workspace.root / "video_a.txt"
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text("a")
+    assert not units.is_done("video_a")
+    units.mark_done("video_a", outputs=[out])
+    assert units.is_done("video_a")
+    assert not units.is_done("video_b")
+    assert not ctx.units(runner.steps[1]).is_done("video_a", extra_options={"fps": 2})
+    no_resume = Context(PipelineOptions(), layout, runner).units(runner.steps[1])
+    assert not no_resume.is_done("video_a")
+
+
+KILLABLE = textwrap.dedent(
+    """
+    import sys, time
+    from pathlib import Path
+    from rdc.fsutil import atomic_path
+    from rdc.layout import Layout
+    from rdc.options import PipelineOptions
+    from rdc.steps import Step, StepRunner
+
+    root = Path(sys.argv[1])
+    slow = sys.argv[2] == "slow"
+
+    def first(ctx):
+        out = root / "first.txt"
+        with atomic_path(out) as tmp:
+            tmp.write_text("first")
+        return [out]
+
+    def second(ctx):
+        out = root / "second_folder"
+        with atomic_path(out) as tmp:
+            tmp.mkdir()
+            (tmp / "part1.txt").write_text("half")
+            if slow:
+                (root / "started").write_text("")
+                time.sleep(60)
+            (tmp / "part2.txt").write_text("rest")
+        return [out]
+
+    steps = [Step(1, "first", "First", first), Step(2, "second", "Second", second)]
+    layout = Layout.from_folders(root / "in", root / "ws", root / "raw", root / "conv")
+    StepRunner(steps, layout.workspace.state).run(PipelineOptions(resume_work=True), layout)
+    print("finished")
+    """
+)
+
+
+def test_a_step_killed_midway_leaves_no_marker_and_is_redone(tmp_path: Path) -> None:
+    script = tmp_path / "killable.py"
+    script.write_text(KILLABLE)
+    env = {**os.environ, "PYTHONPATH": str(PROJECT_ROOT)}
+    process = subprocess.Popen([sys.executable, str(script), str(tmp_path), "slow"], env=env)
+    deadline = time.time() + 60
+    while not (tmp_path / "started").exists():
+        assert process.poll() is None, "the step runner exited before the slow step"
+        assert time.time() < deadline, "the slow step never started"
+        time.sleep(0.05)
+    process.send_signal(signal.SIGKILL)
+    process.wait()
+    markers = tmp_path / "ws" / ".rdc" / "steps"
+    assert (markers / "01_first.json").exists()
+    assert not (markers / "02_second.json").exists()
+    assert not (tmp_path / "second_folder").exists()  # only a hidden temporary sibling
+
+    result = subprocess.run(
+        [sys.executable, str(script), str(tmp_path), "fast"],
+        env=env, capture_output=True, text=True, check=True,
+    )  # fmt: skip
+    assert "finished" in result.stdout
+    assert "step 1 (First): already done" in result.stderr
+    assert (markers / "02_second.json").exists()
+    assert sorted(p.name for p in (tmp_path / "second_folder").iterdir()) == [
+        "part1.txt",
+        "part2.txt",
+    ]
+    assert not list(tmp_path.glob(".second_folder.*")), "the killed attempt's temporary is gone"
