@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""Thin entry point: see `rdc.cli.add_video_to_db` (and `add_video_to_db.py -h`)."""
+"""Thin entry point into `rdc.cli.add_video_to_db`: run it with -h for its options."""
 
 from rdc.cli import run
 from rdc.cli.add_video_to_db import main

@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""Thin entry point: see `rdc.cli.construct_evaluation_metadata` (and `construct_evaluation_metadata.py -h`)."""
+"""Thin entry point into `rdc.cli.construct_evaluation_metadata`: run it with -h for its options."""
 
 from rdc.cli import run
 from rdc.cli.construct_evaluation_metadata import main

@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""Thin entry point: see `rdc.cli.extract_video_from_model` (and `extract_video_from_model.py -h`)."""
+"""Thin entry point into `rdc.cli.extract_video_from_model`: run it with -h for its options."""
 
 from rdc.cli import run
 from rdc.cli.extract_video_from_model import main

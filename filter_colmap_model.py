@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""Thin entry point: see `rdc.cli.filter_colmap_model` (and `filter_colmap_model.py -h`)."""
+"""Thin entry point into `rdc.cli.filter_colmap_model`: run it with -h for its options."""
 
 from rdc.cli import run
 from rdc.cli.filter_colmap_model import main

@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""Thin entry point: see `rdc.cli.generate_sky_masks` (and `generate_sky_masks.py -h`)."""
+"""Thin entry point into `rdc.cli.generate_sky_masks`: run it with -h for its options."""
 
 from rdc.cli import run
 from rdc.cli.generate_sky_masks import main

@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""Thin entry point: see `rdc.cli.main_pipeline` (and `main_pipeline.py -h`)."""
+"""Thin entry point into `rdc.cli.main_pipeline`: run it with -h for its options."""
 
 from rdc.cli import run
 from rdc.cli.main_pipeline import main

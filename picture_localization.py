@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""Thin entry point: see `rdc.cli.picture_localization` (and `picture_localization.py -h`)."""
+"""Thin entry point into `rdc.cli.picture_localization`: run it with -h for its options."""
 
 from rdc.cli import run
 from rdc.cli.picture_localization import main

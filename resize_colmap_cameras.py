@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""Thin entry point: see `rdc.cli.resize_colmap_cameras` (and `resize_colmap_cameras.py -h`)."""
+"""Thin entry point into `rdc.cli.resize_colmap_cameras`: run it with -h for its options."""
 
 from rdc.cli import run
 from rdc.cli.resize_colmap_cameras import main

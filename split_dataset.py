@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""Thin entry point: see `rdc.cli.split_dataset` (and `split_dataset.py -h`)."""
+"""Thin entry point into `rdc.cli.split_dataset`: run it with -h for its options."""
 
 from rdc.cli import run
 from rdc.cli.split_dataset import main

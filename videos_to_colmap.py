@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""Thin entry point: see `rdc.cli.videos_to_colmap` (and `videos_to_colmap.py -h`)."""
+"""Thin entry point into `rdc.cli.videos_to_colmap`: run it with -h for its options."""
 
 from rdc.cli import run
 from rdc.cli.videos_to_colmap import main

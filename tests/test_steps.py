@@ -148,7 +148,7 @@ def test_resume_redoes_a_step_whose_outputs_are_missing(setup) -> None:
 
 
 def test_a_failing_step_leaves_no_marker(setup) -> None:
-    recorder, runner, layout = setup
+    _, runner, layout = setup
 
     def boom(ctx: Context) -> None:
         raise RuntimeError("boom")
