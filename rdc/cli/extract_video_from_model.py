@@ -7,13 +7,16 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from rdc.cli import entry_point
-from rdc.cli._common import add_verbosity, not_built, parser
+from rdc.cli._common import add_verbosity, parser
+from rdc.logs import setup_logging
+from rdc.sfm.models import read_model, write_model
+from rdc.sfm.video_model import extract_video, read_video_metadata
 
 
 def build_parser() -> argparse.ArgumentParser:
     p = parser(
-        "Write a COLMAP model with only the frames of one video (its cameras and poses, no "
-        "points), ordered like its metadata."
+        "Write a COLMAP model with only the localized frames of one video (their cameras and "
+        "poses, no points)."
     )
     p.add_argument(
         "--input_model",
@@ -30,10 +33,15 @@ def build_parser() -> argparse.ArgumentParser:
         "--output_format", choices=["bin", "txt"], default="txt", help="format of the written model"
     )
     add_verbosity(p)
-    return p
+    return p  # fmt: skip
 
 
 @entry_point
 def main(argv: Sequence[str] | None = None) -> int:
-    build_parser().parse_args(argv)
-    raise not_built("extract_video_from_model.py", "video model extraction (issue 6)")
+    args = build_parser().parse_args(argv)
+    setup_logging(args.verbose, args.log)
+    rec = read_model(args.input_model)
+    video = extract_video(rec, read_video_metadata(args.metadata_path))
+    write_model(video, args.output_model, args.output_format)
+    print(f"{video.num_images()} frames written to {args.output_model}")
+    return 0

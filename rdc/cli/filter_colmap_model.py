@@ -3,31 +3,42 @@
 from __future__ import annotations
 
 import argparse
+import logging
+import shutil
+import tempfile
 from collections.abc import Sequence
 from pathlib import Path
 
 from rdc.cli import entry_point
-from rdc.cli._common import add_verbosity, not_built, parser
+from rdc.cli._common import add_verbosity, parser
+from rdc.errors import RdcError
+from rdc.fsutil import atomic_path, write_text_atomic
+from rdc.logs import setup_logging
+from rdc.sfm.models import read_model
+from rdc.sfm.trajectory import FilterSettings
+from rdc.sfm.video_model import filter_video_model, read_video_metadata
+
+logger = logging.getLogger(__name__)
 
 
 def build_parser() -> argparse.ArgumentParser:
     p = parser(
         "Exclude frames with an absurd acceleration from a video's localization, interpolate "
-        "them and the unlocalized frames, and list the interpolated frames."
+        "them and the unlocalized frames (never extrapolating), and list the interpolated frames."
     )
     p.add_argument(
         "--input_images_colmap",
         type=Path,
         required=True,
         metavar="FILE",
-        help="images.txt (or .bin) of the video's final model",
+        help="images.txt or images.bin of the video's model (its folder is read)",
     )
     p.add_argument(
         "--output_images_colmap",
         type=Path,
         required=True,
         metavar="FILE",
-        help="filtered images file to write",
+        help="filtered images file to write (.txt or .bin)",
     )
     p.add_argument(
         "--metadata",
@@ -43,11 +54,76 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="FILE",
         help="where to list the interpolated frames",
     )
+    defaults = FilterSettings()
+    p.add_argument(
+        "--filter_degree",
+        type=int,
+        default=defaults.degree,
+        help="degree of the Savitzky-Golay filter",
+    )
+    p.add_argument(
+        "--filter_time",
+        type=float,
+        default=defaults.window_s,
+        help="half-width of the filter's time window (seconds)",
+    )
+    p.add_argument(
+        "--threshold_t",
+        type=float,
+        default=defaults.threshold_t,
+        help="largest distance from the filtered trajectory (metres)",
+    )
+    p.add_argument(
+        "--threshold_q",
+        type=float,
+        default=defaults.threshold_q,
+        help="largest rotation from the filtered trajectory (radians)",
+    )
+    p.add_argument(
+        "--visualize",
+        action="store_true",
+        help="save plots of the trajectory next to the output, as PNG",
+    )
     add_verbosity(p)
-    return p
+    return p  # fmt: skip
 
 
 @entry_point
 def main(argv: Sequence[str] | None = None) -> int:
-    build_parser().parse_args(argv)
-    raise not_built("filter_colmap_model.py", "trajectory filtering (issue 6)")
+    args = build_parser().parse_args(argv)
+    setup_logging(args.verbose, args.log)
+    suffix = args.output_images_colmap.suffix
+    if suffix not in (".txt", ".bin"):
+        raise RdcError(
+            "the output images file must end in .txt or .bin",
+            path=args.output_images_colmap,
+            fix="name it images.txt or images.bin",
+        )
+    rec = read_model(args.input_images_colmap.parent)
+    metadata = read_video_metadata(args.metadata)
+    settings = FilterSettings(
+        degree=args.filter_degree,
+        window_s=args.filter_time,
+        threshold_t=args.threshold_t,
+        threshold_q=args.threshold_q,
+    )
+    filtered, report = filter_video_model(rec, metadata, settings)
+    with tempfile.TemporaryDirectory() as tmp:
+        if suffix == ".txt":
+            filtered.write_text(tmp)
+        else:
+            filtered.write_binary(tmp)
+        with atomic_path(args.output_images_colmap) as out:
+            shutil.copyfile(Path(tmp) / f"images{suffix}", out)
+    write_text_atomic(args.interpolated_frames_list, "".join(f"{n}\n" for n in report.interpolated))
+    if args.visualize:
+        from rdc.sfm.plots import plot_filtered_trajectory
+
+        plot = args.output_images_colmap.with_suffix(".png")
+        plot_filtered_trajectory(rec, filtered, metadata, report, plot)
+        logger.warning("trajectory plot: %s", plot)
+    print(
+        f"{report.frames} frames, {report.registered} localized, {len(report.rejected)} rejected, "
+        f"{len(report.interpolated)} interpolated"
+    )
+    return 0

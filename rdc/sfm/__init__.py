@@ -1,0 +1,1 @@
+"""Photogrammetry: the COLMAP backends, video localization, models and trajectories."""
