@@ -1,0 +1,148 @@
+"""The photogrammetry backend: one interface, implemented by pycolmap (default, CPU).
+
+Steps 4 to 7 call COLMAP's operations only through `PhotogrammetryBackend`, so
+an implementation driving a COLMAP executable (`--colmap`) can be added without
+touching them. Everything goes through files, as with COLMAP itself: a database
+path, an image root (image names are relative to it), model folders.
+
+Operations that only reshape models (alignment to GPS positions, merging,
+extracting a video) work on `pycolmap.Reconstruction` objects whatever the
+backend, in `rdc.sfm.align` and `rdc.sfm.models`.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Protocol
+
+
+@dataclass(frozen=True, kw_only=True)
+class ExtractionOptions:
+    camera_model: str = "OPENCV"
+    """Model of the cameras created for images without a pre-created database row."""
+    mask_root: Path | None = None
+    """Masks folder: the mask of `rel/x.jpg` is `<mask_root>/rel/x.jpg.png`."""
+    more_features: bool = False
+    """Domain-size pooling and affine shape (`--more_sift_features`): more matches, slower."""
+    max_num_features: int = 8192
+    max_image_size: int = 3200
+    num_threads: int = -1
+
+
+@dataclass(frozen=True, kw_only=True)
+class MatchingOptions:
+    max_num_matches: int = 32768
+    guided: bool = True
+    """Guided matching (the seed always asks for it)."""
+    min_num_inliers: int = 15
+    num_threads: int = -1
+
+
+@dataclass(frozen=True, kw_only=True)
+class ExhaustivePairing:
+    block_size: int = 50
+
+
+@dataclass(frozen=True, kw_only=True)
+class SequentialPairing:
+    overlap: int = 10
+    loop_detection: bool = False
+    vocab_tree: Path | None = None
+    """Needed with loop detection."""
+
+
+@dataclass(frozen=True, kw_only=True)
+class SpatialPairing:
+    max_num_neighbors: int = 50
+    max_distance: float = 100.0
+    """Metres, between pose priors."""
+    ignore_z: bool = False
+
+
+@dataclass(frozen=True, kw_only=True)
+class VocabTreePairing:
+    vocab_tree: Path
+    num_images: int = 100
+
+
+@dataclass(frozen=True, kw_only=True)
+class ImportedPairs:
+    pairs_file: Path
+    """One `name1 name2` pair a line."""
+
+
+Pairing = ExhaustivePairing | SequentialPairing | SpatialPairing | VocabTreePairing | ImportedPairs
+
+
+@dataclass(frozen=True, kw_only=True)
+class MappingOptions:
+    multiple_models: bool = False
+    """Let the mapper build several models (the caller keeps the biggest)."""
+    input_model: Path | None = None
+    """Continue from this model instead of starting from scratch."""
+    fix_existing_images: bool = False
+    """With `input_model`: the existing images' poses do not move."""
+    constant_camera_ids: frozenset[int] = field(default_factory=frozenset)
+    """Cameras whose intrinsics are known and must not be refined."""
+    image_names: tuple[str, ...] = ()
+    """Map only these images (default: every image of the database with features)."""
+    min_num_matches: int = 15
+    num_threads: int = -1
+
+
+@dataclass(frozen=True, kw_only=True)
+class BundleOptions:
+    max_num_iterations: int = 100
+    refine_focal_length: bool = True
+    refine_principal_point: bool = False
+    refine_extra_params: bool = True
+
+
+@dataclass(frozen=True)
+class RegistrationReport:
+    registered: list[str]
+    failed: list[str]
+
+
+class PhotogrammetryBackend(Protocol):
+    name: str
+
+    def extract_features(
+        self,
+        database: Path,
+        image_root: Path,
+        image_names: Sequence[str],
+        options: ExtractionOptions,
+    ) -> None:
+        """SIFT features of `image_names` into `database`, reusing existing image rows."""
+
+    def match(self, database: Path, pairing: Pairing, options: MatchingOptions) -> None:
+        """Match and verify the image pairs that `pairing` proposes."""
+
+    def build_vocab_tree(self, database: Path, output: Path, *, num_words: int = 4096) -> Path:
+        """A vocabulary tree built from the database's own descriptors."""
+
+    def map(
+        self, database: Path, image_root: Path, output: Path, options: MappingOptions
+    ) -> list[Path]:
+        """Incremental mapping; the model folders written, the biggest first."""
+
+    def register(
+        self,
+        database: Path,
+        image_root: Path,
+        input_model: Path,
+        output_model: Path,
+        image_names: Sequence[str],
+        *,
+        min_num_matches: int = 15,
+    ) -> RegistrationReport:
+        """Register `image_names` into the model without changing it otherwise."""
+
+    def bundle_adjust(self, model: Path, output: Path, options: BundleOptions) -> Path:
+        """Bundle adjustment of `model`, written to `output`."""
+
+    def triangulate(self, model: Path, database: Path, image_root: Path, output: Path) -> Path:
+        """Triangulate points of the registered images, keeping the poses."""

@@ -1,0 +1,374 @@
+"""`PhotogrammetryBackend` on pycolmap (COLMAP's own bindings), on the CPU.
+
+The traps measured in pycolmap 4.2.1 (see the project's notes) are handled here:
+an image whose mask is missing would be skipped silently, so images with and
+without masks are extracted apart; matching with a vocabulary tree aborts the
+process when an image has no descriptors, so empty ones are written first;
+mapping from an existing model still refines intrinsics unless told otherwise.
+COLMAP's log lines go to the `--log` file (`rdc.sfm.native_log`).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import logging
+import shutil
+import tempfile
+from collections.abc import Iterator, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pycolmap
+from PIL import Image
+
+from rdc.errors import RdcError
+from rdc.fsutil import atomic_path
+from rdc.sfm.backend import (
+    BundleOptions,
+    ExhaustivePairing,
+    ExtractionOptions,
+    ImportedPairs,
+    MappingOptions,
+    MatchingOptions,
+    Pairing,
+    RegistrationReport,
+    SequentialPairing,
+    SpatialPairing,
+    VocabTreePairing,
+)
+from rdc.sfm.models import read_model, write_model
+from rdc.sfm.native_log import native_output_to_log
+
+logger = logging.getLogger(__name__)
+
+_EMPTY_KEYPOINTS = np.zeros((0, 6), dtype=np.float32)
+
+
+def _empty_descriptors() -> pycolmap.FeatureDescriptors:
+    return pycolmap.FeatureDescriptors(
+        pycolmap.FeatureExtractorType.SIFT, np.zeros((0, 128), dtype=np.uint8)
+    )
+
+
+def ensure_descriptors(database: Path) -> list[str]:
+    """Give every image row without features empty keypoints and descriptors.
+
+    Returns the names of those images. Vocabulary-tree matching and loop
+    detection abort the whole process on an image without descriptors.
+    """
+    db = pycolmap.Database.open(database)
+    try:
+        empty = []
+        for image in db.read_all_images():
+            if not db.exists_keypoints(image.image_id):
+                db.write_keypoints(image.image_id, _EMPTY_KEYPOINTS)
+            if not db.exists_descriptors(image.image_id):
+                db.write_descriptors(image.image_id, _empty_descriptors())
+                empty.append(image.name)
+        return empty
+    finally:
+        db.close()
+
+
+def images_without_features(database: Path, names: Sequence[str]) -> list[str]:
+    """Those of `names` that have no row, or no keypoints, in `database`."""
+    db = pycolmap.Database.open(database)
+    try:
+        without = []
+        for name in names:
+            image = db.read_image_with_name(name)
+            if image is None or db.num_keypoints_for_image(image.image_id) == 0:
+                without.append(name)
+        return without
+    finally:
+        db.close()
+
+
+class PycolmapBackend:
+    name = "pycolmap"
+
+    def __init__(self, device: pycolmap.Device = pycolmap.Device.cpu):
+        self.device = device
+
+    # ---------------------------------------------------------------- features
+
+    def extract_features(
+        self,
+        database: Path,
+        image_root: Path,
+        image_names: Sequence[str],
+        options: ExtractionOptions,
+    ) -> None:
+        names = list(dict.fromkeys(image_names))
+        missing = [n for n in names if not (Path(image_root) / n).is_file()]
+        if missing:
+            raise RdcError(
+                f"{len(missing)} image(s) to extract are missing, e.g. {missing[0]}",
+                path=image_root,
+                fix="extract the frames first (step 3, or step 6 with --save_space)",
+            )
+        extraction = pycolmap.FeatureExtractionOptions()
+        extraction.num_threads = options.num_threads
+        extraction.max_image_size = options.max_image_size
+        extraction.sift.max_num_features = options.max_num_features
+        if options.more_features:
+            extraction.sift.domain_size_pooling = True
+            extraction.sift.estimate_affine_shape = True
+        reader = pycolmap.ImageReaderOptions()
+        reader.camera_model = options.camera_model
+        with contextlib.ExitStack() as stack:
+            if options.mask_root is not None:
+                reader.mask_path = str(
+                    stack.enter_context(_complete_masks(options.mask_root, image_root, names))
+                )
+            logger.info("extracting features of %d images", len(names))
+            with native_output_to_log():
+                pycolmap.extract_features(
+                    database,
+                    image_root,
+                    image_names=names,
+                    camera_mode=pycolmap.CameraMode.PER_FOLDER,
+                    reader_options=reader,
+                    extraction_options=extraction,
+                    device=self.device,
+                )
+        without = images_without_features(database, names)
+        if without:
+            logger.warning(
+                "%d image(s) gave no features (unreadable, or blank), e.g. %s",
+                len(without),
+                without[0],
+            )
+        ensure_descriptors(database)
+
+    # ---------------------------------------------------------------- matching
+
+    def match(self, database: Path, pairing: Pairing, options: MatchingOptions) -> None:
+        matching = pycolmap.FeatureMatchingOptions()
+        matching.max_num_matches = options.max_num_matches
+        matching.guided_matching = options.guided
+        matching.num_threads = options.num_threads
+        verification = pycolmap.TwoViewGeometryOptions()
+        verification.min_num_inliers = options.min_num_inliers
+        ensure_descriptors(database)
+        common: dict[str, Any] = {
+            "matching_options": matching,
+            "verification_options": verification,
+            "device": self.device,
+        }
+        with native_output_to_log():
+            if isinstance(pairing, ExhaustivePairing):
+                exhaustive = pycolmap.ExhaustivePairingOptions()
+                exhaustive.block_size = pairing.block_size
+                pycolmap.match_exhaustive(database, pairing_options=exhaustive, **common)
+            elif isinstance(pairing, SequentialPairing):
+                sequential = pycolmap.SequentialPairingOptions()
+                sequential.overlap = pairing.overlap
+                if pairing.loop_detection:
+                    if pairing.vocab_tree is None:
+                        raise ValueError("loop detection needs a vocabulary tree")
+                    sequential.loop_detection = True
+                    sequential.vocab_tree_path = str(pairing.vocab_tree)
+                pycolmap.match_sequential(database, pairing_options=sequential, **common)
+            elif isinstance(pairing, SpatialPairing):
+                spatial = pycolmap.SpatialPairingOptions()
+                spatial.max_num_neighbors = pairing.max_num_neighbors
+                spatial.max_distance = pairing.max_distance
+                spatial.ignore_z = pairing.ignore_z
+                pycolmap.match_spatial(database, pairing_options=spatial, **common)
+            elif isinstance(pairing, VocabTreePairing):
+                vocab = pycolmap.VocabTreePairingOptions()
+                vocab.vocab_tree_path = str(pairing.vocab_tree)
+                vocab.num_images = pairing.num_images
+                pycolmap.match_vocabtree(database, pairing_options=vocab, **common)
+            elif isinstance(pairing, ImportedPairs):
+                imported = pycolmap.ImportedPairingOptions()
+                imported.match_list_path = str(pairing.pairs_file)
+                pycolmap.match_image_pairs(database, pairing_options=imported, **common)
+            else:  # pragma: no cover - the union is closed
+                raise TypeError(f"unknown pairing {pairing!r}")
+
+    def build_vocab_tree(self, database: Path, output: Path, *, num_words: int = 4096) -> Path:
+        db = pycolmap.Database.open(database)
+        try:
+            chunks = [
+                db.read_descriptors(image.image_id).data
+                for image in db.read_all_images()
+                if db.exists_descriptors(image.image_id)
+            ]
+        finally:
+            db.close()
+        descriptors = np.concatenate([c for c in chunks if len(c)], axis=0)
+        if len(descriptors) < 4 * num_words:
+            num_words = max(16, len(descriptors) // 4)
+        logger.info(
+            "building a %d-word vocabulary tree from %d descriptors", num_words, len(descriptors)
+        )
+        index = pycolmap.VisualIndex.create(128, 64)
+        build = pycolmap.VisualIndex.BuildOptions()
+        build.num_visual_words = num_words
+        build.num_iterations = 20
+        build.num_rounds = 1
+        with native_output_to_log():
+            index.build(
+                build,
+                pycolmap.FeatureDescriptors(
+                    pycolmap.FeatureExtractorType.SIFT, descriptors
+                ).to_float(),
+            )
+        with atomic_path(output) as tmp:
+            index.write(str(tmp))
+        return output
+
+    # ---------------------------------------------------------------- mapping
+
+    def _pipeline_options(self, options: MappingOptions) -> pycolmap.IncrementalPipelineOptions:
+        pipeline = pycolmap.IncrementalPipelineOptions()
+        pipeline.multiple_models = options.multiple_models
+        pipeline.min_num_matches = options.min_num_matches
+        pipeline.num_threads = options.num_threads
+        pipeline.fix_existing_frames = options.fix_existing_images
+        pipeline.constant_cameras = set(options.constant_camera_ids)
+        if options.image_names:
+            pipeline.image_names = list(options.image_names)
+        return pipeline
+
+    def map(
+        self, database: Path, image_root: Path, output: Path, options: MappingOptions
+    ) -> list[Path]:
+        pipeline = self._pipeline_options(options)
+        with native_output_to_log(), _scratch(output) as scratch:
+            models = pycolmap.incremental_mapping(
+                database,
+                image_root,
+                scratch,
+                pipeline,
+                input_path=str(options.input_model) if options.input_model else "",
+            )
+        if not models:
+            raise RdcError(
+                "the mapper could not build any model",
+                path=database,
+                fix="check the images overlap and have texture; try --match_method exhaustive",
+            )
+        ranked = sorted(models.items(), key=lambda kv: -kv[1].num_reg_images())
+        written = []
+        if options.input_model is not None:
+            written.append(write_model(ranked[0][1], output))
+        else:
+            output.mkdir(parents=True, exist_ok=True)
+            for index, rec in models.items():
+                written.append(write_model(rec, output / str(index)))
+            written.sort(key=lambda p: -models[int(p.name)].num_reg_images())
+        for path in written:
+            logger.info("model %s: %s images", path, read_model(path).num_reg_images())
+        return written
+
+    def register(
+        self,
+        database: Path,
+        image_root: Path,
+        input_model: Path,
+        output_model: Path,
+        image_names: Sequence[str],
+        *,
+        min_num_matches: int = 15,
+    ) -> RegistrationReport:
+        rec = read_model(input_model)
+        db = pycolmap.Database.open(database)
+        try:
+            cache_options = pycolmap.DatabaseCacheOptions()
+            cache_options.min_num_matches = min_num_matches
+            with native_output_to_log():
+                cache = pycolmap.DatabaseCache.create(db, cache_options)
+        finally:
+            db.close()
+        mapper = pycolmap.IncrementalMapper(cache)
+        mapper_options = pycolmap.IncrementalMapperOptions()
+        triangulation = pycolmap.IncrementalTriangulatorOptions()
+        wanted = list(dict.fromkeys(image_names))
+        with native_output_to_log():
+            mapper.begin_reconstruction(rec)
+            by_name = {image.name: image_id for image_id, image in rec.images.items()}
+            pending = [
+                by_name[n] for n in wanted if n in by_name and not rec.images[by_name[n]].has_pose
+            ]
+            # Passes in sequence order until nothing more registers: a frame far from the
+            # map may register once its neighbours have added points.
+            while pending:
+                still = []
+                for image_id in pending:
+                    if mapper.register_next_image(mapper_options, image_id):
+                        mapper.triangulate_image(triangulation, image_id)
+                    else:
+                        still.append(image_id)
+                if len(still) == len(pending):
+                    break
+                pending = still
+            mapper.end_reconstruction(False)
+        registered = [n for n in wanted if n in by_name and rec.images[by_name[n]].has_pose]
+        failed = [n for n in wanted if n not in set(registered)]
+        write_model(rec, output_model)
+        logger.info("registered %d of %d images", len(registered), len(wanted))
+        return RegistrationReport(registered, failed)
+
+    def bundle_adjust(self, model: Path, output: Path, options: BundleOptions) -> Path:
+        rec = read_model(model)
+        ba = pycolmap.BundleAdjustmentOptions()
+        ba.refine_focal_length = options.refine_focal_length
+        ba.refine_principal_point = options.refine_principal_point
+        ba.refine_extra_params = options.refine_extra_params
+        ba.print_summary = False
+        ba.ceres.solver_options.max_num_iterations = options.max_num_iterations
+        with native_output_to_log():
+            pycolmap.bundle_adjustment(rec, ba)
+        return write_model(rec, output)
+
+    def triangulate(self, model: Path, database: Path, image_root: Path, output: Path) -> Path:
+        rec = read_model(model)
+        with native_output_to_log(), _scratch(output) as scratch:
+            result = pycolmap.triangulate_points(
+                rec, database, image_root, scratch, clear_points=False
+            )
+        return write_model(result, output)
+
+
+@contextlib.contextmanager
+def _complete_masks(mask_root: Path, image_root: Path, names: Sequence[str]) -> Iterator[Path]:
+    """A mask root where every image has a mask: COLMAP skips an image whose mask is missing.
+
+    Images with a mask in `mask_root` get it (linked); the others get an all-white
+    mask (features everywhere), in a temporary tree removed afterwards.
+    """
+    if all((mask_root / f"{n}.png").is_file() for n in names):
+        yield mask_root
+        return
+    with tempfile.TemporaryDirectory(prefix="rdc_masks_") as tmp:
+        for name in names:
+            target = Path(tmp) / f"{name}.png"
+            target.parent.mkdir(parents=True, exist_ok=True)
+            mask = mask_root / f"{name}.png"
+            if mask.is_file():
+                target.symlink_to(mask.resolve())
+            else:
+                with Image.open(image_root / name) as image:
+                    size = image.size
+                Image.new("L", size, 255).save(target)
+        yield Path(tmp)
+
+
+class _scratch:
+    """A scratch folder beside `final` for pycolmap to write into, removed afterwards."""
+
+    def __init__(self, final: Path):
+        self.path = Path(final).parent / f".{Path(final).name}.scratch"
+
+    def __enter__(self) -> Path:
+        if self.path.exists():
+            shutil.rmtree(self.path)
+        self.path.mkdir(parents=True)
+        return self.path
+
+    def __exit__(self, *exc: object) -> None:
+        shutil.rmtree(self.path, ignore_errors=True)

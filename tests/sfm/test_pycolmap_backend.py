@@ -1,0 +1,226 @@
+"""The pycolmap backend on COLMAP's synthetic datasets (exact truth) and on small images."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pycolmap
+import pytest
+
+from rdc.sfm.backend import (
+    BundleOptions,
+    ExhaustivePairing,
+    ExtractionOptions,
+    MappingOptions,
+    MatchingOptions,
+    SequentialPairing,
+)
+from rdc.sfm.models import images_by_name, read_model
+from rdc.sfm.pycolmap_backend import PycolmapBackend, ensure_descriptors, images_without_features
+
+
+def _synthetic(tmp_path: Path, frames: int = 24) -> tuple[Path, pycolmap.Reconstruction]:
+    database = tmp_path / "scene.db"
+    options = pycolmap.SyntheticDatasetOptions(
+        num_rigs=1,
+        num_cameras_per_rig=1,
+        num_frames_per_rig=frames,
+        num_points3D=400,
+        camera_model_id=pycolmap.CameraModelId.PINHOLE,
+        camera_params=[800.0, 800.0, 512.0, 384.0],
+    )
+    db = pycolmap.Database.open(database)
+    truth = pycolmap.synthesize_dataset(options, db)
+    db.close()
+    return database, truth
+
+
+def _centres(rec: pycolmap.Reconstruction, names: list[str]) -> np.ndarray:
+    by_name = images_by_name(rec)
+    return np.array([rec.images[by_name[n]].projection_center() for n in names])
+
+
+def _sim3_residual(source: np.ndarray, target: np.ndarray) -> float:
+    """Largest distance after the best similarity mapping source onto target (Umeyama)."""
+    mu_s, mu_t = source.mean(0), target.mean(0)
+    s, t = source - mu_s, target - mu_t
+    u, d, vt = np.linalg.svd(t.T @ s)
+    sign = np.diag([1, 1, np.sign(np.linalg.det(u @ vt))])
+    rotation = u @ sign @ vt
+    scale = np.trace(np.diag(d) @ sign) / (s**2).sum()
+    return float(np.linalg.norm(t - scale * s @ rotation.T, axis=1).max())
+
+
+def test_map_a_subset_then_register_the_rest(tmp_path: Path) -> None:
+    database, truth = _synthetic(tmp_path)
+    names = sorted(image.name for image in truth.images.values())
+    first, rest = names[:14], names[14:]
+    backend = PycolmapBackend()
+    models = backend.map(
+        database, tmp_path, tmp_path / "sparse", MappingOptions(image_names=tuple(first))
+    )
+    mapped = read_model(models[0])
+    assert {i.name for i in mapped.images.values() if i.has_pose} == set(first)
+
+    before = {n: _centres(mapped, [n])[0] for n in first}
+    report = backend.register(database, tmp_path, models[0], tmp_path / "registered", rest)
+    assert sorted(report.registered) == rest and not report.failed
+    registered = read_model(tmp_path / "registered")
+    for name in first:  # the map does not move
+        np.testing.assert_allclose(_centres(registered, [name])[0], before[name], atol=1e-9)
+    assert _sim3_residual(_centres(registered, names), _centres(truth, names)) < 1e-3
+
+    adjusted = backend.bundle_adjust(
+        tmp_path / "registered", tmp_path / "adjusted", BundleOptions(max_num_iterations=20)
+    )
+    assert read_model(adjusted).num_reg_images() == len(names)
+
+
+def test_continue_mapping_from_a_model_with_fixed_frames(tmp_path: Path) -> None:
+    database, truth = _synthetic(tmp_path)
+    names = sorted(image.name for image in truth.images.values())
+    backend = PycolmapBackend()
+    first = backend.map(
+        database, tmp_path, tmp_path / "sparse", MappingOptions(image_names=tuple(names[:12]))
+    )[0]
+    base = read_model(first)
+    continued = backend.map(
+        database,
+        tmp_path,
+        tmp_path / "continued",
+        MappingOptions(
+            input_model=first, fix_existing_images=True, constant_camera_ids=frozenset({1})
+        ),
+    )[0]
+    rec = read_model(continued)
+    assert rec.num_reg_images() == len(names)
+    for name in names[:12]:
+        np.testing.assert_allclose(_centres(rec, [name]), _centres(base, [name]), atol=1e-6)
+    np.testing.assert_allclose(rec.cameras[1].params, base.cameras[1].params)
+
+
+def test_sequential_matching_with_loop_detection_survives_featureless_rows(tmp_path: Path) -> None:
+    database, truth = _synthetic(tmp_path, frames=12)
+    db = pycolmap.Database.open(database)
+    camera_id = next(iter(truth.cameras))
+    for i in range(3):  # rows reserved for frames whose features are not extracted yet
+        image = pycolmap.Image(name=f"later/frame_{i}.jpg", camera_id=camera_id)
+        db.write_image(image)
+    db.close()
+    assert len(images_without_features(database, [f"later/frame_{i}.jpg" for i in range(3)])) == 3
+    backend = PycolmapBackend()
+    tree = backend.build_vocab_tree(database, tmp_path / "tree.bin", num_words=64)
+    db = pycolmap.Database.open(database)
+    db.clear_matches()
+    db.clear_two_view_geometries()
+    db.close()
+    backend.match(
+        database,
+        SequentialPairing(overlap=3, loop_detection=True, vocab_tree=tree),
+        MatchingOptions(guided=False),
+    )
+    db = pycolmap.Database.open(database)
+    assert db.num_matched_image_pairs() > 0
+    db.close()
+    assert ensure_descriptors(database) == []  # already done by match
+
+
+def _textured(size: tuple[int, int], seed: int) -> np.ndarray:
+    rng = np.random.default_rng(seed)
+    small = rng.integers(0, 255, (size[1] // 8, size[0] // 8, 3), dtype=np.uint8)
+    image = cv2.resize(small, size, interpolation=cv2.INTER_CUBIC)
+    for _ in range(40):
+        x, y = rng.integers(0, size[0]), rng.integers(0, size[1])
+        cv2.circle(
+            image, (int(x), int(y)), int(rng.integers(4, 20)), rng.integers(0, 255, 3).tolist(), -1
+        )
+    return image
+
+
+def test_extraction_with_and_without_masks_and_matching(tmp_path: Path) -> None:
+    root = tmp_path / "images"
+    (root / "cam").mkdir(parents=True)
+    base = _textured((400, 300), 0)
+    names = []
+    for i in range(3):
+        shifted = np.roll(base, 15 * i, axis=1)
+        names.append(f"cam/{i}.jpg")
+        cv2.imwrite(str(root / names[-1]), shifted)
+    masks = tmp_path / "masks"
+    (masks / "cam").mkdir(parents=True)
+    mask = np.full((300, 400), 255, np.uint8)
+    mask[:100] = 0
+    cv2.imwrite(str(masks / "cam" / "0.jpg.png"), mask)  # only the first image has a mask
+    database = tmp_path / "db.db"
+    backend = PycolmapBackend()
+    backend.extract_features(
+        database, root, names, ExtractionOptions(camera_model="PINHOLE", mask_root=masks)
+    )
+    assert images_without_features(database, names) == []
+    db = pycolmap.Database.open(database)
+    keypoints = db.read_keypoints(db.read_image_with_name("cam/0.jpg").image_id)
+    assert keypoints[:, 1].min() >= 100 - 1  # nothing found where the mask is black
+    assert db.num_cameras() == 1  # one camera per folder
+    db.close()
+    backend.match(database, ExhaustivePairing(), MatchingOptions())
+    db = pycolmap.Database.open(database)
+    assert db.num_verified_image_pairs() >= 2
+    db.close()
+
+
+def test_missing_images_are_refused(tmp_path: Path) -> None:
+    from rdc.errors import RdcError
+
+    with pytest.raises(RdcError, match="missing"):
+        PycolmapBackend().extract_features(
+            tmp_path / "db.db", tmp_path, ["nope.jpg"], ExtractionOptions()
+        )
+
+
+def test_merge_two_models_in_different_frames(tmp_path: Path) -> None:
+    from rdc.sfm.align import merge_models
+
+    database, truth = _synthetic(tmp_path)
+    names = sorted(image.name for image in truth.images.values())
+    backend = PycolmapBackend()
+    a = read_model(
+        backend.map(
+            database, tmp_path, tmp_path / "a", MappingOptions(image_names=tuple(names[:14]))
+        )[0]
+    )
+    b = read_model(
+        backend.map(
+            database, tmp_path, tmp_path / "b", MappingOptions(image_names=tuple(names[9:]))
+        )[0]
+    )
+    merged = merge_models(a, b, align=True)
+    assert sorted(i.name for i in merged.images.values() if i.has_pose) == names
+    assert merged.num_points3D() > a.num_points3D()
+    for name in names[:14]:  # the target does not move
+        np.testing.assert_allclose(_centres(merged, [name]), _centres(a, [name]), atol=1e-9)
+    assert _sim3_residual(_centres(merged, names), _centres(truth, names)) < 1e-3
+    assert merged.compute_mean_reprojection_error() < 1e-3
+
+
+def test_georegistration_rejects_a_bad_gps_fix(tmp_path: Path) -> None:
+    from rdc.sfm.align import georegister
+
+    database, truth = _synthetic(tmp_path)
+    rec = read_model(PycolmapBackend().map(database, tmp_path, tmp_path / "s", MappingOptions())[0])
+    rng = np.random.default_rng(0)
+    true_centres = {
+        i.name: 10.0 * i.projection_center() + [100, 50, 3] for i in truth.images.values()
+    }
+    references = {n: c + rng.normal(0, 0.05, 3) for n, c in true_centres.items()}
+    bad = sorted(references)[3]
+    references[bad] = references[bad] + [6.0, 0, 0]
+    sim3 = georegister(rec, references, max_error=1.0)
+    assert sim3 is not None
+    errors = {
+        i.name: np.linalg.norm(i.projection_center() - true_centres[i.name])
+        for i in rec.images.values()
+    }
+    assert max(errors.values()) < 0.2
+    assert georegister(rec, dict(list(references.items())[:2])) is None
