@@ -106,6 +106,17 @@ class VideoFolder:
     def chunk_list(self, n: int) -> Path:
         return self.root / f"full_chunk_{n}.txt"
 
+    @property
+    def georef_list(self) -> Path:
+        """Thorough frames plus this video's low-fps frames with a GPS position (unused by
+        the pipeline; kept as the seed writes it)."""
+        return self.root / "georef.txt"
+
+    @property
+    def info(self) -> Path:
+        """`video.json`: the source video, its size, frame rate, frame count and kind."""
+        return self.root / "video.json"
+
     def frame(self, frame: int, ext: str = ".jpg") -> Path:
         """Frame `frame` (1-based) of the video: `<stem>_<frame:05d>.jpg`."""
         return self.root / frame_name(self.stem, frame, ext)
@@ -188,6 +199,21 @@ class Workspace:
     def georef_txt(self) -> Path:
         """Image name and centred system x y z of every image with a GPS position."""
         return self.colmap_img_root / "georef.txt"
+
+    @property
+    def pictures_metadata(self) -> Path:
+        """One row per individual picture: image path, size, camera, EXIF GPS, db ids."""
+        return self.root / "pictures_metadata.csv"
+
+    @property
+    def full_metadata(self) -> Path:
+        """Every video's `metadata.csv` in one file (default of `--full_metadata`)."""
+        return self.root / "full_metadata.csv"
+
+    @property
+    def gps_centroid(self) -> Path:
+        """Without lidar: the first valid GPS position (system), the centroid of the world frame."""
+        return self.root / "gps_centroid.txt"
 
     # ---- photogrammetry
     @property
@@ -274,6 +300,10 @@ class RawOutput:
 
     def video_models(self, resolution: str, stem: str) -> VideoWorkspace:
         return VideoWorkspace(self.models / resolution / stem)
+
+    def pictures_models(self, folder: str) -> VideoWorkspace:
+        """Models of an individual-picture folder (`--gt_images`), treated like a video's."""
+        return VideoWorkspace(self.models / INDIVIDUAL_PICTURES / folder)
 
     def video_folder(self, resolution: str, stem: str) -> VideoFolder:
         return VideoFolder(self.colmap_img_root / VIDEOS / resolution / stem, stem)

@@ -497,9 +497,17 @@ PIPELINE_STEPS: tuple[Step, ...] = (
         11,
         "conversion",
         "Dataset conversion, visualization and evaluation list",
-        None,
+        "rdc.dataset.step:run",
         options=("gt_images",),
         substeps=("Convert to the KITTI-like dataset", "Visualization video"),
         built_by="issue 8",
     ),
 )
+
+
+def step_named(key: str) -> Step:
+    """The pipeline step whose key is `key` (e.g. `"video_localization"`)."""
+    for step in PIPELINE_STEPS:
+        if step.key == key:
+            return step
+    raise KeyError(key)

@@ -145,13 +145,10 @@ def test_unreadable_video_is_named(tmp_path: Path) -> None:
 
 
 def test_a_stage_not_built_stops_with_its_own_exit_status(tmp_path: Path) -> None:
-    result = _run(
-        PROJECT_ROOT / "convert_dataset.py", "--depth_dir", "d", "--images_root_folder", "i",
-        "--metadata_path", "m", "--dataset_output_dir", tmp_path / "out", "--final_model", "f",
-    )  # fmt: skip
+    result = _run(PROJECT_ROOT / "picture_localization.py", "--workspace", tmp_path / "ws")
     assert result.returncode == EXIT_NOT_BUILT
     assert "not built yet" in result.stderr
-    assert not (tmp_path / "out").exists()
+    assert not (tmp_path / "ws").exists()
 
 
 def test_free_space_warning(tmp_path: Path) -> None:

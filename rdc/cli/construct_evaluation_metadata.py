@@ -1,4 +1,8 @@
-"""`construct_evaluation_metadata.py`: choose the evaluation frames of a dataset."""
+"""`construct_evaluation_metadata.py`: choose the evaluation frames of a dataset.
+
+Writes `test_files.txt`, `train_folders.txt` and `fpv.txt` in `--dataset_dir`; see
+`rdc.dataset.evaluation_list` for their definitions.
+"""
 
 from __future__ import annotations
 
@@ -7,7 +11,8 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from rdc.cli import entry_point
-from rdc.cli._common import add_verbosity, not_built, parser
+from rdc.cli._common import add_verbosity, parser
+from rdc.logs import setup_logging
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -16,7 +21,11 @@ def build_parser() -> argparse.ArgumentParser:
         "folders for training; writes test_files.txt, train_folders.txt and fpv.txt."
     )
     p.add_argument(
-        "--dataset_dir", type=Path, required=True, metavar="DIR", help="the converted dataset"
+        "--dataset_dir",
+        type=Path,
+        required=True,
+        metavar="DIR",
+        help="the converted dataset's root (Converted_output/dataset)",
     )
     p.add_argument("--max_num_samples", type=int, default=500, help="most test frames")
     p.add_argument(
@@ -40,5 +49,17 @@ def build_parser() -> argparse.ArgumentParser:
 
 @entry_point
 def main(argv: Sequence[str] | None = None) -> int:
-    build_parser().parse_args(argv)
-    raise not_built("construct_evaluation_metadata.py", "the evaluation list (issue 8)")
+    args = build_parser().parse_args(argv)
+    setup_logging(args.verbose, args.log)
+    from rdc.dataset.evaluation_list import EvaluationListOptions, construct_evaluation_metadata
+
+    options = EvaluationListOptions(
+        max_num_samples=args.max_num_samples,
+        split=args.split,
+        seed=args.seed,
+        min_shift=args.min_shift,
+        allow_interpolated_frames=args.allow_interpolated_frames,
+    )
+    for path in construct_evaluation_metadata(args.dataset_dir, options):
+        print(f"wrote {path}")
+    return 0

@@ -1,13 +1,23 @@
-"""`convert_dataset.py`: raw ground truth -> the KITTI-like dataset and its visualization."""
+"""`convert_dataset.py`: raw ground truth -> the KITTI-like dataset and its visualization.
+
+One video (or individual-picture folder) per call, as in the seed's guide (step 16).
+The video's folder is placed in `--dataset_output_dir` like its frames are in the image
+root: frames at `Videos/<WxH>/<stem>/` go to `<dataset_output_dir>/<WxH>/<stem>/`, and
+the visualization to `<video_output_dir>/<WxH>/<stem>.mp4` (`--video`) or to PNGs in
+`<video_output_dir>/<WxH>/<stem>/`. See `rdc.dataset.convert` for the formats.
+"""
 
 from __future__ import annotations
 
 import argparse
+import os
 from collections.abc import Sequence
 from pathlib import Path
 
 from rdc.cli import entry_point
-from rdc.cli._common import add_verbosity, not_built, parser
+from rdc.cli._common import add_verbosity, parser
+from rdc.errors import RdcError
+from rdc.logs import setup_logging
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -20,14 +30,15 @@ def build_parser() -> argparse.ArgumentParser:
         type=Path,
         required=True,
         metavar="DIR",
-        help="raw ground-truth depth of the video",
+        help="raw ground-truth depth of the video (Raw_output/ground_truth_depth/<video>): "
+        "<frame file name>.gz, float32 at the final model's camera resolution",
     )
     p.add_argument(
         "--images_root_folder",
         type=Path,
         required=True,
         metavar="DIR",
-        help="image root holding the video's frames",
+        help="image root holding the video's frames (Raw_output/COLMAP_img_root)",
     )
     p.add_argument(
         "--occ_dir",
@@ -37,35 +48,40 @@ def build_parser() -> argparse.ArgumentParser:
         help="raw occlusion depth of the video (for the visualization)",
     )
     p.add_argument(
-        "--metadata_path", type=Path, required=True, metavar="FILE", help="the video's metadata.csv"
+        "--metadata_path",
+        type=Path,
+        default=None,
+        metavar="FILE",
+        help="the video's metadata.csv (image_path, frame, time); without it (individual "
+        "pictures) the frames are the final model's images",
     )
     p.add_argument(
         "--reg_matrix",
         type=Path,
         default=None,
         metavar="FILE",
-        help="matrix_thorough.txt, whose scale makes the poses metric",
+        help="matrix_thorough.txt, whose scale makes the poses metric (none: scale 1)",
     )
     p.add_argument(
         "--dataset_output_dir",
         type=Path,
         required=True,
         metavar="DIR",
-        help="dataset folder to write",
+        help="dataset root (Converted_output/dataset): the video goes to <WxH>/<stem>/ in it",
     )
     p.add_argument(
         "--video_output_dir",
         type=Path,
         default=None,
         metavar="DIR",
-        help="visualization folder to write",
+        help="visualization root (Converted_output/visualization); none: no visualization",
     )
     p.add_argument(
         "--interpolated_frames_list",
         type=Path,
         default=None,
         metavar="FILE",
-        help="frames whose pose was interpolated",
+        help="frames whose pose was interpolated (image paths, one a line)",
     )
     p.add_argument(
         "--final_model",
@@ -74,14 +90,44 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="DIR",
         help="the video's final model (cameras and poses)",
     )
-    p.add_argument("--video", action="store_true", help="encode the visualization as an mp4")
+    p.add_argument(
+        "--video",
+        action="store_true",
+        help="encode the visualization as one mp4 (otherwise one PNG per frame)",
+    )
     p.add_argument("--downscale", type=int, default=1, help="integer downscale factor")
-    p.add_argument("--threads", type=int, default=8, help="frames processed in parallel")
+    p.add_argument(
+        "--threads",
+        type=int,
+        default=min(8, os.cpu_count() or 1),
+        help="frames processed in parallel",
+    )
     add_verbosity(p)
     return p
 
 
 @entry_point
 def main(argv: Sequence[str] | None = None) -> int:
-    build_parser().parse_args(argv)
-    raise not_built("convert_dataset.py", "dataset conversion (issue 8)")
+    args = build_parser().parse_args(argv)
+    setup_logging(args.verbose, args.log)
+    from rdc.dataset.convert import ConversionOptions, VideoSources, convert_into_dataset
+
+    if args.video and args.video_output_dir is None:
+        raise RdcError("--video needs --video_output_dir", fix="give the visualization root")
+    sources = VideoSources(
+        final_model=args.final_model,
+        depth_dir=args.depth_dir,
+        images_root=args.images_root_folder,
+        metadata_path=args.metadata_path,
+        occlusion_dir=args.occ_dir,
+        interpolated_frames_list=args.interpolated_frames_list,
+        registration_matrix=args.reg_matrix,
+    )
+    options = ConversionOptions(downscale=args.downscale, threads=args.threads, video=args.video)
+    result = convert_into_dataset(sources, args.dataset_output_dir, args.video_output_dir, options)
+    print(
+        f"{result.dataset_folder}: {result.frames} frames, {result.registered} localized, "
+        f"{result.interpolated} interpolated, {result.depth_maps} depth maps"
+        + (f"; visualization {result.visualization}" if result.visualization else "")
+    )
+    return 0

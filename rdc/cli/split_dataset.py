@@ -1,4 +1,7 @@
-"""`split_dataset.py`: SfmLearner-style training folders of frames that move enough."""
+"""`split_dataset.py`: SfmLearner-style training folders of frames that move enough.
+
+See `rdc.dataset.split` for what is written.
+"""
 
 from __future__ import annotations
 
@@ -7,7 +10,8 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from rdc.cli import entry_point
-from rdc.cli._common import add_verbosity, not_built, parser
+from rdc.cli._common import add_verbosity, parser
+from rdc.logs import setup_logging
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -26,7 +30,8 @@ def build_parser() -> argparse.ArgumentParser:
         type=Path,
         default=None,
         metavar="FILE",
-        help="train_folders.txt (default: every folder of the dataset)",
+        help="train_folders.txt (folders relative to --dataset_dir; default: every folder "
+        "of the dataset)",
     )
     p.add_argument(
         "--min_displacement",
@@ -47,11 +52,30 @@ def build_parser() -> argparse.ArgumentParser:
         default=0.9,
         help="share of sequences in train.txt (the rest in val.txt)",
     )
+    p.add_argument(
+        "--allow_interpolated_frames",
+        action="store_true",
+        help="interpolated frames count as valid odometry",
+    )
+    p.add_argument("--seed", type=int, default=0, help="random seed of the train/val split")
     add_verbosity(p)
     return p
 
 
 @entry_point
 def main(argv: Sequence[str] | None = None) -> int:
-    build_parser().parse_args(argv)
-    raise not_built("split_dataset.py", "the training split (issue 8)")
+    args = build_parser().parse_args(argv)
+    setup_logging(args.verbose, args.log)
+    from rdc.dataset.split import SplitOptions, split_dataset
+
+    options = SplitOptions(
+        min_displacement=args.min_displacement,
+        max_rotation=args.max_rotation,
+        min_num_frames=args.min_num_frames,
+        train_split=args.train_split,
+        allow_interpolated_frames=args.allow_interpolated_frames,
+        seed=args.seed,
+    )
+    folders = split_dataset(args.dataset_dir, args.output_dir, args.scenes_list, options)
+    print(f"wrote {len(folders)} sequences in {args.output_dir}")
+    return 0

@@ -1,0 +1,11 @@
+"""Step 11: the KITTI-like dataset users take away, its visualization, evaluation list and split.
+
+- `rdc.dataset.convert`: raw ground truth of one video (or picture folder) -> dataset folder
+  (`convert_dataset.py`), with the 4-panel visualization (`rdc.dataset.visualization`).
+- `rdc.dataset.evaluation_list`: `test_files.txt`, `train_folders.txt`, `fpv.txt`
+  (`construct_evaluation_metadata.py`).
+- `rdc.dataset.split`: SfmLearner-style training folders (`split_dataset.py`).
+- `rdc.dataset.step`: step 11 of the pipeline, all of the above for every video.
+
+Formats: `CONTRACTS.md`, "Converted dataset".
+"""

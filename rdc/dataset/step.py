@@ -1,0 +1,190 @@
+"""Step 11: convert every video with ground truth, then write the evaluation list.
+
+How the videos are found (`find_conversion_units`): every `<WxH>/<stem>/final` model
+under `Raw_output/models` (the clone of the video reconstructions), or else under
+`Workspace/Video_reconstructions`, whose ground truth `Raw_output/ground_truth_depth/<stem>`
+exists (videos without it, e.g. `no_groundtruth`, are skipped with a message). For each:
+
+- frames: `Raw_output/COLMAP_img_root` when it holds the video's folder, else the
+  workspace's image root; metadata: that video folder's `metadata.csv`;
+- interpolated frames: `interpolated_frames.txt` beside the final model;
+- occlusion depth: `Raw_output/occlusion_depth/<stem>` when present;
+- scale: `Workspace/matrix_thorough.txt` when present (else poses keep the model's unit);
+- outputs: `Converted_output/dataset/<WxH>/<stem>/` and
+  `Converted_output/visualization/<WxH>/<stem>.mp4`.
+
+With `--gt_images`, each `Raw_output/models/Individual_pictures/<folder>/final` with
+ground truth in `Raw_output/ground_truth_depth/<folder>` is converted like a video
+(no metadata: its frames are the model's images), with one PNG per picture in
+`Converted_output/visualization/individual_pictures/<folder>/`.
+
+Each video is one resume unit. Depth maps are downscaled by `DOWNSCALE` as in the seed's
+pipeline; the evaluation list uses `EvaluationListOptions`' defaults.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+from tqdm import tqdm
+
+from rdc.dataset.convert import ConversionOptions, VideoSources, convert_video
+from rdc.dataset.evaluation_list import EvaluationListOptions, construct_evaluation_metadata
+from rdc.errors import RdcError
+from rdc.layout import INDIVIDUAL_PICTURES, Layout
+from rdc.steps import PIPELINE_STEPS, Context, Step
+
+logger = logging.getLogger(__name__)
+
+DOWNSCALE = 4
+"""The seed's pipeline converts with `--downscale 4`."""
+
+
+@dataclass(frozen=True)
+class ConversionUnit:
+    """One video (or picture folder) to convert, and where its outputs go."""
+
+    key: str
+    """`<WxH>/<stem>` or `Individual_pictures/<folder>`: the resume unit's name."""
+    sources: VideoSources
+    dataset_folder: Path
+    visualization: Path
+    video: bool
+    """True: the visualization is an mp4; False: a folder of PNGs."""
+
+
+def _subfolders(root: Path) -> list[Path]:
+    return sorted(p for p in root.iterdir() if p.is_dir()) if root.is_dir() else []
+
+
+def _video_units(layout: Layout, registration: Path | None) -> list[ConversionUnit]:
+    raw, workspace, converted = layout.raw, layout.workspace, layout.converted
+    keys: dict[tuple[str, str], None] = {}
+    for root in (raw.models, workspace.video_reconstructions):
+        for resolution_dir in _subfolders(root):
+            if resolution_dir.name == INDIVIDUAL_PICTURES:
+                continue
+            for stem_dir in _subfolders(resolution_dir):
+                keys[(resolution_dir.name, stem_dir.name)] = None
+    units = []
+    for resolution, stem in keys:
+        final = raw.video_models(resolution, stem).final_model
+        models = raw.video_models(resolution, stem)
+        if not final.is_dir():
+            models = workspace.video_workspace(resolution, stem)
+            final = models.final_model
+        if not final.is_dir():
+            continue
+        depth = raw.video_depth(stem)
+        if not depth.is_dir():
+            logger.warning("%s/%s: no ground truth in %s, not converted", resolution, stem, depth)
+            continue
+        frames = raw.video_folder(resolution, stem)
+        images_root = raw.colmap_img_root
+        if not frames.root.is_dir():
+            frames = workspace.video_folder(resolution, stem)
+            images_root = workspace.colmap_img_root
+        metadata = frames.metadata if frames.metadata.is_file() else None
+        if metadata is None:
+            logger.warning("%s/%s: no metadata.csv, frames taken from the model", resolution, stem)
+        interpolated = models.interpolated_frames
+        occlusion = raw.video_occlusion_depth(stem)
+        units.append(
+            ConversionUnit(
+                key=f"{resolution}/{stem}",
+                sources=VideoSources(
+                    final_model=final,
+                    depth_dir=depth,
+                    images_root=images_root,
+                    metadata_path=metadata,
+                    occlusion_dir=occlusion if occlusion.is_dir() else None,
+                    interpolated_frames_list=interpolated if interpolated.is_file() else None,
+                    registration_matrix=registration,
+                ),
+                dataset_folder=converted.video_dataset(resolution, stem),
+                visualization=converted.video_visualization(resolution, stem),
+                video=True,
+            )
+        )
+    return units
+
+
+def _picture_units(layout: Layout, registration: Path | None) -> list[ConversionUnit]:
+    raw, workspace, converted = layout.raw, layout.workspace, layout.converted
+    units = []
+    for folder in _subfolders(raw.models / INDIVIDUAL_PICTURES):
+        models = raw.pictures_models(folder.name)
+        depth = raw.video_depth(folder.name)
+        if not models.final_model.is_dir() or not depth.is_dir():
+            continue
+        in_raw = (raw.colmap_img_root / INDIVIDUAL_PICTURES).is_dir()
+        occlusion = raw.video_occlusion_depth(folder.name)
+        units.append(
+            ConversionUnit(
+                key=f"{INDIVIDUAL_PICTURES}/{folder.name}",
+                sources=VideoSources(
+                    final_model=models.final_model,
+                    depth_dir=depth,
+                    images_root=raw.colmap_img_root if in_raw else workspace.colmap_img_root,
+                    occlusion_dir=occlusion if occlusion.is_dir() else None,
+                    registration_matrix=registration,
+                ),
+                dataset_folder=converted.pictures_dataset(folder.name),
+                visualization=converted.pictures_visualization(folder.name),
+                video=False,
+            )
+        )
+    return units
+
+
+def find_conversion_units(layout: Layout, *, pictures: bool = False) -> list[ConversionUnit]:
+    """The videos (and with `pictures`, picture folders) step 11 converts; see the docstring."""
+    matrix = layout.workspace.matrix_thorough
+    registration = matrix if matrix.is_file() else None
+    if registration is None:
+        logger.warning("no registration matrix at %s: poses keep the model's scale", matrix)
+    units = _video_units(layout, registration)
+    if pictures:
+        units += _picture_units(layout, registration)
+    return units
+
+
+def _conversion_step() -> Step:
+    return next(s for s in PIPELINE_STEPS if s.key == "conversion")
+
+
+def run(ctx: Context) -> list[Path]:
+    """Step 11: convert every unit (resumable per video), then the evaluation list."""
+    layout = ctx.layout
+    units = find_conversion_units(layout, pictures=ctx.options.gt_images)
+    if not units:
+        raise RdcError(
+            "no video with ground truth to convert",
+            path=layout.raw.ground_truth_depth,
+            fix="create the ground truth first (step 10)",
+        )
+    tracker = ctx.units(_conversion_step()) if ctx.runner is not None else None
+    extra = {"downscale": DOWNSCALE}
+    threads = os.cpu_count() or 1
+    outputs: list[Path] = []
+    for unit in tqdm(units, desc="converting videos", unit="video"):
+        unit_outputs = [unit.dataset_folder, unit.visualization]
+        outputs += unit_outputs
+        if tracker is not None and tracker.is_done(unit.key, extra_options=extra):
+            continue
+        started = time.time()
+        logger.info("converting %s", unit.key)
+        convert_video(
+            unit.sources,
+            unit.dataset_folder,
+            unit.visualization,
+            ConversionOptions(downscale=DOWNSCALE, threads=threads, video=unit.video),
+        )
+        if tracker is not None:
+            tracker.mark_done(unit.key, outputs=unit_outputs, extra_options=extra, started=started)
+    outputs += construct_evaluation_metadata(layout.converted.dataset, EvaluationListOptions())
+    return outputs
