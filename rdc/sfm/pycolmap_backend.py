@@ -13,6 +13,7 @@ from __future__ import annotations
 import contextlib
 import logging
 import shutil
+import sqlite3
 import tempfile
 from collections.abc import Iterator, Sequence
 from pathlib import Path
@@ -71,6 +72,20 @@ def ensure_descriptors(database: Path) -> list[str]:
         db.close()
 
 
+def forget_empty_features(database: Path, names: Sequence[str]) -> None:
+    """Delete the empty keypoints and descriptors of `names` (written by `ensure_descriptors`):
+    COLMAP's extractor skips an image that already has them, empty or not."""
+    if not Path(database).is_file():
+        return
+    with contextlib.closing(sqlite3.connect(database)) as db:
+        db.execute("CREATE TEMP TABLE wanted (name TEXT PRIMARY KEY)")
+        db.executemany("INSERT OR IGNORE INTO wanted VALUES (?)", [(n,) for n in names])
+        ids = "SELECT image_id FROM images WHERE name IN (SELECT name FROM wanted)"
+        for table in ("keypoints", "descriptors"):
+            db.execute(f"DELETE FROM {table} WHERE rows = 0 AND image_id IN ({ids})")
+        db.commit()
+
+
 def images_without_features(database: Path, names: Sequence[str]) -> list[str]:
     """Those of `names` that have no row, or no keypoints, in `database`."""
     db = pycolmap.Database.open(database)
@@ -108,6 +123,7 @@ class PycolmapBackend:
                 path=image_root,
                 fix="extract the frames first (step 3, or step 6 with --save_space)",
             )
+        forget_empty_features(database, names)
         extraction = pycolmap.FeatureExtractionOptions()
         extraction.num_threads = options.num_threads
         extraction.max_image_size = options.max_image_size

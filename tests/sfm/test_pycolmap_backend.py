@@ -224,3 +224,19 @@ def test_georegistration_rejects_a_bad_gps_fix(tmp_path: Path) -> None:
     }
     assert max(errors.values()) < 0.2
     assert georegister(rec, dict(list(references.items())[:2])) is None
+
+
+def test_rows_given_empty_features_are_extracted_later(tmp_path: Path) -> None:
+    root = tmp_path / "images"
+    (root / "cam").mkdir(parents=True)
+    for i in range(2):
+        cv2.imwrite(str(root / f"cam/{i}.jpg"), np.roll(_textured((400, 300), 1), 10 * i, axis=1))
+    database = tmp_path / "db.db"
+    backend = PycolmapBackend()
+    backend.extract_features(database, root, ["cam/0.jpg"], ExtractionOptions())
+    db = pycolmap.Database.open(database)
+    db.write_image(pycolmap.Image(name="cam/1.jpg", camera_id=1))
+    db.close()
+    assert ensure_descriptors(database) == ["cam/1.jpg"]
+    backend.extract_features(database, root, ["cam/1.jpg"], ExtractionOptions())
+    assert images_without_features(database, ["cam/0.jpg", "cam/1.jpg"]) == []
