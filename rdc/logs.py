@@ -37,11 +37,8 @@ def setup_logging(verbosity: int = 0, log_file: Path | None = None) -> None:
     on stderr. `log_file`, when given, receives everything at debug level,
     including the output of external programs (see `rdc.runner`).
     """
+    reset_logging()
     root = logging.getLogger()
-    while _installed:
-        handler = _installed.pop()
-        root.removeHandler(handler)
-        handler.close()
     root.setLevel(logging.DEBUG)
     terminal = logging.StreamHandler(_terminal_stream())
     terminal.setLevel({0: logging.WARNING, 1: logging.INFO}.get(verbosity, logging.DEBUG))
@@ -58,3 +55,12 @@ def setup_logging(verbosity: int = 0, log_file: Path | None = None) -> None:
     # Libraries that chatter at debug level.
     for noisy in ("matplotlib", "PIL", "numba", "urllib3"):
         logging.getLogger(noisy).setLevel(logging.WARNING)
+
+
+def reset_logging() -> None:
+    """Remove the handlers `setup_logging` installed (e.g. between tests)."""
+    root = logging.getLogger()
+    while _installed:
+        handler = _installed.pop()
+        root.removeHandler(handler)
+        handler.close()

@@ -17,7 +17,7 @@ SCRIPTS = [
     "main_pipeline", "main_pipeline_no_lidar", "picture_localization", "las2ply",
     "videos_to_colmap", "generate_sky_masks", "filter_colmap_model", "convert_dataset",
     "construct_evaluation_metadata", "meshlab_xml_writer", "add_video_to_db",
-    "extract_video_from_model", "resize_colmap_cameras", "split_dataset",
+    "extract_video_from_model", "resize_colmap_cameras", "split_dataset", "align_scans",
 ]  # fmt: skip
 
 

@@ -1,0 +1,118 @@
+"""`meshlab_xml_writer.py`: create and edit MeshLab projects (`.mlp`), as the seed's guide uses it.
+
+    meshlab_xml_writer.py create --input_models a.ply b.ply --output_meshlab lidar.mlp
+    meshlab_xml_writer.py add --input_models georef_dense.ply --start_index 0 \\
+        --input_meshlab lidar.mlp --output_meshlab aligned.mlp
+    meshlab_xml_writer.py transform --input_meshlab lidar.mlp --output_meshlab aligned.mlp \\
+        --transform matrix_thorough.txt --inverse
+    meshlab_xml_writer.py remove --input_meshlab aligned.mlp --output_meshlab aligned.mlp --index 0
+
+`transform` left-multiplies every mesh's matrix by the 4x4 of `--transform`
+(4 rows of 4 numbers), or by its inverse with `--inverse`.
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+from collections.abc import Sequence
+from pathlib import Path
+
+from rdc.cli import entry_point
+from rdc.cli._common import add_verbosity, parser
+from rdc.errors import RdcError
+from rdc.lidar.meshlab import (
+    add_meshes,
+    create_project,
+    read_project,
+    read_transform,
+    remove_mesh,
+    transform_project,
+    write_project,
+)
+from rdc.logs import setup_logging
+
+logger = logging.getLogger(__name__)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = parser("Create or edit a MeshLab project (.mlp): clouds and the 4x4 matrix placing each.")
+    common = argparse.ArgumentParser(add_help=False)
+    add_verbosity(common)
+    sub = p.add_subparsers(dest="operation", required=True, metavar="OPERATION")
+    formatter = argparse.ArgumentDefaultsHelpFormatter
+
+    create = sub.add_parser(
+        "create",
+        parents=[common],
+        formatter_class=formatter,
+        help="a new project of the given models, identity matrices",
+    )
+    create.add_argument("--input_models", nargs="+", type=Path, required=True, metavar="FILE")
+    create.add_argument("--output_meshlab", type=Path, required=True, metavar="MLP")
+    create.add_argument("--labels", nargs="+", default=None, help="labels (default: file names)")
+
+    add = sub.add_parser(
+        "add", parents=[common], formatter_class=formatter, help="insert models into a project"
+    )
+    add.add_argument("--input_models", nargs="+", type=Path, required=True, metavar="FILE")
+    add.add_argument("--input_meshlab", type=Path, required=True, metavar="MLP")
+    add.add_argument("--output_meshlab", type=Path, required=True, metavar="MLP")
+    add.add_argument(
+        "--start_index",
+        type=int,
+        default=None,
+        help="position of the first added model (0: before all); default: at the end",
+    )
+
+    transform = sub.add_parser(
+        "transform",
+        parents=[common],
+        formatter_class=formatter,
+        help="left-multiply every matrix by a 4x4 transform",
+    )
+    transform.add_argument("--input_meshlab", type=Path, required=True, metavar="MLP")
+    transform.add_argument("--output_meshlab", type=Path, required=True, metavar="MLP")
+    transform.add_argument(
+        "--transform", type=Path, required=True, metavar="FILE", help="4 rows of 4 numbers"
+    )
+    transform.add_argument("--inverse", action="store_true", help="apply the inverse transform")
+
+    remove = sub.add_parser(
+        "remove", parents=[common], formatter_class=formatter, help="remove one model"
+    )
+    remove.add_argument("--input_meshlab", type=Path, required=True, metavar="MLP")
+    remove.add_argument("--output_meshlab", type=Path, required=True, metavar="MLP")
+    remove.add_argument(
+        "--index",
+        "--start_index",
+        dest="index",
+        type=int,
+        default=0,
+        help="0-based index of the model to remove (negative: from the end)",
+    )
+    return p
+
+
+@entry_point
+def main(argv: Sequence[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    setup_logging(args.verbose, args.log)
+    if args.operation == "create":
+        if args.labels is not None and len(args.labels) != len(args.input_models):
+            raise RdcError(
+                f"{len(args.labels)} labels for {len(args.input_models)} models",
+                fix="give one label per model, or none",
+            )
+        create_project(args.output_meshlab, args.input_models, labels=args.labels)
+    else:
+        project = read_project(args.input_meshlab)
+        if args.operation == "add":
+            project = add_meshes(project, args.input_models, start_index=args.start_index)
+        elif args.operation == "transform":
+            project = transform_project(project, read_transform(args.transform), args.inverse)
+        else:
+            project = remove_mesh(project, args.index)
+        write_project(project, args.output_meshlab)
+    logger.info("%s written", args.output_meshlab)
+    return 0

@@ -1,0 +1,17 @@
+"""Lidar preparation: LAS/LAZ/PLY input, centring, cleaning, normals, MeshLab projects, ICP.
+
+Modules, by what they do:
+
+- `io`: read LAS/LAZ (laspy) and PLY (plyfile), write PLY (atomically).
+- `crs`: the lidar file's CRS against `--system`.
+- `centroid`: the centroid file and the float32 precision check.
+- `las2ply`: clouds -> centred float32 PLY files sharing one centroid (step 1).
+- `filtering`: statistical outlier removal, voxel subsampling.
+- `normals`: PCA normals by radius or k neighbours, oriented.
+- `meshlab`: `.mlp` projects (read, write, create, add, transform, remove).
+- `icp`: robust multi-scale point-to-plane ICP, rigid or Sim3.
+- `align_scans`: ICP alignment of the scans of a project (ETH3D ICPScanAligner's role).
+- `project_cloud`: a project merged into one PLY, with normals (NormalEstimator's role).
+- `neighbours`: chunked k-nearest-neighbour queries on a Morton-sorted cKDTree.
+- `prepare`: step 1 of the pipeline in one call; `step`: its adapter for the step runner.
+"""
