@@ -464,7 +464,7 @@ PIPELINE_STEPS: tuple[Step, ...] = (
         7,
         "densification",
         "Full reconstruction point cloud densification",
-        None,
+        "rdc.sfm.densify:run_densification",
         options=("stereo_min_depth", "stereo_max_depth"),
         built_by="issue 7",
     ),

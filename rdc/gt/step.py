@@ -1,0 +1,326 @@
+"""Pipeline steps 9 (occlusion mesh and splats) and 10 (ground truth): adapters to `rdc.gt`.
+
+Step 9, `run_occlusion_mesh`, as the seed's guide step 13:
+
+1. normals of the aligned lidar (`rdc.lidar.normals`), oriented towards the
+   cameras that see each point when the dense cloud's visibility is there
+   (each lidar point takes the mean camera centre of its nearest reconstructed
+   point), else upwards; written as `Workspace/Lidar/lidar_with_normals.ply`;
+2. the lidar voxel-subsampled at `--mesh_resolution`, with the visibility of
+   its nearest reconstructed point (`CreateVisFile`), as
+   `Thorough/dense/fused.ply` + `fused.ply.vis` (what `delaunay_mesher` reads);
+3. the occlusion mesh: with `--colmap`, COLMAP's `delaunay_mesher` on that
+   folder; otherwise a Poisson mesh of the subsampled lidar, trimmed where it
+   has no lidar support (`rdc.gt.occlusion_mesh`);
+4. with `--splats`, ETH3D's splats (`rdc.gt.splats`, with its corner test).
+
+Step 10, `run_ground_truth`, as the guide's step 15, for every video's final
+model (`Raw_output/models/<WxH>/<stem>/final`) and, with `--gt_images`, the
+individual pictures: depth maps in `Raw_output/ground_truth_depth/<folder>/`
+and occlusion depth in `Raw_output/occlusion_depth/<folder>/` (as the seed
+runs ETH3D, `--write_occlusion_depth 1`), one unit (resumable) per video.
+Depth is in metres: the models, the aligned lidar and the occlusion meshes live
+in the reconstruction's frame, which the scale of `matrix_thorough.txt` (the
+reconstruction -> lidar similarity) turns into metres before rendering.
+
+The `.vis` image indices are taken, as in a COLMAP dense workspace, as the
+positions of the images among the registered images of `Thorough/georef_full`
+sorted by image id.
+"""
+
+from __future__ import annotations
+
+import logging
+from collections import defaultdict
+from dataclasses import replace
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+import numpy as np
+import pycolmap
+from scipy.spatial import cKDTree
+
+from rdc.dataset.io import registration_scale
+from rdc.errors import RdcError
+from rdc.gt.ground_truth import (
+    FrameJob,
+    GroundTruthOptions,
+    GroundTruthRenderer,
+    build_renderer,
+    create_ground_truth,
+    frame_jobs,
+)
+from rdc.gt.mesh_io import TriangleMesh, read_mesh, write_mesh
+from rdc.gt.occlusion_mesh import (
+    delaunay_occlusion_mesh,
+    poisson_occlusion_mesh,
+    write_oriented_points,
+)
+from rdc.gt.scan import load_project_cloud
+from rdc.gt.splats import create_splats
+from rdc.gt.vis import Visibility, read_vis, transfer_visibility, voxel_subsample, write_vis
+from rdc.layout import INDIVIDUAL_PICTURES
+from rdc.lidar.cloud import PointCloud
+from rdc.lidar.io import read_ply, write_ply
+from rdc.lidar.normals import estimate_normals
+
+if TYPE_CHECKING:
+    from rdc.steps import Context, Step, UnitTracker
+
+logger = logging.getLogger(__name__)
+
+FUSED = "fused.ply"
+
+
+def _pipeline_step(key: str) -> Step:
+    from rdc.steps import PIPELINE_STEPS
+
+    return next(step for step in PIPELINE_STEPS if step.key == key)
+
+
+def _units(ctx: Context, key: str) -> UnitTracker | None:
+    return ctx.units(_pipeline_step(key)) if ctx.runner is not None else None
+
+
+# --------------------------------------------------------------------------- step 9
+
+
+def camera_centres(model_path: Path) -> np.ndarray:
+    """(I, 3) world centres of a model's registered images by image id (the `.vis` order)."""
+    reconstruction = pycolmap.Reconstruction(model_path)
+    centres = []
+    for image_id in sorted(reconstruction.reg_image_ids()):
+        matrix = np.asarray(reconstruction.images[image_id].cam_from_world().matrix())
+        centres.append(-matrix[:, :3].T @ matrix[:, 3])
+    return np.array(centres, dtype=np.float64).reshape(-1, 3)
+
+
+def mean_viewpoints(visibility: Visibility, centres: np.ndarray) -> np.ndarray:
+    """(N, 3) mean centre of the cameras that see each point; NaN where none is known."""
+    indices = visibility.image_indices.astype(np.int64)
+    known = indices < len(centres)
+    if not known.all():
+        logger.warning(
+            "%d visibility entries name images beyond the model's %d: ignored",
+            int((~known).sum()),
+            len(centres),
+        )
+    counts = np.diff(visibility.offsets)
+    row = np.repeat(np.arange(len(visibility)), counts)
+    weight = known.astype(np.float64)
+    safe = np.where(known, indices, 0)
+    n = len(visibility)
+    total = np.bincount(row, weights=weight, minlength=n)
+    sums = np.column_stack(
+        [np.bincount(row, weights=centres[safe, i] * weight, minlength=n) for i in range(3)]
+    )
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return sums / total[:, None]
+
+
+def lidar_viewpoints(
+    lidar_xyz: np.ndarray, dense_xyz: np.ndarray, dense_views: np.ndarray
+) -> np.ndarray:
+    """(N, 3) viewpoint of each lidar point: its nearest dense point's, else far above it."""
+    tree = cKDTree(np.asarray(dense_xyz, dtype=np.float64))
+    _, nearest = tree.query(np.asarray(lidar_xyz, dtype=np.float64), k=1, workers=-1)
+    views = dense_views[nearest]
+    unknown = ~np.isfinite(views).all(axis=1)
+    views[unknown] = lidar_xyz[unknown] + np.array([0.0, 0.0, 1000.0])
+    return views
+
+
+def run_occlusion_mesh(ctx: Context) -> list[Path]:
+    """Step 9: lidar normals, visibility transfer, occlusion mesh, splats (module docstring)."""
+    opts = ctx.options
+    workspace = ctx.layout.workspace
+    cloud = load_project_cloud(workspace.aligned_mlp)
+    xyz = cloud.xyz
+    dense_path = workspace.georef_dense_ply
+    dense_vis_path = Path(f"{dense_path}.vis")
+    dense_xyz: np.ndarray | None = None
+    dense_vis: Visibility | None = None
+    if dense_path.exists() and dense_vis_path.exists():
+        dense_xyz = read_ply(dense_path).xyz.astype(np.float64)
+        dense_vis = read_vis(dense_vis_path, expected_points=len(dense_xyz))
+    else:
+        logger.warning(
+            "no %s (+ .vis): normals oriented upwards, no visibility transfer", dense_path
+        )
+
+    viewpoints = None
+    model = workspace.georef_full if workspace.georef_full.exists() else workspace.georef
+    if dense_xyz is not None and dense_vis is not None and model.exists():
+        views = mean_viewpoints(dense_vis, camera_centres(model))
+        viewpoints = lidar_viewpoints(xyz, dense_xyz, views)
+    logger.info("normals of %d lidar points (%s)", len(xyz), opts.normals_method.value)
+    normals = estimate_normals(
+        xyz,
+        method=opts.normals_method.value,
+        k=opts.normals_neighbours,
+        radius_m=opts.normals_radius,
+        viewpoints=viewpoints,
+    )
+    write_ply(
+        workspace.lidar_with_normals,
+        PointCloud(xyz=xyz, colors=cloud.colors, intensity=cloud.intensity, normals=normals),
+    )
+    outputs = [workspace.lidar_with_normals]
+
+    sub_xyz, sub_normals = voxel_subsample(xyz, opts.mesh_resolution, normals)
+    assert sub_normals is not None
+    fused = workspace.dense / FUSED
+    if dense_xyz is not None and dense_vis is not None:
+        sub_vis, distance = transfer_visibility(dense_xyz, dense_vis, sub_xyz)
+        logger.info(
+            "visibility of %d lidar points (at %g m) from %d reconstructed points, "
+            "median distance %.3f m",
+            len(sub_xyz),
+            opts.mesh_resolution,
+            len(dense_xyz),
+            float(np.median(distance)),
+        )
+        write_oriented_points(fused, sub_xyz, sub_normals)
+        write_vis(Path(f"{fused}.vis"), sub_vis)
+        outputs += [fused, Path(f"{fused}.vis")]
+
+    if opts.colmap is not None:
+        if dense_vis is None:
+            raise RdcError(
+                "COLMAP's delaunay_mesher needs the dense cloud's visibility",
+                path=dense_vis_path,
+                fix="run step 7 (densification) first, or leave --colmap out for Poisson meshing",
+            )
+        mesh = delaunay_occlusion_mesh(Path(opts.colmap), workspace.dense, workspace.occlusion_mesh)
+    else:
+        mesh = poisson_occlusion_mesh(sub_xyz, sub_normals, opts.mesh_resolution)
+        write_mesh(workspace.occlusion_mesh, mesh)
+    logger.info("occlusion mesh: %d triangles", len(mesh))
+    outputs.append(workspace.occlusion_mesh)
+
+    if opts.splats:
+        splats = create_splats(
+            xyz,
+            normals,
+            mesh,
+            opts.splat_threshold,
+            opts.effective_max_splat_size,
+            corner_test=True,
+        )
+        write_mesh(workspace.splats, splats)
+        logger.info("%d splats", len(splats) // 2)
+        outputs.append(workspace.splats)
+    return outputs
+
+
+# --------------------------------------------------------------------------- step 10
+
+
+def ground_truth_options(ctx: Context) -> GroundTruthOptions:
+    """A run's ground-truth settings (tolerance and boundary band: `--eth3d_splat_radius`)."""
+    opts = ctx.options
+    return GroundTruthOptions(
+        max_occlusion_depth_m=opts.max_occlusion_depth,
+        tolerance_m=opts.eth3d_splat_radius,
+        boundary_radius_m=opts.eth3d_splat_radius,
+    )
+
+
+def occluders(ctx: Context) -> list[TriangleMesh]:
+    """The occlusion mesh, plus the splats when `--splats`."""
+    workspace = ctx.layout.workspace
+    meshes = [read_mesh(workspace.occlusion_mesh)]
+    if ctx.options.splats:
+        if not workspace.splats.exists():
+            raise RdcError(
+                "--splats is set but there are no splats",
+                path=workspace.splats,
+                fix="run step 9 again with --splats",
+            )
+        meshes.append(read_mesh(workspace.splats))
+    return meshes
+
+
+def _video_models(ctx: Context) -> list[tuple[str, Path]]:
+    """(stem, final model) of every video, from `Raw_output/models/<WxH>/<stem>/final`."""
+    raw = ctx.layout.raw
+    found = []
+    if raw.models.exists():
+        for resolution in sorted(p for p in raw.models.iterdir() if p.is_dir()):
+            if resolution.name == INDIVIDUAL_PICTURES:
+                continue
+            for folder in sorted(p for p in resolution.iterdir() if p.is_dir()):
+                final = raw.video_models(resolution.name, folder.name).final_model
+                if final.exists():
+                    found.append((folder.name, final))
+    return found
+
+
+def _picture_jobs(ctx: Context) -> dict[str, list[FrameJob]]:
+    """Individual pictures' frames by output folder (their parent folder's name, as ETH3D)."""
+    opts = ctx.options
+    raw, workspace = ctx.layout.raw, ctx.layout.workspace
+    models = sorted((raw.models / INDIVIDUAL_PICTURES).glob("*/final"))
+    if not models:
+        model = workspace.georef_full if workspace.georef_full.exists() else workspace.georef
+        models = [model] if model.exists() else []
+    if not models:
+        raise RdcError(
+            "--gt_images: no model of the individual pictures",
+            path=workspace.georef_full,
+            fix="run the photogrammetry steps first",
+        )
+    grouped: dict[str, list[FrameJob]] = defaultdict(list)
+    for model in models:
+        jobs = frame_jobs(
+            pycolmap.Reconstruction(model),
+            opts.output_rescale,
+            opts.output_width,
+            include=lambda name: name.startswith(INDIVIDUAL_PICTURES + "/"),
+        )
+        for job in jobs:
+            grouped[Path(job.name).parent.name].append(job)
+    return dict(grouped)
+
+
+def run_ground_truth(ctx: Context) -> list[Path]:
+    """Step 10: ground-truth and occlusion depth of every video frame (and picture)."""
+    opts = ctx.options
+    raw = ctx.layout.raw
+    units = _units(ctx, "ground_truth")
+    work: list[tuple[str, list[FrameJob]]] = []
+    for stem, final in _video_models(ctx):
+        if units is not None and units.is_done(stem):
+            continue
+        jobs = frame_jobs(pycolmap.Reconstruction(final), opts.output_rescale, opts.output_width)
+        work.append((stem, jobs))
+    if opts.gt_images:
+        for folder, jobs in sorted(_picture_jobs(ctx).items()):
+            if units is not None and units.is_done(f"pictures/{folder}"):
+                continue
+            work.append((f"pictures/{folder}", jobs))
+    if not work:
+        logger.info("no video (or picture folder) needs ground truth")
+        return [raw.ground_truth_depth]
+    # The models and the aligned lidar are in the reconstruction's frame; the registration's
+    # scale turns it into metres, so that depth maps (and the tolerances) are metric.
+    workspace = ctx.layout.workspace
+    scale = registration_scale(
+        workspace.matrix_thorough if workspace.matrix_thorough.is_file() else None
+    )
+    renderer: GroundTruthRenderer = build_renderer(
+        load_project_cloud(workspace.aligned_mlp).xyz * scale,
+        [TriangleMesh(mesh.vertices * scale, mesh.faces) for mesh in occluders(ctx)],
+        ground_truth_options(ctx),
+    )
+    if scale != 1.0:
+        logger.info("depth maps in metres: the reconstruction is scaled by %.6f", scale)
+    for unit, jobs in work:
+        jobs = [replace(job, translation=job.translation * scale) for job in jobs]
+        folder = unit.removeprefix("pictures/")
+        depth_dir = raw.video_depth(folder)
+        occlusion_dir = raw.video_occlusion_depth(folder)
+        create_ground_truth(jobs, renderer, depth_dir, occlusion_dir, description=folder)
+        if units is not None:
+            units.mark_done(unit, outputs=[depth_dir, occlusion_dir])
+    return [raw.ground_truth_depth]

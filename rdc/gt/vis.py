@@ -1,0 +1,187 @@
+"""COLMAP's binary `.vis` files, and visibility transfer (the seed's `CreateVisFile`).
+
+A `.vis` file sits beside a PLY cloud (`fused.ply.vis`) and lists, for each of
+its points in order, the images that see it. Little-endian, as COLMAP's
+`mvs::WritePointsVisibility` writes it:
+
+    uint64  number of points N
+    N times: uint32 count, then count x uint32 image indices
+
+The image indices are those of the model the cloud was fused from (for a
+COLMAP dense workspace: the position of the image among the registered images
+of `dense/sparse`). This module never interprets them; it carries them.
+
+In memory, visibility is compressed rows (`Visibility`): `offsets` (N + 1,)
+and `image_indices`, the images of point i being
+`image_indices[offsets[i]:offsets[i + 1]]`.
+"""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from rdc.errors import RdcError
+from rdc.fsutil import atomic_path
+
+logger = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class Visibility:
+    """Per-point image lists as compressed rows (see the module docstring)."""
+
+    offsets: np.ndarray
+    image_indices: np.ndarray
+
+    def __post_init__(self) -> None:
+        offsets = np.asarray(self.offsets, dtype=np.int64)
+        indices = np.asarray(self.image_indices, dtype=np.uint32)
+        if offsets.ndim != 1 or len(offsets) < 1 or offsets[0] != 0:
+            raise ValueError("offsets must be 1-D and start at 0.")
+        if np.any(np.diff(offsets) < 0) or offsets[-1] != len(indices):
+            raise ValueError(f"offsets end at {offsets[-1]} but there are {len(indices)} indices.")
+        object.__setattr__(self, "offsets", offsets)
+        object.__setattr__(self, "image_indices", indices)
+
+    def __len__(self) -> int:
+        return len(self.offsets) - 1
+
+    @property
+    def counts(self) -> np.ndarray:
+        """(N,) int64 number of images seeing each point."""
+        return np.diff(self.offsets)
+
+    def of(self, point: int) -> np.ndarray:
+        """The image indices of one point."""
+        return self.image_indices[self.offsets[point] : self.offsets[point + 1]]
+
+    def to_lists(self) -> list[list[int]]:
+        return [self.of(i).tolist() for i in range(len(self))]
+
+    @classmethod
+    def from_lists(cls, lists: Sequence[Sequence[int]]) -> Visibility:
+        counts = np.array([len(v) for v in lists], dtype=np.int64)
+        offsets = np.concatenate([[0], np.cumsum(counts)])
+        flat = [i for v in lists for i in v]
+        return cls(offsets, np.array(flat, dtype=np.uint32))
+
+    def take(self, rows: np.ndarray) -> Visibility:
+        """The visibility of points `rows` (an index array, repeats allowed), in that order."""
+        rows = np.asarray(rows, dtype=np.int64)
+        counts = self.counts[rows]
+        offsets = np.concatenate([[0], np.cumsum(counts)])
+        # position j of the output takes source entry starts[row] + (j - offsets[row's slot])
+        gather = np.repeat(self.offsets[rows] - offsets[:-1], counts) + np.arange(offsets[-1])
+        return Visibility(offsets, self.image_indices[gather])
+
+
+def read_vis(path: Path | str, expected_points: int | None = None) -> Visibility:
+    """Read a COLMAP `.vis` file. Raises `RdcError` when it is truncated or does not match."""
+    path = Path(path)
+    if not path.is_file():
+        raise RdcError(
+            "no such visibility file", path=path, fix="run the densification step (step 7) first"
+        )
+    raw = path.read_bytes()
+    if len(raw) < 8 or (len(raw) - 8) % 4:
+        raise RdcError(f"not a COLMAP .vis file ({len(raw)} bytes)", path=path)
+    n = int(np.frombuffer(raw[:8], dtype="<u8")[0])
+    if expected_points is not None and n != expected_points:
+        raise RdcError(
+            f"holds {n:,} points but its cloud has {expected_points:,}",
+            path=path,
+            fix="write the cloud and its .vis together again",
+        )
+    data = np.frombuffer(raw[8:], dtype="<u4")
+    # the position of each count depends on every count before it: one pass over Python ints
+    values = data.tolist()
+    count_positions = np.empty(n, dtype=np.int64)
+    position = 0
+    try:
+        for i in range(n):
+            count_positions[i] = position
+            position += 1 + values[position]
+    except IndexError:
+        raise RdcError(f"truncated: ends before point {i:,} of {n:,}", path=path) from None
+    if position > len(data):
+        raise RdcError("truncated: the last point's image indices are cut", path=path)
+    if position != len(data):
+        raise RdcError(f"{len(data) - position} values after the last point", path=path)
+    counts = data[count_positions].astype(np.int64)
+    is_index = np.ones(len(data), dtype=bool)
+    is_index[count_positions] = False
+    offsets = np.concatenate([[0], np.cumsum(counts)])
+    return Visibility(offsets, data[is_index].astype(np.uint32))
+
+
+def write_vis(path: Path | str, visibility: Visibility) -> Path:
+    """Write `visibility` as a COLMAP `.vis` file, atomically."""
+    path = Path(path)
+    n = len(visibility)
+    counts = visibility.counts
+    out = np.empty(n + len(visibility.image_indices), dtype="<u4")
+    count_positions = visibility.offsets[:-1] + np.arange(n)
+    is_index = np.ones(len(out), dtype=bool)
+    is_index[count_positions] = False
+    out[count_positions] = counts
+    out[is_index] = visibility.image_indices
+    with atomic_path(path) as tmp, tmp.open("wb") as stream:
+        stream.write(np.array([n], dtype="<u8").tobytes())
+        stream.write(out.tobytes())
+    logger.debug("wrote visibility of %d points to %s", n, path)
+    return path
+
+
+def transfer_visibility(
+    source_xyz: np.ndarray, source: Visibility, target_xyz: np.ndarray
+) -> tuple[Visibility, np.ndarray]:
+    """Give each target point the visibility of its nearest source point (`CreateVisFile`).
+
+    Both clouds in the same frame (metres). Returns the target's visibility and
+    (M,) float64 distance from each target point to the source point it took it from.
+    """
+    if len(source_xyz) != len(source):
+        raise ValueError(f"{len(source_xyz)} source points but {len(source)} visibility rows.")
+    if len(source_xyz) == 0:
+        raise RdcError("the reconstructed cloud is empty: no visibility to transfer")
+    tree = cKDTree(np.asarray(source_xyz, dtype=np.float64))
+    distance, nearest = tree.query(np.asarray(target_xyz, dtype=np.float64), k=1, workers=-1)
+    return source.take(nearest), distance
+
+
+def voxel_subsample(
+    xyz: np.ndarray, resolution_m: float, normals: np.ndarray | None = None
+) -> tuple[np.ndarray, np.ndarray | None]:
+    """One point per occupied voxel of side `resolution_m`: the mean of its points.
+
+    Returns (M, 3) float64 positions and, when `normals` (N, 3) are given, their
+    per-voxel mean re-normalised (float32; oriented normals average well).
+    As PCL's voxel grid filter that `CreateVisFile` used.
+    """
+    if not resolution_m > 0:
+        raise ValueError(f"{resolution_m=} but expected a positive voxel size.")
+    xyz = np.asarray(xyz)
+    if len(xyz) == 0:
+        return np.empty((0, 3)), None if normals is None else np.empty((0, 3), np.float32)
+    origin = xyz.min(axis=0).astype(np.float64)
+    cells = np.floor((xyz - origin) / resolution_m).astype(np.int64)
+    span = cells.max(axis=0) + 1
+    keys = (cells[:, 2] * span[1] + cells[:, 1]) * span[0] + cells[:, 0]
+    _, inverse, counts = np.unique(keys, return_inverse=True, return_counts=True)
+    m = len(counts)
+    mean = np.column_stack(
+        [np.bincount(inverse, weights=xyz[:, i], minlength=m) / counts for i in range(3)]
+    )
+    if normals is None:
+        return mean, None
+    summed = np.column_stack(
+        [np.bincount(inverse, weights=normals[:, i], minlength=m) for i in range(3)]
+    ).astype(np.float64)
+    length = np.linalg.norm(summed, axis=1, keepdims=True)
+    return mean, (summed / np.where(length > 0, length, 1.0)).astype(np.float32)

@@ -1,0 +1,109 @@
+"""Step 7: the reconstruction's point cloud, `Thorough/georef_dense.ply` and its `.vis`.
+
+With CUDA (a CUDA build of pycolmap) this is the seed's densification: images
+undistorted into `Thorough/dense`, patch-match stereo with geometric
+consistency (`--stereo_min_depth`, `--stereo_max_depth`), and stereo fusion.
+Without CUDA, as on a plain CPU machine, patch-match stereo cannot run: the
+cloud is then every triangulated point of `Thorough/georef_full` (the thorough
+points plus those each video's low-fps mapping added), with normals pointing
+to the mean of the cameras that see it, in the same PLY + VIS form. The log
+says which was used.
+
+`.vis` image indices are positions among the registered images of
+`georef_full` sorted by image id (as in a COLMAP dense workspace built from it).
+"""
+
+from __future__ import annotations
+
+import logging
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pycolmap
+
+from rdc.errors import RdcError
+from rdc.fsutil import atomic_path
+from rdc.gt.vis import Visibility, write_vis
+from rdc.lidar.cloud import PointCloud
+from rdc.lidar.io import write_ply
+from rdc.sfm.models import read_model
+from rdc.sfm.native_log import native_output_to_log
+from rdc.steps import Context
+
+logger = logging.getLogger(__name__)
+
+MAX_IMAGE_SIZE = 1000
+"""The seed's `image_undistorter --max_image_size 1000`."""
+
+
+def sparse_cloud(rec: pycolmap.Reconstruction) -> tuple[PointCloud, Visibility]:
+    """Every 3D point of `rec`, its colour, a normal towards its cameras, and its visibility."""
+    registered = sorted(rec.reg_image_ids())
+    index_of = {image_id: i for i, image_id in enumerate(registered)}
+    centres = {i: rec.images[i].projection_center() for i in registered}
+    points = list(rec.points3D.values())
+    xyz = np.array([p.xyz for p in points], dtype=np.float64).reshape(-1, 3)
+    colors = np.array([p.color for p in points], dtype=np.uint8).reshape(-1, 3)
+    normals = np.zeros_like(xyz)
+    offsets = np.zeros(len(points) + 1, dtype=np.int64)
+    indices: list[int] = []
+    for n, point in enumerate(points):
+        seen = sorted({e.image_id for e in point.track.elements if e.image_id in index_of})
+        indices.extend(index_of[i] for i in seen)
+        offsets[n + 1] = len(indices)
+        if seen:
+            towards = np.mean([centres[i] for i in seen], axis=0) - point.xyz
+            normals[n] = towards / max(np.linalg.norm(towards), 1e-12)
+    cloud = PointCloud(xyz.astype(np.float32), colors=colors, normals=normals.astype(np.float32))
+    return cloud, Visibility(offsets, np.asarray(indices, dtype=np.uint32))
+
+
+def _dense(ctx: Context) -> None:
+    options, workspace = ctx.options, ctx.layout.workspace
+    logger.warning("densification: patch-match stereo on CUDA")
+    with native_output_to_log():
+        if workspace.dense.exists():
+            shutil.rmtree(workspace.dense)
+        undistort = pycolmap.UndistortCameraOptions()
+        undistort.max_image_size = MAX_IMAGE_SIZE
+        pycolmap.undistort_images(
+            workspace.dense,
+            workspace.georef_full,
+            workspace.colmap_img_root,
+            output_type="COLMAP",
+            undistort_options=undistort,
+        )
+        stereo = pycolmap.PatchMatchOptions()
+        stereo.geom_consistency = True
+        stereo.depth_min = options.stereo_min_depth
+        stereo.depth_max = options.stereo_max_depth
+        pycolmap.patch_match_stereo(workspace.dense, options=stereo)
+        with atomic_path(workspace.georef_dense_ply) as tmp:
+            pycolmap.stereo_fusion(tmp, workspace.dense, input_type="geometric", output_type="PLY")
+            vis = Path(f"{tmp}.vis")
+        vis.replace(Path(f"{workspace.georef_dense_ply}.vis"))
+
+
+def run_densification(ctx: Context) -> list[Path]:
+    workspace = ctx.layout.workspace
+    if not workspace.georef_full.is_dir():
+        raise RdcError("no georef_full model", path=workspace.georef_full, fix="run step 6 first")
+    vis_path = Path(f"{workspace.georef_dense_ply}.vis")
+    if pycolmap.has_cuda:
+        _dense(ctx)
+    else:
+        rec = read_model(workspace.georef_full)
+        cloud, visibility = sparse_cloud(rec)
+        if len(cloud.xyz) == 0:
+            raise RdcError(
+                "georef_full has no 3D points", path=workspace.georef_full, fix="redo steps 4 to 6"
+            )
+        logger.warning(
+            "densification: no CUDA, so no patch-match stereo; the cloud is the %d sparse points "
+            "of georef_full",
+            len(cloud.xyz),
+        )
+        write_vis(vis_path, visibility)
+        write_ply(workspace.georef_dense_ply, cloud, comments=["rdc sparse cloud of georef_full"])
+    return [workspace.georef_dense_ply, vis_path]
