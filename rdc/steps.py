@@ -472,8 +472,8 @@ PIPELINE_STEPS: tuple[Step, ...] = (
         8,
         "lidar_registration",
         "Alignment of the photogrammetric reconstruction with the lidar point cloud",
-        None,
-        options=("registration_method",),
+        "rdc.lidar.registration:run_registration",
+        options=("registration_method", "SOR"),
         built_by="issue 7",
     ),
     Step(

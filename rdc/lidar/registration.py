@@ -1,0 +1,181 @@
+"""Step 8: register the reconstruction with the lidar (`--registration_method`).
+
+The result is the seed's pair of files: `matrix_thorough.txt`, the 4x4
+similarity taking the reconstruction onto the lidar (the direction in which the
+seed registers, the reconstruction having fewer points), and `aligned.mlp`,
+`lidar.mlp` moved by its inverse, so that the lidar lies in the cameras' frame.
+
+- `simple`: robust point-to-plane ICP with scale (Sim3), coarse to fine, from
+  the georegistered start (both clouds are already in the world frame), the
+  reconstruction's cloud (`Thorough/georef_dense.ply`) cleaned by `--SOR` first;
+- `eth3d`: the reconstruction and the scans aligned together as one multi-scan
+  rigid ICP (ETH3D's ICPScanAligner), the reconstruction fixed;
+- `interactive`: the matrix is made by the user (e.g. with CloudCompare) and
+  saved as `matrix_thorough.txt`; it is validated (4x4, invertible, a
+  similarity) before use.
+
+The registration reports its residual and inlier fraction and fails loudly when
+they are implausible.
+"""
+
+from __future__ import annotations
+
+import logging
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from rdc.errors import RdcError
+from rdc.fsutil import atomic_path
+from rdc.lidar.align_scans import align_scans
+from rdc.lidar.filtering import remove_statistical_outliers
+from rdc.lidar.icp import IcpOptions, IcpResult, icp
+from rdc.lidar.io import read_ply
+from rdc.lidar.meshlab import (
+    add_meshes,
+    read_project,
+    read_transform,
+    transform_project,
+    write_project,
+)
+from rdc.lidar.project_cloud import placed_cloud
+from rdc.options import RegistrationMethod
+from rdc.steps import Context
+
+logger = logging.getLogger(__name__)
+
+MIN_INLIER_FRACTION = 0.3
+"""Below, the clouds are not the same scene, or the start is too far off."""
+MAX_SCALE_CHANGE = 0.2
+"""The georegistration gives the scale within a few percent; more means a false match."""
+SIMILARITY_TOLERANCE = 1e-3
+
+
+def check_similarity(matrix: np.ndarray, path: Path) -> float:
+    """Validate a 4x4 similarity (`s R | t`, last row 0 0 0 1); return its scale."""
+    if matrix.shape != (4, 4) or not np.isfinite(matrix).all():
+        raise RdcError("not a finite 4x4 matrix", path=path, fix="write 4 lines of 4 numbers")
+    if not np.allclose(matrix[3], [0, 0, 0, 1], atol=1e-9):
+        raise RdcError(
+            f"the last row is {matrix[3].tolist()}, not 0 0 0 1",
+            path=path,
+            fix="save the transform of a rigid or similarity registration",
+        )
+    linear = matrix[:3, :3]
+    det = np.linalg.det(linear)
+    if det <= 0:
+        raise RdcError(
+            f"the matrix is not invertible or mirrors (determinant {det:.3g})",
+            path=path,
+            fix="save the registration matrix itself",
+        )
+    scale = float(np.cbrt(det))
+    rotation = linear / scale
+    if not np.allclose(rotation.T @ rotation, np.eye(3), atol=SIMILARITY_TOLERANCE):
+        raise RdcError(
+            "the matrix shears or scales unevenly: not a similarity",
+            path=path,
+            fix="register with a rigid or uniform-scale transform",
+        )
+    return scale
+
+
+def _write(ctx: Context, matrix: np.ndarray) -> list[Path]:
+    workspace = ctx.layout.workspace
+    with atomic_path(workspace.matrix_thorough) as tmp:
+        np.savetxt(tmp, matrix, fmt="%.17g")
+    aligned = transform_project(read_project(workspace.lidar_mlp), matrix, inverse=True)
+    write_project(aligned, workspace.aligned_mlp)
+    return [workspace.matrix_thorough, workspace.aligned_mlp]
+
+
+def _lidar_cloud(mlp: Path) -> np.ndarray:
+    project = read_project(mlp)
+    return np.concatenate([placed_cloud(m.path, m.project_from_mesh).xyz for m in project.meshes])
+
+
+def _check(result: IcpResult) -> None:
+    logger.warning(
+        "registration: scale %.5f, RMS residual %.3f m, inliers %.0f %%",
+        result.scale,
+        result.rms_residual_m,
+        100 * result.inlier_fraction,
+    )
+    if result.inlier_fraction < MIN_INLIER_FRACTION or abs(result.scale - 1) > MAX_SCALE_CHANGE:
+        raise RdcError(
+            f"the registration is implausible: {100 * result.inlier_fraction:.0f} % inliers "
+            f"(at least {100 * MIN_INLIER_FRACTION:.0f} % expected), scale {result.scale:.3f}",
+            fix="check the georegistration (GPS, --system) or use --registration_method "
+            "interactive with a matrix made by hand",
+        )
+
+
+def register_simple(ctx: Context) -> np.ndarray:
+    workspace, options = ctx.layout.workspace, ctx.options
+    k, std = options.SOR
+    cleaned, sor = remove_statistical_outliers(
+        read_ply(workspace.georef_dense_ply), int(k), float(std)
+    )
+    logger.info(
+        "reconstruction cloud: %d points kept, %d outliers removed", len(cleaned.xyz), sor.removed
+    )
+    lidar = _lidar_cloud(workspace.lidar_mlp)
+    result = icp(
+        cleaned.xyz.astype(np.float64),
+        lidar,
+        options=IcpOptions(with_scale=True, max_normal_angle_deg=None),
+    )
+    _check(result)
+    return result.target_from_source
+
+
+def register_eth3d(ctx: Context) -> np.ndarray:
+    """The reconstruction as the first (fixed) scan of a multi-scan alignment (rigid)."""
+    workspace = ctx.layout.workspace
+    project = read_project(workspace.lidar_mlp)
+    joint = add_meshes(project, [workspace.georef_dense_ply], start_index=0)
+    joint_path = workspace.root / "lidar_and_reconstruction.mlp"
+    write_project(joint, joint_path)
+    aligned_path = workspace.root / "lidar_and_reconstruction_aligned.mlp"
+    align_scans(joint_path, aligned_path)
+    moved = read_project(aligned_path).meshes[1]
+    before = project.meshes[0].project_from_mesh
+    # lidar_from_reconstruction = lidar_from_mesh @ mesh_from_reconstruction
+    return before @ np.linalg.inv(moved.project_from_mesh)
+
+
+def register_interactive(ctx: Context) -> np.ndarray:
+    workspace = ctx.layout.workspace
+    path = workspace.matrix_thorough
+    while not path.is_file():
+        message = (
+            f"Register {workspace.georef_dense_ply} (to align) onto the lidar clouds of "
+            f"{workspace.lidar_mlp} (reference), e.g. with CloudCompare's ICP with scale, and "
+            f"save the 4x4 matrix as {path}."
+        )
+        if not sys.stdin or not sys.stdin.isatty():
+            raise RdcError("no registration matrix", path=path, fix=message)
+        answer = input(f"{message}\nRetry? [Y/n] ").strip().lower()
+        if answer not in ("", "y", "yes"):
+            raise RdcError("no registration matrix", path=path, fix=message)
+    matrix = read_transform(path)
+    scale = check_similarity(matrix, path)
+    logger.warning("registration matrix from %s (scale %.5f)", path, scale)
+    return matrix
+
+
+def run_registration(ctx: Context) -> list[Path]:
+    workspace = ctx.layout.workspace
+    for needed, step in ((workspace.lidar_mlp, 1), (workspace.georef_dense_ply, 7)):
+        if not needed.is_file():
+            raise RdcError("missing", path=needed, fix=f"run step {step} first")
+    method = ctx.options.registration_method
+    if method is RegistrationMethod.INTERACTIVE:
+        matrix = register_interactive(ctx)
+    elif method is RegistrationMethod.ETH3D:
+        matrix = register_eth3d(ctx)
+    else:
+        matrix = register_simple(ctx)
+    check_similarity(matrix, workspace.matrix_thorough)
+    return _write(ctx, matrix)
