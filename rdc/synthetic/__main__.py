@@ -1,0 +1,72 @@
+"""`python -m rdc.synthetic --preset tiny --seed 0 --out DIR [--preview DIR]`."""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import time
+from collections.abc import Sequence
+from pathlib import Path
+
+from rdc.cli import entry_point, run
+from rdc.logs import setup_logging
+from rdc.synthetic.presets import PRESETS
+
+logger = logging.getLogger("rdc.synthetic")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The command line of the generator."""
+    parser = argparse.ArgumentParser(
+        prog="python -m rdc.synthetic",
+        description="Generate a synthetic scene: DIR/Input (lidar, pictures, videos with "
+        "metadata) and DIR/truth (poses and depth of every video frame).",
+    )
+    parser.add_argument(
+        "--preset",
+        choices=sorted(PRESETS),
+        default="tiny",
+        help="scene size: tiny (CI), small (demo, accuracy), medium (performance)",
+    )
+    parser.add_argument("--seed", type=int, default=0, help="random seed (same seed, same scene)")
+    parser.add_argument("--out", type=Path, required=True, help="output folder DIR")
+    parser.add_argument(
+        "--preview",
+        type=Path,
+        default=None,
+        help="also write PNGs of a few frames, their depth and a lidar top view here",
+    )
+    parser.add_argument(
+        "--workers",
+        type=int,
+        default=None,
+        help="rendering processes (default: the number of CPUs)",
+    )
+    parser.add_argument(
+        "--overwrite", action="store_true", help="replace an existing scene or folder at --out"
+    )
+    parser.add_argument("-v", "--verbose", action="count", default=0, help="-v info, -vv debug")
+    parser.add_argument("--log", type=Path, default=None, help="also log everything to this file")
+    return parser
+
+
+@entry_point
+def main(argv: Sequence[str] | None = None) -> int:
+    """Generate the scene (and its preview); exit status 0 on success."""
+    args = build_parser().parse_args(argv)
+    setup_logging(args.verbose, args.log)
+    from rdc.synthetic.generate import generate
+    from rdc.synthetic.preview import write_preview
+
+    started = time.perf_counter()
+    out = generate(args.out, args.preset, args.seed, workers=args.workers, overwrite=args.overwrite)
+    if args.preview is not None:
+        write_preview(out, args.preview)
+    print(
+        f"{args.preset} scene (seed {args.seed}) in {out} ({time.perf_counter() - started:.1f} s)"
+    )
+    return 0
+
+
+if __name__ == "__main__":
+    run(main)
