@@ -7,7 +7,8 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from rdc.cli import entry_point
-from rdc.cli._common import add_verbosity, not_built, parser
+from rdc.cli._common import add_verbosity, parser
+from rdc.logs import setup_logging
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -34,5 +35,10 @@ def build_parser() -> argparse.ArgumentParser:
 
 @entry_point
 def main(argv: Sequence[str] | None = None) -> int:
-    build_parser().parse_args(argv)
-    raise not_built("add_video_to_db.py", "the video database rows (issue 5)")
+    args = build_parser().parse_args(argv)
+    setup_logging(args.verbose, args.log)
+    from rdc.media.add_frames import add_frames_to_database
+
+    ids = add_frames_to_database(args.database, args.metadata, args.frame_list)
+    print(f"{len(ids)} frames in {args.database}")
+    return 0

@@ -7,7 +7,9 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from rdc.cli import entry_point
-from rdc.cli._common import add_verbosity, not_built, parser
+from rdc.cli._common import add_verbosity, parser
+from rdc.errors import RdcError
+from rdc.logs import setup_logging
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -50,11 +52,32 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="FILE",
         help="checkpoint of the segmentation network, for --method network",
     )
+    p.add_argument(
+        "--overwrite", action="store_true", help="write masks again where they already exist"
+    )
     add_verbosity(p)
     return p
 
 
 @entry_point
 def main(argv: Sequence[str] | None = None) -> int:
-    build_parser().parse_args(argv)
-    raise not_built("generate_sky_masks.py", "sky masks (issue 5)")
+    args = build_parser().parse_args(argv)
+    setup_logging(args.verbose, args.log)
+    from rdc.media.sky import find_images, generate_sky_masks
+
+    if not args.img_dir.exists():
+        raise RdcError("no such folder", path=args.img_dir, fix="give --img_dir an image folder")
+    if args.method == "network" and args.model_path is None:
+        raise RdcError("--method network needs --model_path", fix="give the checkpoint file")
+    images = find_images(args.img_dir)
+    masks = generate_sky_masks(
+        images,
+        args.colmap_img_root,
+        args.mask_root,
+        method=args.method,
+        model_path=args.model_path,
+        batch_size=args.batch_size,
+        overwrite=args.overwrite,
+    )
+    print(f"{len(masks)} masks under {args.mask_root}")
+    return 0

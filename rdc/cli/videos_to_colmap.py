@@ -3,12 +3,18 @@
 from __future__ import annotations
 
 import argparse
-from collections.abc import Sequence
+import logging
+from collections.abc import Callable, Sequence
 from pathlib import Path
 
+import numpy as np
+
 from rdc.cli import entry_point
-from rdc.cli._common import add_verbosity, not_built, parser
+from rdc.cli._common import add_verbosity, parser
+from rdc.logs import setup_logging
 from rdc.options import FIELDS
+
+logger = logging.getLogger(__name__)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -114,11 +120,78 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--generic_model", default="OPENCV", help="COLMAP camera model of videos without metadata"
     )
+    p.add_argument(
+        "--mask_root",
+        type=Path,
+        default=None,
+        metavar="DIR",
+        help="also write classical sky masks of the extracted frames under this mask root",
+    )
+    p.add_argument(
+        "--full_metadata",
+        type=Path,
+        default=None,
+        metavar="FILE",
+        help="also write every video's metadata in this one CSV",
+    )
     add_verbosity(p)
     return p
 
 
+def _centroid_provider(path: Path | None) -> Callable[[np.ndarray | None], np.ndarray | None]:
+    """The file's centroid; without one, the first valid GPS position (the seed's rule)."""
+    from rdc.lidar.centroid import read_centroid
+
+    fixed = read_centroid(path) if path is not None else None
+
+    def provide(first: np.ndarray | None) -> np.ndarray | None:
+        if fixed is not None:
+            return fixed
+        if first is not None:
+            logger.warning(
+                "no --centroid_path: the first valid GPS position %s is the centroid",
+                np.array2string(first, precision=3),
+            )
+        return first
+
+    return provide
+
+
 @entry_point
 def main(argv: Sequence[str] | None = None) -> int:
-    build_parser().parse_args(argv)
-    raise not_built("videos_to_colmap.py", "video ingestion (issue 5)")
+    args = build_parser().parse_args(argv)
+    setup_logging(args.verbose, args.log)
+    from rdc.media.videos import VideoOptions, videos_to_colmap
+
+    options = VideoOptions(
+        system=args.system,
+        total_frames=args.total_frames,
+        orientation_weight=args.orientation_weight,
+        resolution_weight=args.resolution_weight,
+        lowfps=float(args.fps),
+        max_sequence_length=args.max_sequence_length,
+        num_neighbours=args.num_neighbours,
+        include_lowfps_thorough=args.include_lowfps_thorough,
+        generic_model=args.generic_model,
+        save_space=args.save_space,
+        vid_ext=tuple(args.vid_ext),
+        pic_ext=tuple(args.pic_ext),
+        nw=args.nw,
+        ffmpeg=args.ffmpeg,
+        output_format=args.output_format,
+        full_metadata=args.full_metadata,
+        mask_root=args.mask_root,
+    )
+    result = videos_to_colmap(
+        args.video_folder,
+        args.colmap_img_root,
+        args.thorough_db,
+        options,
+        _centroid_provider(args.centroid_path),
+        no_groundtruth=args.video_folder / "no_groundtruth",
+    )
+    print(
+        f"{len(result.videos)} videos, {len(result.thorough)} frames for the thorough scan, "
+        f"{len(result.georef)} georeferenced images"
+    )
+    return 0

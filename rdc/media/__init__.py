@@ -1,0 +1,17 @@
+"""Pictures, videos and sky masks: steps 2 and 3 of the pipeline.
+
+- `pictures`: copy `Input/Pictures` into `COLMAP_img_root/Individual_pictures`,
+  develop RAW files, read EXIF GPS and focal length (`exif`, `gps`).
+- `centroid`: the world frame's centroid (lidar's, else the first GPS position).
+- `probe`, `metadata`, `anafi`: what a video is (size, rate, timestamps) and
+  where each of its frames was (`<stem>_metadata.csv`, PDrAW's vmeta-extract,
+  or nothing for a generic video); `cameras`: COLMAP camera models.
+- `sampling`: the spatially optimal subset of frames for the thorough scan, the
+  low-fps frames and the localization chunks; `lists`: the list files.
+- `database`, `add_frames`: the COLMAP database rows reserved for every frame
+  (`add_video_to_db.py`); `model`: the inspection model of the metadata poses.
+- `extraction`: frames to `<stem>_<frame:05d>.jpg` with PyAV (or ffmpeg).
+- `sky`: sky masks (classical detector; `sky_network`: the torch network).
+- `videos`: `videos_to_colmap`, the whole of step 3; `step`: the pipeline steps
+  `run_pictures` (2) and `run_videos` (3).
+"""

@@ -1,0 +1,74 @@
+"""COLMAP camera models: parameter counts, default parameters, parameter strings."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+import pycolmap
+
+from rdc.errors import RdcError
+
+#: COLMAP's default focal length for an unknown camera, relative to the larger image side.
+DEFAULT_FOCAL_FACTOR = 1.2
+
+
+def camera_model_names() -> list[str]:
+    """Every camera model name pycolmap knows (`PINHOLE`, `OPENCV`, ...)."""
+    return [name for name in pycolmap.CameraModelId.__members__ if name != "INVALID"]
+
+
+def check_model_name(model: str, *, path: object = None, what: str = "camera model") -> str:
+    """`model` if it is a COLMAP camera model name, else `RdcError` listing the valid ones."""
+    if model not in camera_model_names():
+        raise RdcError(
+            f"unknown {what} {model!r}",
+            path=path if path is None else str(path),
+            fix=f"use one of {', '.join(camera_model_names())} (https://colmap.github.io/cameras.html)",
+        )
+    return model
+
+
+def default_camera(
+    model: str, width: int, height: int, focal_px: float | None = None
+) -> pycolmap.Camera:
+    """A camera of `model`, principal point at the centre, no distortion.
+
+    `focal_px` (pixels) defaults to `DEFAULT_FOCAL_FACTOR * max(width, height)`,
+    COLMAP's guess when nothing is known.
+    """
+    check_model_name(model)
+    focal = focal_px if focal_px is not None else DEFAULT_FOCAL_FACTOR * max(width, height)
+    return pycolmap.Camera.create_from_model_name(0, model, float(focal), int(width), int(height))
+
+
+def param_count(model: str) -> int:
+    """How many parameters a camera of `model` has."""
+    return len(default_camera(model, 2, 2).params)
+
+
+def param_names(model: str) -> str:
+    """The parameter names of `model` in COLMAP order, e.g. `fx, fy, cx, cy`."""
+    return str(default_camera(model, 2, 2).params_info)
+
+
+def params_to_string(params: Sequence[float]) -> str:
+    """`(fx, fy, cx, cy)`: the tuple string of the metadata CSV (CONTRACTS.md), full precision."""
+    return "(" + ", ".join(repr(float(p)) for p in params) + ")"
+
+
+def params_from_string(text: str) -> tuple[float, ...]:
+    """Parse `"(fx, fy, cx, cy)"` (or `[...]`, or bare comma-separated numbers) into floats.
+
+    Raises `ValueError` with the offending text.
+    """
+    stripped = str(text).strip()
+    if stripped[:1] in "([" and stripped[-1:] in ")]":
+        stripped = stripped[1:-1]
+    parts = [p.strip() for p in stripped.split(",") if p.strip()]
+    if not parts:
+        raise ValueError(f"no numbers in {text!r}")
+    values = tuple(float(p) for p in parts)
+    if not all(math.isfinite(v) for v in values):
+        raise ValueError(f"non-finite numbers in {text!r}")
+    return values

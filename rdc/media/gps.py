@@ -1,0 +1,80 @@
+"""GPS (WGS84 latitude, longitude, altitude) to the `--system` CRS and to local ENU.
+
+CONTRACTS.md: the system CRS is projected, metres, x east, y north, z up; the
+image GPS altitude is taken as the system's z as it is (no geoid model), so only
+the horizontal part of `--system` is used for the conversion.
+"""
+
+from __future__ import annotations
+
+from functools import lru_cache
+
+import numpy as np
+import numpy.typing as npt
+import pyproj
+
+from rdc.lidar.crs import horizontal_crs, parse_system
+
+FloatArray = npt.NDArray[np.float64]
+
+
+@lru_cache(maxsize=8)
+def _to_system(system: str) -> pyproj.Transformer:
+    crs = parse_system(system)
+    assert crs is not None
+    return pyproj.Transformer.from_crs("EPSG:4326", horizontal_crs(crs), always_xy=True)
+
+
+def check_system(system: str) -> None:
+    """Raise `RdcError` when `--system` is not a projected CRS in metres."""
+    _to_system(system)
+
+
+def gps_to_system(
+    latitude_deg: npt.ArrayLike,
+    longitude_deg: npt.ArrayLike,
+    altitude_m: npt.ArrayLike,
+    system: str,
+) -> FloatArray:
+    """`(N, 3)` system coordinates (x east, y north, z = altitude), metres, not centred.
+
+    NaN in, NaN out. Raises `RdcError` for a `system` that is not a projected metric CRS.
+    """
+    lat = np.atleast_1d(np.asarray(latitude_deg, dtype=np.float64))
+    lon = np.atleast_1d(np.asarray(longitude_deg, dtype=np.float64))
+    alt = np.atleast_1d(np.asarray(altitude_m, dtype=np.float64))
+    x, y = _to_system(system).transform(lon, lat)
+    out = np.stack([np.asarray(x, dtype=np.float64), np.asarray(y, dtype=np.float64), alt], axis=-1)
+    out[~np.isfinite(lat) | ~np.isfinite(lon)] = np.nan
+    return out
+
+
+@lru_cache(maxsize=1)
+def _to_ecef() -> pyproj.Transformer:
+    return pyproj.Transformer.from_crs("EPSG:4979", "EPSG:4978", always_xy=True)
+
+
+def gps_to_enu(
+    latitude_deg: npt.ArrayLike,
+    longitude_deg: npt.ArrayLike,
+    altitude_m: npt.ArrayLike,
+    reference_lla: tuple[float, float, float],
+) -> FloatArray:
+    """`(N, 3)` east, north, up (metres) in the tangent frame at `reference_lla`
+    (latitude, longitude in degrees, ellipsoidal altitude in metres), through ECEF."""
+    lat = np.atleast_1d(np.asarray(latitude_deg, dtype=np.float64))
+    lon = np.atleast_1d(np.asarray(longitude_deg, dtype=np.float64))
+    alt = np.atleast_1d(np.asarray(altitude_m, dtype=np.float64))
+    ecef = np.stack(_to_ecef().transform(lon, lat, alt), axis=-1)
+    ref_lat, ref_lon, ref_alt = reference_lla
+    origin = np.array(_to_ecef().transform(ref_lon, ref_lat, ref_alt))
+    phi, lam = np.radians(ref_lat), np.radians(ref_lon)
+    enu_from_ecef = np.array(
+        [
+            [-np.sin(lam), np.cos(lam), 0.0],
+            [-np.sin(phi) * np.cos(lam), -np.sin(phi) * np.sin(lam), np.cos(phi)],
+            [np.cos(phi) * np.cos(lam), np.cos(phi) * np.sin(lam), np.sin(phi)],
+        ]
+    )
+    result: FloatArray = (ecef - origin) @ enu_from_ecef.T
+    return result

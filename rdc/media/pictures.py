@@ -1,0 +1,267 @@
+"""Step 2's pictures: `Input/Pictures` into `COLMAP_img_root/Individual_pictures`.
+
+The tree is kept: `Pictures/a/b/01.jpg` becomes `Individual_pictures/a/b/01.jpg`.
+JPEG and PNG files are copied as they are; RAW files (`--raw_ext`, e.g. `.ARW`,
+`.NEF`, `.DNG`) are developed with rawpy (camera white balance, 8 bits) to
+`<stem>.jpg` at JPEG quality `JPEG_QUALITY`, keeping the EXIF Pillow can read.
+A RAW file beside a JPEG of the same stem is skipped (the camera's own JPEG is
+used). Each leaf folder is one camera (`--generic_model`), whose initial focal
+length comes from EXIF (35 mm equivalent, else focal length and focal-plane
+resolution; the folder's median) when present, else COLMAP's guess.
+"""
+
+from __future__ import annotations
+
+import logging
+import shutil
+import warnings
+from collections.abc import Sequence
+from dataclasses import dataclass, replace
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+from PIL import Image
+from tqdm import tqdm
+
+from rdc.errors import RdcError
+from rdc.layout import INDIVIDUAL_PICTURES
+from rdc.media.cameras import default_camera
+from rdc.media.database import CameraSpec
+from rdc.media.exif import ExifInfo, read_exif
+from rdc.media.gps import gps_to_system
+
+logger = logging.getLogger(__name__)
+
+JPEG_QUALITY = 95
+_LIST_AT_MOST = 20
+
+
+@dataclass(frozen=True)
+class Picture:
+    """One picture of the input.
+
+    Attributes:
+        source: the input file.
+        name: its image name, relative to the image root (`Individual_pictures/a/b/01.jpg`).
+        folder: its leaf folder relative to `Input/Pictures` (`a/b`; `""` at the top).
+        raw: developed from a RAW file.
+        exif: what its EXIF says (size of the picture as written to the image root).
+    """
+
+    source: Path
+    name: str
+    folder: str
+    raw: bool
+    exif: ExifInfo
+
+
+def _wanted(extensions: Sequence[str]) -> set[str]:
+    return {e.lower() if e.startswith(".") else f".{e.lower()}" for e in extensions}
+
+
+def find_pictures(root: Path, pic_ext: Sequence[str], raw_ext: Sequence[str]) -> list[Path]:
+    """Picture files under `root` (recursively, sorted) with one of the extensions."""
+    if not root.is_dir():
+        return []
+    wanted = _wanted(pic_ext) | _wanted(raw_ext)
+    return sorted(p for p in root.rglob("*") if p.is_file() and p.suffix.lower() in wanted)
+
+
+def develop_raw(source: Path, destination: Path) -> tuple[int, int]:
+    """Develop a RAW file to a JPEG (quality `JPEG_QUALITY`); returns (width, height).
+
+    Raises `RdcError` when rawpy (the `raw` extra) is missing or cannot read the file.
+    """
+    try:
+        import rawpy
+    except ImportError as error:
+        raise RdcError(
+            "RAW pictures need rawpy", path=source, fix="pip install rawpy (the 'raw' extra)"
+        ) from error
+    try:
+        with rawpy.imread(str(source)) as raw:
+            rgb = raw.postprocess(use_camera_wb=True, output_bps=8)
+    except Exception as error:  # rawpy raises LibRaw* errors, not one base class
+        raise RdcError(
+            f"cannot develop this RAW picture: {type(error).__name__}: {error}",
+            path=source,
+            fix="check the file, convert it to JPEG yourself, or remove it from the input folder",
+        ) from error
+    image = Image.fromarray(np.ascontiguousarray(rgb))
+    exif_bytes = b""
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            with Image.open(source) as original:
+                exif_bytes = original.getexif().tobytes()
+    except Exception:  # many RAW files are not TIFF enough for Pillow: no EXIF then
+        logger.debug("%s: no EXIF readable by Pillow", source)
+    image.save(destination, quality=JPEG_QUALITY, exif=exif_bytes)
+    return image.size
+
+
+def copy_pictures(
+    root: Path,
+    destination: Path,
+    *,
+    pic_ext: Sequence[str],
+    raw_ext: Sequence[str],
+    image_root_name: str = INDIVIDUAL_PICTURES,
+) -> list[Picture]:
+    """Copy (or develop) the pictures under `root` into `destination`, keeping the tree.
+
+    `destination` stands for `COLMAP_img_root/<image_root_name>` (the caller may pass a
+    temporary folder renamed there later). Raises `RdcError` naming a picture that
+    cannot be opened.
+    """
+    sources = find_pictures(root, pic_ext, raw_ext)
+    raws = _wanted(raw_ext)
+    taken = {
+        p.relative_to(root).as_posix().lower() for p in sources if p.suffix.lower() not in raws
+    }
+    pictures: list[Picture] = []
+    for source in tqdm(sources, desc="pictures", unit="picture", disable=None):
+        relative = source.relative_to(root)
+        is_raw = source.suffix.lower() in raws
+        if is_raw:
+            relative = relative.with_suffix(".jpg")
+            if relative.as_posix().lower() in taken:
+                logger.info("%s: skipped, the JPEG %s beside it is used", source, relative.name)
+                continue
+            taken.add(relative.as_posix().lower())
+        target = destination / relative
+        target.parent.mkdir(parents=True, exist_ok=True)
+        if is_raw:
+            size = develop_raw(source, target)
+        else:
+            shutil.copy2(source, target)
+            size = None
+        try:
+            exif = read_exif(target if is_raw else source)
+        except OSError as error:
+            raise RdcError(
+                f"cannot open this picture: {error}",
+                path=source,
+                fix="check the file, or remove it from the input folder",
+            ) from error
+        if size is not None and (exif.width, exif.height) != size:
+            exif = replace(exif, width=size[0], height=size[1])
+        folder = relative.parent.as_posix()
+        pictures.append(
+            Picture(
+                source=source,
+                name=f"{image_root_name}/{relative.as_posix()}",
+                folder="" if folder == "." else folder,
+                raw=is_raw,
+                exif=exif,
+            )
+        )
+    _warn_exif_problems(pictures)
+    return pictures
+
+
+def _warn_exif_problems(pictures: Sequence[Picture]) -> None:
+    bad = [p for p in pictures if p.exif.problem]
+    if bad:
+        listed = "\n".join(f"  {p.source}: {p.exif.problem}" for p in bad[:_LIST_AT_MOST])
+        more = f"\n  ... and {len(bad) - _LIST_AT_MOST} more" if len(bad) > _LIST_AT_MOST else ""
+        logger.warning(
+            "%d picture(s) with unreadable EXIF, used without GPS:\n%s%s", len(bad), listed, more
+        )
+    without = sum(1 for p in pictures if not p.exif.has_gps)
+    if without:
+        logger.info("%d of %d pictures have no GPS position", without, len(pictures))
+
+
+def folder_cameras(
+    pictures: Sequence[Picture], generic_model: str
+) -> tuple[dict[str, CameraSpec], list[str]]:
+    """One camera per leaf folder: `({folder: camera}, folder of each picture)`.
+
+    Raises `RdcError` when the pictures of one folder differ in size (they must share
+    one calibration).
+    """
+    folders = [p.folder for p in pictures]
+    cameras: dict[str, CameraSpec] = {}
+    for folder in sorted(set(folders)):
+        members = [p for p in pictures if p.folder == folder]
+        sizes = sorted({(p.exif.width, p.exif.height) for p in members})
+        if len(sizes) > 1:
+            raise RdcError(
+                f"the pictures of folder {folder or '.'!r} have different sizes "
+                f"({', '.join(f'{w}x{h}' for w, h in sizes)}); a folder is one camera calibration",
+                path=members[0].source.parent,
+                fix="put pictures of each camera, lens and zoom level in a folder of their own",
+            )
+        width, height = sizes[0]
+        focals = [f for f in (p.exif.focal_px() for p in members) if f is not None]
+        focal = float(np.median(focals)) if focals else None
+        camera = default_camera(generic_model, width, height, focal)
+        cameras[folder] = CameraSpec(
+            generic_model, width, height, tuple(float(v) for v in camera.params), bool(focals)
+        )
+        logger.info(
+            "camera of %s: %s %dx%d, focal %.1f px (%s)",
+            folder or ".",
+            generic_model,
+            width,
+            height,
+            float(camera.mean_focal_length()),
+            "EXIF" if focals else "guessed",
+        )
+    return cameras, folders
+
+
+def gps_positions(pictures: Sequence[Picture], system: str) -> np.ndarray:
+    """`(N, 3)` system coordinates (not centred) of the pictures; NaN rows without GPS
+    (or without GPS altitude)."""
+    lat = np.array([p.exif.latitude if p.exif.latitude is not None else np.nan for p in pictures])
+    lon = np.array([p.exif.longitude if p.exif.longitude is not None else np.nan for p in pictures])
+    alt = np.array([p.exif.altitude if p.exif.altitude is not None else np.nan for p in pictures])
+    if not pictures:
+        return np.zeros((0, 3))
+    missing_altitude = np.isfinite(lat) & ~np.isfinite(alt)
+    if missing_altitude.any():
+        logger.warning(
+            "%d picture(s) have a GPS position without altitude: not georeferenced",
+            int(missing_altitude.sum()),
+        )
+    xyz = gps_to_system(lat, lon, alt, system)
+    xyz[~np.isfinite(xyz).all(axis=1)] = np.nan
+    return xyz
+
+
+def pictures_table(
+    pictures: Sequence[Picture],
+    cameras: dict[str, CameraSpec],
+    xyz_system: np.ndarray,
+    centroid: np.ndarray | None,
+    camera_ids: dict[str, int],
+    first_image_id: int = 1,
+) -> pd.DataFrame:
+    """One row per picture: `image_path`, `folder`, size, camera, EXIF GPS, centred
+    `x y z` (world frame; NaN without GPS), `location_valid`, `camera_id`, `db_id`."""
+    valid = np.isfinite(xyz_system).all(axis=1) & (centroid is not None)
+    xyz = xyz_system - (centroid if centroid is not None else 0.0)
+    xyz[~valid] = np.nan
+    table = pd.DataFrame(
+        {
+            "image_path": [p.name for p in pictures],
+            "folder": [p.folder for p in pictures],
+            "source": [str(p.source) for p in pictures],
+            "width": [p.exif.width for p in pictures],
+            "height": [p.exif.height for p in pictures],
+            "camera_model": [cameras[p.folder].model for p in pictures],
+            "latitude": [p.exif.latitude for p in pictures],
+            "longitude": [p.exif.longitude for p in pictures],
+            "altitude": [p.exif.altitude for p in pictures],
+            "x": xyz[:, 0] if len(xyz) else [],
+            "y": xyz[:, 1] if len(xyz) else [],
+            "z": xyz[:, 2] if len(xyz) else [],
+            "location_valid": valid.astype(int),
+            "camera_id": [camera_ids[p.folder] for p in pictures],
+            "db_id": np.arange(first_image_id, first_image_id + len(pictures)),
+        }
+    )
+    return table

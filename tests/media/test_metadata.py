@@ -1,0 +1,94 @@
+"""The metadata CSV: every column checked, clear errors naming the file and line."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from rdc.errors import RdcError
+from rdc.media.metadata import generic_metadata, read_metadata_csv
+from rdc.media.probe import VideoInfo, probe_video
+from tests.media.helpers import metadata_frame, write_video
+
+CENTROID = np.array([650_000.0, 6_860_000.0, 50.0])
+
+
+def _info(n: int = 12) -> VideoInfo:
+    return VideoInfo(Path("v.mp4"), 64, 48, 10.0, np.arange(n) * 100_000, "h264")
+
+
+def _csv(tmp_path: Path, table: pd.DataFrame) -> Path:
+    path = tmp_path / "v_metadata.csv"
+    table.to_csv(path, index=False)
+    return path
+
+
+def test_good_csv_is_read(tmp_path: Path) -> None:
+    table, centres, _ = metadata_frame(12, CENTROID)
+    out = read_metadata_csv(_csv(tmp_path, table), _info())
+    assert list(out["frame"]) == list(range(1, 13))
+    assert out["camera_params"][0] == (50.0, 50.0, 32.0, 24.0)
+    np.testing.assert_allclose(out[["x", "y", "z"]].to_numpy(), centres + CENTROID)
+    assert out["location_valid"].all() and not out["indoor"].any()
+    assert out["video_quality"][0] == pytest.approx(64 * 48 / 10)
+
+
+@pytest.mark.parametrize(
+    ("change", "message"),
+    [
+        (lambda t: t.drop(columns=["frame_quat_x", "z"]), "missing columns 'z', 'frame_quat_x'"),
+        (lambda t: t.iloc[:-1], "11 rows but the video v.mp4 has 12 frames"),
+        (lambda t: t.assign(camera_model="PINHOL"), "unknown COLMAP camera model 'PINHOL'"),
+        (lambda t: t.assign(camera_params="(50, 50, 32)"), "PINHOLE takes 4 parameters"),
+        (lambda t: t.assign(camera_params="(50, x, 32, 4)"), "column 'camera_params', line 2"),
+        (lambda t: t.assign(frame_quat_w=2.0), "line 2: the quaternion has norm"),
+        (
+            lambda t: t.assign(location_valid=3),
+            "column 'location_valid', line 2: '3' is not 0 or 1",
+        ),
+        (lambda t: t.assign(x="east"), "column 'x', line 2: 'east' is not a number"),
+        (lambda t: t.assign(time=t["time"][::-1].to_numpy()), "column 'time', line 3"),
+        (lambda t: t.assign(frame=np.arange(12)), "column 'frame', line 2"),
+    ],
+)
+def test_bad_csv_is_refused_with_a_clear_message(tmp_path: Path, change, message: str) -> None:
+    table, _, _ = metadata_frame(12, CENTROID)
+    path = _csv(tmp_path, change(table))
+    with pytest.raises(RdcError) as caught:
+        read_metadata_csv(path, _info())
+    assert str(path) in str(caught.value)
+    assert message in str(caught.value)
+
+
+def test_partly_unknown_quaternion_and_unknown_positions(tmp_path: Path) -> None:
+    table, _, _ = metadata_frame(12, CENTROID)
+    table.loc[3, "frame_quat_x"] = np.nan
+    with pytest.raises(RdcError, match=r"line 5: the quaternion is partly nan"):
+        read_metadata_csv(_csv(tmp_path, table), _info())
+    table, _, _ = metadata_frame(12, CENTROID)
+    table.loc[4, "x"] = np.nan
+    with pytest.raises(RdcError, match=r"line 6: location_valid is 1 but x, y, z"):
+        read_metadata_csv(_csv(tmp_path, table), _info())
+    table.loc[[4, 5], "location_valid"] = 0
+    table.loc[5, ["x", "y", "z"] + [f"frame_quat_{c}" for c in "wxyz"]] = np.nan
+    out = read_metadata_csv(_csv(tmp_path, table), _info())
+    assert np.isnan(out.loc[5, "frame_quat_w"]) and not out.loc[4, "location_valid"]
+
+
+def test_generic_metadata_uses_the_video_timestamps(tmp_path: Path) -> None:
+    info = probe_video(write_video(tmp_path / "g.mp4", 15, 64, 48, fps=10))
+    assert (info.n_frames, info.width, info.height, info.fps) == (15, 64, 48, 10.0)
+    np.testing.assert_array_equal(info.time_us, np.arange(15) * 100_000)
+    table = generic_metadata(info, "OPENCV")
+    assert table["camera_params"][0][:4] == (76.8, 76.8, 32.0, 24.0)
+    assert not table["location_valid"].any() and np.isnan(table["x"]).all()
+
+
+def test_unreadable_video_is_named(tmp_path: Path) -> None:
+    broken = tmp_path / "broken.mp4"
+    broken.write_bytes(b"not a video at all")
+    with pytest.raises(RdcError, match=r"broken\.mp4: cannot read this video"):
+        probe_video(broken)

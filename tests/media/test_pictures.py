@@ -1,0 +1,149 @@
+"""Step 2: pictures copied with their tree, RAW developed, EXIF GPS into georef.txt,
+one camera per leaf folder, the database rows."""
+
+from __future__ import annotations
+
+import logging
+import sqlite3
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pyproj
+import pytest
+
+from rdc.errors import RdcError
+from rdc.layout import Layout
+from rdc.lidar.centroid import write_centroid
+from rdc.media import pictures as pictures_module
+from rdc.media.database import existing_images
+from rdc.media.step import run_pictures
+from rdc.options import PipelineOptions
+from rdc.steps import Context
+from tests.media.helpers import write_jpeg
+
+CENTROID = np.array([651_000.0, 6_862_000.0, 30.0])
+
+
+def _context(tmp_path: Path, **options: object) -> Context:
+    layout = Layout.from_folders(tmp_path / "in", tmp_path / "ws", tmp_path / "r", tmp_path / "c")
+    return Context(PipelineOptions(system="epsg:2154", **options), layout)  # type: ignore[arg-type]
+
+
+def _lambert(lat: float, lon: float) -> tuple[float, float]:
+    transformer = pyproj.Transformer.from_crs("EPSG:4326", "EPSG:2154", always_xy=True)
+    x, y = transformer.transform(lon, lat)
+    return float(x), float(y)
+
+
+def test_pictures_step(tmp_path: Path, caplog: pytest.LogCaptureFixture) -> None:
+    ctx = _context(tmp_path)
+    pictures = ctx.layout.input.pictures
+    write_centroid(ctx.layout.workspace.lidar / "scan_centroid.txt", CENTROID)
+    write_jpeg(pictures / "drone/grid/01.jpg", (80, 60), gps=(48.8566, 2.3522, 60.0), focal_35mm=24)
+    write_jpeg(pictures / "drone/grid/02.jpg", (80, 60), gps=(48.8567, 2.3523, 61.0), focal_35mm=24)
+    write_jpeg(pictures / "drone/orbit/01.jpg", (64, 48))
+    broken = write_jpeg(pictures / "phone/03.jpg", (64, 48), gps=(48.0, 2.0, 1.0))
+    data = bytearray(broken.read_bytes())
+    start = data.index(b"Exif\x00\x00")
+    data[start + 6 : start + 8] = b"XX"
+    broken.write_bytes(bytes(data))
+    (pictures / "notes.txt").write_text("not a picture")
+
+    with caplog.at_level(logging.WARNING):
+        outputs = run_pictures(ctx)
+    ws = ctx.layout.workspace
+    assert ws.thorough_db in outputs
+    assert "1 picture(s) with unreadable EXIF" in caplog.text and "phone/03.jpg" in caplog.text
+    copied = sorted(p.relative_to(ws.individual_pictures).as_posix() for p in
+                    ws.individual_pictures.rglob("*.jpg"))  # fmt: skip
+    assert copied == [
+        "drone/grid/01.jpg",
+        "drone/grid/02.jpg",
+        "drone/orbit/01.jpg",
+        "phone/03.jpg",
+    ]
+    assert (ws.individual_pictures / "drone/grid/01.jpg").read_bytes() == (
+        pictures / "drone/grid/01.jpg"
+    ).read_bytes()
+
+    georef = ws.georef_txt.read_text().splitlines()
+    assert len(georef) == 2
+    name, *xyz = georef[0].split()
+    assert name == "Individual_pictures/drone/grid/01.jpg"
+    x, y = _lambert(48.8566, 2.3522)
+    np.testing.assert_allclose(
+        [float(v) for v in xyz], np.array([x, y, 60.0]) - CENTROID, atol=1e-5
+    )
+
+    images = existing_images(ws.thorough_db)
+    assert len(images) == 4
+    grid = {images[f"Individual_pictures/drone/grid/0{i}.jpg"][1] for i in (1, 2)}
+    assert len(grid) == 1 and images["Individual_pictures/drone/orbit/01.jpg"][1] not in grid
+    with sqlite3.connect(ws.thorough_db) as db:
+        cameras = {r[0]: r[1:] for r in db.execute(
+            "SELECT camera_id, width, height, prior_focal_length FROM cameras")}  # fmt: skip
+        assert db.execute("SELECT COUNT(*) FROM rigs").fetchone()[0] == 3
+        assert db.execute("SELECT COUNT(*) FROM frames").fetchone()[0] == 4
+    assert cameras[grid.pop()] == (80, 60, 1)
+    table = pd.read_csv(ws.pictures_metadata)
+    assert table["location_valid"].tolist() == [1, 1, 0, 0]
+    mask = ws.mask_of("Individual_pictures/drone/grid/01.jpg")
+    assert mask.is_file()
+
+
+def test_without_lidar_the_first_gps_position_is_the_centroid(tmp_path: Path) -> None:
+    ctx = _context(tmp_path)
+    pictures = ctx.layout.input.pictures
+    write_jpeg(pictures / "a/01.jpg", gps=(48.8566, 2.3522, 60.0))
+    write_jpeg(pictures / "a/02.jpg", gps=(48.8567, 2.3522, 62.0))
+    run_pictures(ctx)
+    ws = ctx.layout.workspace
+    x, y = _lambert(48.8566, 2.3522)
+    np.testing.assert_allclose(np.loadtxt(ws.gps_centroid), [x, y, 60.0])
+    first = ws.georef_txt.read_text().splitlines()[0].split()
+    np.testing.assert_allclose([float(v) for v in first[1:]], 0.0, atol=1e-9)
+
+
+def test_raw_pictures_are_developed(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    ctx = _context(tmp_path)
+    pictures = ctx.layout.input.pictures
+    pictures.mkdir(parents=True)
+    (pictures / "IMG_1.ARW").write_bytes(b"raw data")
+    (pictures / "IMG_2.NEF").write_bytes(b"raw data")
+    write_jpeg(pictures / "IMG_2.jpg", (64, 48))  # the camera's JPEG beside its RAW
+
+    class FakeRaw:
+        def __enter__(self) -> FakeRaw:
+            return self
+
+        def __exit__(self, *args: object) -> None:
+            return None
+
+        def postprocess(self, **kwargs: object) -> np.ndarray:
+            return np.full((48, 64, 3), 128, np.uint8)
+
+    import rawpy
+
+    monkeypatch.setattr(rawpy, "imread", lambda path: FakeRaw())
+    run_pictures(ctx)
+    folder = ctx.layout.workspace.individual_pictures
+    assert sorted(p.name for p in folder.iterdir()) == ["IMG_1.jpg", "IMG_2.jpg"]
+    assert pictures_module.read_exif(folder / "IMG_1.jpg").width == 64
+
+
+def test_unreadable_raw_and_mixed_sizes_are_refused(tmp_path: Path) -> None:
+    ctx = _context(tmp_path)
+    pictures = ctx.layout.input.pictures
+    pictures.mkdir(parents=True)
+    (pictures / "bad.DNG").write_bytes(b"not a raw file")
+    with pytest.raises(RdcError, match=r"bad\.DNG: cannot develop this RAW picture"):
+        run_pictures(ctx)
+    assert not ctx.layout.workspace.individual_pictures.exists()
+    assert not ctx.layout.workspace.thorough_db.exists()
+    (pictures / "bad.DNG").unlink()
+    write_jpeg(pictures / "f/a.jpg", (64, 48))
+    write_jpeg(pictures / "f/b.jpg", (80, 60))
+    with pytest.raises(RdcError, match=r"different sizes"):
+        run_pictures(ctx)
+    assert not ctx.layout.workspace.individual_pictures.exists()
