@@ -17,6 +17,7 @@ import numpy as np
 import pycolmap
 
 from rdc.errors import RdcError
+from rdc.sfm.models import copy_image
 
 logger = logging.getLogger(__name__)
 
@@ -117,13 +118,7 @@ def merge_models(
     for image_id, image in source.images.items():
         if merged.exists_image(image_id) or not image.has_pose:
             continue
-        if not merged.exists_camera(image.camera_id):
-            merged.add_camera_with_trivial_rig(source.cameras[image.camera_id])
-        keypoints = np.array([p.xy for p in image.points2D], dtype=np.float64).reshape(-1, 2)
-        copy = pycolmap.Image(
-            name=image.name, keypoints=keypoints, camera_id=image.camera_id, image_id=image_id
-        )
-        merged.add_image_with_trivial_frame(copy, image.cam_from_world())
+        copy_image(merged, source, image_id)
         new_images.append(image_id)
     added = 0
     for point in source.points3D.values():

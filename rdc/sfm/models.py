@@ -7,6 +7,7 @@ from collections.abc import Iterable
 from pathlib import Path
 from typing import Literal
 
+import numpy as np
 import pycolmap
 
 from rdc.errors import RdcError
@@ -56,24 +57,60 @@ def write_model(rec: pycolmap.Reconstruction, folder: Path | str, fmt: ModelForm
     return folder
 
 
+def copy_image(
+    target: pycolmap.Reconstruction,
+    source: pycolmap.Reconstruction,
+    image_id: int,
+    *,
+    with_keypoints: bool = True,
+) -> None:
+    """Add image `image_id` of `source` to `target`, with its camera, rig, frame and pose.
+
+    Ids are kept: the models come from copies of one database, where they name
+    the same images, cameras, rigs and frames. The image's 2D points are copied
+    without their 3D points (or not at all without `with_keypoints`).
+    """
+    image = source.images[image_id]
+    frame = source.frames[image.frame_id]
+    if not target.exists_camera(image.camera_id):
+        target.add_camera(source.cameras[image.camera_id])
+    if not target.exists_rig(frame.rig_id):
+        target.add_rig(source.rigs[frame.rig_id])
+    if target.exists_frame(frame.frame_id):
+        raise ValueError(
+            f"frame {frame.frame_id} of image {image.name!r} is already in the target model"
+        )
+    copy_frame = pycolmap.Frame()
+    copy_frame.frame_id = frame.frame_id
+    copy_frame.rig_id = frame.rig_id
+    copy_frame.add_data_id(image.data_id)
+    if frame.has_pose():
+        copy_frame.rig_from_world = frame.rig_from_world
+    target.add_frame(copy_frame)
+    keypoints = np.array([p.xy for p in image.points2D], dtype=np.float64).reshape(-1, 2)
+    copy = pycolmap.Image(
+        name=image.name,
+        keypoints=keypoints if with_keypoints else np.zeros((0, 2)),
+        camera_id=image.camera_id,
+        image_id=image_id,
+    )
+    copy.frame_id = frame.frame_id
+    target.add_image(copy)
+    if frame.has_pose():
+        target.register_frame(frame.frame_id)
+
+
 def poses_only_model(
     source: pycolmap.Reconstruction, image_ids: Iterable[int]
 ) -> pycolmap.Reconstruction:
     """A model with only `image_ids` of `source`: their cameras and poses, no points.
 
-    Image ids, names and camera ids are kept, so the result still lines up with
+    Image, camera, rig and frame ids are kept, so the result still lines up with
     the database and the video's metadata.
     """
     out = pycolmap.Reconstruction()
     for image_id in image_ids:
-        image = source.images[image_id]
-        if not out.exists_camera(image.camera_id):
-            out.add_camera_with_trivial_rig(source.cameras[image.camera_id])
-        copy = pycolmap.Image(name=image.name, camera_id=image.camera_id, image_id=image_id)
-        if image.has_pose:
-            out.add_image_with_trivial_frame(copy, image.cam_from_world())
-        else:
-            out.add_image_with_trivial_frame(copy)
+        copy_image(out, source, image_id, with_keypoints=False)
     return out
 
 

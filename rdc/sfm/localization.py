@@ -1,0 +1,272 @@
+"""Step 6: localize every frame of every video in the georeferenced model.
+
+Per video (`COLMAP_img_root/Videos/<WxH>/<stem>`, skipping `no_groundtruth`
+ones), as the seed's guide, step 10, with memory bounded by chunks:
+
+a. all frames extracted (with `--save_space` only a subset was);
+b. sky masks of the frames;
+c. the low-fps frames (`lowfps.txt`) added to a copy of `scan_thorough.db`,
+   matched sequentially with loop detection, and mapped from `Thorough/georef`
+   with the existing frames and cameras fixed: the result is already in the
+   georeferenced frame; it is merged into `Thorough/georef_full`;
+d. each chunk (`full_chunk_<n>.txt`) added to its own copy of the low-fps
+   database, matched the same way and registered into the low-fps model
+   without moving it;
+e. the chunks merged, then only this video's frames kept (`final`), optionally
+   filtered (`--filter_models`, the interpolated frames listed);
+f. the video's models (without the databases) copied to `Raw_output/models`
+   and its frames to `Raw_output/COLMAP_img_root`; with `--save_space` the
+   frames needed by no later mapping are removed from the workspace.
+
+A video that cannot be localized is reported and skipped; the others go on.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import shutil
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+from rdc.errors import RdcError
+from rdc.fsutil import atomic_path, write_text_atomic
+from rdc.layout import VideoFolder, VideoWorkspace
+from rdc.media.add_frames import add_frames_to_database
+from rdc.media.database import keep_only_images
+from rdc.media.extraction import extract_frames
+from rdc.media.lists import read_list
+from rdc.media.metadata import read_video_metadata
+from rdc.media.sky import generate_sky_masks
+from rdc.sfm.align import merge_models
+from rdc.sfm.backend import (
+    ExtractionOptions,
+    MappingOptions,
+    MatchingOptions,
+    PhotogrammetryBackend,
+    SequentialPairing,
+)
+from rdc.sfm.models import images_by_name, read_model, write_model
+from rdc.sfm.thorough import backend_for, known_video_cameras, thorough_images
+from rdc.sfm.video_model import extract_video, filter_video_model
+from rdc.steps import Context, step_named
+
+logger = logging.getLogger(__name__)
+
+SEQUENTIAL_OVERLAP = 10
+
+
+@dataclass(frozen=True)
+class VideoToLocalize:
+    folder: VideoFolder
+    resolution: str
+    source: Path
+    kind: str
+
+
+def videos_to_localize(videos_root: Path) -> list[VideoToLocalize]:
+    """The videos of step 3 that get ground truth (not the `no_groundtruth` ones)."""
+    found = []
+    for info_path in sorted(videos_root.glob("*/*/video.json")):
+        info = json.loads(info_path.read_text())
+        if info.get("no_groundtruth"):
+            continue
+        folder = VideoFolder(info_path.parent, info["stem"])
+        found.append(
+            VideoToLocalize(
+                folder, info_path.parent.parent.name, Path(info["source"]), info["kind"]
+            )
+        )
+    return found
+
+
+def _copy_database(
+    source: Path, destination: Path, keep: list[str], frame_list: Path, metadata: Path
+) -> None:
+    """`destination`: `source` with only the `keep` images, plus the frames of `frame_list`."""
+    with atomic_path(destination) as tmp:
+        shutil.copyfile(source, tmp)
+        keep_only_images(tmp, keep)
+        add_frames_to_database(tmp, metadata, frame_list)
+
+
+class VideoLocalizer:
+    def __init__(self, ctx: Context, backend: PhotogrammetryBackend):
+        self.ctx = ctx
+        self.options = ctx.options
+        self.workspace = ctx.layout.workspace
+        self.backend = backend
+        self._vocab_tree: Path | None = None
+
+    def vocab_tree(self) -> Path:
+        """The tree for loop detection: `--vocab_tree`, or one built from the thorough database."""
+        if self._vocab_tree is None:
+            if self.options.vocab_tree is not None:
+                self._vocab_tree = self.options.vocab_tree
+            elif self.workspace.indexed_vocab_tree.is_file():
+                self._vocab_tree = self.workspace.indexed_vocab_tree
+            else:
+                self._vocab_tree = self.backend.build_vocab_tree(
+                    self.workspace.thorough_db, self.workspace.indexed_vocab_tree
+                )
+        return self._vocab_tree
+
+    def _extract_and_match(self, database: Path, names: list[str]) -> None:
+        root = self.workspace.colmap_img_root
+        self.backend.extract_features(
+            database,
+            root,
+            names,
+            ExtractionOptions(
+                camera_model=self.options.generic_model,
+                mask_root=self.workspace.masks,
+                more_features=self.options.more_sift_features,
+            ),
+        )
+        self.backend.match(
+            database,
+            SequentialPairing(
+                overlap=SEQUENTIAL_OVERLAP, loop_detection=True, vocab_tree=self.vocab_tree()
+            ),
+            MatchingOptions(max_num_matches=self.options.max_num_matches),
+        )
+
+    def localize(self, video: VideoToLocalize) -> VideoWorkspace:
+        options, workspace = self.options, self.workspace
+        folder, stem = video.folder, video.folder.stem
+        video_ws = workspace.video_workspace(video.resolution, stem)
+        video_ws.root.mkdir(parents=True, exist_ok=True)
+        root = workspace.colmap_img_root
+        metadata = read_video_metadata(folder.metadata)
+
+        # a. every frame, b. their sky masks
+        logger.warning("%s: extracting all %d frames", stem, len(metadata))
+        extract_frames(
+            video.source, folder.root, stem, None, ffmpeg=options.ffmpeg, skip_existing=True
+        )
+        frames = [root / name for name in metadata["image_path"]]
+        generate_sky_masks(frames, root, workspace.masks)
+
+        # c. low-fps mapping from the georeferenced model
+        thorough = thorough_images(workspace)
+        lowfps = read_list(folder.lowfps_list)
+        _copy_database(
+            workspace.thorough_db, video_ws.lowfps_db, thorough, folder.lowfps_list, folder.metadata
+        )
+        self._extract_and_match(video_ws.lowfps_db, lowfps)
+        georef = read_model(workspace.georef)
+        constant = frozenset(georef.cameras) | known_video_cameras(video_ws.lowfps_db)
+        self.backend.map(
+            video_ws.lowfps_db,
+            root,
+            video_ws.lowfps_model,
+            MappingOptions(
+                input_model=workspace.georef,
+                fix_existing_images=True,
+                constant_camera_ids=constant,
+            ),
+        )
+        lowfps_model = read_model(video_ws.lowfps_model)
+        write_model(
+            merge_models(read_model(workspace.georef_full), lowfps_model), workspace.georef_full
+        )
+
+        # d. every chunk registered into the low-fps model
+        full = lowfps_model
+        localized = {
+            name
+            for name, image_id in images_by_name(lowfps_model).items()
+            if lowfps_model.images[image_id].has_pose
+        }
+        n = 0
+        while folder.chunk_list(n).is_file():
+            names = [name for name in read_list(folder.chunk_list(n)) if name not in localized]
+            if names:
+                _copy_database(
+                    video_ws.lowfps_db, video_ws.chunk_db(n), thorough + lowfps,
+                    folder.chunk_list(n), folder.metadata,
+                )  # fmt: skip
+                self._extract_and_match(video_ws.chunk_db(n), names)
+                report = self.backend.register(
+                    video_ws.chunk_db(n),
+                    root,
+                    video_ws.lowfps_model,
+                    video_ws.chunk_model(n),
+                    names,
+                )
+                logger.warning(
+                    "%s chunk %d: %d of %d frames registered",
+                    stem, n, len(report.registered), len(names),
+                )  # fmt: skip
+                full = merge_models(full, read_model(video_ws.chunk_model(n)))
+                if options.save_space:
+                    video_ws.chunk_db(n).unlink()
+            n += 1
+        write_model(full, video_ws.full_model)
+
+        # e. the video's own frames, filtered
+        final = extract_video(full, metadata)
+        interpolated: list[str] = []
+        if options.filter_models:
+            final, filtered = filter_video_model(final, metadata)
+            interpolated = filtered.interpolated
+        write_model(final, video_ws.final_model, "txt")
+        write_text_atomic(video_ws.interpolated_frames, "".join(f"{n}\n" for n in interpolated))
+        registered = final.num_reg_images() - len(interpolated)
+        logger.warning(
+            "%s: %d of %d frames localized (%.1f %%), %d interpolated",
+            stem, registered, len(metadata), 100 * registered / max(1, len(metadata)),
+            len(interpolated),
+        )  # fmt: skip
+
+        # f. into the raw output; free the workspace
+        raw = self.ctx.layout.raw
+        raw_models = raw.video_models(video.resolution, stem)
+        with atomic_path(raw_models.root) as tmp:
+            shutil.copytree(video_ws.root, tmp, ignore=shutil.ignore_patterns("*.db", ".*"))
+        raw_frames = raw.video_folder(video.resolution, stem)
+        with atomic_path(raw_frames.root) as tmp:
+            shutil.copytree(folder.root, tmp, ignore=shutil.ignore_patterns(".*"))
+        if options.save_space:
+            keep = set(thorough) | set(lowfps)
+            for name in metadata["image_path"]:
+                if name not in keep:
+                    (root / name).unlink(missing_ok=True)
+        return raw_models
+
+
+def run_video_localization(ctx: Context) -> list[Path]:
+    workspace = ctx.layout.workspace
+    if not workspace.georef.is_dir():
+        raise RdcError("no georeferenced model", path=workspace.georef, fix="run step 5 first")
+    videos = videos_to_localize(workspace.videos)
+    if not videos:
+        logger.warning("no video to localize")
+        return []
+    localizer = VideoLocalizer(ctx, backend_for(ctx.options))
+    units = ctx.units(step_named("video_localization"))
+    outputs, failed = [], []
+    for video in videos:
+        key = f"{video.resolution}/{video.folder.stem}"
+        final = ctx.layout.raw.video_models(video.resolution, video.folder.stem).final_model
+        if units.is_done(key):
+            outputs.append(final)
+            continue
+        started = time.time()
+        try:
+            localizer.localize(video)
+        except RdcError as error:
+            logger.error("%s could not be localized, skipped: %s", key, error)
+            failed.append(key)
+            continue
+        units.mark_done(key, outputs=[final], started=started)
+        outputs.append(final)
+    if failed:
+        logger.warning("videos not localized: %s", ", ".join(failed))
+    if not outputs:
+        raise RdcError(
+            f"no video could be localized ({', '.join(failed)})",
+            fix="see the log; check the videos overlap the thorough reconstruction",
+        )
+    return outputs

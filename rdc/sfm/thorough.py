@@ -1,0 +1,176 @@
+"""Steps 4 and 5: the thorough photogrammetry and its georegistration.
+
+Step 4 (`run_thorough`): features of the individual pictures and of the video
+frames sampled for the thorough scan (`video_frames_for_thorough_scan.txt`),
+into `scan_thorough.db` whose rows steps 2 and 3 reserved; matching by
+`--match_method`; incremental mapping into `Thorough/<n>` (several models with
+`--multiple_models`); a final bundle adjustment of the biggest model that also
+refines the distortion. Video cameras whose intrinsics come from metadata stay
+constant: a video alone lets the focal length drift (see the pycolmap notes).
+
+Step 5 (`run_georegistration`): the biggest model aligned onto the GPS positions
+of `georef.txt` (RANSAC, 5 m, as the seed's model_aligner call), written to
+`Thorough/georef` and as the first `Thorough/georef_full`.
+"""
+
+from __future__ import annotations
+
+import logging
+import shutil
+from pathlib import Path
+
+import pycolmap
+
+from rdc.errors import NotBuiltError, RdcError
+from rdc.fsutil import atomic_path
+from rdc.layout import VIDEOS, Workspace
+from rdc.options import MatchMethod, PipelineOptions
+from rdc.sfm.align import georegister, read_georef
+from rdc.sfm.backend import (
+    BundleOptions,
+    ExhaustivePairing,
+    ExtractionOptions,
+    MappingOptions,
+    MatchingOptions,
+    Pairing,
+    PhotogrammetryBackend,
+    SpatialPairing,
+    VocabTreePairing,
+)
+from rdc.sfm.models import model_format, read_model, write_model
+from rdc.sfm.pycolmap_backend import PycolmapBackend
+from rdc.steps import Context
+
+logger = logging.getLogger(__name__)
+
+GEOREGISTRATION_MAX_ERROR_M = 5.0
+IMAGE_SUFFIXES = (".jpg", ".jpeg", ".png")
+
+
+def backend_for(options: PipelineOptions) -> PhotogrammetryBackend:
+    """The photogrammetry backend the options ask for."""
+    if options.colmap is not None:
+        raise NotBuiltError(
+            f"--colmap {options.colmap}: driving a COLMAP executable is not built yet",
+            fix="leave --colmap out: pycolmap does the photogrammetry",
+        )
+    return PycolmapBackend()
+
+
+def thorough_images(workspace: Workspace) -> list[str]:
+    """Image names (relative to the image root) of the thorough photogrammetry."""
+    root = workspace.colmap_img_root
+    pictures = sorted(
+        p.relative_to(root).as_posix()
+        for p in workspace.individual_pictures.rglob("*")
+        if p.is_file() and p.suffix.lower() in IMAGE_SUFFIXES
+    )
+    frames_list = workspace.video_frames_for_thorough_scan
+    frames = frames_list.read_text().split() if frames_list.is_file() else []
+    return pictures + [f for f in frames if f not in set(pictures)]
+
+
+def known_video_cameras(database: Path) -> frozenset[int]:
+    """Cameras of video frames whose intrinsics come from metadata (a prior focal length)."""
+    db = pycolmap.Database.open(database)
+    try:
+        known = {c.camera_id for c in db.read_all_cameras() if c.has_prior_focal_length}
+        used = {
+            image.camera_id for image in db.read_all_images() if image.name.startswith(f"{VIDEOS}/")
+        }
+    finally:
+        db.close()
+    return frozenset(known & used)
+
+
+def _pairing(ctx: Context, backend: PhotogrammetryBackend, n_images: int) -> Pairing:
+    options, workspace = ctx.options, ctx.layout.workspace
+    if options.match_method is MatchMethod.EXHAUSTIVE:
+        return ExhaustivePairing()
+    if options.match_method is MatchMethod.SPATIAL:
+        return SpatialPairing(max_num_neighbors=min(50, max(5, n_images - 1)))
+    tree = options.vocab_tree
+    if tree is None:
+        tree = backend.build_vocab_tree(workspace.thorough_db, workspace.indexed_vocab_tree)
+    elif not tree.is_file():
+        raise RdcError(
+            "vocabulary tree not found",
+            path=tree,
+            fix="give the right --vocab_tree, or leave it out to build one from the images",
+        )
+    return VocabTreePairing(vocab_tree=tree, num_images=min(100, max(5, n_images - 1)))
+
+
+def run_thorough(ctx: Context) -> list[Path]:
+    options, workspace = ctx.options, ctx.layout.workspace
+    backend = backend_for(options)
+    names = thorough_images(workspace)
+    if len(names) < 2:
+        raise RdcError(
+            f"only {len(names)} image(s) for the thorough photogrammetry",
+            path=workspace.colmap_img_root,
+            fix="add pictures, or videos whose frames can be sampled (steps 2 and 3)",
+        )
+    if not workspace.thorough_db.is_file():
+        raise RdcError("no database", path=workspace.thorough_db, fix="run steps 2 and 3 first")
+    logger.warning("thorough photogrammetry on %d images", len(names))
+    backend.extract_features(
+        workspace.thorough_db,
+        workspace.colmap_img_root,
+        names,
+        ExtractionOptions(
+            camera_model=options.generic_model,
+            mask_root=workspace.masks,
+            more_features=options.more_sift_features,
+        ),
+    )
+    backend.match(
+        workspace.thorough_db,
+        _pairing(ctx, backend, len(names)),
+        MatchingOptions(max_num_matches=options.max_num_matches),
+    )
+    constant = known_video_cameras(workspace.thorough_db)
+    with atomic_path(workspace.thorough) as tmp:
+        models = backend.map(
+            workspace.thorough_db,
+            workspace.colmap_img_root,
+            tmp,
+            MappingOptions(
+                multiple_models=options.multiple_models,
+                constant_camera_ids=constant,
+                image_names=tuple(names),
+            ),
+        )
+        best = models[0]
+        if not options.multiple_models:
+            for other in models[1:]:
+                shutil.rmtree(other)
+        # The seed's last `colmap bundle_adjuster`, refining the distortion too.
+        backend.bundle_adjust(best, best, BundleOptions(refine_extra_params=True))
+        registered = read_model(best).num_reg_images()
+    logger.warning(
+        "thorough model: %d of %d images registered (%s)", registered, len(names), best.name
+    )
+    return [workspace.thorough / best.name]
+
+
+def biggest_model(thorough: Path) -> Path:
+    """The numbered model of `Thorough` with the most registered images."""
+    candidates = (
+        [p for p in thorough.iterdir() if p.name.isdigit() and model_format(p)]
+        if thorough.is_dir()
+        else []
+    )
+    if not candidates:
+        raise RdcError("no thorough model", path=thorough, fix="run step 4 first")
+    return max(candidates, key=lambda p: (read_model(p).num_reg_images(), -int(p.name)))
+
+
+def run_georegistration(ctx: Context) -> list[Path]:
+    workspace = ctx.layout.workspace
+    rec = read_model(biggest_model(workspace.thorough))
+    references = read_georef(workspace.georef_txt) if workspace.georef_txt.is_file() else {}
+    georegister(rec, references, max_error=GEOREGISTRATION_MAX_ERROR_M)
+    write_model(rec, workspace.georef)
+    write_model(rec, workspace.georef_full)
+    return [workspace.georef, workspace.georef_full]
