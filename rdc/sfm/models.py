@@ -66,8 +66,9 @@ def copy_image(
 ) -> None:
     """Add image `image_id` of `source` to `target`, with its camera, rig, frame and pose.
 
-    Ids are kept: the models come from copies of one database, where they name
-    the same images, cameras, rigs and frames. The image's 2D points are copied
+    Image, camera and rig ids are kept: the models come from copies of one
+    database, where they name the same images and cameras. The frame id too,
+    unless `target` already uses it for another frame. The image's 2D points are copied
     without their 3D points (or not at all without `with_keypoints`).
     """
     image = source.images[image_id]
@@ -76,12 +77,13 @@ def copy_image(
         target.add_camera(source.cameras[image.camera_id])
     if not target.exists_rig(frame.rig_id):
         target.add_rig(source.rigs[frame.rig_id])
-    if target.exists_frame(frame.frame_id):
-        raise ValueError(
-            f"frame {frame.frame_id} of image {image.name!r} is already in the target model"
-        )
+    frame_id = frame.frame_id
+    if target.exists_frame(frame_id):
+        # Frame ids are the database's autoincrement, which copies of one database may hand
+        # out twice; images (not frames) are what the models share, so give it a new one.
+        frame_id = max(target.frames, default=0) + 1
     copy_frame = pycolmap.Frame()
-    copy_frame.frame_id = frame.frame_id
+    copy_frame.frame_id = frame_id
     copy_frame.rig_id = frame.rig_id
     copy_frame.add_data_id(image.data_id)
     if frame.has_pose():
@@ -94,10 +96,10 @@ def copy_image(
         camera_id=image.camera_id,
         image_id=image_id,
     )
-    copy.frame_id = frame.frame_id
+    copy.frame_id = frame_id
     target.add_image(copy)
     if frame.has_pose():
-        target.register_frame(frame.frame_id)
+        target.register_frame(frame_id)
 
 
 def poses_only_model(

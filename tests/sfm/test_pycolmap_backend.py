@@ -240,3 +240,39 @@ def test_rows_given_empty_features_are_extracted_later(tmp_path: Path) -> None:
     assert ensure_descriptors(database) == ["cam/1.jpg"]
     backend.extract_features(database, root, ["cam/1.jpg"], ExtractionOptions())
     assert images_without_features(database, ["cam/0.jpg", "cam/1.jpg"]) == []
+
+
+def test_copying_an_image_whose_frame_id_is_taken_gives_it_a_new_one() -> None:
+    from rdc.sfm.models import copy_image
+
+    rec = pycolmap.synthesize_dataset(
+        pycolmap.SyntheticDatasetOptions(num_frames_per_rig=3, num_points3D=20)
+    )
+    first, second = sorted(rec.images)[:2]
+    target = pycolmap.Reconstruction()
+    copy_image(target, rec, first)
+    taken = target.images[first].frame_id
+    # A source model where the second image's frame has the id the target gave the first.
+    source = pycolmap.Reconstruction()
+    image = rec.images[second]
+    source.add_camera(rec.cameras[image.camera_id])
+    source.add_rig(rec.rigs[rec.frames[image.frame_id].rig_id])
+    frame = pycolmap.Frame()
+    frame.frame_id = taken
+    frame.rig_id = rec.frames[image.frame_id].rig_id
+    frame.add_data_id(image.data_id)
+    frame.rig_from_world = rec.frames[image.frame_id].rig_from_world
+    source.add_frame(frame)
+    copy = pycolmap.Image(name=image.name, camera_id=image.camera_id, image_id=second)
+    copy.frame_id = taken
+    source.add_image(copy)
+    source.register_frame(taken)
+
+    copy_image(target, source, second)
+    assert target.images[second].frame_id != taken
+    np.testing.assert_allclose(
+        target.images[second].cam_from_world().matrix(), image.cam_from_world().matrix()
+    )
+    np.testing.assert_allclose(
+        target.images[first].cam_from_world().matrix(), rec.images[first].cam_from_world().matrix()
+    )
