@@ -56,13 +56,13 @@ from rdc.gt.occlusion_mesh import (
     poisson_occlusion_mesh,
     write_oriented_points,
 )
-from rdc.gt.scan import load_project_cloud
 from rdc.gt.splats import create_splats
 from rdc.gt.vis import Visibility, read_vis, transfer_visibility, voxel_subsample, write_vis
 from rdc.layout import INDIVIDUAL_PICTURES
 from rdc.lidar.cloud import PointCloud
 from rdc.lidar.io import read_ply, write_ply
 from rdc.lidar.normals import estimate_normals
+from rdc.lidar.project_cloud import load_project_cloud
 
 if TYPE_CHECKING:
     from rdc.steps import Context, Step, UnitTracker

@@ -27,12 +27,12 @@ from __future__ import annotations
 
 import logging
 from concurrent.futures import Future, ThreadPoolExecutor
-from enum import StrEnum
 
 import numpy as np
 import numpy.typing as npt
 
 from rdc.lidar.neighbours import build_sorted_tree, iter_self_knn
+from rdc.options import NormalsMethod
 
 logger = logging.getLogger(__name__)
 
@@ -40,13 +40,6 @@ FALLBACK_NEIGHBOURS = 8
 DEFAULT_MAX_NEIGHBOURS = 64
 # two chunks are alive at once (one queried, one computed)
 CHUNK_BUDGET_BYTES = 128 * 2**20
-
-
-class NormalsMethod(StrEnum):
-    """How a point's neighbourhood is chosen (the seed's `--normals_method`)."""
-
-    RADIUS = "radius"
-    NEIGHBOURS = "neighbours"
 
 
 def smallest_eigenvectors(cov: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

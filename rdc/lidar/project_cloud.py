@@ -17,8 +17,8 @@ from pathlib import Path
 import numpy as np
 import numpy.typing as npt
 
+from rdc.errors import RdcError
 from rdc.lidar.cloud import PointCloud
-from rdc.lidar.icp import apply_transform
 from rdc.lidar.io import read_cloud, write_ply
 from rdc.lidar.meshlab import read_project
 from rdc.lidar.normals import NormalsMethod, estimate_normals
@@ -43,16 +43,45 @@ class NormalsOptions:
     viewpoints: npt.ArrayLike | None = None
 
 
+def transform_cloud(cloud: PointCloud, project_from_mesh: np.ndarray) -> PointCloud:
+    """`cloud` mapped by a 4 x 4 similarity or affine transform (positions float32).
+
+    Normals are mapped with the inverse transpose and re-normalised, so a
+    transform holding a scale (a similarity) keeps them right.
+    """
+    matrix = np.asarray(project_from_mesh, dtype=np.float64)
+    linear, offset = matrix[:3, :3], matrix[:3, 3]
+    identity = np.allclose(matrix, np.eye(4))
+    xyz = cloud.xyz if identity else cloud.xyz.astype(np.float64) @ linear.T + offset
+    normals = cloud.normals
+    if normals is not None and not identity:
+        mapped = normals.astype(np.float64) @ np.linalg.inv(linear)  # (A^-T n) as rows
+        length = np.linalg.norm(mapped, axis=1, keepdims=True)
+        normals = (mapped / np.where(length > 0, length, 1.0)).astype(np.float32)
+    return PointCloud(
+        xyz=np.asarray(xyz, dtype=np.float32),
+        colors=cloud.colors,
+        intensity=cloud.intensity,
+        normals=normals,
+    )
+
+
 def placed_cloud(path: Path | str, project_from_mesh: np.ndarray) -> PointCloud:
-    """The cloud of one mesh file in the project frame (float64; normals rotated)."""
-    cloud = read_cloud(path)
-    xyz = apply_transform(project_from_mesh, cloud.xyz)
-    normals = None
-    if cloud.normals is not None:
-        rotated = cloud.normals.astype(np.float64) @ project_from_mesh[:3, :3].T
-        length = np.linalg.norm(rotated, axis=1, keepdims=True)
-        normals = (rotated / np.where(length > 0, length, 1.0)).astype(np.float32)
-    return cloud.with_xyz(xyz, normals)
+    """The cloud of one mesh file in the project frame."""
+    return transform_cloud(read_cloud(path), project_from_mesh)
+
+
+def load_project_cloud(mlp_path: Path | str) -> PointCloud:
+    """Every scan of the MeshLab project `mlp_path`, placed in its frame and stacked."""
+    project = read_project(mlp_path)
+    if not project.meshes:
+        raise RdcError("the MeshLab project lists no scan", path=mlp_path)
+    clouds = []
+    for item in project.meshes:
+        cloud = placed_cloud(item.path, item.project_from_mesh)
+        logger.info("%s: %d points", item.path.name, len(cloud.xyz))
+        clouds.append(cloud)
+    return clouds[0] if len(clouds) == 1 else PointCloud.concatenate(clouds)
 
 
 def merge_project(
@@ -62,11 +91,7 @@ def merge_project(
 
     With `normals`, normals are (re)computed on the merged cloud.
     """
-    project = read_project(mlp_path)
-    if not project.meshes:
-        raise ValueError(f"{mlp_path}: the project has no mesh.")
-    clouds = [placed_cloud(m.path, m.project_from_mesh) for m in project.meshes]
-    merged = PointCloud.concatenate(clouds)
+    merged = load_project_cloud(mlp_path)
     if normals is not None:
         vectors = estimate_normals(
             merged.xyz,
@@ -77,7 +102,5 @@ def merge_project(
         )
         merged = merged.with_xyz(merged.xyz, vectors)
     write_ply(output_path, merged, comments=[f"rdc merged from {Path(mlp_path).name}"])
-    logger.info(
-        "%s: %d meshes, %d points -> %s", mlp_path, len(project.meshes), len(merged), output_path
-    )
+    logger.info("%s: %d points -> %s", mlp_path, len(merged), output_path)
     return merged

@@ -39,7 +39,7 @@ from rdc.lidar.meshlab import (
     transform_project,
     write_project,
 )
-from rdc.lidar.project_cloud import placed_cloud
+from rdc.lidar.project_cloud import load_project_cloud
 from rdc.options import RegistrationMethod
 from rdc.steps import Context
 
@@ -90,11 +90,6 @@ def _write(ctx: Context, matrix: np.ndarray) -> list[Path]:
     return [workspace.matrix_thorough, workspace.aligned_mlp]
 
 
-def _lidar_cloud(mlp: Path) -> np.ndarray:
-    project = read_project(mlp)
-    return np.concatenate([placed_cloud(m.path, m.project_from_mesh).xyz for m in project.meshes])
-
-
 def _check(result: IcpResult) -> None:
     logger.warning(
         "registration: scale %.5f, RMS residual %.3f m, inliers %.0f %%",
@@ -120,7 +115,7 @@ def register_simple(ctx: Context) -> np.ndarray:
     logger.info(
         "reconstruction cloud: %d points kept, %d outliers removed", len(cleaned.xyz), sor.removed
     )
-    lidar = _lidar_cloud(workspace.lidar_mlp)
+    lidar = load_project_cloud(workspace.lidar_mlp).xyz.astype(np.float64)
     result = icp(
         cleaned.xyz.astype(np.float64),
         lidar,

@@ -17,6 +17,7 @@ import pandas as pd
 import pycolmap
 
 from rdc.errors import RdcError
+from rdc.media import metadata as media_metadata
 from rdc.sfm.models import images_by_name, poses_only_model
 from rdc.sfm.trajectory import FilterSettings, filter_trajectory
 
@@ -26,21 +27,8 @@ REQUIRED_COLUMNS = ("image_path", "time")
 
 
 def read_video_metadata(path: Path) -> pd.DataFrame:
-    """A video's metadata.csv, sorted by time, with its required columns checked."""
-    path = Path(path)
-    if not path.is_file():
-        raise RdcError("metadata file not found", path=path, fix="run step 3 (videos) first")
-    try:
-        metadata = pd.read_csv(path)
-    except (pd.errors.ParserError, pd.errors.EmptyDataError, UnicodeDecodeError) as error:
-        raise RdcError(f"cannot read this CSV: {error}", path=path, fix="re-run step 3") from error
-    missing = [c for c in REQUIRED_COLUMNS if c not in metadata.columns]
-    if missing:
-        raise RdcError(
-            f"metadata lacks the column(s) {', '.join(missing)}",
-            path=path,
-            fix="give the metadata.csv written by videos_to_colmap.py",
-        )
+    """A video's metadata.csv (`rdc.media.metadata`), sorted by time, times checked unique."""
+    metadata = media_metadata.read_video_metadata(path, required=REQUIRED_COLUMNS)
     if metadata["time"].duplicated().any():
         raise RdcError("two frames share a time stamp", path=path, fix="re-run step 3")
     return metadata.sort_values("time").reset_index(drop=True)

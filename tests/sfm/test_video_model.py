@@ -86,7 +86,7 @@ def test_metadata_without_times_is_refused(
          "--metadata_path", str(bad)]
     )  # fmt: skip
     assert code == EXIT_USER_ERROR
-    assert "bad.csv: metadata lacks the column(s) time" in capsys.readouterr().err
+    assert "bad.csv: missing column 'time'" in capsys.readouterr().err
     assert not (tmp_path / "out").exists()
 
 
