@@ -6,6 +6,7 @@ import logging
 import time
 from dataclasses import replace
 
+from rdc.errors import NotBuiltError
 from rdc.layout import Layout
 from rdc.logs import setup_logging
 from rdc.options import PipelineOptions
@@ -45,6 +46,12 @@ def run_pipeline(options: PipelineOptions, *, lidar: bool = True) -> list[StepRe
         print(format_steps(steps))
         return []
     setup_logging(options.verbose, options.log)
+    if not lidar:
+        raise NotBuiltError(
+            "main_pipeline_no_lidar.py: the ground truth from the reconstruction's own cloud "
+            "(its SOR filtering, meshing and ground truth) is not built yet",
+            fix="use main_pipeline.py with a lidar scan",
+        )
     if options.add_new_videos:
         # The seed's --add_new_videos: no new mapping, register new videos only.
         skipped = {4, 5}
