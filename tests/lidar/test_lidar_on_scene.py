@@ -1,0 +1,49 @@
+"""Lidar preparation on the tiny synthetic scene, against its truth."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from rdc.gt.mesh_io import read_mesh
+from rdc.lidar.filtering import statistical_outliers
+from rdc.lidar.io import read_ply
+from rdc.lidar.las2ply import las_to_ply
+from rdc.lidar.normals import estimate_normals
+
+
+def _converted(tiny_scene: Path, tmp_path: Path) -> tuple[np.ndarray, np.ndarray]:
+    """The scan as las2ply writes it, and the truth's outlier mask (same point order)."""
+    result = las_to_ply([tiny_scene / "Input/Lidar/scan_01.las"], tmp_path, system="epsg:2154")
+    xyz = read_ply(result.clouds[0].ply_path).xyz
+    outliers = np.zeros(len(xyz), dtype=bool)
+    outliers[np.load(tiny_scene / "truth/lidar/scan_01_outliers.npy")] = True
+    return xyz, outliers
+
+
+def test_the_generators_outliers_are_removed(tiny_scene: Path, tmp_path: Path) -> None:
+    xyz, outliers = _converted(tiny_scene, tmp_path)
+    removed = ~statistical_outliers(xyz, k=10, std_ratio=3.0).inliers
+    recall = (removed & outliers).sum() / outliers.sum()
+    precision = (removed & outliers).sum() / removed.sum()
+    print(f"SOR k=10 std=3 on the tiny scene: recall {recall:.3f}, precision {precision:.3f}")
+    # Measured 2026-12-13: recall 0.846, precision 0.965 (std 6: 0.665 / 0.985); the
+    # outliers the test misses lie within a few neighbours' spacing of a surface.
+    assert recall > 0.8 and precision > 0.9
+
+
+def test_normals_agree_with_the_mesh(tiny_scene: Path, tmp_path: Path) -> None:
+    xyz, outliers = _converted(tiny_scene, tmp_path)
+    normals = estimate_normals(xyz, method="radius", radius_m=0.5)
+    mesh = read_mesh(tiny_scene / "truth/mesh.ply")
+    triangles = mesh.vertices.astype(np.float64)[mesh.faces]
+    face_normals = np.cross(triangles[:, 1] - triangles[:, 0], triangles[:, 2] - triangles[:, 0])
+    face_normals /= np.linalg.norm(face_normals, axis=1, keepdims=True)
+    _, nearest = cKDTree(triangles.mean(axis=1)).query(xyz[~outliers])
+    cosine = np.abs(np.sum(normals[~outliers] * face_normals[nearest], axis=1))
+    angles = np.degrees(np.arccos(np.clip(cosine, 0.0, 1.0)))
+    print(f"normal error: median {np.median(angles):.2f} deg, 90 % {np.percentile(angles, 90):.2f}")
+    # Measured 2026-12-13: median 0.86 deg, 90th percentile 2.2 deg.
+    assert np.median(angles) < 2.0 and np.percentile(angles, 90) < 5.0
