@@ -73,3 +73,21 @@ def tiny_scene(tmp_path_factory: pytest.TempPathFactory) -> Path:
         if status != 0:
             pytest.fail(f"generating the tiny scene failed:\n{stderr[-4000:]}")
     return out
+
+
+@pytest.fixture(scope="session")
+def small_scene(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """The small synthetic scene (seed 0): two lidar scans, the sky in view; minutes to make.
+
+    Generated once per session (kept in RDC_SYNTHETIC_CACHE when set, as `tiny_scene`).
+    """
+    import os
+
+    from rdc.synthetic.generate import generate
+
+    key = f"small-seed{SYNTHETIC_SEED}-{synthetic_source_hash()}"
+    cache = os.environ.get("RDC_SYNTHETIC_CACHE")
+    out = Path(cache) / key if cache else tmp_path_factory.mktemp("synthetic") / key
+    if not (out / "truth" / "scene.json").is_file():
+        generate(out, "small", SYNTHETIC_SEED)
+    return out

@@ -2,16 +2,21 @@
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import numpy as np
+import pytest
 from scipy.spatial import cKDTree
+from scipy.spatial.transform import Rotation
 
 from rdc.gt.mesh_io import read_mesh
 from rdc.lidar.filtering import statistical_outliers
 from rdc.lidar.io import read_ply
 from rdc.lidar.las2ply import las_to_ply
+from rdc.lidar.meshlab import read_project
 from rdc.lidar.normals import estimate_normals
+from rdc.lidar.prepare import PrepareOptions, find_lidar_inputs, prepare_lidar
 
 
 def _converted(tiny_scene: Path, tmp_path: Path) -> tuple[np.ndarray, np.ndarray]:
@@ -47,3 +52,26 @@ def test_normals_agree_with_the_mesh(tiny_scene: Path, tmp_path: Path) -> None:
     print(f"normal error: median {np.median(angles):.2f} deg, 90 % {np.percentile(angles, 90):.2f}")
     # Measured 2026-12-13: median 0.86 deg, 90th percentile 2.2 deg.
     assert np.median(angles) < 2.0 and np.percentile(angles, 90) < 5.0
+
+
+@pytest.mark.slow
+def test_the_second_scans_offset_is_recovered(small_scene: Path, tmp_path: Path) -> None:
+    scans = json.loads((small_scene / "truth/scene.json").read_text())["lidar"]
+    true_from_written = [np.array(scan["true_from_written_world"]) for scan in scans]
+    prepared = prepare_lidar(
+        find_lidar_inputs(small_scene / "Input/Lidar"),
+        tmp_path / "Lidar",
+        tmp_path / "lidar.mlp",
+        options=PrepareOptions(system="epsg:2154", sor=(10, 6.0)),
+    )
+    first, second = (m.project_from_mesh for m in read_project(prepared.mlp_path).meshes)
+    found = np.linalg.inv(first) @ second  # the second scan in the first one's frame
+    expected = np.linalg.inv(true_from_written[0]) @ true_from_written[1]
+    assert not np.allclose(expected, np.eye(4), atol=1e-3)  # the scan was really mis-posed
+    error = np.linalg.inv(expected) @ found
+    angle_deg = np.degrees(Rotation.from_matrix(error[:3, :3]).magnitude())
+    corners = np.array([[x, y, z] for x in (-80, 80) for y in (-80, 80) for z in (-10, 30)], float)
+    displacement = np.abs(corners @ error[:3, :3].T + error[:3, 3] - corners).max()
+    print(f"second scan: {angle_deg:.5f} deg, {1000 * displacement:.2f} mm over the site")
+    # Measured 2026-12-13: 0.00016 deg and 0.8 mm over a 120 m site.
+    assert angle_deg < 0.05 and displacement < 0.005
