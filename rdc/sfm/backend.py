@@ -98,6 +98,8 @@ class BundleOptions:
     refine_focal_length: bool = True
     refine_principal_point: bool = False
     refine_extra_params: bool = True
+    constant_camera_ids: frozenset[int] = field(default_factory=frozenset)
+    """Cameras whose intrinsics are known: none of their parameters is refined."""
 
 
 @dataclass(frozen=True)

@@ -337,8 +337,15 @@ class PycolmapBackend:
         ba.refine_extra_params = options.refine_extra_params
         ba.print_summary = False
         ba.ceres.solver_options.max_num_iterations = options.max_num_iterations
+        config = pycolmap.BundleAdjustmentConfig()
+        for image_id in rec.reg_image_ids():
+            config.add_image(image_id)
+        for camera_id in options.constant_camera_ids:
+            if rec.exists_camera(camera_id):
+                config.set_constant_cam_intrinsics(camera_id)
+        config.fix_gauge(pycolmap.BundleAdjustmentGauge.TWO_CAMS_FROM_WORLD)
         with native_output_to_log():
-            pycolmap.bundle_adjustment(rec, ba)
+            pycolmap.create_default_bundle_adjuster(ba, config, rec).solve()
         return write_model(rec, output)
 
     def triangulate(self, model: Path, database: Path, image_root: Path, output: Path) -> Path:

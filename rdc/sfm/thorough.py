@@ -145,8 +145,18 @@ def run_thorough(ctx: Context) -> list[Path]:
         if not options.multiple_models:
             for other in models[1:]:
                 shutil.rmtree(other)
-        # The seed's last `colmap bundle_adjuster`, refining the distortion too.
-        backend.bundle_adjust(best, best, BundleOptions(refine_extra_params=True))
+        # The seed's last `colmap bundle_adjuster`, refining the distortion too and, for the
+        # pictures' cameras (EXIF gives no principal point), the principal point; cameras
+        # known from video metadata stay as they are.
+        backend.bundle_adjust(
+            best,
+            best,
+            BundleOptions(
+                refine_extra_params=True,
+                refine_principal_point=True,
+                constant_camera_ids=constant,
+            ),
+        )
         registered = read_model(best).num_reg_images()
     logger.warning(
         "thorough model: %d of %d images registered (%s)", registered, len(names), best.name

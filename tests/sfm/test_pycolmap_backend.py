@@ -17,7 +17,7 @@ from rdc.sfm.backend import (
     MatchingOptions,
     SequentialPairing,
 )
-from rdc.sfm.models import images_by_name, read_model
+from rdc.sfm.models import images_by_name, read_model, write_model
 from rdc.sfm.pycolmap_backend import PycolmapBackend, ensure_descriptors, images_without_features
 
 
@@ -275,4 +275,24 @@ def test_copying_an_image_whose_frame_id_is_taken_gives_it_a_new_one() -> None:
     )
     np.testing.assert_allclose(
         target.images[first].cam_from_world().matrix(), rec.images[first].cam_from_world().matrix()
+    )
+
+
+def test_bundle_adjustment_keeps_known_cameras_constant(tmp_path: Path) -> None:
+    _, truth = _synthetic(tmp_path, frames=10)
+    write_dir = tmp_path / "model"
+    rec = pycolmap.Reconstruction(truth)
+    camera_id = next(iter(rec.cameras))
+    rec.cameras[camera_id].params = rec.cameras[camera_id].params * [1.02, 1.02, 1.0, 1.0]
+    write_model(rec, write_dir)
+    backend = PycolmapBackend()
+    fixed = read_model(
+        backend.bundle_adjust(
+            write_dir, tmp_path / "fixed", BundleOptions(constant_camera_ids=frozenset({camera_id}))
+        )
+    )
+    np.testing.assert_allclose(fixed.cameras[camera_id].params, rec.cameras[camera_id].params)
+    free = read_model(backend.bundle_adjust(write_dir, tmp_path / "free", BundleOptions()))
+    assert abs(free.cameras[camera_id].params[0] - 800.0) < abs(
+        rec.cameras[camera_id].params[0] - 800.0
     )
