@@ -4,17 +4,14 @@ from __future__ import annotations
 
 import argparse
 import logging
-import shutil
-import tempfile
 from collections.abc import Sequence
 from pathlib import Path
 
 from rdc.cli import entry_point
 from rdc.cli._common import add_verbosity, parser
-from rdc.errors import RdcError
-from rdc.fsutil import atomic_path, write_text_atomic
+from rdc.fsutil import write_text_atomic
 from rdc.logs import setup_logging
-from rdc.sfm.models import read_model
+from rdc.sfm.models import check_model_file_name, read_model, write_model_file
 from rdc.sfm.trajectory import FilterSettings
 from rdc.sfm.video_model import filter_video_model, read_video_metadata
 
@@ -92,13 +89,7 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     setup_logging(args.verbose, args.log)
-    suffix = args.output_images_colmap.suffix
-    if suffix not in (".txt", ".bin"):
-        raise RdcError(
-            "the output images file must end in .txt or .bin",
-            path=args.output_images_colmap,
-            fix="name it images.txt or images.bin",
-        )
+    check_model_file_name(args.output_images_colmap, "images")
     rec = read_model(args.input_images_colmap.parent)
     metadata = read_video_metadata(args.metadata)
     settings = FilterSettings(
@@ -108,13 +99,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         threshold_q=args.threshold_q,
     )
     filtered, report = filter_video_model(rec, metadata, settings)
-    with tempfile.TemporaryDirectory() as tmp:
-        if suffix == ".txt":
-            filtered.write_text(tmp)
-        else:
-            filtered.write_binary(tmp)
-        with atomic_path(args.output_images_colmap) as out:
-            shutil.copyfile(Path(tmp) / f"images{suffix}", out)
+    write_model_file(filtered, args.output_images_colmap, "images")
     write_text_atomic(args.interpolated_frames_list, "".join(f"{n}\n" for n in report.interpolated))
     if args.visualize:
         from rdc.sfm.plots import plot_filtered_trajectory

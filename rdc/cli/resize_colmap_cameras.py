@@ -13,10 +13,9 @@ import pycolmap
 from rdc.cli import entry_point
 from rdc.cli._common import add_verbosity, parser
 from rdc.errors import RdcError
-from rdc.fsutil import atomic_path
 from rdc.logs import setup_logging
 from rdc.sfm.cameras import rescale_cameras
-from rdc.sfm.models import read_model
+from rdc.sfm.models import check_model_file_name, read_model, write_model_file
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -70,22 +69,10 @@ def _read_cameras(path: Path) -> pycolmap.Reconstruction:
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     setup_logging(args.verbose, args.log)
-    suffix = args.output_cameras_colmap.suffix
-    if suffix not in (".txt", ".bin"):
-        raise RdcError(
-            "the output cameras file must end in .txt or .bin",
-            path=args.output_cameras_colmap,
-            fix="name it cameras.txt or cameras.bin",
-        )
+    check_model_file_name(args.output_cameras_colmap, "cameras")
     rec = _read_cameras(args.input_cameras_colmap)
     rescale_cameras(rec, new_width=args.width, scale=args.rescale)
-    with tempfile.TemporaryDirectory() as tmp:
-        if suffix == ".txt":
-            rec.write_text(tmp)
-        else:
-            rec.write_binary(tmp)
-        with atomic_path(args.output_cameras_colmap) as out:
-            shutil.copyfile(Path(tmp) / f"cameras{suffix}", out)
+    write_model_file(rec, args.output_cameras_colmap, "cameras")
     for camera_id, camera in sorted(rec.cameras.items()):
         print(f"camera {camera_id}: {camera.model.name} {camera.width}x{camera.height}")
     return 0

@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import logging
+import shutil
+import tempfile
 from collections.abc import Iterable
 from pathlib import Path
 from typing import Literal
@@ -55,6 +57,30 @@ def write_model(rec: pycolmap.Reconstruction, folder: Path | str, fmt: ModelForm
         else:
             rec.write_binary(tmp)
     return folder
+
+
+def check_model_file_name(path: Path, part: str) -> None:
+    """`path` names a `<part>.txt` or `<part>.bin`-like file (text or binary by its suffix)."""
+    if Path(path).suffix not in (".txt", ".bin"):
+        raise RdcError(
+            f"the output {part} file must end in .txt or .bin",
+            path=path,
+            fix=f"name it {part}.txt or {part}.bin",
+        )
+
+
+def write_model_file(rec: pycolmap.Reconstruction, output: Path, part: str) -> Path:
+    """Write only the `part` file (`cameras`, `images`) of `rec` at `output`, atomically."""
+    output = Path(output)
+    check_model_file_name(output, part)
+    with tempfile.TemporaryDirectory() as tmp:
+        if output.suffix == ".txt":
+            rec.write_text(tmp)
+        else:
+            rec.write_binary(tmp)
+        with atomic_path(output) as out:
+            shutil.copyfile(Path(tmp) / f"{part}{output.suffix}", out)
+    return output
 
 
 def copy_image(
