@@ -37,8 +37,8 @@ def test_main_pipeline_on_the_tiny_scene(tiny_scene: Path, tmp_path: Path) -> No
     assert not scores["missing_videos"]
     assert overall["frames_localized"] >= 0.9 * overall["frames_in_truth"]
     assert overall["frames_with_depth"] >= 0.7 * overall["frames_in_truth"]
-    # First end-to-end figures on tiny (2026-12-13): ATE 1 cm, median |rel| 0.85 %,
-    # outliers 4.9 %. These bounds catch regressions; the targets are issue 9's.
+    # Figures on tiny (2026-12-13): ATE 1.1 cm, median |rel| 0.32 %, outliers 5.3 %.
+    # These bounds catch regressions; the targets are issue 9's.
     assert overall["ate_rmse_m"] < 0.05
     assert overall["abs_rel_median"] < 0.02
     assert overall["outlier_rate"] < 0.10
