@@ -4,9 +4,14 @@ Default: screened Poisson reconstruction of the lidar with normals
 (`pycolmap.poisson_meshing`), then trimmed where the lidar gives no support.
 Poisson closes the surface everywhere (under the ground, across holes, into
 the bounding box's corners); those parts would occlude real geometry, so every
-triangle whose centroid is farther than `trim_factor * resolution` from every
-lidar point is removed. pycolmap's own density trim is not used: its default
-(`trim=10`) gave an empty mesh in every case measured (notes/pycolmap-4.2.1.md).
+triangle whose centroid is farther than `max(trim_factor * resolution,
+MIN_TRIM_DISTANCE_M)` from every lidar point is removed. The floor keeps the
+walls: an airborne scan has points on roofs and ground but few on walls, whose
+middle lies half a storey or more from any point; trimming them opens holes
+through which background lidar points leak into the ground truth (measured on
+the tiny scene: 5.3 % outliers with 0.4 m, 3.8 % with 5 m). pycolmap's own
+density trim is not used: its default (`trim=10`) gave an empty mesh in every
+case measured (notes/pycolmap-4.2.1.md).
 
 The octree depth comes from the resolution: the finest Poisson cell, the
 points' bounding cube times Poisson's 1.1 scale over 2^depth, is at most
@@ -40,6 +45,7 @@ POISSON_SCALE = 1.1
 MIN_DEPTH = 5
 MAX_DEPTH = 14
 DEFAULT_TRIM_FACTOR = 2.0
+MIN_TRIM_DISTANCE_M = 5.0
 
 
 def poisson_depth(extent_m: float, resolution_m: float) -> int:
@@ -135,7 +141,7 @@ def poisson_occlusion_mesh(
     """
     mesh = poisson_mesh(xyz, normals, resolution_m, num_threads=num_threads)
     support = xyz if support_xyz is None else support_xyz
-    return trim_unsupported(mesh, support, trim_factor * resolution_m)
+    return trim_unsupported(mesh, support, max(trim_factor * resolution_m, MIN_TRIM_DISTANCE_M))
 
 
 def delaunay_occlusion_mesh(colmap: Path, dense_folder: Path, output_path: Path) -> TriangleMesh:
