@@ -5,6 +5,7 @@ from __future__ import annotations
 import logging
 import time
 from dataclasses import replace
+from pathlib import Path
 
 from rdc.errors import NotBuiltError
 from rdc.layout import Layout
@@ -70,14 +71,30 @@ def run_pipeline(options: PipelineOptions, *, lidar: bool = True) -> list[StepRe
     runner.selected(options)  # option errors before any work
     started = time.time()
     reports = runner.run(options, layout)
-    print(summary(reports, time.time() - started))
+    print(summary(reports, time.time() - started, layout))
     return reports
 
 
-def summary(reports: list[StepReport], total_s: float) -> str:
+def dataset_counts(dataset: Path) -> list[tuple[str, int, int]]:
+    """(`<WxH>/<stem>`, frames, frames with ground truth) of every converted video."""
+    counts = []
+    for metadata in sorted(dataset.glob("*/*/metadata.csv")):
+        folder = metadata.parent
+        frames = sum(1 for _ in metadata.open()) - 1
+        with_depth = sum(1 for _ in folder.glob("*.npy"))
+        counts.append((f"{folder.parent.name}/{folder.name}", frames, with_depth))
+    return counts
+
+
+def summary(reports: list[StepReport], total_s: float, layout: Layout | None = None) -> str:
     lines = ["", "Summary:"]
     for r in reports:
         extra = f" ({r.reason})" if r.reason else ""
         lines.append(f"  step {r.number:>2} {r.title}: {r.status}{extra}, {r.duration_s:.1f} s")
     lines.append(f"  total: {total_s:.1f} s")
+    if layout is not None and layout.converted.dataset.is_dir():
+        for video, frames, with_depth in dataset_counts(layout.converted.dataset):
+            lines.append(f"  {video}: {with_depth} of {frames} frames with ground truth")
+        lines.append(f"  dataset: {layout.converted.dataset}")
+        lines.append(f"  visualization: {layout.converted.visualization}")
     return "\n".join(lines)

@@ -30,6 +30,7 @@ def test_main_pipeline_on_the_tiny_scene(tiny_scene: Path, tmp_path: Path) -> No
     result = subprocess.run(command, env=env, capture_output=True, text=True, timeout=1500)
     assert result.returncode == 0, result.stderr[-3000:]
     assert "Summary:" in result.stdout
+    assert "320x240/flight_01:" in result.stdout and "frames with ground truth" in result.stdout
     assert sorted((p, p.stat().st_mtime_ns) for p in (tiny_scene / "Input").rglob("*")) == before
 
     scores = evaluate(tiny_scene / "truth", tmp_path / "conv" / "dataset")
