@@ -166,6 +166,11 @@ class Workspace:
     def splats(self) -> Path:
         return self.lidar / "splats.ply"
 
+    @property
+    def reconstruction_splats(self) -> Path:
+        """Splats of the reconstructed points the lidar missed (`--no_reconstruction_splats`)."""
+        return self.lidar / "reconstruction_splats.ply"
+
     # ---- images
     @property
     def colmap_img_root(self) -> Path:

@@ -361,6 +361,15 @@ class PipelineOptions:
         "Largest splat (metres), for isolated points. Default: 2.5 * splat_threshold.",
         type=float,
     )
+    reconstruction_splats: bool = _opt(
+        True,
+        OCCLUSION,
+        "Occlude with splats of the reconstructed points that the lidar missed (under "
+        "overhangs, poles), farther than 2 * splat_threshold from any lidar point and the "
+        "mesh. The flag turns this off (occlusion from the lidar alone, as ETH3D).",
+        flags=("--no_reconstruction_splats",),
+        action="store_false",
+    )
 
     # ---- Ground truth creation
     max_occlusion_depth: float = _opt(

@@ -23,7 +23,7 @@ def test_main_pipeline_on_the_tiny_scene(tiny_scene: Path, tmp_path: Path) -> No
         "--workspace", str(tmp_path / "ws"),
         "--raw_output_folder", str(tmp_path / "raw"),
         "--converted_output_folder", str(tmp_path / "conv"),
-        "--total_frames", "40", "--match_method", "exhaustive", "--filter_models",
+        "--total_frames", "40", "--match_method", "exhaustive", "--filter_models", "--splats",
         "--log", str(tmp_path / "run.log"),
     ]  # fmt: skip
     env = {**os.environ, "PYTHONPATH": str(PROJECT_ROOT)}
@@ -38,11 +38,12 @@ def test_main_pipeline_on_the_tiny_scene(tiny_scene: Path, tmp_path: Path) -> No
     assert not scores["missing_videos"]
     assert overall["frames_localized"] >= 0.9 * overall["frames_in_truth"]
     assert overall["frames_with_depth"] >= 0.7 * overall["frames_in_truth"]
-    # Figures on tiny (2026-12-13): ATE 1.1 cm, median |rel| 0.32 %, outliers 5.3 %.
-    # These bounds catch regressions; the targets are issue 9's.
+    # Figures on tiny (2026-12-13): ATE 1.1 cm, median |rel| 0.30 %, outliers 0.87 %,
+    # density 57 %. The bounds leave room for run-to-run changes of the reconstruction.
     assert overall["ate_rmse_m"] < 0.05
-    assert overall["abs_rel_median"] < 0.02
-    assert overall["outlier_rate"] < 0.10
+    assert overall["abs_rel_median"] < 0.01
+    assert overall["outlier_rate"] < 0.02
+    assert overall["density"] > 0.4
 
     rerun = subprocess.run([*command, "--resume_work"], env=env, capture_output=True, text=True)
     assert rerun.returncode == 0, rerun.stderr[-3000:]

@@ -75,7 +75,7 @@ SEED_DEFAULTS = {
     "rebuild_occlusion_mesh": False,
 }
 OUR_DEFAULTS = {"nw": None, "colmap": None, "eth3d": None, "ffmpeg": None, "pcl_util": None,
-                "vocab_tree": None}  # fmt: skip
+                "vocab_tree": None, "reconstruction_splats": True}  # fmt: skip
 
 
 def test_every_option_has_a_known_default() -> None:
@@ -88,6 +88,12 @@ def test_defaults_parsed_from_an_empty_command_line_equal_the_seeds() -> None:
     for name, expected in {**SEED_DEFAULTS, **OUR_DEFAULTS}.items():
         assert getattr(options, name) == expected, name
     assert options == PipelineOptions()
+
+
+def test_reconstruction_splats_are_on_unless_turned_off() -> None:
+    assert options_from_args(full_parser().parse_args([])).reconstruction_splats
+    off = options_from_args(full_parser().parse_args(["--no_reconstruction_splats"]))
+    assert not off.reconstruction_splats
 
 
 def test_the_seeds_option_names_are_accepted() -> None:

@@ -45,7 +45,14 @@ def build_parser() -> argparse.ArgumentParser:
         type=Path,
         default=None,
         metavar="DIR",
-        help="raw occlusion depth of the video (for the visualization)",
+        help="raw occlusion depth of the video (Raw_output/occlusion_depth/<video>): shown "
+        "in the visualization, and used to empty depth pixels whose block a nearer occluder "
+        "covers but no lidar point of it reached",
+    )
+    p.add_argument(
+        "--no_occlusion_check",
+        action="store_true",
+        help="keep every block minimum, even where --occ_dir shows a nearer surface",
     )
     p.add_argument(
         "--metadata_path",
@@ -123,7 +130,12 @@ def main(argv: Sequence[str] | None = None) -> int:
         interpolated_frames_list=args.interpolated_frames_list,
         registration_matrix=args.reg_matrix,
     )
-    options = ConversionOptions(downscale=args.downscale, threads=args.threads, video=args.video)
+    options = ConversionOptions(
+        downscale=args.downscale,
+        threads=args.threads,
+        video=args.video,
+        occlusion_check=not args.no_occlusion_check,
+    )
     result = convert_into_dataset(sources, args.dataset_output_dir, args.video_output_dir, options)
     print(
         f"{result.dataset_folder}: {result.frames} frames, {result.registered} localized, "

@@ -23,7 +23,10 @@ Outputs (`CONTRACTS.md`, "Converted dataset"), in `dataset_folder`:
 - `<stem>_<frame:05d>.jpg` for every frame whose image exists, cropped to a multiple
   of `downscale` and shrunk by it; `<stem>_<frame:05d>.npy`, float32 z-depth in metres
   with `inf` where no ground truth, each pixel the minimum of the finite depths of
-  its block, for every registered, non-interpolated frame with a depth map.
+  its block, for every registered, non-interpolated frame with a depth map; with
+  occlusion maps, emptied where the occluders show a surface in the block nearer
+  than that minimum (a foreground edge or a thin object that left no lidar point
+  in the block: `rdc.dataset.frames.checked_block_min`).
   (Frame files are named after the source image's file name, without extension;
   for individual pictures in subfolders, the subfolders are joined with `_`.)
 - `poses.txt`: KITTI odometry, one line of 12 floats (3x4 row-major) per metadata
@@ -117,6 +120,9 @@ class ConversionOptions:
     video: bool = True
     """Encode the visualization as one mp4; False writes one PNG per frame in a folder."""
     jpeg_quality: int = 95
+    occlusion_check: bool = True
+    """With occlusion maps: empty the depth pixels whose block the occluders show nearer than
+    the block's lidar points (`rdc.dataset.frames.checked_block_min`)."""
 
 
 @dataclass(frozen=True)
@@ -347,6 +353,7 @@ def convert_video(
                 downscale=options.downscale,
                 depth_path=depth_path,
                 occlusion_path=occlusion_path,
+                occlusion_check=options.occlusion_check,
                 save_depth=not frame.interpolated,
                 interpolated=frame.interpolated,
                 visualization=visualization is not None,

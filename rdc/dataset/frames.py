@@ -21,6 +21,7 @@ from numpy.typing import NDArray
 from rdc.dataset.io import read_raw_depth
 from rdc.dataset.visualization import UInt8Image, four_panels
 from rdc.errors import RdcError
+from rdc.gt.boundary import sliding_extreme
 
 logger = logging.getLogger(__name__)
 
@@ -39,6 +40,9 @@ class FrameJob:
     downscale: int
     depth_path: Path | None = None
     occlusion_path: Path | None = None
+    occlusion_check: bool = True
+    """With an occlusion map: empty the output pixels whose block the occluders show nearer
+    (`checked_block_min`)."""
     save_depth: bool = True
     """False for interpolated frames: their depth is not trusted, no `.npy` is written."""
     interpolated: bool = False
@@ -80,6 +84,43 @@ def block_min_depth(depth_m: NDArray[np.float32], downscale: int) -> NDArray[np.
     return blocks.min(axis=(1, 3)).astype(np.float32)
 
 
+OCCLUSION_RIM_PX = 1
+"""Full-resolution pixels around a block where a nearer occluder also empties it."""
+OCCLUSION_SLACK = 0.03
+"""Relative depth by which an occluder must be nearer than a block's depth to empty it."""
+OCCLUSION_TOLERANCE_M = 0.01
+"""Absolute part of that slack (about the lidar's noise), metres."""
+
+
+def checked_block_min(
+    depth_m: NDArray[np.float32],
+    occlusion_m: NDArray[np.float32],
+    downscale: int,
+    rim_px: int = OCCLUSION_RIM_PX,
+    slack: float = OCCLUSION_SLACK,
+    tolerance_m: float = OCCLUSION_TOLERANCE_M,
+) -> NDArray[np.float32]:
+    """`block_min_depth`, emptied where the occlusion geometry shows a nearer surface.
+
+    A downscaled pixel stands for the nearest surface in its block (the
+    minimum). Lidar points are sparse: a block that a foreground edge, a pole
+    or a wire only partly covers may hold points of the background alone, and
+    its minimum is then the background. The occlusion depth is dense: when its
+    minimum over the block (and a rim of `rim_px` full-resolution pixels, where
+    the occluders' outline is uncertain) is nearer than the block's depth by
+    more than `slack` relative plus `tolerance_m`, the nearest surface left no
+    point in the block and the pixel is emptied (`inf`). With `downscale` 1 this
+    empties the pixels next to a nearer occluder's edge.
+    """
+    small = block_min_depth(depth_m, downscale)
+    occlusion = np.where(np.isfinite(occlusion_m) & (occlusion_m > 0), occlusion_m, np.inf)
+    nearest = block_min_depth(
+        sliding_extreme(occlusion.astype(np.float32), rim_px, take_min=True), downscale
+    )
+    hidden = nearest * np.float32(1 + slack) + np.float32(tolerance_m) < small
+    return np.where(hidden, np.float32(np.inf), small).astype(np.float32)
+
+
 def resize_image(image: UInt8Image, camera_size: tuple[int, int], downscale: int) -> UInt8Image:
     """The image at its camera's size, cropped to a multiple of `downscale`, then shrunk."""
     width, height = camera_size
@@ -113,6 +154,10 @@ def convert_frame(job: FrameJob) -> FrameResult:
     ):
         raise OSError(f"could not write {job.output_dir / job.output_name}.jpg")
 
+    occlusion: NDArray[np.float32] | None = None
+    if job.occlusion_path is not None and (job.visualization or job.occlusion_check):
+        occlusion = read_raw_depth(job.occlusion_path, *camera_size)
+
     depth_small: NDArray[np.float32] | None = None
     max_depth: float | None = None
     depth_written = False
@@ -120,7 +165,10 @@ def convert_frame(job: FrameJob) -> FrameResult:
         depth = read_raw_depth(job.depth_path, *camera_size)
         finite = np.isfinite(depth)
         max_depth = float(depth[finite].max()) if finite.any() else None
-        depth_small = block_min_depth(depth, job.downscale)
+        if occlusion is not None and job.occlusion_check:
+            depth_small = checked_block_min(depth, occlusion, job.downscale)
+        else:
+            depth_small = block_min_depth(depth, job.downscale)
         if job.save_depth:
             np.save(job.output_dir / f"{job.output_name}.npy", depth_small)
             depth_written = True
@@ -129,8 +177,7 @@ def convert_frame(job: FrameJob) -> FrameResult:
     if job.visualization:
         occlusion_small: NDArray[np.float32] | None = None
         max_occlusion: float | None = None
-        if job.occlusion_path is not None:
-            occlusion = read_raw_depth(job.occlusion_path, *camera_size)
+        if occlusion is not None:
             finite = np.isfinite(occlusion)
             max_occlusion = float(occlusion[finite].max()) if finite.any() else None
             occlusion_small = block_min_depth(occlusion, job.downscale)

@@ -148,3 +148,53 @@ def create_splats(
         return TriangleMesh.empty()
     half = splat_half_sizes(xyz, max_splat_size_m, chosen, tree)
     return splat_quads(xyz[chosen], normals[chosen], half)
+
+
+def reconstruction_splats(
+    points: np.ndarray,
+    viewpoints: np.ndarray,
+    lidar_xyz: np.ndarray,
+    mesh: TriangleMesh | None,
+    gap_m: float,
+    max_half_size_m: float,
+) -> TriangleMesh:
+    """Squares for the reconstructed surfaces that neither the lidar nor the mesh has.
+
+    An airborne scanner misses what lies under an overhang (an arch's legs, the
+    underside of a roof) and most of a thin vertical object (a pole, a post);
+    the cameras see them, and the photogrammetric cloud has points on them. A
+    reconstructed point (N, 3) farther than `gap_m` from every lidar point and
+    from `mesh` gets a square facing `viewpoints` (N, 3: the mean centre of
+    the cameras that see it; points with a non-finite one get none), of half
+    side its mean distance to its 4 nearest such points, at most
+    `max_half_size_m`. These squares occlude the lidar points behind such
+    surfaces; they are never a source of depth. Same frame for all inputs.
+
+    Pass only trustworthy points (e.g. seen by 3 images or more): a stray
+    point in front of a surface makes a small hole in its ground truth.
+    """
+    points = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+    viewpoints = np.asarray(viewpoints, dtype=np.float64).reshape(-1, 3)
+    if points.shape != viewpoints.shape:
+        raise ValueError(f"{points.shape=} but {viewpoints.shape=}.")
+    normals = viewpoints - points
+    length = np.linalg.norm(normals, axis=1)
+    candidates = np.isfinite(normals).all(axis=1) & (length > 0)
+    if len(lidar_xyz) and candidates.any():
+        lidar_tree = cKDTree(np.asarray(lidar_xyz, dtype=np.float64), leafsize=16)
+        gap, _ = lidar_tree.query(points[candidates], k=1, distance_upper_bound=gap_m, workers=-1)
+        candidates[np.flatnonzero(candidates)[np.isfinite(gap)]] = False
+    if mesh is not None and len(mesh) and candidates.any():
+        rows = np.flatnonzero(candidates)
+        candidates[rows[MeshDistance(mesh).within(points[rows], gap_m)]] = False
+    chosen = np.flatnonzero(candidates)
+    logger.info(
+        "%d of %d reconstructed points are farther than %g m from the lidar and its mesh",
+        len(chosen),
+        len(points),
+        gap_m,
+    )
+    if len(chosen) == 0:
+        return TriangleMesh.empty()
+    half = splat_half_sizes(points[chosen], max_half_size_m)
+    return splat_quads(points[chosen], normals[chosen] / length[chosen, None], half)

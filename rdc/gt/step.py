@@ -12,7 +12,12 @@ Step 9, `run_occlusion_mesh`, as the seed's guide step 13:
 3. the occlusion mesh: with `--colmap`, COLMAP's `delaunay_mesher` on that
    folder; otherwise a Poisson mesh of the subsampled lidar, trimmed where it
    has no lidar support (`rdc.gt.occlusion_mesh`);
-4. with `--splats`, ETH3D's splats (`rdc.gt.splats`, with its corner test).
+4. with `--splats`, ETH3D's splats (`rdc.gt.splats`, with its corner test);
+5. unless `--no_reconstruction_splats`, splats of the reconstructed points (seen
+   by `RECONSTRUCTION_MIN_VIEWS` images or more) that no lidar point and no
+   part of the mesh is within 2 x `--splat_threshold` of: the surfaces the
+   airborne scan missed (under an arch, a pole's side) still occlude what is
+   behind them (`Workspace/Lidar/reconstruction_splats.ply`).
 
 Step 10, `run_ground_truth`, as the guide's step 15, for every video's final
 model (`Raw_output/models/<WxH>/<stem>/final`) and, with `--gt_images`, the
@@ -56,7 +61,7 @@ from rdc.gt.occlusion_mesh import (
     poisson_occlusion_mesh,
     write_oriented_points,
 )
-from rdc.gt.splats import create_splats
+from rdc.gt.splats import create_splats, reconstruction_splats
 from rdc.gt.vis import Visibility, read_vis, transfer_visibility, voxel_subsample, write_vis
 from rdc.layout import INDIVIDUAL_PICTURES
 from rdc.lidar.cloud import PointCloud
@@ -70,6 +75,8 @@ if TYPE_CHECKING:
 logger = logging.getLogger(__name__)
 
 FUSED = "fused.ply"
+RECONSTRUCTION_MIN_VIEWS = 3
+"""Reconstructed points seen by fewer images are not trusted to occlude."""
 
 
 def _pipeline_step(key: str) -> Step:
@@ -148,7 +155,7 @@ def run_occlusion_mesh(ctx: Context) -> list[Path]:
             "no %s (+ .vis): normals oriented upwards, no visibility transfer", dense_path
         )
 
-    viewpoints = None
+    viewpoints = views = None
     model = workspace.georef_full if workspace.georef_full.exists() else workspace.georef
     if dense_xyz is not None and dense_vis is not None and model.exists():
         views = mean_viewpoints(dense_vis, camera_centres(model))
@@ -210,6 +217,24 @@ def run_occlusion_mesh(ctx: Context) -> list[Path]:
         write_mesh(workspace.splats, splats)
         logger.info("%d splats", len(splats) // 2)
         outputs.append(workspace.splats)
+
+    workspace.reconstruction_splats.unlink(missing_ok=True)
+    if opts.reconstruction_splats:
+        if dense_xyz is None or dense_vis is None or views is None:
+            logger.warning("no reconstructed cloud with visibility: no reconstruction splats")
+        else:
+            trusted = dense_vis.counts >= RECONSTRUCTION_MIN_VIEWS
+            extra = reconstruction_splats(
+                dense_xyz[trusted],
+                views[trusted],
+                xyz,
+                mesh,
+                2 * opts.splat_threshold,
+                opts.effective_max_splat_size,
+            )
+            write_mesh(workspace.reconstruction_splats, extra)
+            logger.info("%d reconstruction splats", len(extra) // 2)
+            outputs.append(workspace.reconstruction_splats)
     return outputs
 
 
@@ -227,9 +252,11 @@ def ground_truth_options(ctx: Context) -> GroundTruthOptions:
 
 
 def occluders(ctx: Context) -> list[TriangleMesh]:
-    """The occlusion mesh, plus the splats when `--splats`."""
+    """The occlusion mesh, plus the splats when `--splats`, plus the reconstruction splats."""
     workspace = ctx.layout.workspace
     meshes = [read_mesh(workspace.occlusion_mesh)]
+    if ctx.options.reconstruction_splats and workspace.reconstruction_splats.exists():
+        meshes.append(read_mesh(workspace.reconstruction_splats))
     if ctx.options.splats:
         if not workspace.splats.exists():
             raise RdcError(

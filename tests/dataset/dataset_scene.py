@@ -143,7 +143,11 @@ def write_tiny_scene(root: Path) -> TinyScene:
         )
         file_name = Path(name).name
         _write_depth(scene.depth_dir / file_name, true_depth(frame), frame != UNCOMPRESSED)
-        _write_depth(scene.occlusion_dir / file_name, true_depth(frame) + 1, True)
+        # the occluders: the plane, 1 m behind the points (the 3 m pixel and the hole have
+        # none of their own, so they empty no neighbouring block: see `checked_block_min`)
+        occlusion = true_depth(frame) + 1
+        occlusion[12, 12] = occlusion[10, 10] = occlusion[12, 13]
+        _write_depth(scene.occlusion_dir / file_name, occlusion, True)
     scene.final_model.mkdir(parents=True)
     reconstruction.write_binary(str(scene.final_model))
 

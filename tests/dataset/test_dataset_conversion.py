@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import gzip
+import shutil
 from pathlib import Path
 
 import av
@@ -33,7 +34,8 @@ from rdc.dataset.convert import (
     relative_dataset_folder,
     relative_poses,
 )
-from rdc.dataset.frames import block_min_depth
+from rdc.dataset.frames import block_min_depth, checked_block_min
+from rdc.dataset.io import read_raw_depth
 from rdc.errors import RdcError
 
 
@@ -46,6 +48,34 @@ def test_block_minimum_keeps_the_nearest_finite_depth() -> None:
     np.testing.assert_array_equal(small, [[1.0, 4.0]])
     assert small.dtype == np.float32
     assert np.isinf(block_min_depth(np.full((2, 2), np.inf, np.float32), 2)).all()
+
+
+def test_occlusion_check_empties_blocks_whose_nearest_surface_left_no_point() -> None:
+    # a pole (depth 10) in front of the ground (depth 20) covering column 1; the lidar has
+    # ground points in columns 0 and 3 only
+    occlusion = np.full((4, 8), 20.0, np.float32)
+    occlusion[:, 1] = 10.0
+    depth = np.full((4, 8), np.inf, np.float32)
+    depth[:, 0] = depth[:, 3] = 20.0
+    depth[:, 6] = 20.0
+    plain = block_min_depth(depth, 4)
+    np.testing.assert_array_equal(plain, [[20.0, 20.0]])
+    checked = checked_block_min(depth, occlusion, 4)
+    assert np.isinf(checked[0, 0]) and checked[0, 1] == 20.0
+    # a point on the pole keeps the block; the rim also catches a pole just outside it
+    depth[2, 1] = 10.0
+    assert checked_block_min(depth, occlusion, 4)[0, 0] == 10.0
+    depth[2, 1] = np.inf
+    occlusion[:, 1], occlusion[:, 4] = 20.0, 10.0
+    assert np.isinf(checked_block_min(depth, occlusion, 4)[0, 0])
+    assert checked_block_min(depth, occlusion, 4, rim_px=0)[0, 0] == 20.0
+    # a slanted surface 2 % nearer within the block is not an occluder
+    np.testing.assert_array_equal(
+        checked_block_min(depth, np.full((4, 8), 19.6, np.float32), 4), [[20.0, 20.0]]
+    )
+    # no occluder at all (sky in the occlusion map): the depth stays
+    sky = np.full((4, 8), np.inf, np.float32)
+    np.testing.assert_array_equal(checked_block_min(depth, sky, 4), [[20.0, 20.0]])
 
 
 def test_relative_poses_of_a_translation_are_scaled() -> None:
@@ -151,6 +181,30 @@ def test_parallel_conversion_gives_the_same_files(tiny_scene: TinyScene, tmp_pat
                 axis=1,
             ),
         )
+
+
+def test_occlusion_maps_empty_blocks_a_nearer_occluder_covers(
+    tiny_scene: TinyScene, tmp_path: Path
+) -> None:
+    # a thin object at 2 m in frame 1's occlusion map, left of the 3 m pixel: no lidar point
+    occlusion_dir = tmp_path / "occlusion"
+    shutil.copytree(tiny_scene.occlusion_dir, occlusion_dir)
+    name = f"{STEM}_00001.jpg.gz"
+    occlusion = read_raw_depth(occlusion_dir / name, WIDTH, HEIGHT)
+    occlusion[8:16, 20] = 2.0
+    with gzip.open(occlusion_dir / name, "wb") as f:
+        f.write(occlusion.astype(np.float32).tobytes())
+    checked, plain = tmp_path / "checked", tmp_path / "plain"
+    changed = sources(tiny_scene, occlusion_dir=occlusion_dir)
+    convert_video(changed, checked, None, ConversionOptions(downscale=2))
+    convert_video(changed, plain, None, ConversionOptions(downscale=2, occlusion_check=False))
+    depth, before = (np.load(d / f"{STEM}_00001.npy") for d in (checked, plain))
+    # blocks of columns 20-21 (rows 8-15) hold it; a one-pixel rim reaches columns 18-19
+    # and rows 6-7, 16-17
+    assert np.isinf(depth[3:9, 9:11]).all() and np.isfinite(before[3:9, 9:11]).all()
+    untouched = np.ones(depth.shape, bool)
+    untouched[3:9, 9:11] = False
+    np.testing.assert_array_equal(depth[untouched], before[untouched])
 
 
 def _finite(depth: np.ndarray) -> np.ndarray:

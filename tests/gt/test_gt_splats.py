@@ -6,7 +6,13 @@ import numpy as np
 
 from rdc.gt.distance import MeshDistance, closest_points_on_triangles, point_triangle_distances
 from rdc.gt.mesh_io import TriangleMesh
-from rdc.gt.splats import create_splats, splat_half_sizes, splat_quads, tangent_axes
+from rdc.gt.splats import (
+    create_splats,
+    reconstruction_splats,
+    splat_half_sizes,
+    splat_quads,
+    tangent_axes,
+)
 
 
 def _plane(size: float = 4.0, n: int = 9) -> TriangleMesh:
@@ -114,3 +120,27 @@ def test_corner_test_adds_points_at_the_mesh_edge() -> None:
     with_corners = create_splats(xyz, normals, mesh, 0.05, 0.125, corner_test=True)
     assert len(plain) == 2 * 2  # the two points beyond the edge
     assert len(with_corners) == 2 * 3  # and the one whose square overhangs it
+
+
+def test_reconstruction_splats_cover_what_the_lidar_missed() -> None:
+    mesh = _plane()  # the lidar's ground, z = 0, from -2 to 2
+    lidar = np.array([[1.5, 1.5, 3.0]])  # and one point on a roof
+    points = np.array(
+        [
+            [0.0, 0.0, 0.05],  # on the ground: the mesh explains it
+            [1.5, 1.5, 3.1],  # on the roof: a lidar point is near
+            [0.0, 0.0, 1.0],  # a pole's side, seen by the cameras only
+            [0.5, 0.0, 1.0],
+            [9.0, 9.0, 1.0],  # far from everything, but no known viewpoint
+        ]
+    )
+    viewpoints = np.tile([10.0, 0.0, 1.0], (len(points), 1))
+    viewpoints[4] = np.nan
+    splats = reconstruction_splats(points, viewpoints, lidar, mesh, gap_m=0.2, max_half_size_m=0.25)
+    assert len(splats) == 2 * 2
+    quads = splats.vertices.reshape(-1, 4, 3)
+    np.testing.assert_allclose(quads.mean(axis=1), points[2:4], atol=1e-9)
+    # each square faces its cameras (+x) and has the capped half side
+    assert np.allclose(quads[:, :, 0], quads[:, :1, 0])
+    np.testing.assert_allclose(np.abs(quads[:, :, 1:] - points[2:4, None, 1:]).max(), 0.25)
+    assert len(reconstruction_splats(points[:2], viewpoints[:2], lidar, mesh, 0.2, 0.25)) == 0

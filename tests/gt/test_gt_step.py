@@ -74,6 +74,8 @@ def test_occlusion_mesh_and_ground_truth_steps(tmp_path: Path) -> None:
     assert len(read_vis(Path(f"{fused}.vis"))) > 1000
     assert len(read_mesh(workspace.occlusion_mesh)) > 1000
     assert len(read_mesh(workspace.splats)) > 0
+    # the "dense" cloud is the lidar's own points: nothing for reconstruction splats to add
+    assert len(read_mesh(workspace.reconstruction_splats)) == 0
 
     run_ground_truth(ctx)
     for i, (camera, pose) in enumerate(scene.cameras, start=1):
