@@ -1,39 +1,49 @@
-"""The whole pipeline on the tiny synthetic scene, scored against its truth."""
+"""The whole pipeline on the tiny synthetic scene, run as the demo, scored against its truth."""
 
 from __future__ import annotations
 
+import contextlib
+import json
 import os
+import shutil
+import signal
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import pytest
 
-from rdc.synthetic.evaluate import evaluate
+from rdc.demo import DEMO_SETTINGS, DemoFolders, demo_options, format_scores
+from rdc.options import MatchMethod, PipelineOptions
+from rdc.synthetic.model_errors import model_errors
 
 PROJECT_ROOT = Path(__file__).resolve().parents[1]
 
 
 @pytest.mark.slow
-def test_main_pipeline_on_the_tiny_scene(tiny_scene: Path, tmp_path: Path) -> None:
-    before = sorted((p, p.stat().st_mtime_ns) for p in (tiny_scene / "Input").rglob("*"))
+def test_the_demo_on_the_tiny_scene(tiny_scene: Path, tmp_path: Path) -> None:
+    folders = DemoFolders(tmp_path / "demo")
+    shutil.copytree(tiny_scene, folders.scene)  # the demo finds its scene already generated
+    before = sorted((p, p.stat().st_mtime_ns) for p in folders.input.rglob("*"))
     command = [
         sys.executable, str(PROJECT_ROOT / "main_pipeline.py"),
-        "--input_folder", str(tiny_scene / "Input"),
-        "--workspace", str(tmp_path / "ws"),
-        "--raw_output_folder", str(tmp_path / "raw"),
-        "--converted_output_folder", str(tmp_path / "conv"),
-        "--total_frames", "40", "--match_method", "exhaustive", "--filter_models", "--splats",
+        "--demo", str(folders.root), "--demo_preset", "tiny", "--total_frames", "40",
         "--log", str(tmp_path / "run.log"),
     ]  # fmt: skip
     env = {**os.environ, "PYTHONPATH": str(PROJECT_ROOT)}
+    # killed (SIGKILL) in the middle of a video's localization, then of the ground truth;
+    # each time the same command starts again and goes on
+    for step, delay_s in ((6, 20.0), (10, 1.0)):
+        _kill_when_step_starts(command, env, step, delay_s, tmp_path / f"killed_{step}.txt")
     result = subprocess.run(command, env=env, capture_output=True, text=True, timeout=1500)
     assert result.returncode == 0, result.stderr[-3000:]
-    assert "Summary:" in result.stdout
+    assert "Summary:" in result.stdout and "Scores against the truth" in result.stdout
+    assert "step 10 Ground truth creation: done" in result.stdout
     assert "320x240/flight_01:" in result.stdout and "frames with ground truth" in result.stdout
-    assert sorted((p, p.stat().st_mtime_ns) for p in (tiny_scene / "Input").rglob("*")) == before
+    assert sorted((p, p.stat().st_mtime_ns) for p in folders.input.rglob("*")) == before
 
-    scores = evaluate(tiny_scene / "truth", tmp_path / "conv" / "dataset")
+    scores = json.loads(folders.scores.read_text())
     overall = scores["overall"]
     assert not scores["missing_videos"]
     assert overall["frames_localized"] >= 0.9 * overall["frames_in_truth"]
@@ -44,7 +54,62 @@ def test_main_pipeline_on_the_tiny_scene(tiny_scene: Path, tmp_path: Path) -> No
     assert overall["abs_rel_median"] < 0.01
     assert overall["outlier_rate"] < 0.02
     assert overall["density"] > 0.4
+    # issue 6: after georegistration (GPS of about 1 m noise) centres within 0.5 m, rotations
+    # within 0.5 deg (median); tiny 2026-12-13: 0.33 m, 0.32 deg
+    georef = model_errors(folders.truth, folders.workspace / "Thorough" / "georef")
+    assert georef["images"] >= 30
+    assert georef["centre_error_median_m"] < 0.5 and georef["rotation_error_median_deg"] < 0.5
 
-    rerun = subprocess.run([*command, "--resume_work"], env=env, capture_output=True, text=True)
+    rerun = subprocess.run(command, env=env, capture_output=True, text=True)
     assert rerun.returncode == 0, rerun.stderr[-3000:]
     assert rerun.stdout.count("already done") == 11
+
+
+def _kill_when_step_starts(
+    command: list[str], env: dict[str, str], step: int, delay_s: float, stderr_path: Path
+) -> None:
+    """Run `command`; SIGKILL it (and its children) `delay_s` after step `step` starts."""
+    with stderr_path.open("w") as stderr:
+        process = subprocess.Popen(
+            command, env=env, stdout=subprocess.DEVNULL, stderr=stderr, start_new_session=True
+        )
+        deadline = time.monotonic() + 1500
+        try:
+            while f"step {step}:" not in stderr_path.read_text():
+                assert process.poll() is None, stderr_path.read_text()[-3000:]
+                assert time.monotonic() < deadline, f"step {step} never started"
+                time.sleep(0.5)
+            time.sleep(delay_s)
+            assert process.poll() is None, f"finished within {delay_s} s of step {step}"
+        finally:
+            with contextlib.suppress(ProcessLookupError):
+                os.killpg(process.pid, signal.SIGKILL)
+            process.wait()
+
+
+def test_demo_options_keep_what_the_command_line_sets(tmp_path: Path) -> None:
+    folders = DemoFolders(tmp_path)
+    plain = demo_options(PipelineOptions(input_folder=Path("elsewhere")), folders)
+    assert plain.input_folder == folders.input and plain.workspace == folders.workspace
+    assert plain.raw_output_folder == folders.raw_output
+    assert plain.converted_output_folder == folders.converted_output
+    for name, value in DEMO_SETTINGS.items():
+        assert getattr(plain, name) == value, name
+    chosen = demo_options(
+        PipelineOptions(total_frames=40, match_method=MatchMethod.SPATIAL, verbose=2), folders
+    )
+    assert chosen.total_frames == 40 and chosen.match_method == MatchMethod.SPATIAL
+    assert chosen.verbose == 2 and chosen.splats
+
+
+def test_scores_are_printed_per_video_and_overall() -> None:
+    metrics = {
+        "frames_localized": 90, "frames_in_truth": 90, "frames_with_depth": 80,
+        "density": 0.5, "abs_rel_median": 0.003, "outlier_rate": 0.0087, "ate_rmse_m": 0.011,
+    }  # fmt: skip
+    text = format_scores({"videos": {"320x240/flight_01": metrics}, "overall": metrics})
+    lines = text.splitlines()
+    assert lines[-2].startswith("320x240/flight_01") and lines[-1].startswith("overall")
+    assert "90/90" in lines[-1] and "0.87 %" in lines[-1] and "0.011 m" in lines[-1]
+    missing = {**metrics, "ate_rmse_m": None, "density": None}
+    assert " - " in format_scores({"videos": {}, "overall": missing})

@@ -1,9 +1,10 @@
-"""`main_pipeline.py`: the whole pipeline, steps 1 to 11, with the lidar."""
+"""`main_pipeline.py`: the whole pipeline, steps 1 to 11, with the lidar (or the demo)."""
 
 from __future__ import annotations
 
 import argparse
 from collections.abc import Sequence
+from pathlib import Path
 
 from rdc.cli import entry_point
 from rdc.options import full_parser, options_from_args
@@ -11,11 +12,35 @@ from rdc.pipeline import run_pipeline
 
 
 def build_parser() -> argparse.ArgumentParser:
-    return full_parser()
+    parser = full_parser()
+    demo = parser.add_argument_group("Demo")
+    demo.add_argument(
+        "--demo",
+        type=Path,
+        default=None,
+        metavar="DIR",
+        help="Generate a synthetic scene in DIR, run the whole pipeline on it (folders in DIR; "
+        "--input_folder and the output folders are ignored), then print its scores against "
+        "the scene's truth. Run again, it resumes.",
+    )
+    demo.add_argument(
+        "--demo_preset",
+        choices=("tiny", "small"),
+        default="small",
+        help="Scene of the demo: small (3 videos, about 15 minutes on 2 cores) or tiny (a "
+        "3-5 minute check).",
+    )
+    return parser
 
 
 @entry_point
 def main(argv: Sequence[str] | None = None) -> int:
-    options = options_from_args(build_parser().parse_args(argv))
+    args = build_parser().parse_args(argv)
+    options = options_from_args(args)
+    if args.demo is not None and not options.show_steps:
+        from rdc.demo import run_demo
+
+        run_demo(args.demo, options, preset=args.demo_preset)
+        return 0
     run_pipeline(options, lidar=True)
     return 0

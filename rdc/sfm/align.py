@@ -2,7 +2,9 @@
 
 - `georegister`: the seed's `colmap model_aligner` with `--ref_images_path
   georef.txt --robust_alignment_max_error`: a Sim3 from the model to the GPS
-  positions, robust to outliers.
+  positions, robust to outliers; then refined (`refine_georegistration`) with
+  what model_aligner ignores: the drone's orientation for video frames, and
+  the fact that the frames of one video share their GPS bias.
 - `merge_models`: the seed's `colmap model_merger`: the images (with their
   poses) and points of `source` added to `target`, after an optional Sim3
   estimated from their common images.
@@ -46,12 +48,18 @@ def georegister(
     *,
     max_error: float = 5.0,
     min_common_images: int = 3,
+    orientations: dict[str, np.ndarray] | None = None,
+    groups: dict[str, str] | None = None,
 ) -> pycolmap.Sim3d | None:
     """Transform `rec` in place onto the reference positions; the Sim3 used, or None.
 
     RANSAC rejects references farther than `max_error` metres from the aligned
     camera centre (bad GPS fixes). With fewer than `min_common_images` usable
-    references the model is left as it is, unscaled, as the seed does.
+    references the model is left as it is, unscaled, as the seed does. The
+    RANSAC estimate is then refined on its inliers by `refine_georegistration`
+    with `orientations` (image name -> measured 3x3 `cam_from_world` rotation,
+    in the references' frame) and `groups` (image name -> the name of the
+    video whose GPS it shares); both optional.
     """
     names = [
         image.name for image in rec.images.values() if image.has_pose and image.name in references
@@ -74,17 +82,113 @@ def georegister(
         logger.warning("the GPS alignment failed: the model keeps its own frame and scale")
         return None
     rec.transform(sim3)
-    centres = {i.name: i.projection_center() for i in rec.images.values() if i.has_pose}
-    errors = np.array([np.linalg.norm(centres[n] - references[n]) for n in names])
+    errors = _centre_errors(rec, names, references)
     logger.info(
-        "georegistration: scale %.4f, %d references, median error %.2f m, %d beyond %.1f m",
+        "georegistration (RANSAC): scale %.4f, %d references, median error %.2f m, "
+        "%d beyond %.1f m",
         sim3.scale,
         len(names),
         float(np.median(errors)),
         int((errors > max_error).sum()),
         max_error,
     )
-    return sim3
+    inliers = [n for n, e in zip(names, errors, strict=True) if e <= max_error]
+    refinement = refine_georegistration(rec, inliers, references, orientations, groups)
+    if refinement is None:
+        return sim3
+    rec.transform(refinement)
+    errors = _centre_errors(rec, names, references)
+    logger.info("georegistration refined: median error %.2f m", float(np.median(errors)))
+    return refinement * sim3
+
+
+MIN_ORIENTATIONS = 3
+"""Measured orientations needed to take the alignment's rotation from them."""
+
+
+def _centre_errors(
+    rec: pycolmap.Reconstruction, names: list[str], references: dict[str, np.ndarray]
+) -> np.ndarray:
+    centres = {i.name: i.projection_center() for i in rec.images.values() if i.has_pose}
+    return np.array([np.linalg.norm(centres[n] - references[n]) for n in names])
+
+
+def _nearest_rotation(matrix: np.ndarray) -> np.ndarray:
+    u, _, vt = np.linalg.svd(matrix)
+    d = np.diag([1.0, 1.0, np.sign(np.linalg.det(u @ vt))])
+    return np.asarray(u @ d @ vt)
+
+
+def refine_georegistration(
+    rec: pycolmap.Reconstruction,
+    names: list[str],
+    references: dict[str, np.ndarray],
+    orientations: dict[str, np.ndarray] | None = None,
+    groups: dict[str, str] | None = None,
+) -> pycolmap.Sim3d | None:
+    """The Sim3 that best moves `rec`'s images `names` onto their references (None: too few).
+
+    Weighted least squares, with two pieces of knowledge a plain fit of the
+    positions lacks:
+
+    - a drone's GPS error drifts slowly: the frames of one video (same
+      `groups` value) share most of it, so together they weigh as much as one
+      independent position (each 1/n), while every other image weighs 1;
+      otherwise a video's bias pulls the whole model as if it were signal;
+    - with `MIN_ORIENTATIONS` or more measured orientations (`cam_from_world`
+      rotations in the references' frame, from the video metadata), the
+      rotation is their chordal mean relative to the model's, which is far
+      better determined than by positions of about 1 m noise over a few tens
+      of metres (a 1 m tilt error over 60 m is 1 degree). Orientation errors
+      are taken as independent from frame to frame.
+
+    Scale and translation are then the weighted least-squares fit with that
+    rotation (without orientations, rotation too: weighted Umeyama).
+    """
+    images = {i.name: i for i in rec.images.values() if i.has_pose}
+    names = [n for n in names if n in images]
+    if len(names) < 3:
+        return None
+    groups = groups or {}
+    sizes: dict[str, int] = {}
+    for n in names:
+        if n in groups:
+            sizes[groups[n]] = sizes.get(groups[n], 0) + 1
+    weights = np.array([1.0 / sizes[groups[n]] if n in groups else 1.0 for n in names])
+    weights /= weights.sum()
+    src = np.stack([images[n].projection_center() for n in names])
+    dst = np.stack([references[n] for n in names])
+    src_mean, dst_mean = weights @ src, weights @ dst
+    a, b = src - src_mean, dst - dst_mean
+
+    measured = [n for n in images if orientations is not None and n in orientations]
+    if len(measured) >= MIN_ORIENTATIONS:
+        assert orientations is not None
+        total = sum(
+            orientations[n].T @ np.asarray(images[n].cam_from_world().rotation.matrix())
+            for n in measured
+        )
+        rotation = _nearest_rotation(np.asarray(total))
+        source = f"{len(measured)} orientations"
+    else:
+        rotation = _nearest_rotation((weights[:, None] * b).T @ a)
+        source = "positions"
+    rotated = a @ rotation.T
+    scale = float(
+        (weights * (rotated * b).sum(axis=1)).sum() / (weights * (a * a).sum(axis=1)).sum()
+    )
+    translation = dst_mean - scale * rotation @ src_mean
+    angle = np.degrees(np.arccos(np.clip((np.trace(rotation) - 1) / 2, -1.0, 1.0)))
+    logger.info(
+        "georegistration refinement: rotation from %s (%.3f deg), scale %.5f, %d positions "
+        "in %d groups",
+        source,
+        angle,
+        scale,
+        len(names),
+        len(set(groups.get(n, n) for n in names)),
+    )
+    return pycolmap.Sim3d(scale, pycolmap.Rotation3d(rotation), translation)
 
 
 def merge_models(

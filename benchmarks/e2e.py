@@ -1,0 +1,122 @@
+"""Accuracy benchmark of the whole pipeline on a synthetic scene (issue 9's targets).
+
+Runs the demo (`rdc.demo`: the scene generated once, `main_pipeline.py` with the
+demo's settings, the converted dataset scored against the truth) and prints one
+JSON object: the time of each step (wall and, for the whole run, CPU seconds of
+this process and its children), and against the truth the share of frames
+localized, the ground-truth pixel density, the median absolute relative error,
+the outlier rate (GT pixels more than 5 % off the true depth), a1, the ATE after
+a Sim3 alignment, and whether each target is met.
+
+Targets on `small`: >= 95 % of frames localized, outliers <= 1 %, median
+absolute relative error <= 1 %, ATE <= 10 cm, the whole run <= 20 minutes.
+
+Usage: `python benchmarks/e2e.py [--preset small|tiny] [--out DIR] [--seed N]`.
+Without `--out` a temporary folder is used and removed; with it, a second run
+resumes (steps already done are skipped: their times are then those of the
+skip), so give a fresh folder to time a run.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import resource
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+PROJECT_ROOT = Path(__file__).resolve().parents[1]
+if str(PROJECT_ROOT) not in sys.path:  # run from a checkout without installing rdc
+    sys.path.insert(0, str(PROJECT_ROOT))
+
+from rdc.demo import run_demo, step_times  # noqa: E402
+from rdc.options import PipelineOptions  # noqa: E402
+
+TARGETS = {
+    "localized_share": (">=", 0.95),
+    "outlier_rate": ("<=", 0.01),
+    "abs_rel_median": ("<=", 0.01),
+    "ate_rmse_m": ("<=", 0.10),
+    "pipeline_s": ("<=", 20 * 60),
+}
+
+
+def _cpu_s() -> float:
+    own = resource.getrusage(resource.RUSAGE_SELF)
+    children = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return own.ru_utime + own.ru_stime + children.ru_utime + children.ru_stime
+
+
+def _met(value: float | None, rule: tuple[str, float]) -> bool | None:
+    if value is None:
+        return None
+    op, bound = rule
+    return value >= bound if op == ">=" else value <= bound
+
+
+def benchmark(out: Path, preset: str, seed: int) -> dict[str, Any]:
+    cpu_before = _cpu_s()
+    started = time.perf_counter()
+    result = run_demo(out, PipelineOptions(), preset=preset, seed=seed)
+    overall = result.scores["overall"]
+    figures = {
+        "localized_share": overall["frames_localized"] / overall["frames_in_truth"],
+        "density": overall["density"],
+        "abs_rel_median": overall["abs_rel_median"],
+        "abs_rel_mean": overall["abs_rel_mean"],
+        "outlier_rate": overall["outlier_rate"],
+        "a1": overall["a1"],
+        "ate_rmse_m": overall["ate_rmse_m"],
+        "rotation_error_median_deg": overall["rotation_error_median_deg"],
+        "scale": overall["scale"],
+        "pipeline_s": round(result.pipeline_s, 1),
+    }
+    return {
+        "preset": preset,
+        "seed": seed,
+        "generation_s": round(result.generation_s, 1),
+        **figures,
+        "total_cpu_s": round(_cpu_s() - cpu_before, 1),
+        "total_s": round(time.perf_counter() - started, 1),
+        "frames_in_truth": overall["frames_in_truth"],
+        "frames_localized": overall["frames_localized"],
+        "frames_with_depth": overall["frames_with_depth"],
+        "steps": step_times(result.reports),
+        "videos": {
+            name: {
+                key: m[key]
+                for key in (
+                    "frames_localized",
+                    "frames_in_truth",
+                    "density",
+                    "abs_rel_median",
+                    "outlier_rate",
+                    "ate_rmse_m",
+                )
+            }
+            for name, m in result.scores["videos"].items()
+        },
+        "targets": {name: f"{op} {bound}" for name, (op, bound) in TARGETS.items()},
+        "met": {name: _met(figures[name], rule) for name, rule in TARGETS.items()},
+    }
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--preset", choices=("tiny", "small"), default="small")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--out", type=Path, default=None, help="keep everything in this folder")
+    args = parser.parse_args()
+    if args.out is not None:
+        report = benchmark(args.out, args.preset, args.seed)
+    else:
+        with tempfile.TemporaryDirectory(prefix="rdc_e2e_") as tmp:
+            report = benchmark(Path(tmp), args.preset, args.seed)
+    print(json.dumps(report, indent=2))
+
+
+if __name__ == "__main__":
+    main()
