@@ -62,7 +62,8 @@ class Timeline(logging.Handler):
         out = []
         for i, (t, name, message) in enumerate(self.events):
             following = self.events[i + 1][0] if i + 1 < len(self.events) else end_s
-            out.append({"t": round(t, 1), "s": round(following - t, 1), "who": name, "what": message})
+            seconds = round(following - t, 1)
+            out.append({"t": round(t, 1), "s": seconds, "who": name, "what": message})
         return out
 
 
