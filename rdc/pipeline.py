@@ -7,11 +7,10 @@ import time
 from dataclasses import replace
 from pathlib import Path
 
-from rdc.errors import NotBuiltError
 from rdc.layout import Layout
 from rdc.logs import setup_logging
 from rdc.options import PipelineOptions
-from rdc.steps import PIPELINE_STEPS, Step, StepReport, StepRunner, format_steps
+from rdc.steps import NO_LIDAR_STEPS, PIPELINE_STEPS, Step, StepReport, StepRunner, format_steps
 from rdc.validate import (
     check_input_folder,
     check_output_folders,
@@ -21,14 +20,10 @@ from rdc.validate import (
 
 logger = logging.getLogger(__name__)
 
-LIDAR_STEPS = frozenset({1, 8})
-"""Steps that only exist in the lidar pipeline (the no-lidar one uses the reconstruction)."""
-
 
 def pipeline_steps(*, lidar: bool = True) -> tuple[Step, ...]:
-    if lidar:
-        return PIPELINE_STEPS
-    return tuple(s for s in PIPELINE_STEPS if s.number not in LIDAR_STEPS)
+    """The main pipeline's steps, or without lidar `main_pipeline_no_lidar.py`'s."""
+    return PIPELINE_STEPS if lidar else NO_LIDAR_STEPS
 
 
 def layout_of(options: PipelineOptions) -> Layout:
@@ -47,12 +42,6 @@ def run_pipeline(options: PipelineOptions, *, lidar: bool = True) -> list[StepRe
         print(format_steps(steps))
         return []
     setup_logging(options.verbose, options.log)
-    if not lidar:
-        raise NotBuiltError(
-            "main_pipeline_no_lidar.py: the ground truth from the reconstruction's own cloud "
-            "(its SOR filtering, meshing and ground truth) is not built yet",
-            fix="use main_pipeline.py with a lidar scan",
-        )
     if options.add_new_videos:
         # The seed's --add_new_videos: no new mapping, register new videos only.
         skipped = {4, 5}

@@ -505,6 +505,29 @@ PIPELINE_STEPS: tuple[Step, ...] = (
 )
 
 
+NO_LIDAR_STEPS: tuple[Step, ...] = tuple(
+    Step(
+        8,
+        "reconstruction_cloud",
+        "Reconstruction point cloud cleaning, as the ground truth in place of a lidar scan",
+        "rdc.lidar.from_reconstruction:run",
+        options=("SOR",),
+        substeps=(
+            "Statistical outlier removal (--SOR) of the dense (CUDA) or sparse cloud",
+            "Identity registration: aligned.mlp and matrix_thorough.txt",
+        ),
+    )
+    if step.number == 8
+    else step
+    for step in PIPELINE_STEPS
+    if step.number != 1
+)
+"""`main_pipeline_no_lidar.py`'s steps: no lidar preparation (1); step 8 cleans the
+reconstruction's own cloud instead of registering a lidar. The other steps keep the main
+pipeline's numbers, so that `--skip_step`, `--begin_step` and the messages that name a step
+mean the same step in both scripts."""
+
+
 def step_named(key: str) -> Step:
     """The pipeline step whose key is `key` (e.g. `"video_localization"`)."""
     for step in PIPELINE_STEPS:
