@@ -216,6 +216,11 @@ class Workspace:
         return self.root / "full_metadata.csv"
 
     @property
+    def new_pictures_list(self) -> Path:
+        """Image names of the pictures the last `picture_localization.py` run added."""
+        return self.root / "new_pictures.txt"
+
+    @property
     def gps_centroid(self) -> Path:
         """Without lidar: the first valid GPS position (system), the centroid of the world frame."""
         return self.root / "gps_centroid.txt"
@@ -248,6 +253,12 @@ class Workspace:
         return self.thorough / "georef_full"
 
     @property
+    def georef_extended(self) -> Path:
+        """`georef` with the pictures `picture_localization.py` added (same frame: the
+        existing images do not move)."""
+        return self.thorough / "georef_extended"
+
+    @property
     def dense(self) -> Path:
         return self.thorough / "dense"
 
@@ -265,9 +276,19 @@ class Workspace:
 
     # ---- bookkeeping
     @property
+    def inspection(self) -> Path:
+        """`--inspect_dataset`'s images, one folder per inspection point (`rdc.gt.inspection`)."""
+        return self.root / "inspection"
+
+    @property
     def state(self) -> Path:
         """Step markers of the runner (`rdc.steps`)."""
         return self.root / ".rdc"
+
+    @property
+    def picture_localization_state(self) -> Path:
+        """Step markers of `picture_localization.py`'s own steps."""
+        return self.state / "picture_localization"
 
 
 @dataclass(frozen=True)

@@ -139,7 +139,7 @@ class PipelineOptions:
         False,
         MAIN,
         "Write inspection images (lidar points coloured by depth over sampled frames) at the "
-        "key steps, in place of ETH3D's DatasetInspector window.",
+        "key steps, in Workspace/inspection/, in place of ETH3D's DatasetInspector window.",
     )
     vid_ext: tuple[str, ...] = _opt(
         (".mp4", ".MP4"), MAIN, "Video extensions to scrape from the input folder.", nargs="+"
@@ -316,6 +316,12 @@ class PipelineOptions:
         False,
         PHOTOGRAMMETRY,
         "Domain-size pooling and affine shape in SIFT extraction: more matches, much slower.",
+    )
+    guided_matching: bool = _opt(
+        False,
+        PHOTOGRAMMETRY,
+        "Guided matching in the thorough photogrammetry (the original always used it, on a "
+        "GPU): a few more matches, 5 to 10 times the matching time on a CPU.",
     )
     filter_models: bool = _opt(
         False,

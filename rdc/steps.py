@@ -391,8 +391,16 @@ _OCCLUSION_OPTIONS = (
     "splats",
     "splat_threshold",
     "max_splat_size",
+    "reconstruction_splats",
+    "eth3d",
 )
-_GT_OPTIONS = ("max_occlusion_depth", "eth3d_splat_radius", "output_rescale", "output_width")
+_GT_OPTIONS = (
+    "max_occlusion_depth",
+    "eth3d_splat_radius",
+    "output_rescale",
+    "output_width",
+    "eth3d",
+)
 
 PIPELINE_STEPS: tuple[Step, ...] = (
     Step(
@@ -427,7 +435,7 @@ PIPELINE_STEPS: tuple[Step, ...] = (
         "thorough_photogrammetry",
         "First thorough photogrammetry",
         "rdc.sfm.thorough:run_thorough",
-        options=(*_SFM_OPTIONS, "more_sift_features"),
+        options=(*_SFM_OPTIONS, "more_sift_features", "guided_matching"),
         built_by="issue 6",
     ),
     Step(
@@ -473,7 +481,7 @@ PIPELINE_STEPS: tuple[Step, ...] = (
         "lidar_registration",
         "Alignment of the photogrammetric reconstruction with the lidar point cloud",
         "rdc.lidar.registration:run_registration",
-        options=("registration_method", "SOR"),
+        options=("registration_method", "SOR", "eth3d"),
         built_by="issue 7",
     ),
     Step(
@@ -489,7 +497,7 @@ PIPELINE_STEPS: tuple[Step, ...] = (
         "ground_truth",
         "Ground truth creation",
         "rdc.gt.step:run_ground_truth",
-        options=(*_GT_OPTIONS, "gt_images", "splats"),
+        options=(*_GT_OPTIONS, "gt_images", "splats", "reconstruction_splats"),
         substeps=("Creating ground-truth depth and occlusion depth",),
         built_by="issue 7",
     ),

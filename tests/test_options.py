@@ -75,7 +75,8 @@ SEED_DEFAULTS = {
     "rebuild_occlusion_mesh": False,
 }
 OUR_DEFAULTS = {"nw": None, "colmap": None, "eth3d": None, "ffmpeg": None, "pcl_util": None,
-                "vocab_tree": None, "reconstruction_splats": True}  # fmt: skip
+                "vocab_tree": None, "reconstruction_splats": True,
+                "guided_matching": False}  # fmt: skip
 
 
 def test_every_option_has_a_known_default() -> None:

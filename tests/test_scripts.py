@@ -144,11 +144,18 @@ def test_unreadable_video_is_named(tmp_path: Path) -> None:
     assert "broken.mp4: cannot read this video" in result.stderr
 
 
-def test_a_stage_not_built_stops_with_its_own_exit_status(tmp_path: Path) -> None:
-    result = _run(PROJECT_ROOT / "picture_localization.py", "--workspace", tmp_path / "ws")
-    assert result.returncode == EXIT_NOT_BUILT
-    assert "not built yet" in result.stderr
-    assert not (tmp_path / "ws").exists()
+def test_a_stage_not_built_stops_with_its_own_exit_status(
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    from rdc.cli import entry_point
+    from rdc.errors import NotBuiltError
+
+    @entry_point
+    def main(argv: object = None) -> int:
+        raise NotBuiltError("a stage is not built yet", fix="see the README")
+
+    assert main([]) == EXIT_NOT_BUILT
+    assert "not built yet" in capsys.readouterr().err
 
 
 def test_free_space_warning(tmp_path: Path) -> None:

@@ -6,8 +6,8 @@ import argparse
 from collections.abc import Sequence
 
 from rdc.cli import entry_point
-from rdc.cli._common import not_built
 from rdc.options import new_images_parser, options_from_args
+from rdc.picture_localization import run_picture_localization
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -16,5 +16,5 @@ def build_parser() -> argparse.ArgumentParser:
 
 @entry_point
 def main(argv: Sequence[str] | None = None) -> int:
-    options_from_args(build_parser().parse_args(argv))
-    raise not_built("picture_localization.py", "adding pictures to a workspace (issue 9)")
+    run_picture_localization(options_from_args(build_parser().parse_args(argv)))
+    return 0

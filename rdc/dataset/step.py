@@ -27,6 +27,7 @@ from __future__ import annotations
 import logging
 import os
 import time
+from collections.abc import Collection
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -113,10 +114,16 @@ def _video_units(layout: Layout, registration: Path | None) -> list[ConversionUn
     return units
 
 
-def _picture_units(layout: Layout, registration: Path | None) -> list[ConversionUnit]:
+def picture_units(
+    layout: Layout, registration: Path | None, folders: Collection[str] | None = None
+) -> list[ConversionUnit]:
+    """The picture folders (`Raw_output/models/Individual_pictures/<folder>/final` with
+    ground truth) to convert; only `folders` when given."""
     raw, workspace, converted = layout.raw, layout.workspace, layout.converted
     units = []
     for folder in _subfolders(raw.models / INDIVIDUAL_PICTURES):
+        if folders is not None and folder.name not in folders:
+            continue
         models = raw.pictures_models(folder.name)
         depth = raw.video_depth(folder.name)
         if not models.final_model.is_dir() or not depth.is_dir():
@@ -141,16 +148,35 @@ def _picture_units(layout: Layout, registration: Path | None) -> list[Conversion
     return units
 
 
+def registration_matrix(layout: Layout) -> Path | None:
+    """`matrix_thorough.txt` when it is there (it makes the poses metric), else None."""
+    matrix = layout.workspace.matrix_thorough
+    if not matrix.is_file():
+        logger.warning("no registration matrix at %s: poses keep the model's scale", matrix)
+        return None
+    return matrix
+
+
 def find_conversion_units(layout: Layout, *, pictures: bool = False) -> list[ConversionUnit]:
     """The videos (and with `pictures`, picture folders) step 11 converts; see the docstring."""
-    matrix = layout.workspace.matrix_thorough
-    registration = matrix if matrix.is_file() else None
-    if registration is None:
-        logger.warning("no registration matrix at %s: poses keep the model's scale", matrix)
+    registration = registration_matrix(layout)
     units = _video_units(layout, registration)
     if pictures:
-        units += _picture_units(layout, registration)
+        units += picture_units(layout, registration)
     return units
+
+
+def convert_unit(unit: ConversionUnit, threads: int | None = None) -> None:
+    """Convert one video or picture folder as step 11 does (downscaled by `DOWNSCALE`)."""
+    logger.info("converting %s", unit.key)
+    convert_video(
+        unit.sources,
+        unit.dataset_folder,
+        unit.visualization,
+        ConversionOptions(
+            downscale=DOWNSCALE, threads=threads or os.cpu_count() or 1, video=unit.video
+        ),
+    )
 
 
 def _conversion_step() -> Step:
@@ -177,13 +203,7 @@ def run(ctx: Context) -> list[Path]:
         if tracker is not None and tracker.is_done(unit.key, extra_options=extra):
             continue
         started = time.time()
-        logger.info("converting %s", unit.key)
-        convert_video(
-            unit.sources,
-            unit.dataset_folder,
-            unit.visualization,
-            ConversionOptions(downscale=DOWNSCALE, threads=threads, video=unit.video),
-        )
+        convert_unit(unit, threads)
         if tracker is not None:
             tracker.mark_done(unit.key, outputs=unit_outputs, extra_options=extra, started=started)
     outputs += construct_evaluation_metadata(layout.converted.dataset, EvaluationListOptions())

@@ -37,8 +37,10 @@ from __future__ import annotations
 
 import logging
 from collections import defaultdict
+from collections.abc import Callable
 from dataclasses import replace
-from pathlib import Path
+from functools import partial
+from pathlib import Path, PurePosixPath
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -47,6 +49,7 @@ from scipy.spatial import cKDTree
 
 from rdc.dataset.io import registration_scale
 from rdc.errors import RdcError
+from rdc.gt.eth3d import eth3d_ground_truth_writer, eth3d_normals, eth3d_splats
 from rdc.gt.ground_truth import (
     FrameJob,
     GroundTruthOptions,
@@ -161,17 +164,20 @@ def run_occlusion_mesh(ctx: Context) -> list[Path]:
         views = mean_viewpoints(dense_vis, camera_centres(model))
         viewpoints = lidar_viewpoints(xyz, dense_xyz, views)
     logger.info("normals of %d lidar points (%s)", len(xyz), opts.normals_method.value)
-    normals = estimate_normals(
-        xyz,
-        method=opts.normals_method.value,
-        k=opts.normals_neighbours,
-        radius_m=opts.normals_radius,
-        viewpoints=viewpoints,
-    )
-    write_ply(
-        workspace.lidar_with_normals,
-        PointCloud(xyz=xyz, colors=cloud.colors, intensity=cloud.intensity, normals=normals),
-    )
+    if opts.eth3d is not None:  # ETH3D's NormalEstimator writes lidar_with_normals.ply
+        normals = eth3d_normals(ctx, xyz, viewpoints)
+    else:
+        normals = estimate_normals(
+            xyz,
+            method=opts.normals_method.value,
+            k=opts.normals_neighbours,
+            radius_m=opts.normals_radius,
+            viewpoints=viewpoints,
+        )
+        write_ply(
+            workspace.lidar_with_normals,
+            PointCloud(xyz=xyz, colors=cloud.colors, intensity=cloud.intensity, normals=normals),
+        )
     outputs = [workspace.lidar_with_normals]
 
     sub_xyz, sub_normals = voxel_subsample(xyz, opts.mesh_resolution, normals)
@@ -206,15 +212,18 @@ def run_occlusion_mesh(ctx: Context) -> list[Path]:
     outputs.append(workspace.occlusion_mesh)
 
     if opts.splats:
-        splats = create_splats(
-            xyz,
-            normals,
-            mesh,
-            opts.splat_threshold,
-            opts.effective_max_splat_size,
-            corner_test=True,
-        )
-        write_mesh(workspace.splats, splats)
+        if opts.eth3d is not None:  # ETH3D's SplatCreator writes splats.ply
+            splats = eth3d_splats(ctx)
+        else:
+            splats = create_splats(
+                xyz,
+                normals,
+                mesh,
+                opts.splat_threshold,
+                opts.effective_max_splat_size,
+                corner_test=True,
+            )
+            write_mesh(workspace.splats, splats)
         logger.info("%d splats", len(splats) // 2)
         outputs.append(workspace.splats)
 
@@ -235,6 +244,10 @@ def run_occlusion_mesh(ctx: Context) -> list[Path]:
             write_mesh(workspace.reconstruction_splats, extra)
             logger.info("%d reconstruction splats", len(extra) // 2)
             outputs.append(workspace.reconstruction_splats)
+    if opts.inspect_dataset:
+        from rdc.gt.inspection import inspect_occlusion_mesh
+
+        inspect_occlusion_mesh(ctx)
     return outputs
 
 
@@ -283,6 +296,15 @@ def _video_models(ctx: Context) -> list[tuple[str, Path]]:
     return found
 
 
+def picture_folder(name: str) -> str:
+    """The output folder of an individual picture: its parent folder's name, as ETH3D.
+
+    `Individual_pictures/survey/grid/01.jpg` goes to `ground_truth_depth/grid/`, its
+    model to `Raw_output/models/Individual_pictures/grid/`.
+    """
+    return PurePosixPath(name).parent.name
+
+
 def _picture_jobs(ctx: Context) -> dict[str, list[FrameJob]]:
     """Individual pictures' frames by output folder (their parent folder's name, as ETH3D)."""
     opts = ctx.options
@@ -306,7 +328,7 @@ def _picture_jobs(ctx: Context) -> dict[str, list[FrameJob]]:
             include=lambda name: name.startswith(INDIVIDUAL_PICTURES + "/"),
         )
         for job in jobs:
-            grouped[Path(job.name).parent.name].append(job)
+            grouped[picture_folder(job.name)].append(job)
     return dict(grouped)
 
 
@@ -329,25 +351,56 @@ def run_ground_truth(ctx: Context) -> list[Path]:
     if not work:
         logger.info("no video (or picture folder) needs ground truth")
         return [raw.ground_truth_depth]
-    # The models and the aligned lidar are in the reconstruction's frame; the registration's
-    # scale turns it into metres, so that depth maps (and the tolerances) are metric.
+    write: Callable[[str, list[FrameJob]], list[Path]]
+    if opts.eth3d is not None:  # ETH3D's GroundTruthCreator, per unit
+        write = eth3d_ground_truth_writer(ctx)
+    else:
+        renderer, scale = metric_renderer(ctx)
+        write = partial(write_ground_truth, ctx, renderer=renderer, scale=scale)
+    for unit, jobs in work:
+        outputs = write(unit.removeprefix("pictures/"), jobs)
+        if units is not None:
+            units.mark_done(unit, outputs=outputs)
+    return [raw.ground_truth_depth]
+
+
+def metric_renderer(ctx: Context) -> tuple[GroundTruthRenderer, float]:
+    """The renderer over the aligned lidar and the occluders, in metres, and the scale
+    (reconstruction -> metres) the frames' translations are to be multiplied by.
+
+    The models and the aligned lidar are in the reconstruction's frame; the registration's
+    scale turns it into metres, so that depth maps (and the tolerances) are metric.
+    """
     workspace = ctx.layout.workspace
     scale = registration_scale(
         workspace.matrix_thorough if workspace.matrix_thorough.is_file() else None
     )
-    renderer: GroundTruthRenderer = build_renderer(
+    renderer = build_renderer(
         load_project_cloud(workspace.aligned_mlp).xyz * scale,
         [TriangleMesh(mesh.vertices * scale, mesh.faces) for mesh in occluders(ctx)],
         ground_truth_options(ctx),
     )
     if scale != 1.0:
         logger.info("depth maps in metres: the reconstruction is scaled by %.6f", scale)
-    for unit, jobs in work:
-        jobs = [replace(job, translation=job.translation * scale) for job in jobs]
-        folder = unit.removeprefix("pictures/")
-        depth_dir = raw.video_depth(folder)
-        occlusion_dir = raw.video_occlusion_depth(folder)
-        create_ground_truth(jobs, renderer, depth_dir, occlusion_dir, description=folder)
-        if units is not None:
-            units.mark_done(unit, outputs=[depth_dir, occlusion_dir])
-    return [raw.ground_truth_depth]
+    return renderer, scale
+
+
+def write_ground_truth(
+    ctx: Context,
+    folder: str,
+    jobs: list[FrameJob],
+    renderer: GroundTruthRenderer,
+    scale: float,
+) -> list[Path]:
+    """Depth and occlusion depth of `jobs` (poses in the reconstruction's units) into
+    `Raw_output/ground_truth_depth/<folder>/` and `occlusion_depth/<folder>/`."""
+    raw = ctx.layout.raw
+    jobs = [replace(job, translation=job.translation * scale) for job in jobs]
+    depth_dir = raw.video_depth(folder)
+    occlusion_dir = raw.video_occlusion_depth(folder)
+    if ctx.options.inspect_dataset:
+        from rdc.gt.inspection import inspect_video
+
+        inspect_video(ctx, folder, jobs, renderer)
+    create_ground_truth(jobs, renderer, depth_dir, occlusion_dir, description=folder)
+    return [depth_dir, occlusion_dir]

@@ -9,13 +9,15 @@ seed registers, the reconstruction having fewer points), and `aligned.mlp`,
   the georegistered start (both clouds are already in the world frame), the
   reconstruction's cloud (`Thorough/georef_dense.ply`) cleaned by `--SOR` first;
 - `eth3d`: the reconstruction and the scans aligned together as one multi-scan
-  rigid ICP (ETH3D's ICPScanAligner), the reconstruction fixed;
+  rigid ICP (ETH3D's ICPScanAligner), the reconstruction fixed; with `--eth3d`,
+  ETH3D's `ICPScanAligner` itself (`rdc.gt.eth3d`);
 - `interactive`: the matrix is made by the user (e.g. with CloudCompare) and
   saved as `matrix_thorough.txt`; it is validated (4x4, invertible, a
   similarity) before use.
 
 The registration reports its residual and inlier fraction and fails loudly when
-they are implausible.
+they are implausible. With `--inspect_dataset`, the thorough model's frames are
+drawn with the registered lidar (`rdc.gt.inspection`, `Workspace/inspection/1_registration`).
 """
 
 from __future__ import annotations
@@ -133,11 +135,17 @@ def register_eth3d(ctx: Context) -> np.ndarray:
     joint_path = workspace.root / "lidar_and_reconstruction.mlp"
     write_project(joint, joint_path)
     aligned_path = workspace.root / "lidar_and_reconstruction_aligned.mlp"
-    align_scans(joint_path, aligned_path)
-    moved = read_project(aligned_path).meshes[1]
+    if ctx.options.eth3d is not None:  # ETH3D's ICPScanAligner (it may move the reconstruction)
+        from rdc.gt.eth3d import Eth3d
+
+        Eth3d.of(ctx.options).align_scans(joint_path, aligned_path)
+    else:
+        align_scans(joint_path, aligned_path)
+    aligned = read_project(aligned_path)
+    fixed, moved = aligned.meshes[0], aligned.meshes[1]
     before = project.meshes[0].project_from_mesh
-    # lidar_from_reconstruction = lidar_from_mesh @ mesh_from_reconstruction
-    return before @ np.linalg.inv(moved.project_from_mesh)
+    # lidar_from_reconstruction = lidar_from_mesh @ mesh_from_joint @ joint_from_reconstruction
+    return before @ np.linalg.inv(moved.project_from_mesh) @ fixed.project_from_mesh
 
 
 def register_interactive(ctx: Context) -> np.ndarray:
@@ -173,4 +181,9 @@ def run_registration(ctx: Context) -> list[Path]:
     else:
         matrix = register_simple(ctx)
     check_similarity(matrix, workspace.matrix_thorough)
-    return _write(ctx, matrix)
+    outputs = _write(ctx, matrix)
+    if ctx.options.inspect_dataset:
+        from rdc.gt.inspection import inspect_registration
+
+        inspect_registration(ctx)
+    return outputs

@@ -15,9 +15,9 @@ from __future__ import annotations
 import logging
 import shutil
 import warnings
-from collections.abc import Sequence
+from collections.abc import Container, Sequence
 from dataclasses import dataclass, replace
-from pathlib import Path
+from pathlib import Path, PurePosixPath
 
 import numpy as np
 import pandas as pd
@@ -101,28 +101,22 @@ def develop_raw(source: Path, destination: Path) -> tuple[int, int]:
     return image.size
 
 
-def copy_pictures(
-    root: Path,
-    destination: Path,
-    *,
-    pic_ext: Sequence[str],
-    raw_ext: Sequence[str],
-    image_root_name: str = INDIVIDUAL_PICTURES,
-) -> list[Picture]:
-    """Copy (or develop) the pictures under `root` into `destination`, keeping the tree.
+def _planned(
+    root: Path, pic_ext: Sequence[str], raw_ext: Sequence[str]
+) -> list[tuple[Path, PurePosixPath, bool]]:
+    """(source, path relative to the copy's root, RAW?) of every picture `copy_pictures` takes.
 
-    `destination` stands for `COLMAP_img_root/<image_root_name>` (the caller may pass a
-    temporary folder renamed there later). Raises `RdcError` naming a picture that
-    cannot be opened.
+    A RAW file becomes `<stem>.jpg`; one beside a JPEG of the same stem is left out (the
+    camera's own JPEG is used).
     """
     sources = find_pictures(root, pic_ext, raw_ext)
     raws = _wanted(raw_ext)
     taken = {
         p.relative_to(root).as_posix().lower() for p in sources if p.suffix.lower() not in raws
     }
-    pictures: list[Picture] = []
-    for source in tqdm(sources, desc="pictures", unit="picture", disable=None):
-        relative = source.relative_to(root)
+    planned = []
+    for source in sources:
+        relative = PurePosixPath(source.relative_to(root).as_posix())
         is_raw = source.suffix.lower() in raws
         if is_raw:
             relative = relative.with_suffix(".jpg")
@@ -130,6 +124,45 @@ def copy_pictures(
                 logger.info("%s: skipped, the JPEG %s beside it is used", source, relative.name)
                 continue
             taken.add(relative.as_posix().lower())
+        planned.append((source, relative, is_raw))
+    return planned
+
+
+def picture_names(
+    root: Path,
+    *,
+    pic_ext: Sequence[str],
+    raw_ext: Sequence[str],
+    image_root_name: str = INDIVIDUAL_PICTURES,
+) -> list[str]:
+    """The image names (`Individual_pictures/a/b/01.jpg`) `copy_pictures` would give the
+    pictures under `root`, without copying anything."""
+    return [f"{image_root_name}/{relative}" for _, relative, _ in _planned(root, pic_ext, raw_ext)]
+
+
+def copy_pictures(
+    root: Path,
+    destination: Path,
+    *,
+    pic_ext: Sequence[str],
+    raw_ext: Sequence[str],
+    image_root_name: str = INDIVIDUAL_PICTURES,
+    exclude: Container[str] = frozenset(),
+) -> list[Picture]:
+    """Copy (or develop) the pictures under `root` into `destination`, keeping the tree.
+
+    `destination` stands for `COLMAP_img_root/<image_root_name>` (the caller may pass a
+    temporary folder renamed there later). Pictures whose image name is in `exclude`
+    (e.g. those a workspace already has) are left out. Raises `RdcError` naming a
+    picture that cannot be opened.
+    """
+    planned = [
+        (source, relative, is_raw)
+        for source, relative, is_raw in _planned(root, pic_ext, raw_ext)
+        if f"{image_root_name}/{relative}" not in exclude
+    ]
+    pictures: list[Picture] = []
+    for source, relative, is_raw in tqdm(planned, desc="pictures", unit="picture", disable=None):
         target = destination / relative
         target.parent.mkdir(parents=True, exist_ok=True)
         if is_raw:

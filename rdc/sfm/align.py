@@ -200,6 +200,8 @@ def merge_models(
 ) -> pycolmap.Reconstruction:
     """`target` plus the images and points of `source` that it lacks (a new model).
 
+    An image the target holds without a pose takes its pose in `source`.
+
     Image and camera ids must mean the same images and cameras in both models
     (they come from copies of one database). With `align`, `source` is first
     moved onto `target` by a Sim3 estimated from their common images; otherwise
@@ -220,9 +222,17 @@ def merge_models(
     merged = pycolmap.Reconstruction(target)
     new_images = []
     for image_id, image in source.images.items():
-        if merged.exists_image(image_id) or not image.has_pose:
+        if not image.has_pose:
             continue
-        copy_image(merged, source, image_id)
+        if merged.exists_image(image_id):
+            if merged.images[image_id].has_pose:
+                continue
+            # In the target without a pose (e.g. deregistered to be registered again).
+            frame = merged.frames[merged.images[image_id].frame_id]
+            frame.rig_from_world = source.frames[image.frame_id].rig_from_world
+            merged.register_frame(frame.frame_id)
+        else:
+            copy_image(merged, source, image_id)
         new_images.append(image_id)
     added = 0
     for point in source.points3D.values():

@@ -34,8 +34,10 @@ class ExtractionOptions:
 @dataclass(frozen=True, kw_only=True)
 class MatchingOptions:
     max_num_matches: int = 32768
-    guided: bool = True
-    """Guided matching (the seed always asks for it)."""
+    guided: bool = False
+    """Guided matching: after the geometric verification, match again under the epipolar
+    geometry found. The seed asks for it in the thorough photogrammetry only (on a GPU); on a
+    CPU it takes 5 to 10 times the matching time (`--guided_matching`)."""
     min_num_inliers: int = 15
     num_threads: int = -1
 
@@ -65,6 +67,8 @@ class SpatialPairing:
 class VocabTreePairing:
     vocab_tree: Path
     num_images: int = 100
+    match_list: Path | None = None
+    """Only these images (one name a line) are matched, each against the whole database."""
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -100,6 +104,8 @@ class BundleOptions:
     refine_extra_params: bool = True
     constant_camera_ids: frozenset[int] = field(default_factory=frozenset)
     """Cameras whose intrinsics are known: none of their parameters is refined."""
+    constant_image_ids: frozenset[int] = field(default_factory=frozenset)
+    """Images whose poses do not move (they then fix the model's frame and scale)."""
 
 
 @dataclass(frozen=True)

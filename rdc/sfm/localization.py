@@ -48,7 +48,12 @@ from rdc.sfm.backend import (
     SequentialPairing,
 )
 from rdc.sfm.models import images_by_name, read_model, write_model
-from rdc.sfm.thorough import backend_for, known_video_cameras, thorough_images
+from rdc.sfm.thorough import (
+    backend_for,
+    known_video_cameras,
+    thorough_images,
+    workspace_vocab_tree,
+)
 from rdc.sfm.video_model import extract_video, filter_video_model
 from rdc.steps import Context, step_named
 
@@ -102,14 +107,7 @@ class VideoLocalizer:
     def vocab_tree(self) -> Path:
         """The tree for loop detection: `--vocab_tree`, or one built from the thorough database."""
         if self._vocab_tree is None:
-            if self.options.vocab_tree is not None:
-                self._vocab_tree = self.options.vocab_tree
-            elif self.workspace.indexed_vocab_tree.is_file():
-                self._vocab_tree = self.workspace.indexed_vocab_tree
-            else:
-                self._vocab_tree = self.backend.build_vocab_tree(
-                    self.workspace.thorough_db, self.workspace.indexed_vocab_tree
-                )
+            self._vocab_tree = workspace_vocab_tree(self.options, self.workspace, self.backend)
         return self._vocab_tree
 
     def _extract_and_match(self, database: Path, names: list[str]) -> None:

@@ -197,6 +197,8 @@ class PycolmapBackend:
                 vocab = pycolmap.VocabTreePairingOptions()
                 vocab.vocab_tree_path = str(pairing.vocab_tree)
                 vocab.num_images = pairing.num_images
+                if pairing.match_list is not None:
+                    vocab.match_list_path = str(pairing.match_list)
                 pycolmap.match_vocabtree(database, pairing_options=vocab, **common)
             elif isinstance(pairing, ImportedPairs):
                 imported = pycolmap.ImportedPairingOptions()
@@ -338,12 +340,17 @@ class PycolmapBackend:
         ba.print_summary = False
         ba.ceres.solver_options.max_num_iterations = options.max_num_iterations
         config = pycolmap.BundleAdjustmentConfig()
-        for image_id in rec.reg_image_ids():
+        registered = set(rec.reg_image_ids())
+        for image_id in registered:
             config.add_image(image_id)
         for camera_id in options.constant_camera_ids:
             if rec.exists_camera(camera_id):
                 config.set_constant_cam_intrinsics(camera_id)
-        config.fix_gauge(pycolmap.BundleAdjustmentGauge.TWO_CAMS_FROM_WORLD)
+        constant = sorted(options.constant_image_ids & registered)
+        for frame_id in sorted({rec.images[image_id].frame_id for image_id in constant}):
+            config.set_constant_rig_from_world_pose(frame_id)
+        if len(constant) < 2:
+            config.fix_gauge(pycolmap.BundleAdjustmentGauge.TWO_CAMS_FROM_WORLD)
         with native_output_to_log():
             pycolmap.create_default_bundle_adjuster(ba, config, rec).solve()
         return write_model(rec, output)

@@ -19,11 +19,14 @@ import logging
 import shutil
 from pathlib import Path
 
+import numpy as np
 import pycolmap
 
-from rdc.errors import NotBuiltError, RdcError
+from rdc.errors import RdcError
+from rdc.frames import cam_from_world_from_ned_quat
 from rdc.fsutil import atomic_path
 from rdc.layout import VIDEOS, Workspace
+from rdc.media.metadata import QUATERNION_COLUMNS, read_video_metadata
 from rdc.options import MatchMethod, PipelineOptions
 from rdc.sfm.align import georegister, read_georef
 from rdc.sfm.backend import (
@@ -48,12 +51,12 @@ IMAGE_SUFFIXES = (".jpg", ".jpeg", ".png")
 
 
 def backend_for(options: PipelineOptions) -> PhotogrammetryBackend:
-    """The photogrammetry backend the options ask for."""
+    """The photogrammetry backend the options ask for: the `--colmap` executable (checked:
+    it must run `colmap help` and be COLMAP 3), else pycolmap."""
     if options.colmap is not None:
-        raise NotBuiltError(
-            f"--colmap {options.colmap}: driving a COLMAP executable is not built yet",
-            fix="leave --colmap out: pycolmap does the photogrammetry",
-        )
+        from rdc.sfm.colmap_backend import ColmapBackend
+
+        return ColmapBackend(options.colmap)
     return PycolmapBackend()
 
 
@@ -83,6 +86,28 @@ def known_video_cameras(database: Path) -> frozenset[int]:
     return frozenset(known & used)
 
 
+def _checked_vocab_tree(tree: Path) -> Path:
+    if not tree.is_file():
+        raise RdcError(
+            "vocabulary tree not found",
+            path=tree,
+            fix="give the right --vocab_tree, or leave it out to build one from the images",
+        )
+    return tree
+
+
+def workspace_vocab_tree(
+    options: PipelineOptions, workspace: Workspace, backend: PhotogrammetryBackend
+) -> Path:
+    """`--vocab_tree`, else the workspace's `indexed_vocab_tree.bin`, built from the thorough
+    database's descriptors when it is not there yet."""
+    if options.vocab_tree is not None:
+        return _checked_vocab_tree(options.vocab_tree)
+    if workspace.indexed_vocab_tree.is_file():
+        return workspace.indexed_vocab_tree
+    return backend.build_vocab_tree(workspace.thorough_db, workspace.indexed_vocab_tree)
+
+
 def _pairing(ctx: Context, backend: PhotogrammetryBackend, n_images: int) -> Pairing:
     options, workspace = ctx.options, ctx.layout.workspace
     if options.match_method is MatchMethod.EXHAUSTIVE:
@@ -92,12 +117,8 @@ def _pairing(ctx: Context, backend: PhotogrammetryBackend, n_images: int) -> Pai
     tree = options.vocab_tree
     if tree is None:
         tree = backend.build_vocab_tree(workspace.thorough_db, workspace.indexed_vocab_tree)
-    elif not tree.is_file():
-        raise RdcError(
-            "vocabulary tree not found",
-            path=tree,
-            fix="give the right --vocab_tree, or leave it out to build one from the images",
-        )
+    else:
+        _checked_vocab_tree(tree)
     return VocabTreePairing(vocab_tree=tree, num_images=min(100, max(5, n_images - 1)))
 
 
@@ -127,7 +148,7 @@ def run_thorough(ctx: Context) -> list[Path]:
     backend.match(
         workspace.thorough_db,
         _pairing(ctx, backend, len(names)),
-        MatchingOptions(max_num_matches=options.max_num_matches),
+        MatchingOptions(max_num_matches=options.max_num_matches, guided=options.guided_matching),
     )
     constant = known_video_cameras(workspace.thorough_db)
     with atomic_path(workspace.thorough) as tmp:
@@ -176,11 +197,40 @@ def biggest_model(thorough: Path) -> Path:
     return max(candidates, key=lambda p: (read_model(p).num_reg_images(), -int(p.name)))
 
 
+def video_priors(
+    full_metadata: Path,
+) -> tuple[dict[str, np.ndarray], dict[str, str]]:
+    """From `full_metadata.csv`: measured `cam_from_world` rotations and each frame's video.
+
+    Both by image name; frames without a (valid) orientation have no rotation.
+    """
+    if not full_metadata.is_file():
+        return {}, {}
+    table = read_video_metadata(full_metadata, required=("image_path", "video"))
+    groups = dict(zip(table["image_path"], table["video"].astype(str), strict=True))
+    orientations: dict[str, np.ndarray] = {}
+    if all(c in table for c in QUATERNION_COLUMNS):
+        quaternions = table[list(QUATERNION_COLUMNS)].to_numpy(dtype=np.float64)
+        valid = np.isfinite(quaternions).all(axis=1)
+        if "location_valid" in table:
+            valid &= table["location_valid"].to_numpy(dtype=bool)
+        for name, q in zip(table["image_path"][valid], quaternions[valid], strict=True):
+            orientations[name] = cam_from_world_from_ned_quat(q)
+    return orientations, groups
+
+
 def run_georegistration(ctx: Context) -> list[Path]:
     workspace = ctx.layout.workspace
     rec = read_model(biggest_model(workspace.thorough))
     references = read_georef(workspace.georef_txt) if workspace.georef_txt.is_file() else {}
-    georegister(rec, references, max_error=GEOREGISTRATION_MAX_ERROR_M)
+    orientations, groups = video_priors(workspace.full_metadata)
+    georegister(
+        rec,
+        references,
+        max_error=GEOREGISTRATION_MAX_ERROR_M,
+        orientations=orientations,
+        groups=groups,
+    )
     write_model(rec, workspace.georef)
     write_model(rec, workspace.georef_full)
     return [workspace.georef, workspace.georef_full]

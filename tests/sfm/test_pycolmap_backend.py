@@ -296,3 +296,38 @@ def test_bundle_adjustment_keeps_known_cameras_constant(tmp_path: Path) -> None:
     assert abs(free.cameras[camera_id].params[0] - 800.0) < abs(
         rec.cameras[camera_id].params[0] - 800.0
     )
+
+
+def test_bundle_adjustment_keeps_constant_images_in_place(tmp_path: Path) -> None:
+    _, truth = _synthetic(tmp_path, frames=10)
+    rec = pycolmap.Reconstruction(truth)
+    ids = sorted(rec.reg_image_ids())
+    fixed, moved = ids[:7], ids[7:]
+    for image_id in moved:  # pushed off their true place
+        frame = rec.frames[rec.images[image_id].frame_id]
+        pose = frame.rig_from_world
+        shifted = pose.translation + np.array([0.05, 0.0, 0.0])
+        frame.rig_from_world = pycolmap.Rigid3d(pose.rotation, shifted)
+    write_model(rec, tmp_path / "model")
+    backend = PycolmapBackend()
+    adjusted = read_model(
+        backend.bundle_adjust(
+            tmp_path / "model",
+            tmp_path / "adjusted",
+            BundleOptions(
+                constant_camera_ids=frozenset(rec.cameras), constant_image_ids=frozenset(fixed)
+            ),
+        )
+    )
+    for image_id in fixed:
+        np.testing.assert_allclose(
+            adjusted.images[image_id].cam_from_world().matrix(),
+            rec.images[image_id].cam_from_world().matrix(),
+            atol=1e-12,
+        )
+    for image_id in moved:  # back where the fixed images and the points say, in their frame
+        np.testing.assert_allclose(
+            adjusted.images[image_id].projection_center(),
+            truth.images[image_id].projection_center(),
+            atol=1e-3,
+        )

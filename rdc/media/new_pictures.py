@@ -1,0 +1,229 @@
+"""`picture_localization.py`, step 1: the input's new pictures into a finished workspace.
+
+A picture of `Input/Pictures` is new when its image name (`Individual_pictures/<folder>/
+<file>`, as step 2 names it) has no row in `scan_thorough.db`. The new pictures are
+prepared as step 2 prepares pictures (`rdc.media.step.run_pictures`): copied (RAW
+developed) into `COLMAP_img_root/Individual_pictures`, their EXIF GPS converted to the
+world frame (the main run's `--system`, read from its step-2 marker, minus the
+workspace's centroid), one database row each with its pose prior, their rows added to
+`pictures_metadata.csv` and `georef.txt`, their sky masks; then their features are
+extracted into the database.
+
+Cameras: a new picture in a folder the workspace already has takes that folder's camera
+(already refined by the thorough photogrammetry; it must have the same size); a new
+folder gets its own camera of `--generic_model`, focal length from EXIF when there.
+
+Nothing is left half-done: the pictures are staged in a temporary folder of the
+workspace and the database is worked on as a copy; the pictures are moved into the
+image root, then `new_pictures.txt` (the names added), `pictures_metadata.csv`,
+`georef.txt` and last the database are renamed into place. A run killed before the
+database is renamed leaves the pictures new, and the next run takes them again.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import shutil
+import tempfile
+from contextlib import ExitStack
+from pathlib import Path, PurePosixPath
+
+import numpy as np
+import pandas as pd
+import pycolmap
+
+from rdc.errors import RdcError
+from rdc.fsutil import atomic_path
+from rdc.layout import INDIVIDUAL_PICTURES, Workspace
+from rdc.media.centroid import workspace_centroid
+from rdc.media.database import CameraSpec, ImageRow, existing_images, max_ids, write_rows
+from rdc.media.gps import check_system
+from rdc.media.lists import georef_lines, list_text
+from rdc.media.pictures import (
+    Picture,
+    copy_pictures,
+    folder_cameras,
+    gps_positions,
+    picture_names,
+    pictures_table,
+)
+from rdc.media.sky import generate_sky_masks
+from rdc.options import default_of
+from rdc.sfm.backend import ExtractionOptions
+from rdc.sfm.thorough import backend_for
+from rdc.steps import PIPELINE_STEPS, Context, Marker, StepRunner, step_named
+
+logger = logging.getLogger(__name__)
+
+
+def workspace_system(workspace: Workspace) -> str:
+    """The `--system` the workspace's pictures were converted with (its step-2 marker)."""
+    marker_path = StepRunner(PIPELINE_STEPS, workspace.state).marker_path(step_named("pictures"))
+    marker = Marker.load(marker_path)
+    if marker is not None and isinstance(marker.options.get("system"), str):
+        return str(marker.options["system"])
+    system = str(default_of("system"))
+    logger.warning(
+        "no record of the main run's --system in %s: the GPS of the new pictures is read in %s",
+        marker_path,
+        system,
+    )
+    return system
+
+
+def picture_folder_of(name: str) -> str:
+    """The leaf folder, relative to `Input/Pictures`, of image `Individual_pictures/a/b/x.jpg`
+    (`a/b`; `""` for a picture at the top), as `Picture.folder`."""
+    parent = PurePosixPath(name).parent
+    if parent == PurePosixPath(INDIVIDUAL_PICTURES):
+        return ""
+    return parent.relative_to(INDIVIDUAL_PICTURES).as_posix()
+
+
+def workspace_folder_cameras(database: Path) -> dict[str, tuple[int, CameraSpec]]:
+    """Picture folder -> (camera id, camera) of the individual pictures in `database`."""
+    db = pycolmap.Database.open(database)
+    try:
+        cameras = {camera.camera_id: camera for camera in db.read_all_cameras()}
+        found: dict[str, tuple[int, CameraSpec]] = {}
+        for image in db.read_all_images():
+            if not image.name.startswith(f"{INDIVIDUAL_PICTURES}/"):
+                continue
+            camera = cameras[image.camera_id]
+            found.setdefault(
+                picture_folder_of(image.name),
+                (
+                    int(image.camera_id),
+                    CameraSpec(
+                        camera.model_name,
+                        int(camera.width),
+                        int(camera.height),
+                        tuple(float(v) for v in camera.params),
+                        bool(camera.has_prior_focal_length),
+                    ),
+                ),
+            )
+        return found
+    finally:
+        db.close()
+
+
+def _cameras(
+    pictures: list[Picture],
+    known: dict[str, tuple[int, CameraSpec]],
+    generic_model: str,
+    first: int,
+) -> tuple[dict[str, CameraSpec], dict[str, int], dict[int, CameraSpec]]:
+    """(camera by folder, camera id by folder, the new cameras by id) of the new pictures."""
+    cameras: dict[str, CameraSpec] = {}
+    camera_ids: dict[str, int] = {}
+    for picture in pictures:
+        if picture.folder in known:
+            camera_id, spec = known[picture.folder]
+            if (picture.exif.width, picture.exif.height) != (spec.width, spec.height):
+                raise RdcError(
+                    f"this new picture is {picture.exif.width}x{picture.exif.height} but the "
+                    f"pictures of folder {picture.folder or '.'!r} in the workspace are "
+                    f"{spec.width}x{spec.height}; a folder is one camera calibration",
+                    path=picture.source,
+                    fix="put pictures of another camera, lens or zoom level in a folder of "
+                    "their own",
+                )
+            cameras[picture.folder], camera_ids[picture.folder] = spec, camera_id
+    fresh = [p for p in pictures if p.folder not in known]
+    new_cameras: dict[int, CameraSpec] = {}
+    if fresh:
+        specs, _ = folder_cameras(fresh, generic_model)
+        for n, folder in enumerate(sorted(specs)):
+            cameras[folder], camera_ids[folder] = specs[folder], first + n
+            new_cameras[first + n] = specs[folder]
+    return cameras, camera_ids, new_cameras
+
+
+def run(ctx: Context) -> list[Path]:
+    """Step 1 of `picture_localization.py` (module docstring)."""
+    options, workspace, source = ctx.options, ctx.layout.workspace, ctx.layout.input
+    known = existing_images(workspace.thorough_db)
+    names = picture_names(source.pictures, pic_ext=options.pic_ext, raw_ext=options.raw_ext)
+    new = [name for name in names if name not in known]
+    if not new:
+        raise RdcError(
+            f"no new pictures: the {len(names)} pictures of the input are all in the workspace "
+            "already",
+            path=source.pictures,
+            fix="put the new pictures in Input/Pictures/<folder>/ (one folder per camera); to "
+            "redo the later steps for the pictures added last, pass --begin_step 2",
+        )
+    system = workspace_system(workspace)
+    check_system(system)
+    logger.warning("%d new pictures (%d in the workspace already)", len(new), len(names) - len(new))
+    with ExitStack() as stack:
+        # Entered first, renamed last: while the database lacks them, the pictures stay new.
+        database = stack.enter_context(atomic_path(workspace.thorough_db))
+        staging = Path(
+            stack.enter_context(
+                tempfile.TemporaryDirectory(prefix=".new_pictures_", dir=workspace.root)
+            )
+        )
+        pictures = copy_pictures(
+            source.pictures,
+            staging / INDIVIDUAL_PICTURES,
+            pic_ext=options.pic_ext,
+            raw_ext=options.raw_ext,
+            exclude=known,
+        )
+        shutil.copyfile(workspace.thorough_db, database)
+        first = max_ids(database)
+        cameras, camera_ids, new_cameras = _cameras(
+            pictures, workspace_folder_cameras(database), options.generic_model, first["camera"] + 1
+        )
+        xyz = gps_positions(pictures, system)
+        table = pictures_table(
+            pictures, cameras, xyz, workspace_centroid(workspace), camera_ids, first["image"] + 1
+        )
+        positions = table[["x", "y", "z"]].to_numpy(dtype=np.float64)
+        rows = [
+            ImageRow(int(i), str(name), int(c), tuple(p) if np.isfinite(p).all() else None)
+            for i, name, c, p in zip(
+                table["db_id"], table["image_path"], table["camera_id"], positions, strict=True
+            )
+        ]
+        write_rows(database, new_cameras, rows)
+        staged = [staging / p.name for p in pictures]
+        generate_sky_masks(staged, staging, workspace.masks, overwrite=True)
+        backend_for(options).extract_features(
+            database,
+            staging,
+            [p.name for p in pictures],
+            ExtractionOptions(
+                camera_model=options.generic_model,
+                mask_root=workspace.masks,
+                more_features=options.more_sift_features,
+            ),
+        )
+
+        georef = stack.enter_context(atomic_path(workspace.georef_txt))
+        earlier = workspace.georef_txt.read_text() if workspace.georef_txt.is_file() else ""
+        if earlier and not earlier.endswith("\n"):
+            earlier += "\n"
+        added = georef_lines(table["image_path"].tolist(), positions)
+        georef.write_text(earlier + list_text(added))
+        listing = stack.enter_context(atomic_path(workspace.pictures_metadata))
+        if workspace.pictures_metadata.is_file():
+            table = pd.concat([pd.read_csv(workspace.pictures_metadata), table], ignore_index=True)
+        table.to_csv(listing, index=False, float_format="%.10g")
+        new_list = stack.enter_context(atomic_path(workspace.new_pictures_list))
+        new_list.write_text(list_text(p.name for p in pictures))
+        for picture, path in zip(pictures, staged, strict=True):
+            target = workspace.colmap_img_root / picture.name
+            target.parent.mkdir(parents=True, exist_ok=True)
+            os.replace(path, target)
+    logger.warning(
+        "%d new pictures in %d folders (%d new cameras), %d georeferenced",
+        len(pictures),
+        len(camera_ids),
+        len(new_cameras),
+        int(np.isfinite(positions).all(axis=1).sum()),
+    )
+    return [workspace.new_pictures_list, workspace.thorough_db]

@@ -1,0 +1,260 @@
+"""`picture_localization.py`: new pictures added to a finished workspace, with their ground truth.
+
+The seed's guide ("In case you already have constructed a dataset and you still have the
+workspace"): the new pictures are localized in the thorough model and the lidar
+registration already computed gives their depth. Its own steps, run by `StepRunner`
+with markers in `Workspace/.rdc/picture_localization/` (so `--show_steps`,
+`--skip_step`, `--begin_step` and `--resume_work` work as in the main pipeline):
+
+1. new pictures preparation (`rdc.media.new_pictures`): the pictures of
+   `Input/Pictures` not yet in the workspace, into the image root and the database,
+   with their features;
+2. their registration in the georeferenced model (`rdc.sfm.new_pictures`), merged into
+   `Thorough/georef_full`, the model's frame unchanged;
+3. with `--rebuild_occlusion_mesh`, the main pipeline's steps 7 and 9 again: the dense
+   (without CUDA, sparse) cloud of `georef_full`, and from it the lidar's visibility,
+   the occlusion mesh and the splats; useful when the new pictures see parts no
+   earlier image saw (the mesh would hold them as inside the model);
+4. ground truth (`rdc.gt.step`, as step 10 with `--gt_images`): per folder of new
+   pictures (its leaf folder's name), a model of its pictures added by this and earlier
+   runs, `Raw_output/models/Individual_pictures/<folder>/final`; their images copied to
+   `Raw_output/COLMAP_img_root`; depth and occlusion depth of the new ones in
+   `Raw_output/ground_truth_depth/<folder>/`, `occlusion_depth/<folder>/`;
+5. conversion of those folders (`rdc.dataset.step`, as step 11 does for pictures) into
+   `Converted_output/dataset/individual_pictures/<folder>/`, one visualization PNG a
+   picture in `visualization/individual_pictures/<folder>/`. The evaluation list is
+   left as it is (run `construct_evaluation_metadata.py` to include the pictures).
+"""
+
+from __future__ import annotations
+
+import logging
+import shutil
+import time
+from collections import defaultdict
+from pathlib import Path
+
+from rdc.errors import RdcError
+from rdc.fsutil import atomic_path
+from rdc.layout import Layout
+from rdc.logs import setup_logging
+from rdc.options import PipelineOptions
+from rdc.pipeline import layout_of, summary
+from rdc.sfm.models import images_by_name, model_format, poses_only_model, read_model, write_model
+from rdc.steps import Context, Step, StepReport, StepRunner, format_steps, step_named
+from rdc.validate import check_input_folder, check_output_folders
+
+logger = logging.getLogger(__name__)
+
+PICTURE_LOCALIZATION_STEPS: tuple[Step, ...] = (
+    Step(
+        1,
+        "new_pictures",
+        "New pictures preparation: copy, cameras, GPS, database rows, sky masks, features",
+        "rdc.media.new_pictures:run",
+        options=("pic_ext", "raw_ext", "generic_model", "more_sift_features"),
+        reads_input=True,
+    ),
+    Step(
+        2,
+        "registration",
+        "Registration of the new pictures in the georeferenced model, bundle adjustment",
+        "rdc.sfm.new_pictures:run",
+        options=(
+            "max_num_matches",
+            "match_method",
+            "vocab_tree",
+            "map_new_images",
+            "bundle_adjuster_steps",
+        ),
+    ),
+    Step(
+        3,
+        "occlusion_mesh",
+        "Densification and occlusion mesh rebuilt with the new pictures (--rebuild_occlusion_mesh)",
+        "rdc.picture_localization:run_rebuild",
+        options=(
+            "rebuild_occlusion_mesh",
+            *step_named("densification").options,
+            *step_named("occlusion_mesh").options,
+        ),
+    ),
+    Step(
+        4,
+        "ground_truth",
+        "Ground truth of the new pictures",
+        "rdc.picture_localization:run_ground_truth",
+        options=tuple(o for o in step_named("ground_truth").options if o != "gt_images"),
+    ),
+    Step(
+        5,
+        "conversion",
+        "Conversion of the new pictures' folders into the dataset",
+        "rdc.picture_localization:run_conversion",
+    ),
+)
+
+
+def check_finished_workspace(layout: Layout, options: PipelineOptions) -> None:
+    """The workspace holds what adding pictures needs: a finished main pipeline run."""
+    workspace = layout.workspace
+    fix = (
+        "give --workspace the workspace of a main_pipeline.py run finished at least until "
+        "step 9 (occlusion mesh), or finish that run (--resume_work)"
+    )
+    if not workspace.root.is_dir():
+        raise RdcError("the workspace does not exist", path=workspace.root, fix=fix)
+    needed = [
+        (workspace.thorough_db, "database (step 2)"),
+        (workspace.matrix_thorough, "lidar registration matrix (step 8)"),
+        (workspace.aligned_mlp, "aligned lidar project (step 8)"),
+    ]
+    for path, what in needed:
+        if not path.is_file():
+            raise RdcError(f"the workspace is not finished: no {what}", path=path, fix=fix)
+    for path, what in (
+        (workspace.georef, "georeferenced model (step 5)"),
+        (workspace.georef_full, "full georeferenced model (step 6)"),
+    ):
+        if model_format(path) is None:
+            raise RdcError(f"the workspace is not finished: no {what}", path=path, fix=fix)
+    if not options.rebuild_occlusion_mesh:
+        meshes = [(workspace.occlusion_mesh, "occlusion mesh")]
+        if options.splats:
+            meshes.append((workspace.splats, "splats (--splats)"))
+        for path, what in meshes:
+            if not path.is_file():
+                raise RdcError(
+                    f"the workspace is not finished: no {what} (step 9)",
+                    path=path,
+                    fix=fix + "; or pass --rebuild_occlusion_mesh",
+                )
+
+
+# --------------------------------------------------------------------------- step 3
+
+
+def run_rebuild(ctx: Context) -> list[Path]:
+    """Step 3: the main pipeline's steps 7 and 9 on the extended `georef_full`."""
+    from rdc.gt.step import run_occlusion_mesh
+    from rdc.sfm.densify import run_densification
+
+    if not ctx.options.rebuild_occlusion_mesh:
+        logger.warning("occlusion mesh kept as it is (no --rebuild_occlusion_mesh)")
+        return []
+    return [*run_densification(ctx), *run_occlusion_mesh(ctx)]
+
+
+# --------------------------------------------------------------------------- step 4
+
+
+def registered_new_pictures(ctx: Context) -> dict[str, list[str]]:
+    """The new pictures registered in `georef_full`, by output folder."""
+    from rdc.gt.step import picture_folder
+    from rdc.sfm.new_pictures import read_new_pictures
+
+    workspace = ctx.layout.workspace
+    new = read_new_pictures(workspace)
+    rec = read_model(workspace.georef_full)
+    by_name = images_by_name(rec)
+    grouped: dict[str, list[str]] = defaultdict(list)
+    for name in new:
+        if name in by_name and rec.images[by_name[name]].has_pose:
+            grouped[picture_folder(name)].append(name)
+    if not grouped:
+        raise RdcError(
+            f"none of the {len(new)} new pictures is registered in the full model",
+            path=workspace.georef_full,
+            fix="run step 2 (registration) again, e.g. with --map_new_images",
+        )
+    return dict(grouped)
+
+
+def _copy_image(source: Path, target: Path) -> None:
+    if target.is_file() and target.stat().st_size == source.stat().st_size:
+        return
+    with atomic_path(target) as tmp:
+        shutil.copy2(source, tmp)
+
+
+def run_ground_truth(ctx: Context) -> list[Path]:
+    """Step 4 (module docstring)."""
+    from rdc.gt.ground_truth import frame_jobs
+    from rdc.gt.step import metric_renderer, write_ground_truth
+
+    options, workspace, raw = ctx.options, ctx.layout.workspace, ctx.layout.raw
+    grouped = registered_new_pictures(ctx)
+    rec = read_model(workspace.georef_full)
+    by_name = images_by_name(rec)
+    renderer, scale = metric_renderer(ctx)
+    outputs: list[Path] = []
+    for folder, new in sorted(grouped.items()):
+        models = raw.pictures_models(folder)
+        earlier: list[str] = []
+        if model_format(models.final_model) is not None:
+            earlier = [n for n in images_by_name(read_model(models.final_model)) if n in by_name]
+        names = sorted(set(earlier) | set(new))
+        final = poses_only_model(rec, [by_name[n] for n in names])
+        for name in new:
+            _copy_image(workspace.colmap_img_root / name, raw.colmap_img_root / name)
+        write_model(final, models.final_model, "txt")
+        depth_dir = raw.video_depth(folder)
+        todo = set(new) | {n for n in earlier if not (depth_dir / f"{Path(n).name}.gz").is_file()}
+        jobs = frame_jobs(
+            final, options.output_rescale, options.output_width, include=todo.__contains__
+        )
+        logger.warning("%s: ground truth of %d pictures", folder, len(jobs))
+        outputs += [models.final_model, *write_ground_truth(ctx, folder, jobs, renderer, scale)]
+    return outputs
+
+
+# --------------------------------------------------------------------------- step 5
+
+
+def run_conversion(ctx: Context) -> list[Path]:
+    """Step 5 (module docstring)."""
+    from rdc.dataset.step import convert_unit, picture_units, registration_matrix
+
+    layout = ctx.layout
+    folders = set(registered_new_pictures(ctx))
+    units = picture_units(layout, registration_matrix(layout), folders)
+    missing = folders - {unit.sources.final_model.parent.name for unit in units}
+    if missing:
+        raise RdcError(
+            f"no model or no ground truth for the new pictures of {', '.join(sorted(missing))}",
+            path=layout.raw.ground_truth_depth,
+            fix="run step 4 (ground truth) again",
+        )
+    outputs: list[Path] = []
+    for unit in units:
+        convert_unit(unit)
+        outputs += [unit.dataset_folder, unit.visualization]
+    return outputs
+
+
+# --------------------------------------------------------------------------- the script
+
+
+def run_picture_localization(options: PipelineOptions) -> list[StepReport]:
+    """`picture_localization.py` on `options`; raises `RdcError` on bad input."""
+    steps = PICTURE_LOCALIZATION_STEPS
+    if options.show_steps:
+        print(format_steps(steps))
+        return []
+    setup_logging(options.verbose, options.log)
+    layout = layout_of(options)
+    check_input_folder(
+        options.input_folder,
+        lidar=False,
+        vid_ext=options.vid_ext,
+        pic_ext=options.pic_ext,
+        raw_ext=options.raw_ext,
+    )
+    check_output_folders(layout)
+    check_finished_workspace(layout, options)
+    runner = StepRunner(steps, layout.workspace.picture_localization_state)
+    runner.selected(options)  # option errors before any work
+    started = time.time()
+    reports = runner.run(options, layout)
+    print(summary(reports, time.time() - started, layout))
+    return reports
