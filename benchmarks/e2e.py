@@ -11,7 +11,7 @@ a Sim3 alignment, and whether each target is met.
 Targets on `small`: >= 95 % of frames localized, outliers <= 1 %, median
 absolute relative error <= 1 %, ATE <= 10 cm, the whole run <= 20 minutes.
 
-Usage: `python benchmarks/e2e.py [--preset small|tiny] [--out DIR] [--seed N]`.
+Usage: `python benchmarks/e2e.py [--preset small|tiny] [--out DIR] [--seed N] [--log FILE]`.
 Without `--out` a temporary folder is used and removed; with it, a second run
 resumes (steps already done are skipped: their times are then those of the
 skip), so give a fresh folder to time a run.
@@ -57,10 +57,10 @@ def _met(value: float | None, rule: tuple[str, float]) -> bool | None:
     return value >= bound if op == ">=" else value <= bound
 
 
-def benchmark(out: Path, preset: str, seed: int) -> dict[str, Any]:
+def benchmark(out: Path, preset: str, seed: int, log: Path | None = None) -> dict[str, Any]:
     cpu_before = _cpu_s()
     started = time.perf_counter()
-    result = run_demo(out, PipelineOptions(), preset=preset, seed=seed)
+    result = run_demo(out, PipelineOptions(log=log), preset=preset, seed=seed)
     overall = result.scores["overall"]
     figures = {
         "localized_share": overall["frames_localized"] / overall["frames_in_truth"],
@@ -109,12 +109,13 @@ def main() -> None:
     parser.add_argument("--preset", choices=("tiny", "small"), default="small")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--out", type=Path, default=None, help="keep everything in this folder")
+    parser.add_argument("--log", type=Path, default=None, help="the pipeline's full log")
     args = parser.parse_args()
     if args.out is not None:
-        report = benchmark(args.out, args.preset, args.seed)
+        report = benchmark(args.out, args.preset, args.seed, args.log)
     else:
         with tempfile.TemporaryDirectory(prefix="rdc_e2e_") as tmp:
-            report = benchmark(Path(tmp), args.preset, args.seed)
+            report = benchmark(Path(tmp), args.preset, args.seed, args.log)
     print(json.dumps(report, indent=2))
 
 
