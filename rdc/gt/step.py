@@ -71,6 +71,7 @@ from rdc.lidar.cloud import PointCloud
 from rdc.lidar.io import read_ply, write_ply
 from rdc.lidar.normals import estimate_normals
 from rdc.lidar.project_cloud import load_project_cloud
+from rdc.sfm.colmap_backend import supports_delaunay_meshing
 
 if TYPE_CHECKING:
     from rdc.steps import Context, Step, UnitTracker
@@ -197,7 +198,15 @@ def run_occlusion_mesh(ctx: Context) -> list[Path]:
         write_vis(Path(f"{fused}.vis"), sub_vis)
         outputs += [fused, Path(f"{fused}.vis")]
 
-    if opts.colmap is not None:
+    use_delaunay = opts.colmap is not None and supports_delaunay_meshing(opts.colmap)
+    if opts.colmap is not None and not use_delaunay:
+        logger.warning(
+            "%s cannot run delaunay_mesher (a COLMAP built without CGAL, as Debian's): the "
+            "occlusion mesh is a Poisson mesh instead",
+            opts.colmap,
+        )
+    if use_delaunay:
+        assert opts.colmap is not None
         if dense_vis is None:
             raise RdcError(
                 "COLMAP's delaunay_mesher needs the dense cloud's visibility",

@@ -47,6 +47,10 @@ from rdc.steps import Context
 logger = logging.getLogger(__name__)
 
 GEOREGISTRATION_MAX_ERROR_M = 5.0
+SPATIAL_NEIGHBOURS = 20
+"""Images matched with each one by `--match_method spatial`: its nearest by GPS position.
+Matching a pair costs 0.05 to 0.5 s on a CPU core, so the pairs are what the thorough
+photogrammetry's time is made of (exhaustive on 100 images: 4950 pairs)."""
 IMAGE_SUFFIXES = (".jpg", ".jpeg", ".png")
 
 
@@ -86,26 +90,43 @@ def known_video_cameras(database: Path) -> frozenset[int]:
     return frozenset(known & used)
 
 
-def _checked_vocab_tree(tree: Path) -> Path:
+def _checked_vocab_tree(tree: Path, backend: PhotogrammetryBackend) -> Path:
     if not tree.is_file():
         raise RdcError(
             "vocabulary tree not found",
             path=tree,
             fix="give the right --vocab_tree, or leave it out to build one from the images",
         )
+    if isinstance(backend, PycolmapBackend) and _is_colmap3_tree(tree):
+        # pycolmap 4 aborts the whole process (SIGABRT) on a tree in COLMAP 3's format
+        raise RdcError(
+            "a vocabulary tree in COLMAP 3's format (e.g. the downloadable ones), which "
+            "pycolmap 4 cannot read",
+            path=tree,
+            fix="leave --vocab_tree out (a tree is built from the database's descriptors), or "
+            "use it with a COLMAP 3 executable (--colmap)",
+        )
     return tree
+
+
+def _is_colmap3_tree(tree: Path) -> bool:
+    from rdc.sfm.colmap_backend import vocab_tree_kind
+
+    return vocab_tree_kind(tree) == "colmap3"
 
 
 def workspace_vocab_tree(
     options: PipelineOptions, workspace: Workspace, backend: PhotogrammetryBackend
 ) -> Path:
     """`--vocab_tree`, else the workspace's `indexed_vocab_tree.bin`, built from the thorough
-    database's descriptors when it is not there yet."""
+    database's descriptors when it is not there yet (or was built by a COLMAP 3 executable
+    and the backend is pycolmap's)."""
     if options.vocab_tree is not None:
-        return _checked_vocab_tree(options.vocab_tree)
-    if workspace.indexed_vocab_tree.is_file():
-        return workspace.indexed_vocab_tree
-    return backend.build_vocab_tree(workspace.thorough_db, workspace.indexed_vocab_tree)
+        return _checked_vocab_tree(options.vocab_tree, backend)
+    tree = workspace.indexed_vocab_tree
+    if tree.is_file() and not (isinstance(backend, PycolmapBackend) and _is_colmap3_tree(tree)):
+        return tree
+    return backend.build_vocab_tree(workspace.thorough_db, tree)
 
 
 def _pairing(ctx: Context, backend: PhotogrammetryBackend, n_images: int) -> Pairing:
@@ -113,12 +134,12 @@ def _pairing(ctx: Context, backend: PhotogrammetryBackend, n_images: int) -> Pai
     if options.match_method is MatchMethod.EXHAUSTIVE:
         return ExhaustivePairing()
     if options.match_method is MatchMethod.SPATIAL:
-        return SpatialPairing(max_num_neighbors=min(50, max(5, n_images - 1)))
+        return SpatialPairing(max_num_neighbors=min(SPATIAL_NEIGHBOURS, max(5, n_images - 1)))
     tree = options.vocab_tree
     if tree is None:
         tree = backend.build_vocab_tree(workspace.thorough_db, workspace.indexed_vocab_tree)
     else:
-        _checked_vocab_tree(tree)
+        _checked_vocab_tree(tree, backend)
     return VocabTreePairing(vocab_tree=tree, num_images=min(100, max(5, n_images - 1)))
 
 
