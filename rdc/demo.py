@@ -13,8 +13,8 @@ and prints the scores. Running it again resumes (`--resume_work`): the scene is
 generated once, and steps already done with the same options are skipped.
 
 The demo runs the pipeline with the settings this scene calls for, unless the
-command line sets them: `DEMO_SETTINGS` (exhaustive matching, which a few
-hundred images afford; trajectory filtering; splats). Every other option of
+command line sets them: `DEMO_SETTINGS` (spatial matching from the GPS
+positions, trajectory filtering, splats). Every other option of
 `main_pipeline.py` applies as given (e.g. `-v`, `--log`).
 """
 
@@ -35,7 +35,7 @@ logger = logging.getLogger(__name__)
 
 DEMO_SETTINGS: dict[str, Any] = {
     "total_frames": 100,
-    "match_method": MatchMethod.EXHAUSTIVE,
+    "match_method": MatchMethod.SPATIAL,
     "filter_models": True,
     "splats": True,
     "resume_work": True,

@@ -108,7 +108,8 @@ class PipelineOptions:
     add_new_videos: bool = _opt(
         False,
         MAIN,
-        "Skip the mapping steps and register new videos in the existing reconstruction.",
+        "Add only the videos new in the input and localize them in the existing "
+        "reconstruction: the mapping steps are kept as done (implies --resume_work).",
     )
     gt_images: bool = _opt(
         False,

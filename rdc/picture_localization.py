@@ -53,7 +53,7 @@ PICTURE_LOCALIZATION_STEPS: tuple[Step, ...] = (
         "New pictures preparation: copy, cameras, GPS, database rows, sky masks, features",
         "rdc.media.new_pictures:run",
         options=("pic_ext", "raw_ext", "generic_model", "more_sift_features"),
-        reads_input=True,
+        reads_input=("Pictures",),
     ),
     Step(
         2,

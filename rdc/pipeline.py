@@ -4,9 +4,11 @@ from __future__ import annotations
 
 import logging
 import time
+from collections.abc import Sequence
 from dataclasses import replace
 from pathlib import Path
 
+from rdc.errors import RdcError
 from rdc.layout import Layout
 from rdc.logs import setup_logging
 from rdc.options import PipelineOptions
@@ -42,10 +44,6 @@ def run_pipeline(options: PipelineOptions, *, lidar: bool = True) -> list[StepRe
         print(format_steps(steps))
         return []
     setup_logging(options.verbose, options.log)
-    if options.add_new_videos:
-        # The seed's --add_new_videos: no new mapping, register new videos only.
-        skipped = {4, 5}
-        options = replace(options, skip_step=tuple(sorted(set(options.skip_step) | skipped)))
     layout = layout_of(options)
     check_input_folder(
         options.input_folder,
@@ -55,13 +53,50 @@ def run_pipeline(options: PipelineOptions, *, lidar: bool = True) -> list[StepRe
         raw_ext=options.raw_ext,
     )
     check_output_folders(layout)
+    kept: frozenset[int] = frozenset()
+    if options.add_new_videos:
+        kept = steps_kept_when_adding_videos(layout, steps)
+        if not options.resume_work:
+            logger.warning("--add_new_videos: what is done is kept, as with --resume_work")
+            options = replace(options, resume_work=True)
     warn_free_space(layout, estimate_space(options.input_folder, options.vid_ext))
-    runner = StepRunner(steps, layout.workspace.state)
+    runner = StepRunner(steps, layout.workspace.state, kept=kept)
     runner.selected(options)  # option errors before any work
     started = time.time()
     reports = runner.run(options, layout)
     print(summary(reports, time.time() - started, layout))
     return reports
+
+
+def steps_kept_when_adding_videos(layout: Layout, steps: Sequence[Step]) -> frozenset[int]:
+    """`--add_new_videos`: the steps kept as done (`Step.kept_when_adding_videos`), after
+    checking the workspace has what they made. The lidar registration (step 8) is kept only
+    when there is one; otherwise it runs."""
+    from rdc.sfm.models import model_format
+
+    workspace = layout.workspace
+    fix = (
+        "--add_new_videos adds videos to a workspace whose thorough model is made (steps 1 "
+        "to 5): run the pipeline without it first (or finish that run with --resume_work)"
+    )
+    if not workspace.thorough_db.is_file():
+        raise RdcError(
+            "--add_new_videos: the workspace has no database", path=workspace.thorough_db, fix=fix
+        )
+    for model, what in ((workspace.georef, "georeferenced"), (workspace.georef_full, "full")):
+        if model_format(model) is None:
+            raise RdcError(f"--add_new_videos: no {what} model (step 5)", path=model, fix=fix)
+    kept = {step.number for step in steps if step.kept_when_adding_videos}
+    registered = workspace.matrix_thorough.is_file() and workspace.aligned_mlp.is_file()
+    for step in steps:
+        if step.key == "lidar_registration" and step.number in kept and not registered:
+            logger.warning("--add_new_videos: no lidar registration yet, step 8 will run")
+            kept.discard(step.number)
+    logger.warning(
+        "--add_new_videos: steps %s kept as done; step 3 adds the new videos only",
+        ", ".join(map(str, sorted(kept))),
+    )
+    return frozenset(kept)
 
 
 def dataset_counts(dataset: Path) -> list[tuple[str, int, int]]:

@@ -13,6 +13,13 @@ options, the same inputs, the same earlier steps, and its outputs still exist;
 otherwise it is redone and the log says why. Steps with units (one per video)
 keep a marker per unit, so a resumed run also skips videos already done.
 
+With `--add_new_videos` the runner is given steps to *keep* (`Step.kept_when_adding_videos`:
+the lidar, the pictures, the thorough model, its georegistration and the lidar
+registration): they are not run, and their markers are re-stamped on the steps before
+them, so that a later `--resume_work` does not redo them because step 3 added videos.
+Units done before are kept even though an earlier step changed (`UnitTracker.keep_done`):
+the videos already localized keep their models, ground truth and dataset.
+
 Implementations are named by dotted path (`"rdc.lidar.step:run"`) and imported
 only when the step runs: `--show_steps` stays instant, and a stage that is not
 built yet has `None` and stops the run with a message saying so.
@@ -75,8 +82,11 @@ class Step:
     """Names of the options the step's outputs depend on (a change redoes the step)."""
     substeps: tuple[str, ...] = ()
     """What the step does for each of its units (videos), for `--show_steps`."""
-    reads_input: bool = False
-    """True when the step reads the input folder: its files' sizes and times are fingerprinted."""
+    reads_input: tuple[str, ...] = ()
+    """The sub-folders of the input folder the step reads (e.g. `("Videos",)`): their files'
+    paths, sizes and times are fingerprinted, and a change redoes the step."""
+    kept_when_adding_videos: bool = False
+    """With `--add_new_videos`, the step is not run and what it made is kept as done."""
     built_by: str = ""
     """Where the stage is (to be) built, for the not-built message."""
 
@@ -142,6 +152,13 @@ def _digest(text: str) -> str:
     return hashlib.sha256(text.encode()).hexdigest()
 
 
+def inputs_fingerprint(root: Path, folders: Sequence[str]) -> str:
+    """A digest of `folder_fingerprint` of each of `folders` under `root` ("" for none)."""
+    if not folders:
+        return ""
+    return _digest("\n".join(f"{f}:{folder_fingerprint(root / f)}" for f in folders))
+
+
 @dataclass
 class Marker:
     step: int
@@ -204,6 +221,10 @@ class UnitTracker:
     resume: bool
     upstream: str
     options: dict[str, Any]
+    keep_done: bool = False
+    """Keep a unit done before with the same options although an earlier step changed
+    (`--add_new_videos`: the videos already there are not redone); its marker is then
+    re-stamped on the current earlier steps."""
 
     def _path(self, unit: str) -> Path:
         safe = unit.replace(os.sep, "__")
@@ -216,7 +237,8 @@ class UnitTracker:
         if not self.resume or marker is None:
             self._path(unit).unlink(missing_ok=True)
             return False
-        if marker.options != options or marker.upstream != self.upstream:
+        kept = self.keep_done and marker.options == options
+        if marker.options != options or (marker.upstream != self.upstream and not kept):
             logger.info("redoing %s: its options or an earlier step changed", unit)
             self._path(unit).unlink(missing_ok=True)
             return False
@@ -224,7 +246,12 @@ class UnitTracker:
             logger.info("redoing %s: some of its outputs are missing", unit)
             self._path(unit).unlink(missing_ok=True)
             return False
-        logger.info("%s already done, skipped", unit)
+        if marker.upstream != self.upstream:
+            logger.info("%s done before, kept (--add_new_videos)", unit)
+            marker.upstream = self.upstream
+            write_text_atomic(self._path(unit), marker.dumps())
+        else:
+            logger.info("%s already done, skipped", unit)
         return True
 
     def mark_done(
@@ -254,6 +281,9 @@ class StepRunner:
 
     steps: Sequence[Step]
     state_folder: Path
+    kept: frozenset[int] = frozenset()
+    """Steps not run but kept as done (`--add_new_videos`): their markers are re-stamped
+    on the steps before them."""
     reports: list[StepReport] = field(default_factory=list)
     _upstream: dict[int, str] = field(default_factory=dict)
 
@@ -275,7 +305,17 @@ class StepRunner:
             resume=ctx.options.resume_work,
             upstream=self._upstream_digest(step),
             options=options_snapshot(ctx.options, step.options),
+            keep_done=ctx.options.add_new_videos,
         )
+
+    def _restamp(self, step: Step) -> None:
+        """Make `step`'s marker (when there) say it was done after the current earlier steps."""
+        path = self.marker_path(step)
+        marker = Marker.load(path)
+        upstream = self._upstream_digest(step)
+        if marker is not None and marker.upstream != upstream:
+            marker.upstream = upstream
+            write_text_atomic(path, marker.dumps())
 
     def _why_redo(self, step: Step, ctx: Context, marker: Marker | None) -> str | None:
         """None when `step` can be skipped as already done, else the reason to redo it."""
@@ -284,8 +324,8 @@ class StepRunner:
         changed = _differences(marker.options, options_snapshot(ctx.options, step.options))
         if changed:
             return "options changed (" + "; ".join(changed) + ")"
-        if step.reads_input and marker.inputs != folder_fingerprint(ctx.layout.input.root):
-            return "the input folder changed"
+        if marker.inputs != inputs_fingerprint(ctx.layout.input.root, step.reads_input):
+            return f"the input folder changed ({', '.join(step.reads_input)})"
         if marker.upstream != self._upstream_digest(step):
             return "an earlier step was redone"
         missing = [p for p in marker.outputs if not Path(p).exists()]
@@ -316,6 +356,15 @@ class StepRunner:
         ctx = Context(options=options, layout=layout, runner=self)
         chosen = {s.number for s in self.selected(options)}
         for step in self.steps:
+            if step.number in self.kept:
+                logger.info(
+                    "step %d (%s): kept as done (--add_new_videos)", step.number, step.title
+                )
+                self._restamp(step)
+                self.reports.append(
+                    StepReport(step.number, step.title, "skipped", reason="--add_new_videos")
+                )
+                continue
             if step.number not in chosen:
                 reason = (
                     "--skip_step" if step.number in options.skip_step else "before --begin_step"
@@ -343,7 +392,7 @@ class StepRunner:
                 step=step.number,
                 key=step.key,
                 options=options_snapshot(options, step.options),
-                inputs=folder_fingerprint(layout.input.root) if step.reads_input else "",
+                inputs=inputs_fingerprint(layout.input.root, step.reads_input),
                 upstream=upstream,
                 outputs=[str(p) for p in (outputs or [])],
                 started=started,
@@ -409,7 +458,8 @@ PIPELINE_STEPS: tuple[Step, ...] = (
         "Lidar point cloud preparation",
         "rdc.lidar.step:run",
         options=("SOR", "pointcloud_resolution", "system"),
-        reads_input=True,
+        reads_input=("Lidar",),
+        kept_when_adding_videos=True,
         built_by="issue 4",
     ),
     Step(
@@ -418,7 +468,8 @@ PIPELINE_STEPS: tuple[Step, ...] = (
         "Pictures preparation",
         "rdc.media.step:run_pictures",
         options=("system", "pic_ext", "raw_ext", "generic_model"),
-        reads_input=True,
+        reads_input=("Pictures",),
+        kept_when_adding_videos=True,
         built_by="issue 5",
     ),
     Step(
@@ -427,7 +478,7 @@ PIPELINE_STEPS: tuple[Step, ...] = (
         "Extracting videos and selecting optimal frames for a thorough scan",
         "rdc.media.step:run_videos",
         options=_VIDEO_OPTIONS,
-        reads_input=True,
+        reads_input=("Videos",),
         built_by="issue 5",
     ),
     Step(
@@ -436,6 +487,7 @@ PIPELINE_STEPS: tuple[Step, ...] = (
         "First thorough photogrammetry",
         "rdc.sfm.thorough:run_thorough",
         options=(*_SFM_OPTIONS, "more_sift_features", "guided_matching"),
+        kept_when_adding_videos=True,
         built_by="issue 6",
     ),
     Step(
@@ -443,6 +495,7 @@ PIPELINE_STEPS: tuple[Step, ...] = (
         "georegistration",
         "Alignment of the photogrammetric reconstruction with GPS",
         "rdc.sfm.thorough:run_georegistration",
+        kept_when_adding_videos=True,
         built_by="issue 6",
     ),
     Step(
@@ -482,6 +535,7 @@ PIPELINE_STEPS: tuple[Step, ...] = (
         "Alignment of the photogrammetric reconstruction with the lidar point cloud",
         "rdc.lidar.registration:run_registration",
         options=("registration_method", "SOR", "eth3d"),
+        kept_when_adding_videos=True,
         built_by="issue 7",
     ),
     Step(

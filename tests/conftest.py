@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import shutil
+from dataclasses import dataclass
 from pathlib import Path
 
 import pytest
@@ -91,3 +93,96 @@ def small_scene(tmp_path_factory: pytest.TempPathFactory) -> Path:
     if not (out / "truth" / "scene.json").is_file():
         generate(out, "small", SYNTHETIC_SEED)
     return out
+
+
+# --- A finished workspace on the tiny scene, with a video and pictures held back --------------
+
+TINY_HELD_BACK_VIDEO = ("flight_02.mp4", "flight_02_metadata.csv")
+TINY_HELD_BACK_PICTURES = {
+    "survey/grid": ("grid_0004.jpg", "grid_0013.jpg"),
+    "survey/orbit": ("orbit_0002.jpg", "orbit_0006.jpg"),
+}
+TINY_PIPELINE_FLAGS = (
+    "--total_frames", "40", "--match_method", "exhaustive", "--filter_models", "--splats",
+)  # fmt: skip
+
+
+@dataclass(frozen=True)
+class PartialWorkspace:
+    """`main_pipeline.py` run on the tiny scene's input without a video and some pictures:
+    `root/in` (the input it ran on), `root/held` (what was held back, in the input's
+    layout: `Videos/...`, `Pictures/survey/...`), `root/ws`, `root/raw`, `root/conv`."""
+
+    root: Path
+    seconds: float
+    """How long the pipeline took."""
+
+    @property
+    def input(self) -> Path:
+        return self.root / "in"
+
+    @property
+    def held(self) -> Path:
+        return self.root / "held"
+
+    @property
+    def workspace(self) -> Path:
+        return self.root / "ws"
+
+    @property
+    def raw(self) -> Path:
+        return self.root / "raw"
+
+    @property
+    def converted(self) -> Path:
+        return self.root / "conv"
+
+    def folder_args(self) -> list[str]:
+        """The folder options of `main_pipeline.py` (and `picture_localization.py`)."""
+        return [
+            "--input_folder", str(self.input), "--workspace", str(self.workspace),
+            "--raw_output_folder", str(self.raw), "--converted_output_folder", str(self.converted),
+        ]  # fmt: skip
+
+    def copy(self, destination: Path) -> PartialWorkspace:
+        """A copy under `destination` (same folder names, file times kept) to change freely.
+
+        The markers and `video.json` of the copy still name files of the original (kept
+        for the session): they are only read."""
+        for name in ("in", "held", "ws", "raw", "conv"):
+            shutil.copytree(self.root / name, destination / name)
+        return PartialWorkspace(destination, self.seconds)
+
+
+@pytest.fixture(scope="session")
+def tiny_partial_workspace(
+    tiny_scene: Path, tmp_path_factory: pytest.TempPathFactory
+) -> PartialWorkspace:
+    """The tiny scene's pipeline (`TINY_PIPELINE_FLAGS`) run once per session without the
+    video flight_02 and the pictures `TINY_HELD_BACK_PICTURES`; read-only (`copy()` it)."""
+    import os
+    import subprocess
+    import sys
+    import time
+
+    root = tmp_path_factory.mktemp("tiny_partial")
+    given, held = root / "in", root / "held"
+    shutil.copytree(tiny_scene / "Input", given)
+    (held / "Videos").mkdir(parents=True)
+    for name in TINY_HELD_BACK_VIDEO:
+        (given / "Videos" / name).rename(held / "Videos" / name)
+    for folder, names in TINY_HELD_BACK_PICTURES.items():
+        (held / "Pictures" / folder).mkdir(parents=True)
+        for name in names:
+            (given / "Pictures" / folder / name).rename(held / "Pictures" / folder / name)
+    partial = PartialWorkspace(root, 0.0)
+    env = {**os.environ, "PYTHONPATH": str(PROJECT_ROOT)}
+    command = [
+        sys.executable, str(PROJECT_ROOT / "main_pipeline.py"), *partial.folder_args(),
+        *TINY_PIPELINE_FLAGS, "--log", str(root / "main.log"),
+    ]  # fmt: skip
+    started = time.monotonic()
+    result = subprocess.run(command, env=env, capture_output=True, text=True, timeout=1500)
+    if result.returncode != 0:
+        pytest.fail(f"the tiny scene's pipeline failed:\n{result.stderr[-3000:]}")
+    return PartialWorkspace(root, time.monotonic() - started)

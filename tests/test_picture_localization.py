@@ -20,6 +20,7 @@ from rdc.logs import reset_logging
 from rdc.media.step import run_pictures
 from rdc.options import PipelineOptions
 from rdc.steps import Context
+from tests.conftest import TINY_HELD_BACK_PICTURES, PartialWorkspace
 from tests.media.helpers import write_jpeg
 
 PROJECT_ROOT = Path(__file__).resolve().parents[1]
@@ -106,10 +107,6 @@ def test_without_new_pictures_nothing_is_done(
 
 # --------------------------------------------------------------------------- on the tiny scene
 
-HELD_BACK = {
-    "survey/grid": ["grid_0004.jpg", "grid_0013.jpg"],
-    "survey/orbit": ["orbit_0002.jpg", "orbit_0006.jpg"],
-}
 NEW_FOLDER = {"survey/grid": "survey/grid", "survey/orbit": "survey/orbit_extra"}
 """Where the held-back pictures come back: into their folder (its camera), or a new folder
 (a new camera)."""
@@ -136,34 +133,19 @@ def _true_depth(truth_dir: Path, picture: str, downscale: int) -> np.ndarray:
 
 @pytest.mark.slow
 def test_held_back_pictures_are_added_with_their_ground_truth(
-    tiny_scene: Path, tmp_path: Path
+    tiny_scene: Path, tiny_partial_workspace: PartialWorkspace, tmp_path: Path
 ) -> None:
+    """On the shared workspace (conftest: the main pipeline with `--splats`, without
+    flight_02 and the 4 pictures of `TINY_HELD_BACK_PICTURES`), copied."""
     from rdc.dataset.step import DOWNSCALE
     from rdc.frames import camera_centre
     from rdc.sfm.models import images_by_name, read_model
     from rdc.synthetic.truth import load_truth
 
-    given = tmp_path / "in"
-    shutil.copytree(tiny_scene / "Input", given)
-    (given / "Videos" / "flight_02.mp4").unlink()  # one video is enough here
-    (given / "Videos" / "flight_02_metadata.csv").unlink()
-    held = tmp_path / "held"
-    for folder, names in HELD_BACK.items():
-        (held / folder).mkdir(parents=True)
-        for name in names:
-            (given / "Pictures" / folder / name).rename(held / folder / name)
+    partial = tiny_partial_workspace.copy(tmp_path)
+    given, held = partial.input, partial.held / "Pictures"
     env = {**os.environ, "PYTHONPATH": str(PROJECT_ROOT)}
-    started = time.monotonic()
-    main_run = subprocess.run(
-        [
-            sys.executable, str(PROJECT_ROOT / "main_pipeline.py"), *_folders(tmp_path),
-            "--total_frames", "40", "--match_method", "exhaustive", "--filter_models",
-            "--log", str(tmp_path / "main.log"),
-        ],
-        env=env, capture_output=True, text=True, timeout=1500,
-    )  # fmt: skip
-    assert main_run.returncode == 0, main_run.stderr[-3000:]
-    main_s = time.monotonic() - started
+    main_s = tiny_partial_workspace.seconds
     ws = Layout.from_folders(given, tmp_path / "ws", tmp_path / "raw", tmp_path / "conv")
     workspace = ws.workspace
     before = read_model(workspace.georef_full)
@@ -174,14 +156,14 @@ def test_held_back_pictures_are_added_with_their_ground_truth(
     }
 
     new: dict[str, str] = {}  # image name in the workspace -> picture in the truth
-    for folder, names in HELD_BACK.items():
+    for folder, names in TINY_HELD_BACK_PICTURES.items():
         (given / "Pictures" / NEW_FOLDER[folder]).mkdir(exist_ok=True)
         for name in names:
             (held / folder / name).rename(given / "Pictures" / NEW_FOLDER[folder] / name)
             new[f"Individual_pictures/{NEW_FOLDER[folder]}/{name}"] = f"{folder}/{name}"
     command = [
         sys.executable, str(PROJECT_ROOT / "picture_localization.py"), *_folders(tmp_path),
-        "--match_method", "exhaustive", "--log", str(tmp_path / "pictures.log"),
+        "--match_method", "exhaustive", "--splats", "--log", str(tmp_path / "pictures.log"),
     ]  # fmt: skip
     started = time.monotonic()
     result = subprocess.run(command, env=env, capture_output=True, text=True, timeout=1500)

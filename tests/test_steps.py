@@ -147,6 +147,84 @@ def test_resume_redoes_a_step_whose_outputs_are_missing(setup) -> None:
     assert recorder.calls == [3]
 
 
+def test_kept_steps_are_not_run_and_not_redone_later(setup) -> None:
+    recorder, runner, layout = setup
+    runner.run(PipelineOptions(), layout)
+    (recorder.root / "out1.txt").unlink()  # step 1 is redone, as step 3 is with new videos
+    recorder.calls.clear()
+    kept = StepRunner(runner.steps, runner.state_folder, kept=frozenset({2}))
+    reports = kept.run(PipelineOptions(resume_work=True, add_new_videos=True), layout)
+    assert recorder.calls == [1, 3]
+    assert reports[1].status == "skipped" and reports[1].reason == "--add_new_videos"
+    recorder.calls.clear()
+    _fresh(runner).run(PipelineOptions(resume_work=True), layout)
+    assert recorder.calls == []  # step 2 was re-stamped on the redone step 1
+    # whereas a step left out with --skip_step is redone once an earlier step was
+    (recorder.root / "out1.txt").unlink()
+    _fresh(runner).run(PipelineOptions(resume_work=True, skip_step=(2,)), layout)
+    recorder.calls.clear()
+    _fresh(runner).run(PipelineOptions(resume_work=True), layout)
+    assert recorder.calls == [2, 3]
+
+
+def test_only_the_input_folders_a_step_reads_are_fingerprinted(
+    setup, caplog: pytest.LogCaptureFixture
+) -> None:
+    recorder, runner, layout = setup
+    steps = [replace(runner.steps[0], reads_input=("Videos",)), *runner.steps[1:]]
+    StepRunner(steps, runner.state_folder).run(PipelineOptions(), layout)
+    recorder.calls.clear()
+    (layout.input.pictures / "grid").mkdir(parents=True)
+    (layout.input.pictures / "grid" / "new.jpg").write_bytes(b"jpeg")
+    StepRunner(steps, runner.state_folder).run(PipelineOptions(resume_work=True), layout)
+    assert recorder.calls == []
+    layout.input.videos.mkdir()
+    (layout.input.videos / "new.mp4").write_bytes(b"mp4")
+    StepRunner(steps, runner.state_folder).run(PipelineOptions(resume_work=True), layout)
+    assert recorder.calls == [1, 2, 3]
+    assert "the input folder changed (Videos)" in caplog.text
+
+
+def test_units_done_before_are_kept_when_adding_videos(setup) -> None:
+    recorder, runner, layout = setup
+    runner.run(PipelineOptions(), layout)
+    out = layout.workspace.root / "video_a.txt"
+    out.write_text("a")
+    resume = PipelineOptions(resume_work=True)
+    ctx = Context(resume, layout, runner)
+    ctx.units(runner.steps[1]).mark_done("video_a", outputs=[out])
+    (recorder.root / "out1.txt").unlink()
+    _fresh(runner).run(PipelineOptions(resume_work=True, begin_step=1, skip_step=(2, 3)), layout)
+    # step 1 redone: the unit is stale, unless adding videos (then re-stamped)
+    adding = Context(replace(resume, add_new_videos=True), layout, runner)
+    assert adding.units(runner.steps[1]).is_done("video_a")
+    assert ctx.units(runner.steps[1]).is_done("video_a")
+    assert not adding.units(runner.steps[1]).is_done("video_a", extra_options={"fps": 2})
+
+
+def test_adding_videos_needs_a_thorough_model_and_keeps_its_steps(tmp_path: Path) -> None:
+    from rdc.media.database import ensure_database
+    from rdc.pipeline import steps_kept_when_adding_videos
+    from rdc.steps import NO_LIDAR_STEPS
+
+    layout = Layout.from_folders(tmp_path / "in", tmp_path / "ws", tmp_path / "r", tmp_path / "c")
+    ws = layout.workspace
+    with pytest.raises(RdcError, match="--add_new_videos: the workspace has no database"):
+        steps_kept_when_adding_videos(layout, PIPELINE_STEPS)
+    ensure_database(ws.thorough_db)
+    with pytest.raises(RdcError, match=r"no georeferenced model \(step 5\)"):
+        steps_kept_when_adding_videos(layout, PIPELINE_STEPS)
+    for model in (ws.georef, ws.georef_full):
+        model.mkdir(parents=True)
+        for name in ("cameras", "images", "points3D"):
+            (model / f"{name}.bin").touch()
+    assert steps_kept_when_adding_videos(layout, PIPELINE_STEPS) == {1, 2, 4, 5}
+    ws.matrix_thorough.touch()
+    ws.aligned_mlp.touch()
+    assert steps_kept_when_adding_videos(layout, PIPELINE_STEPS) == {1, 2, 4, 5, 8}
+    assert steps_kept_when_adding_videos(layout, NO_LIDAR_STEPS) == {2, 4, 5}
+
+
 def test_a_failing_step_leaves_no_marker(setup) -> None:
     _, runner, layout = setup
 

@@ -93,7 +93,8 @@ def video_options_of(ctx: Context) -> VideoOptions:
 
 
 def run_videos(ctx: Context) -> list[Path]:
-    """Step 3: `videos_to_colmap` on `Input/Videos` into the workspace."""
+    """Step 3: `videos_to_colmap` on `Input/Videos` into the workspace (with
+    `--add_new_videos`, only the videos not there yet are added)."""
     workspace, source = ctx.layout.workspace, ctx.layout.input
     result = videos_to_colmap(
         source.videos,
@@ -102,5 +103,6 @@ def run_videos(ctx: Context) -> list[Path]:
         video_options_of(ctx),
         lambda first: workspace_centroid(workspace, first),
         no_groundtruth=source.no_groundtruth,
+        add_new=ctx.options.add_new_videos,
     )
     return result.outputs

@@ -18,10 +18,20 @@ then `video_frames_for_thorough_scan.txt` and `georef.txt` at the image root,
 the rows in the database and the inspection model at `COLMAP_img_root/Videos`.
 Everything is checked before anything is written, and every output is written
 through a temporary sibling renamed into place at the end (`atomic_path`).
+
+With `add_new=True` (`--add_new_videos`) the videos already in the workspace (a folder
+`Videos/<WxH>/<stem>/` with its `metadata.csv`, whose frames are in the database with
+the same ids) are left as they are, and so are the thorough frame list and the root
+`georef.txt`: the thorough model made from them stays valid. Only the other videos
+of the folder are done as above, with no frame sampled for the thorough scan; their
+rows are added to the database with new ids and cameras (rows left by an interrupted
+earlier attempt are replaced), `full_metadata` gets their rows, and the inspection
+model is rewritten with every video.
 """
 
 from __future__ import annotations
 
+import io
 import json
 import logging
 import os
@@ -39,7 +49,14 @@ from rdc.errors import RdcError
 from rdc.fsutil import atomic_path
 from rdc.layout import VIDEOS, VideoFolder, frame_name, resolution_name
 from rdc.media import anafi
-from rdc.media.database import CameraSpec, ImageRow, max_ids, remove_images_under, write_rows
+from rdc.media.database import (
+    CameraSpec,
+    ImageRow,
+    existing_images,
+    max_ids,
+    remove_images_under,
+    write_rows,
+)
 from rdc.media.extraction import extract_frames
 from rdc.media.gps import check_system
 from rdc.media.lists import georef_lines, list_text, read_list
@@ -49,6 +66,8 @@ from rdc.media.metadata import (
     generic_metadata,
     metadata_csv_for,
     read_metadata_csv,
+    read_video_metadata,
+    to_csv_table,
     write_metadata,
 )
 from rdc.media.model import build_model, cam_from_world_poses, write_model_files
@@ -126,13 +145,27 @@ class Video:
         return bool(self.table["location_valid"].any())
 
 
+@dataclass(frozen=True)
+class KeptVideo:
+    """A video already in the workspace, left as it is (`add_new=True`)."""
+
+    folder: VideoFolder
+    resolution: str
+    table: pd.DataFrame
+    """Its `metadata.csv`."""
+    generic: bool
+
+
 @dataclass
 class VideosResult:
     videos: list[Video]
+    """The videos done (with `add_new`, the new ones only)."""
     thorough: list[str]
     georef: list[str]
     centroid: np.ndarray | None
     outputs: list[Path]
+    kept: list[KeptVideo] = field(default_factory=list)
+    """With `add_new`, the videos already in the workspace, left as they were."""
 
 
 # --------------------------------------------------------------------------- discovery
@@ -151,9 +184,10 @@ def find_videos(
     return [VideoSource(p, ngt is not None and ngt in p.resolve().parents) for p in found]
 
 
-def load_video(source: VideoSource, options: VideoOptions) -> Video:
-    """Probe a video and read its metadata (CSV, vmeta-extract, or generic)."""
-    info = probe_video(source.path)
+def load_video(source: VideoSource, options: VideoOptions, info: VideoInfo | None = None) -> Video:
+    """Probe a video (unless `info` is given) and read its metadata (CSV, vmeta-extract,
+    or generic)."""
+    info = probe_video(source.path) if info is None else info
     csv = metadata_csv_for(source.path)
     if csv.is_file():
         return Video(source, info, "csv", read_metadata_csv(csv, info))
@@ -301,6 +335,13 @@ def _sample(videos: Sequence[Video], options: VideoOptions, n_pictures: int) -> 
         video.table.loc[rows, "sampled"] = True
 
 
+def _no_sampling(videos: Sequence[Video], options: VideoOptions) -> None:
+    """`lowfps` and `sampled` of videos added to a made thorough model: none sampled."""
+    for video in videos:
+        video.table["lowfps"] = lowfps_mask(video.table["time"].to_numpy(), options.lowfps)
+        video.table["sampled"] = False
+
+
 def _chunks(video: Video, options: VideoOptions) -> list[tuple[int, int]]:
     ranges = chunk_ranges(len(video.table), options.max_sequence_length, options.num_neighbours)
     video.table["chunk"] = chunk_of_frames(ranges, len(video.table))
@@ -320,6 +361,79 @@ def _georef_fallback(videos: Sequence[Video]) -> Video | None:
         if extent > best_extent:
             best, best_extent = video, extent
     return best
+
+
+# --------------------------------------------------------------------------- adding videos
+
+
+def _kept_videos(
+    videos_root: Path, thorough_db: Path, thorough: set[str], in_input: set[tuple[str, str]]
+) -> list[KeptVideo]:
+    """The videos already in the workspace: a folder with `metadata.csv` whose frames are in
+    the database with its ids and cameras. A folder none of whose frames is there (an
+    interrupted earlier attempt) is done again when its video is in the input.
+
+    Raises `RdcError` when a folder and the database disagree otherwise.
+    """
+    rows = existing_images(thorough_db) if Path(thorough_db).is_file() else {}
+    fix = "run step 3 again without --add_new_videos (and so the mapping steps after it)"
+    kept = []
+    for metadata in sorted(videos_root.glob("*/*/metadata.csv")):
+        folder = metadata.parent
+        table = read_video_metadata(metadata, required=("image_path", "db_id", "camera_id"))
+        found = [rows.get(str(n)) for n in table["image_path"]]
+        wanted = [(int(i), int(c)) for i, c in zip(table["db_id"], table["camera_id"], strict=True)]
+        if found == wanted:
+            info = folder / "video.json"
+            kind = json.loads(info.read_text()).get("kind") if info.is_file() else None
+            resolution = folder.parent.name
+            kept.append(
+                KeptVideo(VideoFolder(folder, folder.name), resolution, table, kind == "generic")
+            )
+            continue
+        names = set(table["image_path"].astype(str))
+        if any(f is not None for f in found) or names & thorough:
+            raise RdcError(
+                f"{folder}: its frames and the database's rows disagree (ids or cameras)",
+                path=thorough_db,
+                fix=fix,
+            )
+        if (folder.parent.name, folder.name) not in in_input:
+            raise RdcError(
+                f"{folder} has no rows in the database and its video is not in the input",
+                path=folder,
+                fix="remove that folder, or put its video back in the input folder",
+            )
+        logger.warning("%s: not in the database (an interrupted attempt?), done again", folder)
+    return kept
+
+
+def _kept_cameras(kept: Sequence[KeptVideo]) -> dict[int, CameraSpec]:
+    """The cameras of the kept videos, from their metadata."""
+    cameras: dict[int, CameraSpec] = {}
+    for video in kept:
+        table = video.table
+        for row in table.drop_duplicates("camera_id").itertuples():
+            cameras[int(row.camera_id)] = CameraSpec(
+                str(row.camera_model),
+                int(row.width),
+                int(row.height),
+                tuple(float(v) for v in row.camera_params),
+                prior_focal_length=not video.generic,
+            )
+    return cameras
+
+
+def _extended_full_metadata(path: Path, new: pd.DataFrame) -> pd.DataFrame:
+    """The rows of `path` (as text, the new videos' own left out) followed by `new`'s."""
+    text = to_csv_table(new).to_csv(index=False, float_format="%.10g")
+    added = pd.read_csv(io.StringIO(text), dtype=str, keep_default_na=False)
+    if not path.is_file():
+        return added
+    earlier = pd.read_csv(path, dtype=str, keep_default_na=False)
+    if "video" in earlier:
+        earlier = earlier[~earlier["video"].isin(set(added["video"]))]
+    return pd.concat([earlier, added], ignore_index=True).fillna("")
 
 
 # --------------------------------------------------------------------------- writing
@@ -392,8 +506,10 @@ def videos_to_colmap(
     centroid: CentroidProvider,
     *,
     no_groundtruth: Path | None = None,
+    add_new: bool = False,
 ) -> VideosResult:
     """Run step 3 (module docstring). `centroid` gives the centroid (see `CentroidProvider`).
+    With `add_new`, only the videos not yet in the workspace are added (module docstring).
 
     Raises `RdcError` for unreadable videos or metadata before writing anything.
     """
@@ -401,21 +517,44 @@ def videos_to_colmap(
     _check_nw(options.nw)
     if options.lowfps <= 0:
         raise RdcError(f"--lowfps {options.lowfps} must be positive", fix="e.g. --lowfps 1")
+    colmap_img_root = Path(colmap_img_root)
     sources = find_videos(Path(video_folder), options.vid_ext, no_groundtruth)
     logger.info("%d videos under %s", len(sources), video_folder)
-    videos = [load_video(s, options) for s in tqdm(sources, desc="probing", disable=None)]
+    infos = [probe_video(s.path) for s in tqdm(sources, desc="probing", disable=None)]
     by_folder: dict[tuple[str, str], Path] = {}
-    videos_root = Path(colmap_img_root) / VIDEOS
-    for video in videos:
-        key = (video.resolution, video.info.stem)
+    for source, info in zip(sources, infos, strict=True):
+        key = (resolution_name(info.width, info.height), info.stem)
         if key in by_folder:
             raise RdcError(
-                f"two videos of the same size share the stem {video.info.stem!r}: "
-                f"{by_folder[key]} and {video.source.path}",
-                path=video.source.path,
+                f"two videos of the same size share the stem {info.stem!r}: "
+                f"{by_folder[key]} and {source.path}",
+                path=source.path,
                 fix="rename one of them (frames are named <stem>_<frame>.jpg)",
             )
-        by_folder[key] = video.source.path
+        by_folder[key] = source.path
+    videos_root = colmap_img_root / VIDEOS
+    thorough_path = colmap_img_root / THOROUGH_LIST
+    root_georef = colmap_img_root / GEOREF_LIST
+    kept: list[KeptVideo] = []
+    if add_new:
+        kept = _kept_videos(videos_root, thorough_db, set(read_list(thorough_path)), set(by_folder))
+        there = {(k.resolution, k.folder.stem) for k in kept}
+        new = [
+            (s, i)
+            for s, i in zip(sources, infos, strict=True)
+            if (resolution_name(i.width, i.height), i.stem) not in there
+        ]
+        logger.warning(
+            "--add_new_videos: %d videos kept as they are, %d new%s",
+            len(kept),
+            len(new),
+            "".join(f"\n  {s.path}" for s, _ in new),
+        )
+        if not new:
+            logger.warning("--add_new_videos: no new video in %s", video_folder)
+        sources, infos = [s for s, _ in new], [i for _, i in new]
+    videos = [load_video(s, options, i) for s, i in zip(sources, infos, strict=True)]
+    for video in videos:
         video.folder = VideoFolder(
             videos_root / video.resolution / video.info.stem, video.info.stem
         )
@@ -428,15 +567,18 @@ def videos_to_colmap(
         video.table["framerate"] = video.info.fps
     used_centroid = _centre(videos, centroid)
 
-    pictures = _picture_names(Path(colmap_img_root), options.pic_ext)
-    _sample(videos, options, len(pictures))
+    if add_new:
+        _no_sampling(videos, options)
+    else:
+        pictures = _picture_names(colmap_img_root, options.pic_ext)
+        _sample(videos, options, len(pictures))
     ranges = {video.info.stem + video.resolution: _chunks(video, options) for video in videos}
 
     # Georeference rows: frames with an absolute position, or the fallback video's.
-    root_georef = Path(colmap_img_root) / GEOREF_LIST
-    picture_georef = [line for line in read_list(root_georef) if not line.startswith(f"{VIDEOS}/")]
+    earlier_georef = read_list(root_georef)
+    picture_georef = [line for line in earlier_georef if not line.startswith(f"{VIDEOS}/")]
     fallback = None
-    if not picture_georef and not any(v.absolute for v in videos):
+    if not add_new and not picture_georef and not any(v.absolute for v in videos):
         fallback = _georef_fallback(videos)
         if fallback is not None:
             logger.warning(
@@ -457,20 +599,28 @@ def videos_to_colmap(
         names = video.table["image_path"].to_numpy()
         thorough.extend(names[sampled].tolist())
         thorough_georef.extend(georef_lines(names[sampled & rows].tolist(), xyz[sampled & rows]))
-    logger.info(
-        "thorough scan: %d pictures and %d video frames (--total_frames %d)",
-        len(pictures),
-        len(thorough),
-        options.total_frames,
-    )
+    if add_new:  # the thorough scan stays the one the model was made from
+        thorough = read_list(thorough_path)
+        thorough_georef = [line for line in earlier_georef if line.startswith(f"{VIDEOS}/")]
+    else:
+        logger.info(
+            "thorough scan: %d pictures and %d video frames (--total_frames %d)",
+            len(pictures),
+            len(thorough),
+            options.total_frames,
+        )
 
     outputs: list[Path] = []
     with ExitStack() as stack:
-        # The database: a copy of the current one, earlier video rows removed, ours added.
+        # The database: a copy of the current one, earlier rows of our videos removed, ours added.
         db_tmp = stack.enter_context(atomic_path(thorough_db))
         if Path(thorough_db).is_file():
             shutil.copy2(thorough_db, db_tmp)
-        remove_images_under(db_tmp, f"{VIDEOS}/")
+        if add_new:
+            for video in videos:
+                remove_images_under(db_tmp, f"{VIDEOS}/{video.resolution}/{video.info.stem}/")
+        else:
+            remove_images_under(db_tmp, f"{VIDEOS}/")
         if db_tmp.exists():
             ids = max_ids(db_tmp)
         else:
@@ -511,25 +661,34 @@ def videos_to_colmap(
                 options,
             )
             outputs.append(video.folder.metadata)
+        outputs += [k.folder.metadata for k in kept]
 
-        thorough_path = Path(colmap_img_root) / THOROUGH_LIST
-        tmp = stack.enter_context(atomic_path(thorough_path))
-        tmp.write_text(list_text(thorough))
-        tmp = stack.enter_context(atomic_path(root_georef))
-        tmp.write_text(list_text([*picture_georef, *thorough_georef]))
-        outputs += [thorough_path, root_georef]
+        if not add_new:
+            tmp = stack.enter_context(atomic_path(thorough_path))
+            tmp.write_text(list_text(thorough))
+            tmp = stack.enter_context(atomic_path(root_georef))
+            tmp.write_text(list_text([*picture_georef, *thorough_georef]))
+        outputs += [p for p in (thorough_path, root_georef) if not add_new or p.is_file()]
 
-        if options.full_metadata is not None and videos:
-            tmp = stack.enter_context(atomic_path(options.full_metadata))
+        full_metadata = None if options.full_metadata is None else Path(options.full_metadata)
+        if full_metadata is not None and videos:
+            tmp = stack.enter_context(atomic_path(full_metadata))
             full = pd.concat(
                 [v.table.assign(video=str(v.folder.root.relative_to(videos_root))) for v in videos],
                 ignore_index=True,
             )
-            write_metadata(full, tmp)
-            outputs.append(Path(options.full_metadata))
+            if add_new:
+                _extended_full_metadata(full_metadata, full).to_csv(tmp, index=False)
+            else:
+                write_metadata(full, tmp)
+        if full_metadata is not None and (videos or (add_new and full_metadata.is_file())):
+            outputs.append(full_metadata)
 
     if videos:
-        outputs += _write_inspection_model(videos, cameras, videos_root, options.output_format)
+        tables = [k.table for k in kept] + [v.table for v in videos]
+        outputs += _write_inspection_model(
+            tables, {**_kept_cameras(kept), **cameras}, videos_root, options.output_format
+        )
     if options.mask_root is not None:
         frames = [
             video.folder.root / frame_name(video.info.stem, int(f))
@@ -537,25 +696,27 @@ def videos_to_colmap(
             for f in video.table["frame"]
             if (video.folder.root / frame_name(video.info.stem, int(f))).is_file()
         ]
-        generate_sky_masks(frames, Path(colmap_img_root), options.mask_root, overwrite=True)
-    return VideosResult(
-        videos, thorough, [*picture_georef, *thorough_georef], used_centroid, outputs
-    )
+        generate_sky_masks(frames, colmap_img_root, options.mask_root, overwrite=True)
+    georef = read_list(root_georef) if add_new else [*picture_georef, *thorough_georef]
+    return VideosResult(videos, thorough, georef, used_centroid, outputs, kept)
 
 
 def _write_inspection_model(
-    videos: Sequence[Video], cameras: dict[int, CameraSpec], folder: Path, output_format: str
+    tables: Sequence[pd.DataFrame],
+    cameras: dict[int, CameraSpec],
+    folder: Path,
+    output_format: str,
 ) -> list[Path]:
-    tables = pd.concat([v.table for v in videos], ignore_index=True)
-    xyz = tables[list(POSITION_COLUMNS)].to_numpy(dtype=np.float64)
-    quaternion = tables[list(QUATERNION_COLUMNS)].to_numpy(dtype=np.float64)
+    table = pd.concat(list(tables), ignore_index=True)
+    xyz = table[list(POSITION_COLUMNS)].to_numpy(dtype=np.float64)
+    quaternion = table[list(QUATERNION_COLUMNS)].to_numpy(dtype=np.float64)
     posed = np.isfinite(xyz).all(axis=1) & np.isfinite(quaternion).all(axis=1)
     q, t = cam_from_world_poses(quaternion[posed], xyz[posed])
     model = build_model(
         cameras,
-        tables["db_id"].to_numpy()[posed],
-        tables["image_path"].to_numpy()[posed].tolist(),
-        tables["camera_id"].to_numpy()[posed],
+        table["db_id"].to_numpy()[posed],
+        table["image_path"].to_numpy()[posed].tolist(),
+        table["camera_id"].to_numpy()[posed],
         q,
         t,
     )

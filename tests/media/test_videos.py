@@ -17,8 +17,8 @@ from rdc.cli import add_video_to_db as add_cli
 from rdc.cli import videos_to_colmap as vtc_cli
 from rdc.errors import RdcError
 from rdc.frames import rotation_angle_deg
-from rdc.media.database import existing_images
-from rdc.media.videos import VideoOptions, videos_to_colmap
+from rdc.media.database import existing_images, max_ids, remove_images_under
+from rdc.media.videos import VideoOptions, VideosResult, videos_to_colmap
 from tests.media.helpers import metadata_frame, write_jpeg, write_video
 
 CENTROID = np.array([650_000.0, 6_860_000.0, 50.0])
@@ -44,7 +44,7 @@ def _scene(root: Path) -> dict[str, np.ndarray]:
     return truth
 
 
-def _run(root: Path, **options: object) -> object:
+def _run(root: Path, add_new: bool = False, **options: object) -> VideosResult:
     defaults: dict[str, object] = dict(
         total_frames=20, lowfps=1, max_sequence_length=15, num_neighbours=3
     )
@@ -56,6 +56,7 @@ def _run(root: Path, **options: object) -> object:
         VideoOptions(**defaults),  # type: ignore[arg-type]
         lambda first: CENTROID,
         no_groundtruth=root / "Input" / "Videos" / "no_groundtruth",
+        add_new=add_new,
     )
 
 
@@ -182,6 +183,70 @@ def test_rerun_replaces_the_video_rows_and_keeps_the_others(tmp_path: Path) -> N
     _run(tmp_path, total_frames=10)
     assert existing_images(db) == first
     assert first["Individual_pictures/p.jpg"] == (1, 1)
+
+
+def _files(folder: Path) -> dict[str, bytes]:
+    return {
+        p.relative_to(folder).as_posix(): p.read_bytes() for p in folder.rglob("*") if p.is_file()
+    }
+
+
+def test_add_new_videos_keeps_the_videos_already_there(tmp_path: Path) -> None:
+    _scene(tmp_path)
+    videos, aside = tmp_path / "Input/Videos", tmp_path / "aside"
+    aside.mkdir()
+    for name in ("beta.mp4", "beta_metadata.csv"):
+        (videos / name).rename(aside / name)
+    image_root, db = tmp_path / "ws/COLMAP_img_root", tmp_path / "ws/scan_thorough.db"
+    options = dict(mask_root=tmp_path / "ws/Masks", full_metadata=tmp_path / "ws/full.csv")
+    _run(tmp_path, **options)
+    kept = ["64x48/alpha", "80x60/hand", "64x48/indoor"]
+    before = {k: _files(image_root / "Videos" / k) for k in kept}
+    lists = {n: (image_root / n).read_bytes() for n in ("video_frames_for_thorough_scan.txt",
+                                                        "georef.txt")}  # fmt: skip
+    rows, ids = existing_images(db), max_ids(db)
+    full_before = (tmp_path / "ws/full.csv").read_text().splitlines()
+
+    for name in ("beta.mp4", "beta_metadata.csv"):
+        (aside / name).rename(videos / name)
+    result = _run(tmp_path, add_new=True, **options)
+    assert [v.info.stem for v in result.videos] == ["beta"]
+    assert sorted(f"{k.resolution}/{k.folder.stem}" for k in result.kept) == sorted(kept)
+    assert all(p.exists() for p in result.outputs)
+    for k in kept:  # every file of the videos already there is as it was
+        assert _files(image_root / "Videos" / k) == before[k], k
+    assert {n: (image_root / n).read_bytes() for n in lists} == lists
+    after = existing_images(db)
+    assert {n: after[n] for n in rows} == rows
+    beta = pd.read_csv(image_root / "Videos/64x48/beta/metadata.csv")
+    assert len(beta) == 30 and not beta["sampled"].any() and beta["lowfps"].sum() == 3
+    assert beta["db_id"].min() == ids["image"] + 1 and beta["db_id"].is_unique
+    assert set(beta["camera_id"]) == {ids["camera"] + 1}  # a camera of its own
+    for name, db_id, camera_id in zip(beta["image_path"], beta["db_id"], beta["camera_id"],
+                                      strict=True):  # fmt: skip
+        assert after[name] == (db_id, camera_id)
+    own = (image_root / "Videos/64x48/beta/georef.txt").read_text().splitlines()
+    thorough_georef = [x for x in lists["georef.txt"].decode().splitlines() if "Videos/" in x]
+    assert own[: len(thorough_georef)] == thorough_georef and len(own) == len(thorough_georef) + 3
+    full = (tmp_path / "ws/full.csv").read_text().splitlines()
+    assert full[: len(full_before)] == full_before and len(full) == len(full_before) + 30
+    assert pycolmap.Reconstruction(str(image_root / "Videos")).num_images() == 40 + 30 + 20
+    assert (tmp_path / "ws/Masks/Videos/64x48/beta/beta_00001.jpg.png").is_file()
+
+    # Again: nothing new, nothing changed; an interrupted attempt (no rows) is done again.
+    again = _run(tmp_path, add_new=True, **options)
+    assert again.videos == [] and existing_images(db) == after
+    remove_images_under(db, "Videos/64x48/beta/")
+    assert [v.info.stem for v in _run(tmp_path, add_new=True, **options).videos] == ["beta"]
+    assert existing_images(db) == after
+
+    # A folder the database disagrees with is refused, nothing written.
+    table = pd.read_csv(image_root / "Videos/64x48/alpha/metadata.csv")
+    table.loc[0, "db_id"] += 1000
+    table.to_csv(image_root / "Videos/64x48/alpha/metadata.csv", index=False)
+    with pytest.raises(RdcError, match=r"alpha: its frames and the database's rows disagree"):
+        _run(tmp_path, add_new=True, **options)
+    assert existing_images(db) == after
 
 
 def test_bad_inputs_leave_nothing_written(tmp_path: Path) -> None:
