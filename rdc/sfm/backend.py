@@ -60,7 +60,9 @@ class SpatialPairing:
     max_num_neighbors: int = 50
     max_distance: float = 100.0
     """Metres, between pose priors."""
-    ignore_z: bool = False
+    ignore_z: bool = True
+    """Neighbours by horizontal distance (COLMAP's default): drone pictures and frames taken
+    at different heights over the same ground see it together."""
 
 
 @dataclass(frozen=True, kw_only=True)

@@ -43,6 +43,9 @@ from rdc.sfm.native_log import native_output_to_log
 
 logger = logging.getLogger(__name__)
 
+TREE_DESCRIPTORS_PER_WORD = 50
+"""Training descriptors per visual word when a vocabulary tree is built from a database."""
+
 _EMPTY_KEYPOINTS = np.zeros((0, 6), dtype=np.float32)
 
 
@@ -218,10 +221,20 @@ class PycolmapBackend:
         finally:
             db.close()
         descriptors = np.concatenate([c for c in chunks if len(c)], axis=0)
+        available = len(descriptors)
+        if available > TREE_DESCRIPTORS_PER_WORD * num_words:
+            # k-means costs descriptors x words x iterations: a fixed random sample of 50 per
+            # word trains the words as well (a 1000-image database holds millions)
+            rng = np.random.default_rng(0)
+            chosen = rng.choice(available, TREE_DESCRIPTORS_PER_WORD * num_words, replace=False)
+            descriptors = descriptors[np.sort(chosen)]
         if len(descriptors) < 4 * num_words:
             num_words = max(16, len(descriptors) // 4)
         logger.info(
-            "building a %d-word vocabulary tree from %d descriptors", num_words, len(descriptors)
+            "building a %d-word vocabulary tree from %d of the database's %d descriptors",
+            num_words,
+            len(descriptors),
+            available,
         )
         index = pycolmap.VisualIndex.create(128, 64)
         build = pycolmap.VisualIndex.BuildOptions()

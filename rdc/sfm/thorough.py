@@ -47,10 +47,12 @@ from rdc.steps import Context
 logger = logging.getLogger(__name__)
 
 GEOREGISTRATION_MAX_ERROR_M = 5.0
-SPATIAL_NEIGHBOURS = 20
-"""Images matched with each one by `--match_method spatial`: its nearest by GPS position.
-Matching a pair costs 0.05 to 0.5 s on a CPU core, so the pairs are what the thorough
-photogrammetry's time is made of (exhaustive on 100 images: 4950 pairs)."""
+SPATIAL_NEIGHBOURS = 50
+"""Images matched with each one by `--match_method spatial`: its nearest by horizontal GPS
+distance (COLMAP's defaults). Matching a pair costs 0.03 s (views that overlap) to 0.5 s
+(views that do not: the geometric verification runs to its last trial) on a CPU core, so
+the pairs are what the thorough photogrammetry's time is made of: exhaustive matching of
+the small demo scene's 100 images (4950 pairs) took 18 minutes on 2 busy cores."""
 IMAGE_SUFFIXES = (".jpg", ".jpeg", ".png")
 
 
