@@ -16,6 +16,7 @@ from rdc.steps import NO_LIDAR_STEPS, PIPELINE_STEPS, Step, StepReport, StepRunn
 from rdc.validate import (
     check_input_folder,
     check_output_folders,
+    check_video_metadata,
     estimate_space,
     warn_free_space,
 )
@@ -60,6 +61,7 @@ def run_pipeline(options: PipelineOptions, *, lidar: bool = True) -> list[StepRe
             logger.warning("--add_new_videos: what is done is kept, as with --resume_work")
             options = replace(options, resume_work=True)
     warn_free_space(layout, estimate_space(options.input_folder, options.vid_ext))
+    check_video_metadata(options.input_folder, options.vid_ext)
     runner = StepRunner(steps, layout.workspace.state, kept=kept)
     runner.selected(options)  # option errors before any work
     started = time.time()

@@ -115,6 +115,25 @@ def _video_pixels(videos: Sequence[Path]) -> float:
     return total
 
 
+def check_video_metadata(input_folder: Path, vid_ext: Sequence[str]) -> int:
+    """Read every video's `<stem>_metadata.csv` against the video, before any work.
+
+    A wrong row count, a missing column or a bad value stops the run here, naming the
+    file and the line, instead of in step 3 after the lidar preparation. Returns the
+    number of metadata files checked.
+    """
+    from rdc.media.metadata import metadata_csv_for, read_metadata_csv
+    from rdc.media.probe import probe_video
+
+    checked = 0
+    for video in _files(Path(input_folder) / "Videos", vid_ext):
+        csv = metadata_csv_for(video)
+        if csv.is_file():
+            read_metadata_csv(csv, probe_video(video))
+            checked += 1
+    return checked
+
+
 def estimate_space(input_folder: Path, vid_ext: Sequence[str]) -> dict[str, float]:
     """Rough bytes needed by workspace, raw output and converted output."""
     videos = _files(Path(input_folder) / "Videos", vid_ext)

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import importlib
 import os
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -166,3 +167,25 @@ def test_free_space_warning(tmp_path: Path) -> None:
     huge = {"workspace": 1e18, "raw_output": 0.0, "converted_output": 0.0}
     warnings = warn_free_space(layout, huge)
     assert len(warnings) == 1 and "may be needed for the workspace" in warnings[0]
+
+
+def test_an_empty_input_folder_is_refused(tmp_path: Path) -> None:
+    (tmp_path / "Input").mkdir()
+    result = _pipeline(tmp_path, tmp_path / "Input")
+    assert result.returncode == EXIT_USER_ERROR
+    assert "no Lidar folder" in result.stderr and "Fix:" in result.stderr
+    assert not (tmp_path / "ws").exists()
+
+
+def test_metadata_with_the_wrong_row_count_stops_before_any_work(
+    tiny_scene: Path, tmp_path: Path
+) -> None:
+    root = tmp_path / "Input"
+    shutil.copytree(tiny_scene / "Input", root)
+    csv = root / "Videos" / "flight_02_metadata.csv"
+    lines = csv.read_text().splitlines(keepends=True)
+    csv.write_text("".join(lines[:-5]))  # five frames short
+    result = _pipeline(tmp_path, root)
+    assert result.returncode == EXIT_USER_ERROR
+    assert "flight_02_metadata.csv" in result.stderr and "rows but the video" in result.stderr
+    assert not (tmp_path / "ws" / ".rdc").exists()  # no step started
