@@ -29,7 +29,7 @@ def test_the_demo_on_the_tiny_scene(tiny_scene: Path, tmp_path: Path) -> None:
     command = [
         sys.executable, str(PROJECT_ROOT / "main_pipeline.py"),
         "--demo", str(folders.root), "--demo_preset", "tiny", "--total_frames", "40",
-        "--inspect_dataset", "--log", str(tmp_path / "run.log"),
+        "--inspect_dataset", "--gt_images", "--log", str(tmp_path / "run.log"),
     ]  # fmt: skip
     env = {**os.environ, "PYTHONPATH": str(PROJECT_ROOT)}
     # killed (SIGKILL) in the middle of a video's localization, then of the ground truth;
@@ -42,6 +42,10 @@ def test_the_demo_on_the_tiny_scene(tiny_scene: Path, tmp_path: Path) -> None:
     assert "step 10 Ground truth creation: done" in result.stdout
     assert "320x240/flight_01:" in result.stdout and "frames with ground truth" in result.stdout
     assert sorted((p, p.stat().st_mtime_ns) for p in folders.input.rglob("*")) == before
+    # --gt_images: the pictures' folders converted as the videos are
+    pictures = folders.converted_output / "dataset" / "individual_pictures"
+    for folder in ("grid", "orbit"):
+        assert len(list((pictures / folder).glob("*.npy"))) >= 5, folder
     inspection = folders.workspace / "inspection"
     for point in ("1_registration", "2_occlusion_mesh", "3_flight_01", "3_flight_02"):
         assert len(list((inspection / point).glob("*.png"))) >= 4, point

@@ -72,6 +72,7 @@ from rdc.lidar.io import read_ply, write_ply
 from rdc.lidar.normals import estimate_normals
 from rdc.lidar.project_cloud import load_project_cloud
 from rdc.sfm.colmap_backend import supports_delaunay_meshing
+from rdc.sfm.models import poses_only_model, write_model
 
 if TYPE_CHECKING:
     from rdc.steps import Context, Step, UnitTracker
@@ -314,6 +315,24 @@ def picture_folder(name: str) -> str:
     return PurePosixPath(name).parent.name
 
 
+def write_picture_models(ctx: Context, rec: pycolmap.Reconstruction) -> list[Path]:
+    """`Raw_output/models/Individual_pictures/<folder>/final` of every picture folder of `rec`.
+
+    Each holds the folder's posed pictures (cameras and poses, no points), as a video's
+    final model does, so that step 11 converts the folder as it converts a video.
+    """
+    grouped: dict[str, list[int]] = defaultdict(list)
+    for image_id, image in rec.images.items():
+        if image.has_pose and image.name.startswith(INDIVIDUAL_PICTURES + "/"):
+            grouped[picture_folder(image.name)].append(image_id)
+    finals = []
+    for folder, ids in sorted(grouped.items()):
+        final = ctx.layout.raw.pictures_models(folder).final_model
+        write_model(poses_only_model(rec, ids), final, "txt")
+        finals.append(final)
+    return finals
+
+
 def _picture_jobs(ctx: Context) -> dict[str, list[FrameJob]]:
     """Individual pictures' frames by output folder (their parent folder's name, as ETH3D)."""
     opts = ctx.options
@@ -321,13 +340,13 @@ def _picture_jobs(ctx: Context) -> dict[str, list[FrameJob]]:
     models = sorted((raw.models / INDIVIDUAL_PICTURES).glob("*/final"))
     if not models:
         model = workspace.georef_full if workspace.georef_full.exists() else workspace.georef
-        models = [model] if model.exists() else []
-    if not models:
-        raise RdcError(
-            "--gt_images: no model of the individual pictures",
-            path=workspace.georef_full,
-            fix="run the photogrammetry steps first",
-        )
+        if not model.exists():
+            raise RdcError(
+                "--gt_images: no model of the individual pictures",
+                path=workspace.georef_full,
+                fix="run the photogrammetry steps first",
+            )
+        models = write_picture_models(ctx, pycolmap.Reconstruction(model))
     grouped: dict[str, list[FrameJob]] = defaultdict(list)
     for model in models:
         jobs = frame_jobs(
