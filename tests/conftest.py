@@ -78,6 +78,26 @@ def tiny_scene(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 
 @pytest.fixture(scope="session")
+def small_lidar_scene(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """The small preset's site and its two overlapping lidar scans, with one picture and no
+    video: what the lidar tests need of `small`, in a fraction of its time."""
+    import os
+    from dataclasses import replace
+
+    from rdc.synthetic.generate import generate
+    from rdc.synthetic.presets import get_preset
+
+    preset = replace(get_preset("small"), name="small-lidar", videos=(), grid_shape=(1, 1))
+    preset = replace(preset, orbit_pictures=1)
+    key = f"small-lidar-seed{SYNTHETIC_SEED}-{synthetic_source_hash()}"
+    cache = os.environ.get("RDC_SYNTHETIC_CACHE")
+    out = Path(cache) / key if cache else tmp_path_factory.mktemp("synthetic") / key
+    if not (out / "truth" / "scene.json").is_file():
+        generate(out, preset, SYNTHETIC_SEED)
+    return out
+
+
+@pytest.fixture(scope="session")
 def small_scene(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """The small synthetic scene (seed 0): two lidar scans, the sky in view; minutes to make.
 

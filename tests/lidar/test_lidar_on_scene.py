@@ -55,11 +55,11 @@ def test_normals_agree_with_the_mesh(tiny_scene: Path, tmp_path: Path) -> None:
 
 
 @pytest.mark.slow
-def test_the_second_scans_offset_is_recovered(small_scene: Path, tmp_path: Path) -> None:
-    scans = json.loads((small_scene / "truth/scene.json").read_text())["lidar"]
+def test_the_second_scans_offset_is_recovered(small_lidar_scene: Path, tmp_path: Path) -> None:
+    scans = json.loads((small_lidar_scene / "truth/scene.json").read_text())["lidar"]
     true_from_written = [np.array(scan["true_from_written_world"]) for scan in scans]
     prepared = prepare_lidar(
-        find_lidar_inputs(small_scene / "Input/Lidar"),
+        find_lidar_inputs(small_lidar_scene / "Input/Lidar"),
         tmp_path / "Lidar",
         tmp_path / "lidar.mlp",
         options=PrepareOptions(system="epsg:2154", sor=(10, 6.0)),

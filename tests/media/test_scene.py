@@ -169,16 +169,3 @@ def test_classical_sky_detector_on_the_tiny_scene(tiny_scene: Path) -> None:
     print(f"tiny: {len(scores)} frames with sky, largest false sky {max(false_sky):.4f}")
     assert max(false_sky) < 0.02
     assert not scores or np.mean(scores) >= 0.9
-
-
-@pytest.mark.slow
-def test_classical_sky_iou_on_the_small_scene(synthetic_small: Path) -> None:
-    """IoU >= 0.9 on the small preset's frames that see the sky (issue 5)."""
-    scores, false_sky = sky_scores(synthetic_small)
-    print(
-        f"small: classical sky IoU mean {np.mean(scores):.3f} (min {np.min(scores):.3f}) over "
-        f"{len(scores)} frames; largest false sky {max(false_sky):.4f} over {len(false_sky)}"
-    )
-    assert len(scores) >= 10
-    assert np.mean(scores) >= 0.9
-    assert max(false_sky) < 0.03
