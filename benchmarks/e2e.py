@@ -20,6 +20,7 @@ skip), so give a fresh folder to time a run.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import resource
 import sys
@@ -60,7 +61,8 @@ def _met(value: float | None, rule: tuple[str, float]) -> bool | None:
 def benchmark(out: Path, preset: str, seed: int, log: Path | None = None) -> dict[str, Any]:
     cpu_before = _cpu_s()
     started = time.perf_counter()
-    result = run_demo(out, PipelineOptions(log=log), preset=preset, seed=seed)
+    with contextlib.redirect_stdout(sys.stderr):  # the run's summary; stdout is the JSON
+        result = run_demo(out, PipelineOptions(log=log), preset=preset, seed=seed)
     overall = result.scores["overall"]
     figures = {
         "localized_share": overall["frames_localized"] / overall["frames_in_truth"],

@@ -23,6 +23,7 @@ Give a fresh `--out` to time a run (a second run in the same folder resumes).
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import logging
 import sys
@@ -78,7 +79,8 @@ def benchmark(out: Path, preset: str, seed: int) -> dict[str, Any]:
     for name in ("rdc.sfm", "rdc.steps"):
         logging.getLogger(name).addHandler(timeline)
     started = time.perf_counter()
-    reports = run_pipeline(options, lidar=True)
+    with contextlib.redirect_stdout(sys.stderr):  # the run's summary; stdout is the JSON
+        reports = run_pipeline(options, lidar=True)
     pipeline_s = time.perf_counter() - started
 
     truth = load_truth(folders.truth)
@@ -92,13 +94,16 @@ def benchmark(out: Path, preset: str, seed: int) -> dict[str, Any]:
         final = layout.raw.video_models(f"{width}x{height}", stem).final_model
         errors = model_errors(folders.truth, final) if final.exists() else {"images": 0}
         videos[stem] = {
+            "mapping_only": not video.has_depth,
             "frames_in_truth": len(video.frames),
             "frames_registered": errors["images"],
             "registered_share": round(errors["images"] / len(video.frames), 4),
             **{k: v for k, v in errors.items() if k != "images"},
         }
-    registered = sum(v["frames_registered"] for v in videos.values())
-    in_truth = sum(v["frames_in_truth"] for v in videos.values())
+    # videos under Videos/no_groundtruth are for mapping only: not localized, not counted
+    localized = [v for v in videos.values() if not v["mapping_only"]]
+    registered = sum(v["frames_registered"] for v in localized)
+    in_truth = sum(v["frames_in_truth"] for v in localized)
     return {
         "preset": preset,
         "seed": seed,
