@@ -29,6 +29,7 @@ def test_the_demo_on_the_tiny_scene(tiny_scene: Path, tmp_path: Path) -> None:
     command = [
         sys.executable, str(PROJECT_ROOT / "main_pipeline.py"),
         "--demo", str(folders.root), "--demo_preset", "tiny", "--total_frames", "40",
+        "--match_method", "exhaustive",
         "--inspect_dataset", "--gt_images", "--log", str(tmp_path / "run.log"),
     ]  # fmt: skip
     env = {**os.environ, "PYTHONPATH": str(PROJECT_ROOT)}

@@ -54,6 +54,8 @@ def test_no_lidar_pipeline_on_the_tiny_scene(
     assert flight["ate_rmse_m"] < 0.05
     assert abs(flight["scale"] - 1) < 0.03
 
-    rerun = subprocess.run([*command, "--resume_work"], env=env, capture_output=True, text=True)
+    rerun = subprocess.run(
+        [*command, "--begin_step", "8", "--resume_work"], env=env, capture_output=True, text=True
+    )
     assert rerun.returncode == 0, rerun.stderr[-3000:]
-    assert rerun.stdout.count("already done") >= 4  # 8 to 11 at least
+    assert rerun.stdout.count("already done") == 4  # steps 8 to 11

@@ -338,7 +338,12 @@ class PycolmapBackend:
                     break
                 pending = still
             mapper.end_reconstruction(False)
-        registered = [n for n in wanted if n in by_name and rec.images[by_name[n]].has_pose]
+        # ending the reconstruction tears it down: images left without a pose are removed
+        registered = [
+            n
+            for n in wanted
+            if n in by_name and rec.exists_image(by_name[n]) and rec.images[by_name[n]].has_pose
+        ]
         failed = [n for n in wanted if n not in set(registered)]
         write_model(rec, output_model)
         logger.info("registered %d of %d images", len(registered), len(wanted))

@@ -78,6 +78,34 @@ def test_map_a_subset_then_register_the_rest(tmp_path: Path) -> None:
     assert read_model(adjusted).num_reg_images() == len(names)
 
 
+def test_an_image_that_cannot_register_is_reported_not_fatal(tmp_path: Path) -> None:
+    import sqlite3
+
+    database, truth = _synthetic(tmp_path)
+    names = sorted(image.name for image in truth.images.values())
+    backend = PycolmapBackend()
+    models = backend.map(
+        database, tmp_path, tmp_path / "sparse", MappingOptions(image_names=tuple(names[:14]))
+    )
+    # the last two images only match each other: neither can register (no 3D point to see)
+    with sqlite3.connect(database) as db:
+        ids = [
+            db.execute("SELECT image_id FROM images WHERE name = ?", (n,)).fetchone()[0]
+            for n in names[-2:]
+        ]
+        pair = min(ids) * 2147483647 + max(ids)
+        for table in ("matches", "two_view_geometries"):
+            for lost in ids:
+                db.execute(
+                    f"DELETE FROM {table} WHERE pair_id != ? AND "
+                    "(pair_id / 2147483647 = ? OR pair_id % 2147483647 = ?)",
+                    (pair, lost, lost),
+                )
+    report = backend.register(database, tmp_path, models[0], tmp_path / "registered", names[14:])
+    assert report.failed == names[-2:] and sorted(report.registered) == names[14:-2]
+    assert read_model(tmp_path / "registered").num_reg_images() == len(names) - 2
+
+
 def test_continue_mapping_from_a_model_with_fixed_frames(tmp_path: Path) -> None:
     database, truth = _synthetic(tmp_path)
     names = sorted(image.name for image in truth.images.values())
