@@ -21,7 +21,6 @@ programs the seed's guide runs are run instead, with the guide's command lines:
   --compress_depth_maps 1` (guide step 15; `--splat_radius` is the seed's
   `--eth3d_splat_radius`, which its wrapper passes).
 
-`DatasetInspector`'s command line is built too (`dataset_inspector_args`).
 
 The executables are looked for at the top of the `--eth3d` folder (where
 ETH3D's CMake build puts them, `dataset-pipeline/build/GroundTruthCreator`)
@@ -97,13 +96,11 @@ NORMAL_ESTIMATOR = "NormalEstimator"
 ICP_SCAN_ALIGNER = "ICPScanAligner"
 SPLAT_CREATOR = "SplatCreator"
 GROUND_TRUTH_CREATOR = "GroundTruthCreator"
-DATASET_INSPECTOR = "DatasetInspector"
 PROGRAMS = (
     NORMAL_ESTIMATOR,
     ICP_SCAN_ALIGNER,
     SPLAT_CREATOR,
     GROUND_TRUTH_CREATOR,
-    DATASET_INSPECTOR,
 )
 SUBFOLDERS = (".", "bin")
 """Where in the `--eth3d` folder the programs are looked for, in order."""
@@ -325,33 +322,6 @@ def ground_truth_creator_args(
         _flag(write_occlusion_depth),
         "--compress_depth_maps",
         _flag(compress_depth_maps),
-    ]
-
-
-def dataset_inspector_args(
-    exe: PathLike,
-    *,
-    scan_alignment: PathLike,
-    image_base: PathLike,
-    state: PathLike,
-    occlusion_mesh: PathLike | None,
-    occlusion_splats: PathLike | None,
-    max_occlusion_depth: float,
-    splat_radius: float | None = None,
-) -> list[str]:
-    """`DatasetInspector` as in the guide's step 15 (an interactive window)."""
-    return [
-        os.fspath(exe),
-        *_scene_args(
-            scan_alignment,
-            image_base,
-            state,
-            None,
-            occlusion_mesh,
-            occlusion_splats,
-            max_occlusion_depth,
-            splat_radius,
-        ),
     ]
 
 

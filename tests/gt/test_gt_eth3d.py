@@ -31,7 +31,6 @@ from rdc.errors import RdcError
 from rdc.gt.eth3d import (
     SCRATCH,
     Eth3d,
-    dataset_inspector_args,
     eth3d_normals,
     find_program,
     ground_truth_creator_args,
@@ -75,13 +74,6 @@ SEED_GROUND_TRUTH = (
     "--occlusion_mesh_path Workspace/Lidar/occlusion_mesh.ply "
     "--occlusion_splats_path Workspace/Lidar/splats.ply --max_occlusion_depth 200 "
     "--write_point_cloud 0 --write_depth_maps 1 --write_occlusion_depth 1 --compress_depth_maps 1"
-)
-SEED_INSPECTOR = (
-    "ETH3D/build/DatasetInspector --scan_alignment_path Workspace/aligned.mlp "
-    "--image_base_path Raw_output_directory/COLMAP_img_root "
-    "--state_path video_wotrkspace/final_model "
-    "--occlusion_mesh_path Workspace/Lidar/occlusion_mesh.ply "
-    "--occlusion_splats_path Workspace/Lidar/splats.ply --max_occlusion_depth 200"
 )
 
 
@@ -141,19 +133,6 @@ def test_ground_truth_creator_command_line_is_the_seeds() -> None:
     without = _ground_truth(None, None)
     assert "--occlusion_splats_path" not in without
     assert len(without) == len(seed) - 2
-
-
-def test_dataset_inspector_command_line_is_the_seeds() -> None:
-    args = dataset_inspector_args(
-        "ETH3D/build/DatasetInspector",
-        scan_alignment="Workspace/aligned.mlp",
-        image_base="Raw_output_directory/COLMAP_img_root",
-        state="video_wotrkspace/final_model",
-        occlusion_mesh="Workspace/Lidar/occlusion_mesh.ply",
-        occlusion_splats="Workspace/Lidar/splats.ply",
-        max_occlusion_depth=200,
-    )
-    assert args == shlex.split(SEED_INSPECTOR)
 
 
 # --------------------------------------------------------------------------- locating
