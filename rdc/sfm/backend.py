@@ -17,6 +17,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Protocol
 
+from rdc.errors import RdcError
+
 
 @dataclass(frozen=True, kw_only=True)
 class ExtractionOptions:
@@ -156,3 +158,17 @@ class PhotogrammetryBackend(Protocol):
 
     def triangulate(self, model: Path, database: Path, image_root: Path, output: Path) -> Path:
         """Triangulate points of the registered images, keeping the poses."""
+
+
+def images_to_extract(image_root: Path, image_names: Sequence[str]) -> list[str]:
+    """`image_names` without repeats, in order; `RdcError` when a file is missing under
+    `image_root` (every backend refuses before extracting anything)."""
+    names = list(dict.fromkeys(image_names))
+    missing = [n for n in names if not (Path(image_root) / n).is_file()]
+    if missing:
+        raise RdcError(
+            f"{len(missing)} image(s) to extract are missing, e.g. {missing[0]}",
+            path=image_root,
+            fix="extract the frames first (step 3, or step 6 with --save_space)",
+        )
+    return names

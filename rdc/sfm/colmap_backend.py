@@ -63,6 +63,7 @@ from rdc.sfm.backend import (
     SequentialPairing,
     SpatialPairing,
     VocabTreePairing,
+    images_to_extract,
 )
 from rdc.sfm.colmap_database import (
     complete_for_pycolmap,
@@ -271,14 +272,7 @@ class ColmapBackend:
         image_names: Sequence[str],
         options: ExtractionOptions,
     ) -> None:
-        names = list(dict.fromkeys(image_names))
-        missing = [n for n in names if not (Path(image_root) / n).is_file()]
-        if missing:
-            raise RdcError(
-                f"{len(missing)} image(s) to extract are missing, e.g. {missing[0]}",
-                path=image_root,
-                fix="extract the frames first (step 3, or step 6 with --save_space)",
-            )
+        names = images_to_extract(image_root, image_names)
         self._database(database)
         if not names:  # COLMAP reads every image of the root when its list is empty
             return

@@ -37,6 +37,7 @@ from rdc.sfm.backend import (
     SequentialPairing,
     SpatialPairing,
     VocabTreePairing,
+    images_to_extract,
 )
 from rdc.sfm.models import read_model, write_model
 from rdc.sfm.native_log import native_output_to_log
@@ -118,14 +119,7 @@ class PycolmapBackend:
         image_names: Sequence[str],
         options: ExtractionOptions,
     ) -> None:
-        names = list(dict.fromkeys(image_names))
-        missing = [n for n in names if not (Path(image_root) / n).is_file()]
-        if missing:
-            raise RdcError(
-                f"{len(missing)} image(s) to extract are missing, e.g. {missing[0]}",
-                path=image_root,
-                fix="extract the frames first (step 3, or step 6 with --save_space)",
-            )
+        names = images_to_extract(image_root, image_names)
         forget_empty_features(database, names)
         extraction = pycolmap.FeatureExtractionOptions()
         extraction.num_threads = options.num_threads
