@@ -30,19 +30,16 @@ from __future__ import annotations
 
 import logging
 import shutil
-import time
 from collections import defaultdict
 from pathlib import Path
 
 from rdc.errors import RdcError
 from rdc.fsutil import atomic_path
 from rdc.layout import Layout
-from rdc.logs import setup_logging
 from rdc.options import PipelineOptions
-from rdc.pipeline import layout_of, summary
+from rdc.pipeline import open_run, run_steps
 from rdc.sfm.models import images_by_name, model_format, poses_only_model, read_model, write_model
-from rdc.steps import Context, Step, StepReport, StepRunner, format_steps, step_named
-from rdc.validate import check_input_folder, check_output_folders
+from rdc.steps import Context, Step, StepReport, StepRunner, step_named
 
 logger = logging.getLogger(__name__)
 
@@ -238,23 +235,9 @@ def run_conversion(ctx: Context) -> list[Path]:
 def run_picture_localization(options: PipelineOptions) -> list[StepReport]:
     """`picture_localization.py` on `options`; raises `RdcError` on bad input."""
     steps = PICTURE_LOCALIZATION_STEPS
-    if options.show_steps:
-        print(format_steps(steps))
+    layout = open_run(options, steps, lidar=False)
+    if layout is None:
         return []
-    setup_logging(options.verbose, options.log)
-    layout = layout_of(options)
-    check_input_folder(
-        options.input_folder,
-        lidar=False,
-        vid_ext=options.vid_ext,
-        pic_ext=options.pic_ext,
-        raw_ext=options.raw_ext,
-    )
-    check_output_folders(layout)
     check_finished_workspace(layout, options)
     runner = StepRunner(steps, layout.workspace.picture_localization_state)
-    runner.selected(options)  # option errors before any work
-    started = time.time()
-    reports = runner.run(options, layout)
-    print(summary(reports, time.time() - started, layout))
-    return reports
+    return run_steps(runner, options, layout)

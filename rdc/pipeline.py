@@ -38,12 +38,12 @@ def layout_of(options: PipelineOptions) -> Layout:
     )
 
 
-def run_pipeline(options: PipelineOptions, *, lidar: bool = True) -> list[StepReport]:
-    """Run the pipeline's steps on `options`; raises `RdcError` on bad input."""
-    steps = pipeline_steps(lidar=lidar)
+def open_run(options: PipelineOptions, steps: Sequence[Step], *, lidar: bool) -> Layout | None:
+    """What every script does first: list the steps (None: nothing more to do) or check
+    the folders, before any work."""
     if options.show_steps:
         print(format_steps(steps))
-        return []
+        return None
     setup_logging(options.verbose, options.log)
     layout = layout_of(options)
     check_input_folder(
@@ -54,6 +54,24 @@ def run_pipeline(options: PipelineOptions, *, lidar: bool = True) -> list[StepRe
         raw_ext=options.raw_ext,
     )
     check_output_folders(layout)
+    return layout
+
+
+def run_steps(runner: StepRunner, options: PipelineOptions, layout: Layout) -> list[StepReport]:
+    """Run the selected steps (option errors first) and print the summary."""
+    runner.selected(options)  # option errors before any work
+    started = time.time()
+    reports = runner.run(options, layout)
+    print(summary(reports, time.time() - started, layout))
+    return reports
+
+
+def run_pipeline(options: PipelineOptions, *, lidar: bool = True) -> list[StepReport]:
+    """Run the pipeline's steps on `options`; raises `RdcError` on bad input."""
+    steps = pipeline_steps(lidar=lidar)
+    layout = open_run(options, steps, lidar=lidar)
+    if layout is None:
+        return []
     kept: frozenset[int] = frozenset()
     if options.add_new_videos:
         kept = steps_kept_when_adding_videos(layout, steps)
@@ -62,12 +80,7 @@ def run_pipeline(options: PipelineOptions, *, lidar: bool = True) -> list[StepRe
             options = replace(options, resume_work=True)
     warn_free_space(layout, estimate_space(options.input_folder, options.vid_ext))
     check_video_metadata(options.input_folder, options.vid_ext)
-    runner = StepRunner(steps, layout.workspace.state, kept=kept)
-    runner.selected(options)  # option errors before any work
-    started = time.time()
-    reports = runner.run(options, layout)
-    print(summary(reports, time.time() - started, layout))
-    return reports
+    return run_steps(StepRunner(steps, layout.workspace.state, kept=kept), options, layout)
 
 
 def steps_kept_when_adding_videos(layout: Layout, steps: Sequence[Step]) -> frozenset[int]:
