@@ -12,12 +12,18 @@ backend, in `rdc.sfm.align` and `rdc.sfm.models`.
 
 from __future__ import annotations
 
+import logging
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Protocol
 
+import pycolmap
+
 from rdc.errors import RdcError
+from rdc.sfm.models import write_model
+
+logger = logging.getLogger(__name__)
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -172,3 +178,28 @@ def images_to_extract(image_root: Path, image_names: Sequence[str]) -> list[str]
             fix="extract the frames first (step 3, or step 6 with --save_space)",
         )
     return names
+
+
+def write_mapped_models(
+    models: Sequence[pycolmap.Reconstruction], output: Path, *, continued: bool, database: Path
+) -> list[Path]:
+    """Write what a mapper made, the biggest first: when it `continued` an input model, the
+    biggest into `output` itself, otherwise every one as `output/0`, `output/1`, ... by size.
+    `RdcError` when it made none with a registered image."""
+    ranked = sorted(
+        (rec for rec in models if rec.num_reg_images() > 0), key=lambda r: -r.num_reg_images()
+    )
+    if not ranked:
+        raise RdcError(
+            "the mapper could not build any model",
+            path=database,
+            fix="check the images overlap and have texture; try --match_method exhaustive",
+        )
+    if continued:
+        written = [write_model(ranked[0], output)]
+    else:
+        output.mkdir(parents=True, exist_ok=True)
+        written = [write_model(rec, output / str(i)) for i, rec in enumerate(ranked)]
+    for path, rec in zip(written, ranked, strict=False):
+        logger.info("model %s: %s images", path, rec.num_reg_images())
+    return written

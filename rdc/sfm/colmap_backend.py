@@ -64,6 +64,7 @@ from rdc.sfm.backend import (
     SpatialPairing,
     VocabTreePairing,
     images_to_extract,
+    write_mapped_models,
 )
 from rdc.sfm.colmap_database import (
     complete_for_pycolmap,
@@ -476,30 +477,15 @@ class ColmapBackend:
                 found = [written] if (written / "images.bin").is_file() else []
             else:
                 found = [p for p in written.iterdir() if p.name.isdigit()]
-            models = {p: read_model(p) for p in found}
-            models = {p: rec for p, rec in models.items() if rec.num_reg_images() > 0}
+            models = [rec for rec in map(read_model, found) if rec.num_reg_images() > 0]
             if options.input_model is not None:
                 reference = read_model(options.input_model)
-                for rec in models.values():
+                for rec in models:
                     left = restore_frame(rec, reference)
                     logger.info("mapped model put back in its input's frame (%.3g left)", left)
-            if not models:
-                raise RdcError(
-                    "the mapper could not build any model",
-                    path=database,
-                    fix="check the images overlap and have texture; try --match_method exhaustive",
-                )
-            ranked = sorted(models, key=lambda p: -models[p].num_reg_images())
-            paths = []
-            if options.input_model is not None:
-                paths.append(write_model(models[ranked[0]], output))
-            else:
-                output.mkdir(parents=True, exist_ok=True)
-                for index, path in enumerate(ranked):
-                    paths.append(write_model(models[path], output / str(index)))
-        for path in paths:
-            logger.info("model %s: %s images", path, read_model(path).num_reg_images())
-        return paths
+            return write_mapped_models(
+                models, output, continued=options.input_model is not None, database=database
+            )
 
     def register(
         self,

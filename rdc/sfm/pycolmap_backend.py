@@ -23,7 +23,6 @@ import numpy as np
 import pycolmap
 from PIL import Image
 
-from rdc.errors import RdcError
 from rdc.fsutil import atomic_path
 from rdc.sfm.backend import (
     BundleOptions,
@@ -38,6 +37,7 @@ from rdc.sfm.backend import (
     SpatialPairing,
     VocabTreePairing,
     images_to_extract,
+    write_mapped_models,
 )
 from rdc.sfm.models import read_model, write_model
 from rdc.sfm.native_log import native_output_to_log
@@ -271,24 +271,12 @@ class PycolmapBackend:
                 pipeline,
                 input_path=str(options.input_model) if options.input_model else "",
             )
-        if not models:
-            raise RdcError(
-                "the mapper could not build any model",
-                path=database,
-                fix="check the images overlap and have texture; try --match_method exhaustive",
-            )
-        ranked = sorted(models.items(), key=lambda kv: -kv[1].num_reg_images())
-        written = []
-        if options.input_model is not None:
-            written.append(write_model(ranked[0][1], output))
-        else:
-            output.mkdir(parents=True, exist_ok=True)
-            for index, rec in models.items():
-                written.append(write_model(rec, output / str(index)))
-            written.sort(key=lambda p: -models[int(p.name)].num_reg_images())
-        for path in written:
-            logger.info("model %s: %s images", path, read_model(path).num_reg_images())
-        return written
+        return write_mapped_models(
+            list(models.values()),
+            output,
+            continued=options.input_model is not None,
+            database=database,
+        )
 
     def register(
         self,
