@@ -18,12 +18,17 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-from rdc.dataset.io import read_raw_depth
 from rdc.dataset.visualization import UInt8Image, four_panels
+from rdc.depth_maps import read_depth_map
 from rdc.errors import RdcError
 from rdc.gt.boundary import sliding_extreme
 
 logger = logging.getLogger(__name__)
+
+SIZE_FIX = (
+    "depth maps must be at the camera resolution of the final model: pass the --final_model "
+    "the ground truth was made with, or regenerate the ground truth (step 10)"
+)
 
 
 @dataclass(frozen=True)
@@ -156,13 +161,13 @@ def convert_frame(job: FrameJob) -> FrameResult:
 
     occlusion: NDArray[np.float32] | None = None
     if job.occlusion_path is not None and (job.visualization or job.occlusion_check):
-        occlusion = read_raw_depth(job.occlusion_path, *camera_size)
+        occlusion = read_depth_map(job.occlusion_path, *camera_size, fix=SIZE_FIX)
 
     depth_small: NDArray[np.float32] | None = None
     max_depth: float | None = None
     depth_written = False
     if job.depth_path is not None:
-        depth = read_raw_depth(job.depth_path, *camera_size)
+        depth = read_depth_map(job.depth_path, *camera_size, fix=SIZE_FIX)
         finite = np.isfinite(depth)
         max_depth = float(depth[finite].max()) if finite.any() else None
         if occlusion is not None and job.occlusion_check:

@@ -21,7 +21,6 @@ Contracts between stages read here:
 
 from __future__ import annotations
 
-import gzip
 import logging
 from dataclasses import dataclass
 from pathlib import Path
@@ -173,40 +172,6 @@ def depth_file(depth_dir: Path, image_name: str) -> Path | None:
         if candidate.is_file():
             return candidate
     return None
-
-
-def read_raw_depth(path: Path, width: int, height: int) -> NDArray[np.float32]:
-    """A raw depth map as float32 `height` x `width` metres, `inf` where invalid (0, nan, inf).
-
-    Raises `RdcError` when the file's size does not match the camera's resolution.
-    """
-    path = Path(path)
-    try:
-        if path.suffix == ".gz":
-            with gzip.open(path, "rb") as f:
-                data = f.read()
-        else:
-            data = path.read_bytes()
-    except (OSError, EOFError) as error:
-        raise RdcError(
-            f"cannot read this depth map ({error})",
-            path=path,
-            fix="regenerate the ground truth (step 10) for this video",
-        ) from error
-    expected = width * height * 4
-    if len(data) != expected:
-        found = len(data) / 4
-        raise RdcError(
-            f"depth map holds {found:.0f} float32 values but the frame's camera in the final "
-            f"model is {width}x{height} ({width * height} values)",
-            path=path,
-            fix="depth maps must be at the camera resolution of the final model: pass the "
-            "--final_model the ground truth was made with, or regenerate the ground truth "
-            "(step 10)",
-        )
-    depth = np.frombuffer(data, dtype=np.float32).reshape(height, width).copy()
-    depth[~(np.isfinite(depth) & (depth > 0))] = np.inf
-    return depth
 
 
 def registration_scale(path: Path | None) -> float:

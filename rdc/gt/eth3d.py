@@ -77,9 +77,10 @@ import numpy.typing as npt
 from scipy.spatial.transform import Rotation
 
 from rdc.dataset.io import registration_scale
+from rdc.depth_maps import read_depth_map, write_depth_gz
 from rdc.errors import RdcError
 from rdc.fsutil import atomic_path
-from rdc.gt.ground_truth import CameraSpec, FrameJob, read_depth_gz, write_depth_gz
+from rdc.gt.ground_truth import CameraSpec, FrameJob
 from rdc.gt.mesh_io import TriangleMesh, read_mesh, write_mesh
 from rdc.lidar.io import read_ply
 from rdc.lidar.normals import orient_normals
@@ -526,7 +527,7 @@ class Eth3dGroundTruth:
                         path=source,
                         fix="see GroundTruthCreator's output in the --log file",
                     )
-                depth = read_depth_gz(source, job.camera.width, job.camera.height)
+                depth = read_depth_map(source, job.camera.width, job.camera.height)
                 write_depth_gz(target / job.file_name, depth * np.float32(self.scale))
         calibration = output / "calibration"
         if calibration.is_dir():

@@ -50,7 +50,6 @@ buffers at a time, so memory does not grow with the number of frames.
 from __future__ import annotations
 
 import contextlib
-import gzip
 import logging
 import multiprocessing
 import os
@@ -63,8 +62,8 @@ import numpy as np
 import pycolmap
 from tqdm import tqdm
 
+from rdc.depth_maps import truncate_mantissa, write_depth_gz
 from rdc.errors import RdcError
-from rdc.fsutil import atomic_path
 from rdc.gt.boundary import boundary_mask
 from rdc.gt.camera import CameraRays, camera_key, camera_rays, pixel_of, rescaled_camera
 from rdc.gt.mesh_io import TriangleMesh
@@ -115,7 +114,8 @@ class GroundTruthOptions:
     min_depth_m: float = 1e-3
     """Points nearer than this (metres) are dropped."""
     gzip_level: int = 1
-    """Compression level of the written maps (1 is fastest; any level reads the same)."""
+    """Compression level of the written maps, 0 to 3 (ISA-L's; 1 is as fast as 0 and
+    smaller; any gzip reader reads them)."""
     occlusion_dropped_bits: int = 12
     """Low mantissa bits zeroed in written occlusion maps (12: < 5e-4 relative, 3x faster gzip)."""
 
@@ -280,40 +280,6 @@ class GroundTruthRenderer:
 
 
 # --------------------------------------------------------------------------- files
-
-
-def truncate_mantissa(depth: np.ndarray, dropped_bits: int) -> np.ndarray:
-    """float32 `depth` with its `dropped_bits` lowest mantissa bits zeroed (towards zero; inf kept).
-
-    The relative change is below 2^(dropped_bits - 23); the map compresses far better.
-    """
-    if dropped_bits <= 0:
-        return depth
-    mask = np.uint32((0xFFFFFFFF << dropped_bits) & 0xFFFFFFFF)
-    return (np.ascontiguousarray(depth, dtype="<f4").view("<u4") & mask).view("<f4")
-
-
-def write_depth_gz(path: Path, depth: np.ndarray, level: int = 1) -> Path:
-    """Write a float32 H x W map as the gzip of its raw row-major bytes (ETH3D's format)."""
-    data = np.ascontiguousarray(depth, dtype="<f4").tobytes()
-    with atomic_path(path) as tmp:
-        tmp.write_bytes(gzip.compress(data, compresslevel=level, mtime=0))
-    return path
-
-
-def read_depth_gz(path: Path | str, width: int, height: int) -> np.ndarray:
-    """Read an ETH3D depth map (`.gz`, else raw bytes) as (H, W) float32 metres."""
-    path = Path(path)
-    raw = path.read_bytes()
-    if path.suffix == ".gz":
-        raw = gzip.decompress(raw)
-    if len(raw) != 4 * width * height:
-        raise RdcError(
-            f"holds {len(raw)} bytes but a {width}x{height} float32 map has {4 * width * height}",
-            path=path,
-            fix="give the width and height of the camera the map was made for",
-        )
-    return np.frombuffer(raw, dtype="<f4").reshape(height, width).copy()
 
 
 # --------------------------------------------------------------------------- models

@@ -35,7 +35,7 @@ from rdc.dataset.convert import (
     relative_poses,
 )
 from rdc.dataset.frames import block_min_depth, checked_block_min
-from rdc.dataset.io import read_raw_depth
+from rdc.depth_maps import read_depth_map
 from rdc.errors import RdcError
 
 
@@ -190,7 +190,7 @@ def test_occlusion_maps_empty_blocks_a_nearer_occluder_covers(
     occlusion_dir = tmp_path / "occlusion"
     shutil.copytree(tiny_scene.occlusion_dir, occlusion_dir)
     name = f"{STEM}_00001.jpg.gz"
-    occlusion = read_raw_depth(occlusion_dir / name, WIDTH, HEIGHT)
+    occlusion = read_depth_map(occlusion_dir / name, WIDTH, HEIGHT)
     occlusion[8:16, 20] = 2.0
     with gzip.open(occlusion_dir / name, "wb") as f:
         f.write(occlusion.astype(np.float32).tobytes())

@@ -27,6 +27,7 @@ import numpy as np
 import pycolmap
 import pytest
 
+from rdc.depth_maps import read_depth_map
 from rdc.errors import RdcError
 from rdc.gt.eth3d import (
     SCRATCH,
@@ -39,7 +40,7 @@ from rdc.gt.eth3d import (
     splat_creator_args,
     write_text_state,
 )
-from rdc.gt.ground_truth import frame_jobs, read_depth_gz
+from rdc.gt.ground_truth import frame_jobs
 from rdc.gt.mesh_io import TriangleMesh, read_mesh, write_mesh
 from rdc.gt.step import run_ground_truth, run_occlusion_mesh
 from rdc.layout import Layout
@@ -611,8 +612,8 @@ def test_step_10_runs_ground_truth_creator_per_video_and_resumes(tmp_path: Path)
         image = next(i for i in reconstruction.images.values() if i.name == name)
         tz = abs(float(np.asarray(image.cam_from_world().matrix())[2, 3]))
         file_name = Path(name).name + ".gz"
-        depth = read_depth_gz(raw.video_depth("demo") / file_name, 160, 120)
-        occlusion = read_depth_gz(raw.video_occlusion_depth("demo") / file_name, 160, 120)
+        depth = read_depth_map(raw.video_depth("demo") / file_name, 160, 120)
+        occlusion = read_depth_map(raw.video_occlusion_depth("demo") / file_name, 160, 120)
         assert np.isinf(depth[0]).all() and np.isinf(occlusion[0]).all()
         # the model's units -> metres: ETH3D's maps multiplied by the scale
         np.testing.assert_allclose(depth[1:], 2.0 * tz, rtol=1e-6)

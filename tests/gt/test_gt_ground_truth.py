@@ -9,6 +9,7 @@ import pycolmap
 import pytest
 from conftest import SceneWithOccluders
 
+from rdc.depth_maps import read_depth_map
 from rdc.gt.demo_scene import LABELS, render_truth
 from rdc.gt.ground_truth import (
     FrameJob,
@@ -17,7 +18,6 @@ from rdc.gt.ground_truth import (
     build_renderer,
     create_ground_truth,
     frame_jobs,
-    read_depth_gz,
 )
 
 OPTIONS = GroundTruthOptions(tolerance_m=0.01, boundary_radius_m=0.06)
@@ -96,9 +96,9 @@ def test_parallel_files_match_in_process(
     assert [p.name for p in written] == [job.file_name for job in jobs]
     for job, path in zip(jobs, written, strict=True):
         expected = renderer.render_job(job)
-        depth = read_depth_gz(path, job.camera.width, job.camera.height)
+        depth = read_depth_map(path, job.camera.width, job.camera.height)
         np.testing.assert_array_equal(depth, expected.depth)
-        occlusion = read_depth_gz(tmp_path / "occ" / path.name, job.camera.width, 240)
+        occlusion = read_depth_map(tmp_path / "occ" / path.name, job.camera.width, 240)
         np.testing.assert_array_equal(np.isfinite(occlusion), np.isfinite(expected.occlusion))
         finite = np.isfinite(occlusion)
         change = np.abs(occlusion[finite] - expected.occlusion[finite]) / expected.occlusion[finite]

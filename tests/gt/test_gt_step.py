@@ -8,8 +8,8 @@ import numpy as np
 import pycolmap
 import pytest
 
+from rdc.depth_maps import read_depth_map
 from rdc.gt.demo_scene import make_scene, render_truth
-from rdc.gt.ground_truth import read_depth_gz
 from rdc.gt.mesh_io import read_mesh
 from rdc.gt.step import run_ground_truth, run_occlusion_mesh
 from rdc.gt.vis import Visibility, read_vis, write_vis
@@ -80,8 +80,8 @@ def test_occlusion_mesh_and_ground_truth_steps(tmp_path: Path) -> None:
     run_ground_truth(ctx)
     for i, (camera, pose) in enumerate(scene.cameras, start=1):
         name = f"demo_{i:05d}.jpg.gz"
-        depth = read_depth_gz(raw.video_depth("demo") / name, camera.width, camera.height)
-        occlusion = read_depth_gz(
+        depth = read_depth_map(raw.video_depth("demo") / name, camera.width, camera.height)
+        occlusion = read_depth_map(
             raw.video_occlusion_depth("demo") / name, camera.width, camera.height
         )
         true_depth, _ = render_truth(scene, camera, pose)
