@@ -3,8 +3,10 @@
 Everything goes through pycolmap's own `Camera.img_from_cam` and
 `Camera.cam_ray_from_img`, which pycolmap 4.2.1 vectorises over (N, 3) and
 (N, 2) arrays (2 million points in 30 to 90 ms on this machine, whatever the
-model), so the distortion is COLMAP's to the last bit and no model is
-re-implemented here.
+model), so the distortion is COLMAP's to the last bit and no distortion model
+is re-implemented here. The one exception is `point_pixels` for the two models
+without distortion (a division and an affine map), done in float32 where a
+frame's million points make the float64 copy and the call a tenth of step 10.
 
 Conventions (CONTRACTS.md): pixel coordinates are COLMAP's, the centre of the
 top-left pixel is (0.5, 0.5), so a projection `(u, v)` falls in pixel
@@ -89,18 +91,54 @@ def project_points(camera: pycolmap.Camera, points_cam: np.ndarray) -> np.ndarra
 
 
 def pixel_of(uv: np.ndarray, width: int, height: int) -> tuple[np.ndarray, np.ndarray]:
-    """(row-major pixel index (N,) int64, inside mask (N,)) of COLMAP pixel coordinates.
+    """(row-major pixel index (N,) int64, inside mask (N,)) of (N, 2) COLMAP pixel coordinates.
 
     A coordinate `(u, v)` lies in pixel column `floor(u)`, row `floor(v)`
     (pixel centres at half-integers); NaN and outside coordinates are not inside.
     """
-    u, v = uv[:, 0], uv[:, 1]
+    return pixel_index(uv[:, 0], uv[:, 1], width, height)
+
+
+def pixel_index(
+    u: np.ndarray, v: np.ndarray, width: int, height: int
+) -> tuple[np.ndarray, np.ndarray]:
+    """`pixel_of` for the coordinates given apart, (N,) each."""
     with np.errstate(invalid="ignore"):  # NaN and huge values: outside, their index unused
         inside = (u >= 0) & (u < width) & (v >= 0) & (v < height)
         # inside, coordinates are non-negative: truncation is the floor
         index = v.astype(np.int64) * width + u.astype(np.int64)
     index[~inside] = 0
     return index, inside
+
+
+PINHOLE_MODELS = frozenset({"SIMPLE_PINHOLE", "PINHOLE"})
+
+
+def point_pixels(
+    camera: pycolmap.Camera, x: np.ndarray, y: np.ndarray, z: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """`pixel_of(project_points(camera, points))` for points in front of the camera given by
+    their camera-frame coordinates, (N,) each, metres.
+
+    The pinhole models in float32: the pixel COLMAP's float64 projection gives,
+    except for points within about 1e-4 pixel of a pixel's edge (3x faster on a
+    frame's million points); every other model through `project_points`.
+    """
+    width, height = int(camera.width), int(camera.height)
+    if camera.model_name not in PINHOLE_MODELS:
+        uv = project_points(camera, np.stack([x, y, z], axis=1))
+        return pixel_of(uv, width, height)
+    params = np.asarray(camera.params, dtype=np.float32)
+    fx, fy, cx, cy = params[[0, 0, 1, 2]] if len(params) == 3 else params
+    with np.errstate(divide="ignore", invalid="ignore"):  # z = 0: inf or NaN, outside
+        inverse_z = np.float32(1) / np.asarray(z, dtype=np.float32)
+        u = np.asarray(x, dtype=np.float32) * inverse_z
+        u *= fx
+        u += cx
+        v = np.asarray(y, dtype=np.float32) * inverse_z
+        v *= fy
+        v += cy
+    return pixel_index(u, v, width, height)
 
 
 def pixel_centres(width: int, height: int) -> np.ndarray:

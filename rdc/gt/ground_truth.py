@@ -65,7 +65,7 @@ from tqdm import tqdm
 from rdc.depth_maps import truncate_mantissa, write_depth_gz
 from rdc.errors import RdcError
 from rdc.gt.boundary import boundary_mask
-from rdc.gt.camera import CameraRays, camera_key, camera_rays, pixel_of, rescaled_camera
+from rdc.gt.camera import CameraRays, camera_key, camera_rays, point_pixels, rescaled_camera
 from rdc.gt.mesh_io import TriangleMesh
 from rdc.gt.raycast import OcclusionScene
 from rdc.gt.spatial_index import BlockIndex, Frustum
@@ -236,22 +236,21 @@ class GroundTruthRenderer:
         )
         points = self.index.points_in(frustum)
         in_frustum = len(points)
-        # float32 product (numpy's (N, 3) x (3, 3) matmul is much slower in float64 or on a
-        # strided matrix): about 1e-7 relative error, 0.03 mm at 250 m
-        cam = points @ np.ascontiguousarray(rotation.T, dtype=np.float32)
-        cam += translation.astype(np.float32)
-        x, y, z = cam[:, 0], cam[:, 1], cam[:, 2]
+        # float32, as (3, N) rows: R @ points.T is one BLAS call on the points as stored,
+        # and the rows are contiguous for what follows (about 1e-7 relative, 0.03 mm at 250 m)
+        cam = rotation.astype(np.float32) @ points.T
+        cam += translation.astype(np.float32)[:, None]
+        x, y, z = cam
         keep = (z > opts.min_depth_m) & (z < opts.max_occlusion_depth_m)
         if rays.bounds is not None:
             # x/z, y/z within the rays' bounds (z > 0 where kept); also drops points a
             # distortion polynomial would fold back into the image
             x_min, x_max, y_min, y_max = (np.float32(b) for b in rays.bounds)
             keep &= (x >= x_min * z) & (x <= x_max * z) & (y >= y_min * z) & (y <= y_max * z)
-        cam = cam[keep]
-        uv = camera.img_from_cam(cam.astype(np.float64))
-        pixel, inside = pixel_of(np.asarray(uv), width, height)
+        x, y, z = cam[:, keep]
+        pixel, inside = point_pixels(camera, x, y, z)
         pixel = pixel[inside]
-        z = cam[inside, 2]
+        z = z[inside]
         occluder = occlusion.reshape(-1)[pixel]
         with np.errstate(invalid="ignore"):  # 0 * inf when tolerance_px is 0: no occluder anyway
             tolerance = opts.tolerance_m + (opts.tolerance_px / rays.focal_px) * occluder

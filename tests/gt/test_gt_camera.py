@@ -11,6 +11,7 @@ from rdc.gt.camera import (
     camera_rays,
     pixel_centres,
     pixel_of,
+    point_pixels,
     project_points,
     rescaled_camera,
 )
@@ -68,6 +69,27 @@ def test_pixel_rays_project_back_to_pixel_centres(model: str) -> None:
     index, inside = pixel_of(uv[finite], WIDTH, HEIGHT)
     assert inside.all()
     np.testing.assert_array_equal(index, rays.pixels[finite])
+
+
+@pytest.mark.parametrize("model", camera_model_names())
+def test_point_pixels_are_colmaps_projection_pixels(model: str) -> None:
+    camera = _camera(model)
+    rng = np.random.default_rng(1)
+    points = rng.uniform(-1.5, 1.5, size=(20_000, 3)).astype(np.float32)
+    points[:, 2] = rng.uniform(0.5, 4.0, len(points))
+    index, inside = point_pixels(camera, *points.T)
+    uv = project_points(camera, points.astype(np.float64))
+    expected_index, expected_inside = pixel_of(uv, WIDTH, HEIGHT)
+    # float32 pinhole projection: the same pixel but within 1e-3 px of a pixel's edge
+    with np.errstate(invalid="ignore"):
+        clear = (np.abs(uv - np.round(uv)) > 1e-3).all(axis=1)
+    assert clear.mean() > 0.99
+    np.testing.assert_array_equal(inside[clear], expected_inside[clear])
+    both = clear & inside
+    np.testing.assert_array_equal(index[both], expected_index[both])
+    assert inside.mean() > 0.2
+    if model != "EQUIRECTANGULAR":  # which sees every direction
+        assert inside.mean() < 0.9  # the points straddle the image's border
 
 
 def test_pixel_convention_top_left_centre_is_half() -> None:
