@@ -39,6 +39,7 @@ from __future__ import annotations
 import contextlib
 import logging
 import re
+import shutil
 import subprocess
 import tempfile
 from collections.abc import Iterator, Sequence
@@ -153,6 +154,22 @@ def supports_delaunay_meshing(executable: Path | str) -> bool:
     except OSError:
         return False
     return probe.returncode == 0 and "requires CGAL" not in probe.stdout + probe.stderr
+
+
+def supports_patch_match(executable: Path | str) -> bool:
+    """Whether this COLMAP runs `patch_match_stereo`: it needs CUDA, which Debian's COLMAP 3.8
+    lacks (it then prints "Dense stereo reconstruction requires CUDA")."""
+    try:
+        probe = subprocess.run(
+            [str(executable), "patch_match_stereo", "-h"],
+            capture_output=True,
+            text=True,
+            check=False,
+            stdin=subprocess.DEVNULL,
+        )
+    except OSError:
+        return False
+    return probe.returncode == 0 and "requires CUDA" not in probe.stdout + probe.stderr
 
 
 def _flag(value: bool) -> str:
@@ -486,6 +503,58 @@ class ColmapBackend:
             return write_mapped_models(
                 models, output, continued=options.input_model is not None, database=database
             )
+
+    def dense_cloud(
+        self,
+        model: Path,
+        image_root: Path,
+        dense: Path,
+        output_ply: Path,
+        *,
+        depth_min: float,
+        depth_max: float,
+        max_image_size: int,
+    ) -> Path:
+        """The seed's densification by this COLMAP (CUDA): `image_undistorter` of `model` into
+        `dense`, `patch_match_stereo` with geometric consistency, `stereo_fusion` into
+        `output_ply` and its `.vis` (both appear complete or not at all)."""
+        if dense.exists():
+            shutil.rmtree(dense)
+        with tempfile.TemporaryDirectory(prefix="rdc_colmap_") as folder:
+            self._run(
+                "image_undistorter",
+                "--image_path", image_root,
+                "--input_path", _export_model(model, Path(folder) / "model"),
+                "--output_path", dense,
+                "--output_type", "COLMAP",
+                "--max_image_size", max_image_size,
+            )  # fmt: skip
+        self._run(
+            "patch_match_stereo",
+            "--workspace_path", dense,
+            "--workspace_format", "COLMAP",
+            "--PatchMatchStereo.geom_consistency", "true",
+            "--PatchMatchStereo.depth_min", depth_min,
+            "--PatchMatchStereo.depth_max", depth_max,
+        )  # fmt: skip
+        vis = Path(f"{output_ply}.vis")
+        with atomic_path(output_ply) as tmp:
+            self._run(
+                "stereo_fusion",
+                "--workspace_path", dense,
+                "--workspace_format", "COLMAP",
+                "--input_type", "geometric",
+                "--output_path", tmp,
+            )  # fmt: skip
+            written_vis = Path(f"{tmp}.vis")
+            if not written_vis.is_file():
+                raise RdcError(
+                    "COLMAP's stereo_fusion wrote no visibility file",
+                    path=written_vis,
+                    fix="see COLMAP's output in the --log file",
+                )
+            written_vis.replace(vis)
+        return output_ply
 
     def register(
         self,

@@ -1,8 +1,9 @@
 """Step 7: the reconstruction's point cloud, `Thorough/georef_dense.ply` and its `.vis`.
 
-With CUDA (a CUDA build of pycolmap) this is the seed's densification: images
-undistorted into `Thorough/dense`, patch-match stereo with geometric
-consistency (`--stereo_min_depth`, `--stereo_max_depth`), and stereo fusion.
+With CUDA (a `--colmap` executable built with CUDA, or a CUDA build of
+pycolmap) this is the seed's densification: images undistorted into
+`Thorough/dense`, patch-match stereo with geometric consistency
+(`--stereo_min_depth`, `--stereo_max_depth`), and stereo fusion.
 Without CUDA, as on a plain CPU machine, patch-match stereo cannot run: the
 cloud is then every triangulated point of `Thorough/georef_full` (the thorough
 points plus those each video's low-fps mapping added), with normals pointing
@@ -27,6 +28,7 @@ from rdc.fsutil import atomic_path
 from rdc.gt.vis import Visibility, write_vis
 from rdc.lidar.cloud import PointCloud
 from rdc.lidar.io import write_ply
+from rdc.sfm.colmap_backend import ColmapBackend, supports_patch_match
 from rdc.sfm.models import read_model
 from rdc.sfm.native_log import native_output_to_log
 from rdc.steps import Context
@@ -59,9 +61,23 @@ def sparse_cloud(rec: pycolmap.Reconstruction) -> tuple[PointCloud, Visibility]:
     return cloud, Visibility(offsets, np.asarray(indices, dtype=np.uint32))
 
 
+def _dense_by_colmap(ctx: Context, executable: Path) -> None:
+    options, workspace = ctx.options, ctx.layout.workspace
+    logger.warning("densification: patch-match stereo on CUDA by %s", executable)
+    ColmapBackend(executable).dense_cloud(
+        workspace.georef_full,
+        workspace.colmap_img_root,
+        workspace.dense,
+        workspace.georef_dense_ply,
+        depth_min=options.stereo_min_depth,
+        depth_max=options.stereo_max_depth,
+        max_image_size=MAX_IMAGE_SIZE,
+    )
+
+
 def _dense(ctx: Context) -> None:
     options, workspace = ctx.options, ctx.layout.workspace
-    logger.warning("densification: patch-match stereo on CUDA")
+    logger.warning("densification: patch-match stereo on CUDA (pycolmap)")
     with native_output_to_log():
         if workspace.dense.exists():
             shutil.rmtree(workspace.dense)
@@ -90,9 +106,14 @@ def run_densification(ctx: Context) -> list[Path]:
     if not workspace.georef_full.is_dir():
         raise RdcError("no georef_full model", path=workspace.georef_full, fix="run step 6 first")
     vis_path = Path(f"{workspace.georef_dense_ply}.vis")
-    if pycolmap.has_cuda:
+    colmap = ctx.options.colmap
+    if colmap is not None and supports_patch_match(colmap):
+        _dense_by_colmap(ctx, Path(colmap))
+    elif pycolmap.has_cuda:
         _dense(ctx)
     else:
+        if colmap is not None:
+            logger.warning("%s has no CUDA: it cannot run patch_match_stereo", colmap)
         rec = read_model(workspace.georef_full)
         cloud, visibility = sparse_cloud(rec)
         if len(cloud.xyz) == 0:

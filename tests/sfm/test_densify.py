@@ -1,14 +1,20 @@
 from __future__ import annotations
 
+import json
+import logging
+import shutil
+import sys
 from pathlib import Path
 
 import numpy as np
 import pycolmap
+import pytest
 
 from rdc.gt.vis import read_vis
 from rdc.layout import Layout
 from rdc.lidar.io import read_ply
 from rdc.options import PipelineOptions
+from rdc.sfm.colmap_backend import supports_patch_match
 from rdc.sfm.densify import run_densification, sparse_cloud
 from rdc.sfm.models import write_model
 from rdc.steps import Context
@@ -34,3 +40,87 @@ def test_sparse_cloud_with_visibility_and_normals_towards_the_cameras(tmp_path: 
         )
         centre = np.mean([rec.images[registered[i]].projection_center() for i in seen], axis=0)
         assert np.dot(cloud.normals[n], centre - point.xyz) > 0
+
+
+COLMAP = shutil.which("colmap")
+
+# A stand-in for a COLMAP 3.8 built with CUDA: it answers the probes, records every
+# command line, and writes what each dense command would (the fused cloud: 3 points).
+STAND_IN = """#!{python}
+import json, sys
+from pathlib import Path
+args = sys.argv[1:]
+with open({calls!r}, "a") as log:
+    log.write(json.dumps(args) + "\\n")
+if args[:1] == ["database_creator"]:
+    print("COLMAP 3.8 -- Structure-from-Motion and Multi-View Stereo")
+    sys.exit(0)
+if args[:1] == ["help"] or args[1:] == ["-h"]:
+    sys.exit(0)
+options = dict(zip(args[1::2], args[2::2]))
+if args[0] == "image_undistorter":
+    model = Path(options["--input_path"])
+    assert all((model / f).is_file() for f in ("cameras.bin", "images.bin", "points3D.bin"))
+    for sub in ("images", "sparse", "stereo"):
+        (Path(options["--output_path"]) / sub).mkdir(parents=True)
+elif args[0] == "patch_match_stereo":
+    (Path(options["--workspace_path"]) / "stereo" / "depth_maps").mkdir()
+elif args[0] == "stereo_fusion":
+    out = Path(options["--output_path"])
+    out.write_text("ply\\nformat ascii 1.0\\nelement vertex 3\\nproperty float x\\n"
+                   "property float y\\nproperty float z\\nend_header\\n0 0 0\\n1 0 0\\n0 1 0\\n")
+    Path(str(out) + ".vis").write_bytes(bytes(8))
+else:
+    sys.exit(f"unexpected command {{args}}")
+"""
+
+
+def _layout_with_model(tmp_path: Path) -> Layout:
+    rec = pycolmap.synthesize_dataset(
+        pycolmap.SyntheticDatasetOptions(num_frames_per_rig=4, num_points3D=50)
+    )
+    layout = Layout.from_folders(tmp_path / "in", tmp_path / "ws", tmp_path / "r", tmp_path / "c")
+    write_model(rec, layout.workspace.georef_full)
+    return layout
+
+
+def test_a_colmap_with_cuda_densifies_as_the_seed(tmp_path: Path) -> None:
+    calls = tmp_path / "calls.jsonl"
+    colmap = tmp_path / "bin" / "colmap"
+    colmap.parent.mkdir()
+    colmap.write_text(STAND_IN.format(python=sys.executable, calls=str(calls)))
+    colmap.chmod(0o755)
+    assert supports_patch_match(colmap)
+    layout = _layout_with_model(tmp_path)
+    options = PipelineOptions(colmap=colmap, stereo_min_depth=2.0, stereo_max_depth=150.0)
+    ply, vis = run_densification(Context(options, layout))
+    assert ply == layout.workspace.georef_dense_ply and ply.is_file() and vis.is_file()
+    assert len(read_ply(ply).xyz) == 3
+    commands = [json.loads(line) for line in calls.read_text().splitlines()]
+    dense = [c for c in commands if c[0] in ("image_undistorter", "patch_match_stereo",
+                                              "stereo_fusion") and c[1:] != ["-h"]]  # fmt: skip
+    assert [c[0] for c in dense] == ["image_undistorter", "patch_match_stereo", "stereo_fusion"]
+    undistort, stereo, fusion = (dict(zip(c[1::2], c[2::2], strict=True)) for c in dense)
+    assert undistort["--image_path"] == str(layout.workspace.colmap_img_root)
+    assert undistort["--output_path"] == str(layout.workspace.dense)
+    assert undistort["--max_image_size"] == "1000"
+    assert stereo["--PatchMatchStereo.geom_consistency"] == "true"
+    assert float(stereo["--PatchMatchStereo.depth_min"]) == 2.0
+    assert float(stereo["--PatchMatchStereo.depth_max"]) == 150.0
+    assert fusion["--input_type"] == "geometric"
+    assert not list(ply.parent.glob(".*tmp*"))  # nothing half-written left
+
+
+@pytest.mark.skipif(COLMAP is None, reason="no colmap executable on PATH")
+def test_a_colmap_without_cuda_falls_back_to_the_sparse_cloud(
+    tmp_path: Path, caplog: pytest.LogCaptureFixture
+) -> None:
+    assert COLMAP is not None
+    if supports_patch_match(COLMAP):
+        pytest.skip("this colmap has CUDA")
+    layout = _layout_with_model(tmp_path)
+    with caplog.at_level(logging.WARNING):
+        ply, _ = run_densification(Context(PipelineOptions(colmap=Path(COLMAP)), layout))
+    assert "cannot run patch_match_stereo" in caplog.text
+    assert "no CUDA, so no patch-match stereo" in caplog.text
+    assert len(read_ply(ply).xyz) == 50
