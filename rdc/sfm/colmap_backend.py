@@ -140,36 +140,33 @@ def vocab_tree_kind(path: Path) -> str | None:
     return None
 
 
-def supports_delaunay_meshing(executable: Path | str) -> bool:
-    """Whether this COLMAP's `delaunay_mesher` works: it needs CGAL, which Debian's COLMAP 3.8
-    lacks (it then prints "Delaunay meshing requires CGAL" and exits with status 1)."""
+def _help_of(executable: Path | str, command: str) -> str | None:
+    """What `executable command -h` prints, or None when it cannot run or fails."""
     try:
         probe = subprocess.run(
-            [str(executable), "delaunay_mesher", "-h"],
+            [str(executable), command, "-h"],
             capture_output=True,
             text=True,
             check=False,
             stdin=subprocess.DEVNULL,
         )
     except OSError:
-        return False
-    return probe.returncode == 0 and "requires CGAL" not in probe.stdout + probe.stderr
+        return None
+    return probe.stdout + probe.stderr if probe.returncode == 0 else None
+
+
+def supports_delaunay_meshing(executable: Path | str) -> bool:
+    """Whether this COLMAP's `delaunay_mesher` works: it needs CGAL, which Debian's COLMAP 3.8
+    lacks (it then prints "Delaunay meshing requires CGAL" and exits with status 1)."""
+    text = _help_of(executable, "delaunay_mesher")
+    return text is not None and "requires CGAL" not in text
 
 
 def supports_patch_match(executable: Path | str) -> bool:
     """Whether this COLMAP runs `patch_match_stereo`: it needs CUDA, which Debian's COLMAP 3.8
     lacks (it then prints "Dense stereo reconstruction requires CUDA")."""
-    try:
-        probe = subprocess.run(
-            [str(executable), "patch_match_stereo", "-h"],
-            capture_output=True,
-            text=True,
-            check=False,
-            stdin=subprocess.DEVNULL,
-        )
-    except OSError:
-        return False
-    return probe.returncode == 0 and "requires CUDA" not in probe.stdout + probe.stderr
+    text = _help_of(executable, "patch_match_stereo")
+    return text is not None and "requires CUDA" not in text
 
 
 def _flag(value: bool) -> str:
