@@ -206,7 +206,10 @@ def merge_models(
     (they come from copies of one database). With `align`, `source` is first
     moved onto `target` by a Sim3 estimated from their common images; otherwise
     both must already share a frame. A source point keeps the observations in
-    images new to the target, and those whose keypoint has no 3D point there.
+    images new to the target, and those whose keypoint has no 3D point there;
+    when its other observations are of exactly one target point, it is that
+    point, whose track they extend (as COLMAP's `model_merger`); otherwise it
+    is a new point when seen by two images or more.
     """
     if align:
         sim3 = pycolmap.align_reconstructions_via_reprojections(
@@ -234,17 +237,28 @@ def merge_models(
         else:
             copy_image(merged, source, image_id)
         new_images.append(image_id)
-    added = 0
+    added = extended = 0
     for point in source.points3D.values():
-        elements = [
-            pycolmap.TrackElement(e.image_id, e.point2D_idx)
-            for e in point.track.elements
-            if merged.exists_image(e.image_id)
-            and merged.images[e.image_id].has_pose
-            and not merged.images[e.image_id].points2D[e.point2D_idx].has_point3D()
-        ]
-        if len({e.image_id for e in elements}) >= 2:
-            merged.add_point3D(point.xyz, pycolmap.Track(elements), point.color)
+        fresh, linked = [], set()
+        for e in point.track.elements:
+            if not (merged.exists_image(e.image_id) and merged.images[e.image_id].has_pose):
+                continue
+            point2D = merged.images[e.image_id].points2D[e.point2D_idx]
+            if point2D.has_point3D():
+                linked.add(point2D.point3D_id)
+            else:
+                fresh.append(pycolmap.TrackElement(e.image_id, e.point2D_idx))
+        if len(linked) == 1 and fresh:  # the same point: one track (COLMAP's rule)
+            point_id = merged.add_point3D(point.xyz, pycolmap.Track(fresh), point.color)
+            merged.merge_points3D(point_id, linked.pop())
+            extended += 1
+        elif len({e.image_id for e in fresh}) >= 2:
+            merged.add_point3D(point.xyz, pycolmap.Track(fresh), point.color)
             added += 1
-    logger.info("merged %d new images and %d points", len(new_images), added)
+    logger.info(
+        "merged %d new images and %d points; %d points seen in both extended",
+        len(new_images),
+        added,
+        extended,
+    )
     return merged

@@ -225,7 +225,16 @@ def test_merge_two_models_in_different_frames(tmp_path: Path) -> None:
     )
     merged = merge_models(a, b, align=True)
     assert sorted(i.name for i in merged.images.values() if i.has_pose) == names
-    assert merged.num_points3D() > a.num_points3D()
+    # the scene's points are seen by both models: one point each, its track extended into b's
+    # images (not a second copy), as COLMAP's model_merger
+    assert a.num_points3D() <= merged.num_points3D() < a.num_points3D() + b.num_points3D() / 2
+    assert merged.compute_num_observations() > a.compute_num_observations()
+    b_only = {image_id for image_id, image in merged.images.items() if image.name in names[14:]}
+    extended = sum(
+        any(e.image_id in b_only for e in point.track.elements)
+        for point in merged.points3D.values()
+    )
+    assert extended > 0.9 * merged.num_points3D()
     for name in names[:14]:  # the target does not move
         np.testing.assert_allclose(_centres(merged, [name]), _centres(a, [name]), atol=1e-9)
     assert _sim3_residual(_centres(merged, names), _centres(truth, names)) < 1e-3
