@@ -47,6 +47,7 @@ import sys
 import tempfile
 import threading
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -58,6 +59,8 @@ PROJECT_ROOT = Path(__file__).resolve().parents[1]
 if str(PROJECT_ROOT) not in sys.path:  # run from a checkout without installing rdc
     sys.path.insert(0, str(PROJECT_ROOT))
 
+from rdc.cli import entry_point  # noqa: E402
+from rdc.errors import RdcError  # noqa: E402
 from rdc.gt.demo_scene import (  # noqa: E402
     box_triangles,
     look_at,
@@ -232,7 +235,7 @@ def scene_jobs(truth: SceneTruth, frames: int) -> list[FrameJob]:
                 FrameJob(name, camera, video.cam_from_world_r[i], video.cam_from_world_t[i])
             )
     if not every:
-        raise SystemExit(f"{truth.root}: no video with depth")
+        raise RdcError("this scene has no video with depth", path=truth.root)
     picks = np.unique(np.linspace(0, len(every) - 1, min(frames, len(every))).round().astype(int))
     return [every[i] for i in picks]
 
@@ -327,7 +330,8 @@ def time_raycast(renderer: GroundTruthRenderer, jobs: list[FrameJob], workers: i
     return time.perf_counter() - start
 
 
-def main(argv: list[str] | None = None) -> int:
+@entry_point
+def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--frames", type=int, default=24)
     parser.add_argument("--workers", type=int, default=default_workers())
@@ -434,4 +438,4 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    raise SystemExit(main())
+    raise SystemExit(main(sys.argv[1:]))
