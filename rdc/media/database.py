@@ -65,7 +65,8 @@ class ImageRow:
 
 
 @contextlib.contextmanager
-def _sqlite(path: Path) -> Iterator[sqlite3.Connection]:
+def sqlite_connection(path: Path) -> Iterator[sqlite3.Connection]:
+    """A connection to the SQLite database `path`, committed when the block ends without error."""
     connection = sqlite3.connect(str(path))
     try:
         yield connection
@@ -89,13 +90,13 @@ def max_ids(path: Path) -> dict[str, int]:
         "rig": "SELECT MAX(rig_id) FROM rigs",
         "frame": "SELECT MAX(frame_id) FROM frames",
     }
-    with _sqlite(path) as db:
+    with sqlite_connection(path) as db:
         return {key: int(db.execute(q).fetchone()[0] or 0) for key, q in queries.items()}
 
 
 def rig_of_cameras(path: Path) -> dict[int, int]:
     """camera id -> id of the rig whose reference sensor it is."""
-    with _sqlite(path) as db:
+    with sqlite_connection(path) as db:
         rows = db.execute(
             "SELECT ref_sensor_id, rig_id FROM rigs WHERE ref_sensor_type = ?", (CAMERA_SENSOR,)
         ).fetchall()
@@ -104,13 +105,13 @@ def rig_of_cameras(path: Path) -> dict[int, int]:
 
 def existing_images(path: Path) -> dict[str, tuple[int, int]]:
     """name -> (image id, camera id) of every image row."""
-    with _sqlite(path) as db:
+    with sqlite_connection(path) as db:
         rows = db.execute("SELECT name, image_id, camera_id FROM images").fetchall()
     return {str(name): (int(image), int(camera)) for name, image, camera in rows}
 
 
 def existing_cameras(path: Path) -> set[int]:
-    with _sqlite(path) as db:
+    with sqlite_connection(path) as db:
         return {int(r[0]) for r in db.execute("SELECT camera_id FROM cameras").fetchall()}
 
 
@@ -209,7 +210,7 @@ def remove_images_under(path: Path, prefix: str) -> int:
     if not path.exists():
         return 0
     pattern = prefix.replace("\\", "\\\\").replace("%", "\\%").replace("_", "\\_") + "%"
-    with _sqlite(path) as db:
+    with sqlite_connection(path) as db:
         ids = [
             int(r[0])
             for r in db.execute(
@@ -231,7 +232,7 @@ def keep_only_images(path: Path, keep: Iterable[str]) -> int:
     present = existing_images(path)
     ids = [image_id for name, (image_id, _) in present.items() if name not in wanted]
     if ids:
-        with _sqlite(path) as db:
+        with sqlite_connection(path) as db:
             _remove_images(db, ids)
     logger.info("%s: %d images kept, %d removed", path, len(present) - len(ids), len(ids))
     return len(ids)

@@ -24,17 +24,15 @@ columns that 3.8's spatial matcher reads.
 
 from __future__ import annotations
 
-import contextlib
 import logging
 import sqlite3
-from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
 import pycolmap
 
 from rdc.errors import RdcError
-from rdc.media.database import CAMERA_SENSOR, ensure_database
+from rdc.media.database import CAMERA_SENSOR, ensure_database, sqlite_connection
 
 logger = logging.getLogger(__name__)
 
@@ -49,16 +47,6 @@ _DESCRIPTORS_WITH_DEFAULT_TYPE = (
     "    data      BLOB, type INTEGER NOT NULL DEFAULT 0,"
     "FOREIGN KEY(image_id) REFERENCES images(image_id) ON DELETE CASCADE)"
 )
-
-
-@contextlib.contextmanager
-def _connect(path: Path) -> Iterator[sqlite3.Connection]:
-    connection = sqlite3.connect(str(path))
-    try:
-        yield connection
-        connection.commit()
-    finally:
-        connection.close()
 
 
 def _columns(db: sqlite3.Connection, table: str) -> dict[str, tuple[bool, str | None]]:
@@ -86,7 +74,7 @@ def prepare_for_colmap3(path: Path) -> None:
             path=path,
             fix="give a database written by COLMAP or rdc, or remove it to start anew",
         ) from error
-    with _connect(path) as db:
+    with sqlite_connection(path) as db:
         images = _columns(db, "images")
         for column in PRIOR_COLUMNS:
             if column not in images:
@@ -106,7 +94,7 @@ def prepare_for_colmap3(path: Path) -> None:
 def complete_for_pycolmap(path: Path) -> int:
     """Give every image without a frame a frame of its own, and its camera a rig when it has
     none (what COLMAP 3.8 leaves out of the rows it creates). Returns the frames added."""
-    with _connect(path) as db:
+    with sqlite_connection(path) as db:
         lonely = db.execute(
             "SELECT image_id, camera_id FROM images WHERE image_id NOT IN "
             "(SELECT data_id FROM frame_data WHERE sensor_type = ?) ORDER BY image_id",
@@ -157,7 +145,7 @@ def write_prior_positions(path: Path) -> bool | None:
     3.8's `--SpatialMatching.is_gps 1` reads them), or None when there are none.
     Priors in both systems are an `RdcError`.
     """
-    with _connect(path) as db:
+    with sqlite_connection(path) as db:
         rows = db.execute(
             "SELECT corr_data_id, position, coordinate_system FROM pose_priors "
             "WHERE corr_sensor_type = ? AND position IS NOT NULL",
