@@ -200,6 +200,6 @@ def write_mapped_models(
     else:
         output.mkdir(parents=True, exist_ok=True)
         written = [write_model(rec, output / str(i)) for i, rec in enumerate(ranked)]
-    for path, rec in zip(written, ranked, strict=False):
+    for path, rec in zip(written, ranked[: len(written)], strict=True):
         logger.info("model %s: %s images", path, rec.num_reg_images())
     return written

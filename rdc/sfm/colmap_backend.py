@@ -514,7 +514,8 @@ class ColmapBackend:
     ) -> Path:
         """The seed's densification by this COLMAP (CUDA): `image_undistorter` of `model` into
         `dense`, `patch_match_stereo` with geometric consistency, `stereo_fusion` into
-        `output_ply` and its `.vis` (both appear complete or not at all)."""
+        `output_ply` and its `.vis` (each appears complete or not at all; nothing half-written
+        is left on failure)."""
         if dense.exists():
             shutil.rmtree(dense)
         with tempfile.TemporaryDirectory(prefix="rdc_colmap_") as folder:
@@ -534,23 +535,26 @@ class ColmapBackend:
             "--PatchMatchStereo.depth_min", depth_min,
             "--PatchMatchStereo.depth_max", depth_max,
         )  # fmt: skip
-        vis = Path(f"{output_ply}.vis")
         with atomic_path(output_ply) as tmp:
-            self._run(
-                "stereo_fusion",
-                "--workspace_path", dense,
-                "--workspace_format", "COLMAP",
-                "--input_type", "geometric",
-                "--output_path", tmp,
-            )  # fmt: skip
             written_vis = Path(f"{tmp}.vis")
-            if not written_vis.is_file():
-                raise RdcError(
-                    "COLMAP's stereo_fusion wrote no visibility file",
-                    path=written_vis,
-                    fix="see COLMAP's output in the --log file",
-                )
-            written_vis.replace(vis)
+            try:
+                self._run(
+                    "stereo_fusion",
+                    "--workspace_path", dense,
+                    "--workspace_format", "COLMAP",
+                    "--input_type", "geometric",
+                    "--output_path", tmp,
+                )  # fmt: skip
+                if not written_vis.is_file():
+                    raise RdcError(
+                        "COLMAP's stereo_fusion wrote no visibility file",
+                        path=written_vis,
+                        fix="see COLMAP's output in the --log file",
+                    )
+            except BaseException:
+                written_vis.unlink(missing_ok=True)
+                raise
+        written_vis.replace(f"{output_ply}.vis")  # after the cloud: the step checks both
         return output_ply
 
     def register(
