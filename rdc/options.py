@@ -6,6 +6,9 @@ Every option is a field of the frozen dataclass `PipelineOptions`; its metadata
 `main_pipeline.py`, `main_pipeline_no_lidar.py` and `picture_localization.py`
 each take a subset of the groups (`full_parser`, `no_lidar_parser`,
 `new_images_parser`); `options_from_args` turns their parse into the object.
+What each numeric and path option's value may be is in the table `RULES`, below the
+dataclass: the parsers check it once they have parsed, before any work
+(`rdc.option_rules`).
 
 Where we differ from the seed's defaults, on purpose:
 - the executables (`--colmap`, `--ffmpeg`, `--eth3d`, `--pcl_util`, `--nw`)
@@ -24,6 +27,23 @@ from dataclasses import dataclass, field
 from enum import StrEnum
 from pathlib import Path
 from typing import Any
+
+from rdc.option_rules import (
+    Below,
+    Both,
+    CheckedParser,
+    Each,
+    Every,
+    ExistingFile,
+    ExistingFolder,
+    Program,
+    Rule,
+    count,
+    non_negative,
+    output_file,
+    output_folder,
+    positive,
+)
 
 
 class RegistrationMethod(StrEnum):
@@ -429,6 +449,58 @@ class PipelineOptions:
 
 FIELDS = {f.name: f for f in dataclasses.fields(PipelineOptions)}
 
+# What each option's value may be (`rdc.option_rules`), checked when the command line is
+# parsed: every numeric and path option of the three pipeline scripts is here.
+_K_STD = Each((("K", count(1)), ("STD", positive())))
+_STEP = count(1)
+RULES: dict[str, Rule] = {
+    # Main options
+    "input_folder": ExistingFolder(),
+    "workspace": output_folder(outside="input_folder"),
+    "raw_output_folder": output_folder(outside="input_folder"),
+    "converted_output_folder": output_folder(outside="input_folder"),
+    "skip_step": Every(_STEP),
+    "begin_step": _STEP,
+    # Executable files
+    "log": output_file(outside="input_folder"),
+    "nw": Program(),
+    "colmap": Program(),
+    "eth3d": ExistingFolder(),
+    "ffmpeg": Program(),
+    "pcl_util": ExistingFolder(),
+    # Lidar point cloud preparation
+    "pointcloud_resolution": positive(),
+    "SOR": _K_STD,
+    # Video extractor
+    "total_frames": count(1),
+    "orientation_weight": non_negative(),
+    "resolution_weight": non_negative(),
+    "num_neighbours": count(0),
+    "lowfps": count(1),
+    "max_sequence_length": count(1),
+    "full_metadata": output_file(outside="input_folder"),
+    # Photogrammetry
+    "max_num_matches": count(1),
+    "vocab_tree": ExistingFile(),
+    "stereo_min_depth": Both(positive(), Below("stereo_max_depth", "--stereo_max_depth")),
+    "stereo_max_depth": positive(),
+    # Occlusion mesh
+    "normals_radius": positive(),
+    "normals_neighbours": count(3),
+    "mesh_resolution": positive(),
+    "splat_threshold": positive(),
+    "max_splat_size": positive(),
+    # Ground truth creation
+    "max_occlusion_depth": positive(),
+    "eth3d_splat_radius": non_negative(),
+    "output_rescale": positive(),
+    "output_width": count(1),
+    # picture_localization.py
+    "bundle_adjuster_steps": count(1),
+}
+"""`{option: rule}` of the pipeline scripts' options; the other scripts take theirs from
+here for the options they share (e.g. `--SOR`, `--total_frames`)."""
+
 
 def default_of(name: str) -> Any:
     """The default value of option `name`."""
@@ -486,13 +558,15 @@ def options_from_args(args: argparse.Namespace) -> PipelineOptions:
     return PipelineOptions(**values)
 
 
-def _parser(description: str) -> argparse.ArgumentParser:
-    return argparse.ArgumentParser(
-        description=description, formatter_class=argparse.ArgumentDefaultsHelpFormatter
+def _parser(description: str) -> CheckedParser:
+    return CheckedParser(
+        description=description,
+        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+        rules=RULES,
     )
 
 
-def full_parser() -> argparse.ArgumentParser:
+def full_parser() -> CheckedParser:
     """Options of `main_pipeline.py`: every group."""
     parser = _parser(
         "Main pipeline: from a lidar scan, pictures and videos to ground-truth depth for every "
@@ -504,7 +578,7 @@ def full_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def no_lidar_parser() -> argparse.ArgumentParser:
+def no_lidar_parser() -> CheckedParser:
     """Options of `main_pipeline_no_lidar.py`: no lidar preparation; SOR filters the dense cloud."""
     parser = _parser(
         "Main pipeline without lidar: the ground truth comes from the reconstruction's own "
@@ -525,7 +599,7 @@ def no_lidar_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def new_images_parser() -> argparse.ArgumentParser:
+def new_images_parser() -> CheckedParser:
     """Options of `picture_localization.py`."""
     parser = _parser(
         "Add new pictures to a finished workspace (the main pipeline must have run at least "

@@ -2,11 +2,16 @@
 
 from __future__ import annotations
 
+import argparse
 import dataclasses
+import importlib
+from collections.abc import Iterator
 from pathlib import Path
+from typing import Any
 
 import pytest
 
+from rdc.option_rules import CheckedParser
 from rdc.options import (
     MatchMethod,
     NormalsMethod,
@@ -97,7 +102,16 @@ def test_reconstruction_splats_are_on_unless_turned_off() -> None:
     assert not off.reconstruction_splats
 
 
-def test_the_seeds_option_names_are_accepted() -> None:
+def test_the_seeds_option_names_are_accepted(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    monkeypatch.chdir(tmp_path)  # the files the options name exist there
+    Path("in").mkdir()
+    Path("tree.bin").write_bytes(b"tree")
+    colmap = tmp_path / "bin" / "colmap"
+    colmap.parent.mkdir()
+    colmap.write_text("#!/bin/sh\n")
+    colmap.chmod(0o755)
     argv = [
         "--input_folder", "in", "--workspace", "ws", "--raw_output_folder", "raw",
         "--converted_output_folder", "conv", "--total_frames", "1000", "--SOR", "10", "5",
@@ -107,7 +121,7 @@ def test_the_seeds_option_names_are_accepted() -> None:
         "-vv", "--log", "out.log", "--skip_step", "3", "4", "--begin_step", "2",
         "--system", "epsg:3949", "--generic_model", "OPENCV", "--normals_method",
         "neighbours", "--eth3d_splat_radius", "0.02", "--output_width", "416",
-        "--vocab_tree", "tree.bin", "--colmap", "/usr/bin/colmap",
+        "--vocab_tree", "tree.bin", "--colmap", str(colmap),
     ]  # fmt: skip
     options = options_from_args(full_parser().parse_args(argv))
     assert options.input_folder == Path("in")
@@ -120,7 +134,7 @@ def test_the_seeds_option_names_are_accepted() -> None:
     assert options.begin_step == 2
     assert options.gt_images and options.splats and options.save_space
     assert options.output_width == 416
-    assert options.colmap == Path("/usr/bin/colmap")
+    assert options.colmap == colmap
     assert options.effective_max_splat_size == pytest.approx(0.125)
 
 
@@ -174,3 +188,90 @@ def test_new_images_parser_options() -> None:
     assert options.map_new_images and options.rebuild_occlusion_mesh
     assert options.bundle_adjuster_steps == 10
     assert options.generic_model == "PINHOLE"
+
+
+# --- the rules of the options' values (rdc.option_rules), checked when parsed ---------------
+
+SCRIPTS = [
+    "main_pipeline", "main_pipeline_no_lidar", "picture_localization", "las2ply",
+    "videos_to_colmap", "generate_sky_masks", "filter_colmap_model", "convert_dataset",
+    "construct_evaluation_metadata", "meshlab_xml_writer", "add_video_to_db",
+    "extract_video_from_model", "resize_colmap_cameras", "split_dataset", "align_scans",
+]  # fmt: skip
+
+
+def _parsers(parser: argparse.ArgumentParser, name: str) -> Iterator[tuple[str, Any]]:
+    """`(script[:operation], parser)` of `parser` and its sub-commands' parsers."""
+    yield name, parser
+    for action in parser._actions:
+        if isinstance(action, argparse._SubParsersAction):
+            for operation, sub in action.choices.items():
+                yield from _parsers(sub, f"{name}:{operation}")
+
+
+@pytest.mark.parametrize("script", SCRIPTS)
+def test_every_numeric_and_path_option_has_a_rule(script: str) -> None:
+    module = importlib.import_module(f"rdc.cli.{script}")
+    for name, parser in _parsers(module.build_parser(), script):
+        assert isinstance(parser, CheckedParser), name
+        for action in parser._actions:
+            if action.type in (int, float, Path) and not action.choices:
+                assert action.dest in parser.rules, f"{name}: {action.dest} has no rule"
+
+
+@pytest.mark.parametrize(
+    ("argv", "message"),
+    [
+        (["--SOR", "-3", "-1"], "option --SOR: K must be >= 1, got -3"),
+        (["--SOR", "10", "0"], "option --SOR: STD must be > 0, got 0"),
+        (["--SOR", "2.5", "1"], "option --SOR: K must be a whole number >= 1, got 2.5"),
+        (["--total_frames", "0"], "option --total_frames: must be >= 1, got 0"),
+        (["--normals_neighbours", "2"], "option --normals_neighbours: must be >= 3, got 2"),
+        (["--mesh_resolution", "nan"], "option --mesh_resolution: must be a finite number > 0"),
+        (["--orientation_weight", "-1"], "option --orientation_weight: must be >= 0, got -1"),
+        (["--stereo_min_depth", "5", "--stereo_max_depth", "2"],
+         "option --stereo_min_depth: must be < --stereo_max_depth (2), got 5"),
+        (["--skip_step", "3", "0"], "option --skip_step: must be >= 1, got 0"),
+        (["--vocab_tree", "nothing.bin"], "option --vocab_tree: no such file: nothing.bin"),
+        (["--eth3d", "nowhere"], "option --eth3d: no such folder: nowhere"),
+        (["--colmap", "no_such_colmap"], "option --colmap: no such program: no_such_colmap"),
+        (["--input_folder", "in", "--workspace", "in/ws"],
+         "option --workspace: in/ws is inside the input folder in"),
+        (["--input_folder", "in", "--log", "in/run.log"], "option --log: in/run.log is inside"),
+    ],
+)  # fmt: skip
+def test_values_outside_their_rule_are_refused_when_parsed(
+    tmp_path: Path,
+    monkeypatch: pytest.MonkeyPatch,
+    capsys: pytest.CaptureFixture[str],
+    argv: list[str],
+    message: str,
+) -> None:
+    monkeypatch.chdir(tmp_path)
+    Path("in").mkdir()
+    with pytest.raises(SystemExit) as caught:
+        full_parser().parse_args(argv)
+    assert caught.value.code == 2
+    assert f"error: {message}" in capsys.readouterr().err
+
+
+def test_defaults_and_values_within_their_rule_are_accepted(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    monkeypatch.chdir(tmp_path)
+    Path("in").mkdir()
+    full_parser().parse_args([])  # the defaults, folders included, are not checked against
+    argv = ["--input_folder", "in", "--workspace", "ws", "--SOR", "1", "0.5", "--lowfps", "2",
+            "--num_neighbours", "0", "--eth3d_splat_radius", "0", "--colmap", "sh"]  # fmt: skip
+    options = options_from_args(full_parser().parse_args(argv))
+    assert options.SOR == (1.0, 0.5) and options.colmap == Path("sh")  # found on the PATH
+
+
+def test_a_script_returns_status_2_for_a_refused_option(
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    from rdc.cli.convert_dataset import main
+
+    assert main(["--depth_dir", ".", "--images_root_folder", ".", "--dataset_output_dir", "d",
+                 "--final_model", ".", "--threads", "0"]) == 2  # fmt: skip
+    assert "option --threads: must be >= 1, got 0" in capsys.readouterr().err

@@ -58,10 +58,11 @@ def _finished_looking_workspace(tmp_path: Path) -> Layout:
 
 
 def test_show_steps(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    (tmp_path / "in").mkdir()  # --input_folder must exist
     assert main(["--show_steps", *_folders(tmp_path)]) == 0
     out = capsys.readouterr().out
     assert "1) New pictures preparation" in out and "5) Conversion" in out
-    assert list(tmp_path.iterdir()) == []
+    assert list(tmp_path.iterdir()) == [tmp_path / "in"]
 
 
 @pytest.mark.parametrize(

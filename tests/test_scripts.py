@@ -91,7 +91,8 @@ def _snapshot(folder: Path) -> list[tuple[str, int]]:
 def test_missing_input_folder(tmp_path: Path) -> None:
     result = _pipeline(tmp_path, tmp_path / "nowhere")
     assert result.returncode == EXIT_USER_ERROR
-    assert "nowhere: the input folder does not exist" in result.stderr
+    assert "option --input_folder: no such folder: " in result.stderr
+    assert "nowhere" in result.stderr
     assert "Traceback" not in result.stderr
 
 
@@ -124,7 +125,7 @@ def test_workspace_inside_the_input_folder_is_refused(tmp_path: Path) -> None:
         "--raw_output_folder", tmp_path / "raw", "--converted_output_folder", tmp_path / "c",
     )  # fmt: skip
     assert result.returncode == EXIT_USER_ERROR
-    assert "--workspace is inside the input folder" in result.stderr
+    assert "option --workspace:" in result.stderr and "is inside the input folder" in result.stderr
     assert _snapshot(root) == before
 
 

@@ -1,7 +1,9 @@
 """Command-line entry points. Each module has `build_parser()` and `main(argv) -> int`.
 
 Every `main` is wrapped by `entry_point`, which turns an `RdcError` into a
-one-line message on stderr and exit status 2, without a traceback.
+one-line message on stderr and exit status 2, without a traceback. A command line
+argparse refuses (a value outside its option's rule, `rdc.option_rules`) is returned
+as its exit status too (2), so that `main(argv)` always returns the script's status.
 """
 
 from __future__ import annotations
@@ -36,6 +38,11 @@ def entry_point(main: MainFunction) -> MainFunction:
         except KeyboardInterrupt:
             print("interrupted", file=sys.stderr)
             return 130
+        except SystemExit as exit_:  # argparse: -h (0) or a refused command line (2)
+            if exit_.code is None or isinstance(exit_.code, int):
+                return exit_.code or 0
+            print(exit_.code, file=sys.stderr)
+            return 1
 
     return wrapped
 

@@ -3,14 +3,23 @@
 from __future__ import annotations
 
 import argparse
+from collections.abc import Mapping
 from pathlib import Path
 
 from rdc.errors import NotBuiltError
+from rdc.option_rules import CheckedParser, Rule, output_file
+
+VERBOSITY_RULES: dict[str, Rule] = {"log": output_file()}
+"""The rules of the options `add_verbosity` adds."""
 
 
-def parser(description: str) -> argparse.ArgumentParser:
-    return argparse.ArgumentParser(
-        description=description, formatter_class=argparse.ArgumentDefaultsHelpFormatter
+def parser(description: str, rules: Mapping[str, Rule] | None = None) -> CheckedParser:
+    """A script's parser, checking `rules` (`{dest: rule}`, `rdc.option_rules`) and those of
+    `--log` once it has parsed."""
+    return CheckedParser(
+        description=description,
+        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+        rules={**VERBOSITY_RULES, **(rules or {})},
     )
 
 

@@ -9,12 +9,21 @@ from pathlib import Path
 from rdc.cli import entry_point
 from rdc.cli._common import add_verbosity, parser
 from rdc.logs import setup_logging
+from rdc.option_rules import ExistingFile, Rule, output_file
+
+RULES: dict[str, Rule] = {
+    "frame_list": ExistingFile(),
+    "metadata": ExistingFile(),
+    "database": output_file(),
+}
+"""What the options' values may be (`rdc.option_rules`), checked when parsed."""
 
 
 def build_parser() -> argparse.ArgumentParser:
     p = parser(
         "Add video frames to a COLMAP database with the image ids and camera ids reserved for "
-        "them by videos_to_colmap.py."
+        "them by videos_to_colmap.py.",
+        RULES,
     )
     p.add_argument(
         "--frame_list",

@@ -18,15 +18,27 @@ from rdc.cli._common import add_verbosity, parser
 from rdc.lidar.align_scans import align_scans
 from rdc.lidar.icp import IcpOptions, RobustLoss
 from rdc.logs import setup_logging
+from rdc.option_rules import ExistingFile, Rule, count, output_file, positive
 
 logger = logging.getLogger(__name__)
+
+
+RULES: dict[str, Rule] = {
+    "input": ExistingFile(),
+    "output": output_file(),
+    "number_of_scales": count(1),
+    "resolution": positive(),
+}
+"""What the options' values may be (`rdc.option_rules`), checked when parsed; `--passes`
+is a choice."""
 
 
 def build_parser() -> argparse.ArgumentParser:
     defaults = IcpOptions()
     p = parser(
         "Refine the placement of every cloud of a MeshLab project but the first by robust, "
-        "coarse-to-fine point-to-plane ICP."
+        "coarse-to-fine point-to-plane ICP.",
+        RULES,
     )
     p.add_argument(
         "-i", "--input", type=Path, required=True, metavar="MLP", help="project to align"
@@ -53,6 +65,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--passes",
         type=int,
+        choices=(1, 2),
         default=1,
         help="1: each cloud onto those before it; 2: then each onto all the others",
     )

@@ -13,12 +13,23 @@ from pathlib import Path
 from rdc.cli import entry_point
 from rdc.cli._common import add_verbosity, parser
 from rdc.logs import setup_logging
+from rdc.option_rules import ExistingFolder, Rule, count, fraction
+
+RULES: dict[str, Rule] = {
+    "dataset_dir": ExistingFolder(),
+    "max_num_samples": count(1),
+    "split": fraction(),
+    "seed": count(0),
+    "min_shift": count(0),
+}
+"""What the options' values may be (`rdc.option_rules`), checked when parsed."""
 
 
 def build_parser() -> argparse.ArgumentParser:
     p = parser(
         "Select at most --max_num_samples test frames from the dataset, keeping a share of the "
-        "folders for training; writes test_files.txt, train_folders.txt and fpv.txt."
+        "folders for training; writes test_files.txt, train_folders.txt and fpv.txt.",
+        RULES,
     )
     p.add_argument(
         "--dataset_dir",

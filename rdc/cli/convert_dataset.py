@@ -18,12 +18,29 @@ from rdc.cli import entry_point
 from rdc.cli._common import add_verbosity, parser
 from rdc.errors import RdcError
 from rdc.logs import setup_logging
+from rdc.option_rules import ExistingFile, ExistingFolder, Rule, count, output_folder
+
+RULES: dict[str, Rule] = {
+    "depth_dir": ExistingFolder(),
+    "images_root_folder": ExistingFolder(),
+    "occ_dir": ExistingFolder(),
+    "metadata_path": ExistingFile(),
+    "reg_matrix": ExistingFile(),
+    "dataset_output_dir": output_folder(),
+    "video_output_dir": output_folder(),
+    "interpolated_frames_list": ExistingFile(),
+    "final_model": ExistingFolder(),
+    "downscale": count(1),
+    "threads": count(1),
+}
+"""What the options' values may be (`rdc.option_rules`), checked when parsed."""
 
 
 def build_parser() -> argparse.ArgumentParser:
     p = parser(
         "Convert one video's raw depth maps into the dataset (resized images, .npy depth, "
-        "intrinsics, KITTI poses, metadata) and a 4-panel visualization."
+        "intrinsics, KITTI poses, metadata) and a 4-panel visualization.",
+        RULES,
     )
     p.add_argument(
         "--depth_dir",

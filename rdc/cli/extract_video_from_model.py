@@ -9,14 +9,23 @@ from pathlib import Path
 from rdc.cli import entry_point
 from rdc.cli._common import add_verbosity, parser
 from rdc.logs import setup_logging
+from rdc.option_rules import ExistingFile, ExistingFolder, Rule, output_folder
 from rdc.sfm.models import read_model, write_model
 from rdc.sfm.video_model import extract_video, read_video_metadata
+
+RULES: dict[str, Rule] = {
+    "input_model": ExistingFolder(),
+    "output_model": output_folder(),
+    "metadata_path": ExistingFile(),
+}
+"""What the options' values may be (`rdc.option_rules`), checked when parsed."""
 
 
 def build_parser() -> argparse.ArgumentParser:
     p = parser(
         "Write a COLMAP model with only the localized frames of one video (their cameras and "
-        "poses, no points)."
+        "poses, no points).",
+        RULES,
     )
     p.add_argument(
         "--input_model",

@@ -11,6 +11,7 @@ from rdc.cli import entry_point
 from rdc.cli._common import add_verbosity, parser
 from rdc.fsutil import write_text_atomic
 from rdc.logs import setup_logging
+from rdc.option_rules import ExistingFile, Rule, count, output_file, positive
 from rdc.sfm.models import check_model_file_name, read_model, write_model_file
 from rdc.sfm.trajectory import FilterSettings
 from rdc.sfm.video_model import filter_video_model, read_video_metadata
@@ -18,10 +19,24 @@ from rdc.sfm.video_model import filter_video_model, read_video_metadata
 logger = logging.getLogger(__name__)
 
 
+RULES: dict[str, Rule] = {
+    "input_images_colmap": ExistingFile(),
+    "output_images_colmap": output_file(),
+    "metadata": ExistingFile(),
+    "interpolated_frames_list": output_file(),
+    "filter_degree": count(0),
+    "filter_time": positive(),
+    "threshold_t": positive(),
+    "threshold_q": positive(),
+}
+"""What the options' values may be (`rdc.option_rules`), checked when parsed."""
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = parser(
         "Exclude frames with an absurd acceleration from a video's localization, interpolate "
-        "them and the unlocalized frames (never extrapolating), and list the interpolated frames."
+        "them and the unlocalized frames (never extrapolating), and list the interpolated frames.",
+        RULES,
     )
     p.add_argument(
         "--input_images_colmap",

@@ -10,12 +10,23 @@ from rdc.cli import entry_point
 from rdc.cli._common import add_verbosity, parser
 from rdc.errors import RdcError
 from rdc.logs import setup_logging
+from rdc.option_rules import ExistingFile, ExistingFolder, Rule, count, output_folder
+
+RULES: dict[str, Rule] = {
+    "img_dir": ExistingFolder(),
+    "colmap_img_root": ExistingFolder(),
+    "mask_root": output_folder(),
+    "batch_size": count(1),
+    "model_path": ExistingFile(),
+}
+"""What the options' values may be (`rdc.option_rules`), checked when parsed."""
 
 
 def build_parser() -> argparse.ArgumentParser:
     p = parser(
         "Write, for every image under --img_dir, a black-and-white mask that is black on the "
-        "sky: the mask of <colmap_img_root>/rel/x.jpg is <mask_root>/rel/x.jpg.png."
+        "sky: the mask of <colmap_img_root>/rel/x.jpg is <mask_root>/rel/x.jpg.png.",
+        RULES,
     )
     p.add_argument(
         "--img_dir",
@@ -65,8 +76,6 @@ def main(argv: Sequence[str] | None = None) -> int:
     setup_logging(args.verbose, args.log)
     from rdc.media.sky import find_images, generate_sky_masks
 
-    if not args.img_dir.exists():
-        raise RdcError("no such folder", path=args.img_dir, fix="give --img_dir an image folder")
     if args.method == "network" and args.model_path is None:
         raise RdcError("--method network needs --model_path", fix="give the checkpoint file")
     images = find_images(args.img_dir)

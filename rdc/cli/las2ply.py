@@ -21,14 +21,28 @@ from rdc.lidar.centroid import read_centroid
 from rdc.lidar.las2ply import las_to_ply
 from rdc.lidar.prepare import clean_cloud
 from rdc.logs import setup_logging
+from rdc.option_rules import Every, ExistingFile, Rule, output_folder
+from rdc.options import RULES as PIPELINE_RULES
 
 logger = logging.getLogger(__name__)
+
+
+RULES: dict[str, Rule] = {
+    "inputs": Every(ExistingFile()),
+    "output_folder": output_folder(),
+    "centroid_path": ExistingFile(),
+    "SOR": PIPELINE_RULES["SOR"],
+    "pointcloud_resolution": PIPELINE_RULES["pointcloud_resolution"],
+}
+"""What the options' values may be (`rdc.option_rules`), checked when parsed; the
+pipeline's options of the same names keep their rules."""
 
 
 def build_parser() -> argparse.ArgumentParser:
     p = parser(
         "Convert LAS/LAZ (or PLY) point clouds to float32 PLY files centred on a float64 "
-        "centroid, written beside them as <name>_centroid.txt."
+        "centroid, written beside them as <name>_centroid.txt.",
+        RULES,
     )
     p.add_argument("inputs", nargs="+", type=Path, metavar="INPUT", help=".las, .laz or .ply files")
     p.add_argument(

@@ -7,12 +7,14 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from rdc.cli import entry_point
+from rdc.option_rules import output_folder
 from rdc.options import full_parser, options_from_args
 from rdc.pipeline import run_pipeline
 
 
 def build_parser() -> argparse.ArgumentParser:
     parser = full_parser()
+    parser.rules["demo"] = output_folder()
     demo = parser.add_argument_group("Demo")
     demo.add_argument(
         "--demo",

@@ -19,7 +19,7 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from rdc.cli import entry_point
-from rdc.cli._common import add_verbosity, parser
+from rdc.cli._common import VERBOSITY_RULES, add_verbosity, parser
 from rdc.errors import RdcError
 from rdc.lidar.meshlab import (
     add_meshes,
@@ -31,19 +31,42 @@ from rdc.lidar.meshlab import (
     write_project,
 )
 from rdc.logs import setup_logging
+from rdc.option_rules import (
+    ANY_WHOLE_NUMBER,
+    CheckedParser,
+    Every,
+    ExistingFile,
+    Rule,
+    count,
+    named_file,
+    output_file,
+)
 
 logger = logging.getLogger(__name__)
+
+RULES: dict[str, Rule] = {
+    **VERBOSITY_RULES,
+    "input_models": Every(named_file()),
+    "input_meshlab": ExistingFile(),
+    "output_meshlab": output_file(),
+    "transform": ExistingFile(),
+    "start_index": count(0),
+    "index": ANY_WHOLE_NUMBER,
+}
+"""What the operations' options may be (`rdc.option_rules`), checked when parsed: the models
+of a project need not be there yet; `--index` counts from the end when negative."""
 
 
 def build_parser() -> argparse.ArgumentParser:
     p = parser("Create or edit a MeshLab project (.mlp): clouds and the 4x4 matrix placing each.")
-    common = argparse.ArgumentParser(add_help=False)
+    common = CheckedParser(add_help=False)
     add_verbosity(common)
     sub = p.add_subparsers(dest="operation", required=True, metavar="OPERATION")
     formatter = argparse.ArgumentDefaultsHelpFormatter
 
     create = sub.add_parser(
         "create",
+        rules=RULES,
         parents=[common],
         formatter_class=formatter,
         help="a new project of the given models, identity matrices",
@@ -53,7 +76,11 @@ def build_parser() -> argparse.ArgumentParser:
     create.add_argument("--labels", nargs="+", default=None, help="labels (default: file names)")
 
     add = sub.add_parser(
-        "add", parents=[common], formatter_class=formatter, help="insert models into a project"
+        "add",
+        rules=RULES,
+        parents=[common],
+        formatter_class=formatter,
+        help="insert models into a project",
     )
     add.add_argument("--input_models", nargs="+", type=Path, required=True, metavar="FILE")
     add.add_argument("--input_meshlab", type=Path, required=True, metavar="MLP")
@@ -67,6 +94,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     transform = sub.add_parser(
         "transform",
+        rules=RULES,
         parents=[common],
         formatter_class=formatter,
         help="left-multiply every matrix by a 4x4 transform",
@@ -79,7 +107,11 @@ def build_parser() -> argparse.ArgumentParser:
     transform.add_argument("--inverse", action="store_true", help="apply the inverse transform")
 
     remove = sub.add_parser(
-        "remove", parents=[common], formatter_class=formatter, help="remove one model"
+        "remove",
+        rules=RULES,
+        parents=[common],
+        formatter_class=formatter,
+        help="remove one model",
     )
     remove.add_argument("--input_meshlab", type=Path, required=True, metavar="MLP")
     remove.add_argument("--output_meshlab", type=Path, required=True, metavar="MLP")

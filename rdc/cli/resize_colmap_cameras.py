@@ -14,14 +14,24 @@ from rdc.cli import entry_point
 from rdc.cli._common import add_verbosity, parser
 from rdc.errors import RdcError
 from rdc.logs import setup_logging
+from rdc.option_rules import ExistingFile, Rule, count, output_file, positive
 from rdc.sfm.cameras import rescale_cameras
 from rdc.sfm.models import check_model_file_name, read_model, write_model_file
+
+RULES: dict[str, Rule] = {
+    "input_cameras_colmap": ExistingFile(),
+    "output_cameras_colmap": output_file(),
+    "width": count(1),
+    "rescale": positive(),
+}
+"""What the options' values may be (`rdc.option_rules`), checked when parsed."""
 
 
 def build_parser() -> argparse.ArgumentParser:
     p = parser(
         "Rescale every camera of a cameras.txt/.bin so that its width is --width (same aspect "
-        "ratio) or its size is multiplied by --rescale; focal lengths and principal point follow."
+        "ratio) or its size is multiplied by --rescale; focal lengths and principal point follow.",
+        RULES,
     )
     p.add_argument(
         "--input_cameras_colmap",

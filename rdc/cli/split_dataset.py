@@ -6,18 +6,42 @@ See `rdc.dataset.split` for what is written.
 from __future__ import annotations
 
 import argparse
+import math
 from collections.abc import Sequence
 from pathlib import Path
 
 from rdc.cli import entry_point
 from rdc.cli._common import add_verbosity, parser
 from rdc.logs import setup_logging
+from rdc.option_rules import (
+    ExistingFile,
+    ExistingFolder,
+    Number,
+    Rule,
+    count,
+    fraction,
+    non_negative,
+    output_folder,
+)
+
+RULES: dict[str, Rule] = {
+    "dataset_dir": ExistingFolder(),
+    "output_dir": output_folder(),
+    "scenes_list": ExistingFile(),
+    "min_displacement": non_negative(),
+    "max_rotation": Number(above=0.0, maximum=math.pi),
+    "min_num_frames": count(1),
+    "train_split": fraction(),
+    "seed": count(0),
+}
+"""What the options' values may be (`rdc.option_rules`), checked when parsed."""
 
 
 def build_parser() -> argparse.ArgumentParser:
     p = parser(
         "Cut the training scenes into sequences of consecutive frames that move at least "
-        "--min_displacement and rotate at most --max_rotation between frames."
+        "--min_displacement and rotate at most --max_rotation between frames.",
+        RULES,
     )
     p.add_argument(
         "--dataset_dir", type=Path, required=True, metavar="DIR", help="the converted dataset"

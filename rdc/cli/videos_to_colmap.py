@@ -12,15 +12,43 @@ import numpy as np
 from rdc.cli import entry_point
 from rdc.cli._common import add_verbosity, parser
 from rdc.logs import setup_logging
+from rdc.option_rules import ExistingFile, ExistingFolder, Rule, output_file, output_folder
 from rdc.options import FIELDS
+from rdc.options import RULES as PIPELINE_RULES
 
 logger = logging.getLogger(__name__)
+
+
+RULES: dict[str, Rule] = {
+    "video_folder": ExistingFolder(),
+    "centroid_path": ExistingFile(),
+    "colmap_img_root": output_folder(),
+    "thorough_db": output_file(),
+    "mask_root": output_folder(),
+    "full_metadata": output_file(),
+    "fps": PIPELINE_RULES["lowfps"],
+    **{
+        name: PIPELINE_RULES[name]
+        for name in (
+            "nw",
+            "ffmpeg",
+            "total_frames",
+            "max_sequence_length",
+            "num_neighbours",
+            "orientation_weight",
+            "resolution_weight",
+        )
+    },
+}
+"""What the options' values may be (`rdc.option_rules`), checked when parsed; the
+pipeline's options of the same names keep their rules."""
 
 
 def build_parser() -> argparse.ArgumentParser:
     p = parser(
         "Take all the videos of a folder, extract their metadata and frames, select an optimal "
-        "subset for the thorough photogrammetry and fill the COLMAP database."
+        "subset for the thorough photogrammetry and fill the COLMAP database.",
+        RULES,
     )
     p.add_argument(
         "--video_folder",

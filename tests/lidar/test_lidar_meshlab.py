@@ -167,4 +167,4 @@ def test_cli_subcommands_as_the_guide_uses_them(tmp_path: Path) -> None:
 def test_cli_errors(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     argv = ["remove", "--input_meshlab", str(tmp_path / "missing.mlp"), "--output_meshlab", "x.mlp"]
     assert mxw_main(argv) == EXIT_USER_ERROR
-    assert "no such MeshLab project" in capsys.readouterr().err
+    assert "option --input_meshlab: no such file: " in capsys.readouterr().err

@@ -96,7 +96,7 @@ def test_missing_model_is_named(tmp_path: Path, capsys: pytest.CaptureFixture[st
          "--metadata_path", str(tmp_path / "m.csv")]
     )  # fmt: skip
     assert code == EXIT_USER_ERROR
-    assert "no COLMAP model here" in capsys.readouterr().err
+    assert "option --input_model: no such folder" in capsys.readouterr().err
 
 
 MODEL_PARAMS = {
