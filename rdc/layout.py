@@ -211,6 +211,12 @@ class Workspace:
         return self.root / "pictures_metadata.csv"
 
     @property
+    def unreadable_pictures(self) -> Path:
+        """The input's pictures that could not be decoded and were skipped (`<input
+        file>\t<why>` a line); absent when none was."""
+        return self.root / "unreadable_pictures.txt"
+
+    @property
     def full_metadata(self) -> Path:
         """Every video's `metadata.csv` in one file (default of `--full_metadata`)."""
         return self.root / "full_metadata.csv"

@@ -47,6 +47,7 @@ from rdc.media.pictures import (
     gps_positions,
     picture_names,
     pictures_table,
+    write_skipped_list,
 )
 from rdc.media.sky import generate_sky_masks
 from rdc.options import default_of
@@ -166,13 +167,20 @@ def run(ctx: Context) -> list[Path]:
                 tempfile.TemporaryDirectory(prefix=".new_pictures_", dir=workspace.root)
             )
         )
-        pictures = copy_pictures(
+        pictures, skipped = copy_pictures(
             source.pictures,
             staging / INDIVIDUAL_PICTURES,
             pic_ext=options.pic_ext,
             raw_ext=options.raw_ext,
             exclude=known,
         )
+        if not pictures:
+            raise RdcError(
+                f"none of the {len(new)} new pictures can be read",
+                path=skipped[0].source if skipped else source.pictures,
+                fix="replace them by good copies (the warning above says what is wrong with each)",
+            )
+        write_skipped_list(workspace.unreadable_pictures, skipped)
         shutil.copyfile(workspace.thorough_db, database)
         first = max_ids(database)
         cameras, camera_ids, new_cameras = _cameras(

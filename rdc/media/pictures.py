@@ -8,6 +8,11 @@ A RAW file beside a JPEG of the same stem is skipped (the camera's own JPEG is
 used). Each leaf folder is one camera (`--generic_model`), whose initial focal
 length comes from EXIF (35 mm equivalent, else focal length and focal-plane
 resolution; the folder's median) when present, else COLMAP's guess.
+
+Each picture is decoded in full once, here, before it is copied: one that cannot be (a
+truncated or corrupt file, a RAW file LibRaw cannot develop) is skipped, as COLMAP skips
+an image it cannot read, with a warning naming the input file; the caller decides whether
+enough remain (`SkippedPicture`, `write_skipped_list`).
 """
 
 from __future__ import annotations
@@ -25,6 +30,7 @@ from PIL import Image
 from tqdm import tqdm
 
 from rdc.errors import RdcError
+from rdc.fsutil import write_text_atomic
 from rdc.layout import INDIVIDUAL_PICTURES
 from rdc.media.cameras import default_camera
 from rdc.media.database import CameraSpec
@@ -35,6 +41,34 @@ logger = logging.getLogger(__name__)
 
 JPEG_QUALITY = 95
 _LIST_AT_MOST = 20
+
+
+@dataclass(frozen=True)
+class SkippedPicture:
+    """A picture of the input that cannot be read, and why."""
+
+    source: Path
+    reason: str
+
+
+class UnreadablePicture(RdcError):
+    """A picture file that cannot be decoded (truncated, corrupt, not what its name says)."""
+
+
+def picture_problem(path: Path) -> str | None:
+    """Why the JPEG or PNG `path` cannot be decoded in full (None: it can).
+
+    The whole image is decoded, so that a truncated file is found here and not by the
+    feature extraction of step 4.
+    """
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # odd EXIF, large images: not a reason to skip
+            with Image.open(path) as image:
+                image.load()
+    except (OSError, SyntaxError, ValueError, Image.DecompressionBombError) as error:
+        return f"cannot decode it ({type(error).__name__}: {error})"
+    return None
 
 
 @dataclass(frozen=True)
@@ -71,7 +105,8 @@ def find_pictures(root: Path, pic_ext: Sequence[str], raw_ext: Sequence[str]) ->
 def develop_raw(source: Path, destination: Path) -> tuple[int, int]:
     """Develop a RAW file to a JPEG (quality `JPEG_QUALITY`); returns (width, height).
 
-    Raises `RdcError` when rawpy (the `raw` extra) is missing or cannot read the file.
+    Raises `RdcError` when rawpy (the `raw` extra) is missing, `UnreadablePicture` when
+    it cannot read the file.
     """
     try:
         import rawpy
@@ -83,7 +118,7 @@ def develop_raw(source: Path, destination: Path) -> tuple[int, int]:
         with rawpy.imread(str(source)) as raw:
             rgb = raw.postprocess(use_camera_wb=True, output_bps=8)
     except Exception as error:  # rawpy raises LibRaw* errors, not one base class
-        raise RdcError(
+        raise UnreadablePicture(
             f"cannot develop this RAW picture: {type(error).__name__}: {error}",
             path=source,
             fix="check the file, convert it to JPEG yourself, or remove it from the input folder",
@@ -148,13 +183,13 @@ def copy_pictures(
     raw_ext: Sequence[str],
     image_root_name: str = INDIVIDUAL_PICTURES,
     exclude: Container[str] = frozenset(),
-) -> list[Picture]:
+) -> tuple[list[Picture], list[SkippedPicture]]:
     """Copy (or develop) the pictures under `root` into `destination`, keeping the tree.
 
     `destination` stands for `COLMAP_img_root/<image_root_name>` (the caller may pass a
     temporary folder renamed there later). Pictures whose image name is in `exclude`
-    (e.g. those a workspace already has) are left out. Raises `RdcError` naming a
-    picture that cannot be opened.
+    (e.g. those a workspace already has) are left out. Returns the pictures copied and
+    those skipped because they cannot be decoded (a warning names each input file).
     """
     planned = [
         (source, relative, is_raw)
@@ -162,36 +197,97 @@ def copy_pictures(
         if f"{image_root_name}/{relative}" not in exclude
     ]
     pictures: list[Picture] = []
+    skipped: list[SkippedPicture] = []
     for source, relative, is_raw in tqdm(planned, desc="pictures", unit="picture", disable=None):
-        target = destination / relative
-        target.parent.mkdir(parents=True, exist_ok=True)
-        if is_raw:
-            size = develop_raw(source, target)
+        picture = _copy_picture(source, relative, is_raw, destination, image_root_name)
+        if isinstance(picture, SkippedPicture):
+            skipped.append(picture)
         else:
-            shutil.copy2(source, target)
-            size = None
-        try:
-            exif = read_exif(target if is_raw else source)
-        except OSError as error:
-            raise RdcError(
-                f"cannot open this picture: {error}",
-                path=source,
-                fix="check the file, or remove it from the input folder",
-            ) from error
-        if size is not None and (exif.width, exif.height) != size:
-            exif = replace(exif, width=size[0], height=size[1])
-        folder = relative.parent.as_posix()
-        pictures.append(
-            Picture(
-                source=source,
-                name=f"{image_root_name}/{relative.as_posix()}",
-                folder="" if folder == "." else folder,
-                raw=is_raw,
-                exif=exif,
-            )
-        )
+            pictures.append(picture)
+    _warn_skipped(skipped, len(planned))
     _warn_exif_problems(pictures)
-    return pictures
+    return pictures, skipped
+
+
+def _copy_picture(
+    source: Path, relative: PurePosixPath, is_raw: bool, destination: Path, image_root_name: str
+) -> Picture | SkippedPicture:
+    """One picture of `copy_pictures`, or why it is skipped (nothing is written then)."""
+    target = destination / relative
+    size = None
+    if is_raw:
+        target.parent.mkdir(parents=True, exist_ok=True)
+        try:
+            size = develop_raw(source, target)
+        except UnreadablePicture as error:
+            target.unlink(missing_ok=True)
+            return SkippedPicture(source, error.what)
+    else:
+        problem = picture_problem(source)
+        if problem is not None:
+            return SkippedPicture(source, problem)
+    try:
+        exif = read_exif(target if is_raw else source)
+    except OSError as error:
+        target.unlink(missing_ok=True)
+        return SkippedPicture(source, f"cannot open it: {error}")
+    if not is_raw:
+        target.parent.mkdir(parents=True, exist_ok=True)
+        shutil.copy2(source, target)
+    if size is not None and (exif.width, exif.height) != size:
+        exif = replace(exif, width=size[0], height=size[1])
+    folder = relative.parent.as_posix()
+    return Picture(
+        source=source,
+        name=f"{image_root_name}/{relative.as_posix()}",
+        folder="" if folder == "." else folder,
+        raw=is_raw,
+        exif=exif,
+    )
+
+
+def _listing(skipped: Sequence[SkippedPicture]) -> str:
+    listed = "\n".join(f"  {p.source}: {p.reason}" for p in skipped[:_LIST_AT_MOST])
+    more = (
+        f"\n  ... and {len(skipped) - _LIST_AT_MOST} more" if len(skipped) > _LIST_AT_MOST else ""
+    )
+    return listed + more
+
+
+def _warn_skipped(skipped: Sequence[SkippedPicture], total: int) -> None:
+    if skipped:
+        logger.warning(
+            "%d of %d pictures cannot be read and are skipped (fix or remove them to use "
+            "them):\n%s",
+            len(skipped),
+            total,
+            _listing(skipped),
+        )
+
+
+def check_enough_pictures(
+    pictures: Sequence[Picture], skipped: Sequence[SkippedPicture], *, other_images: bool
+) -> None:
+    """Raise `RdcError` when unreadable pictures leave fewer than 2 images for the
+    photogrammetry (`other_images`: video frames will join them)."""
+    if skipped and len(pictures) < 2 and not other_images:
+        raise RdcError(
+            f"{len(skipped)} of {len(pictures) + len(skipped)} pictures cannot be read, which "
+            f"leaves {len(pictures)} and no video: the photogrammetry needs at least 2 "
+            f"images\n{_listing(skipped)}",
+            path=skipped[0].source.parent,
+            fix="replace the unreadable pictures by good copies, or add pictures or videos",
+        )
+
+
+def write_skipped_list(path: Path, skipped: Sequence[SkippedPicture]) -> Path | None:
+    """List the skipped pictures in `path` (`<input file>\t<why>` a line; the run's
+    summary counts them); remove an earlier list when none was skipped."""
+    if not skipped:
+        path.unlink(missing_ok=True)
+        return None
+    write_text_atomic(path, "".join(f"{p.source}\t{p.reason}\n" for p in skipped))
+    return path
 
 
 def _warn_exif_problems(pictures: Sequence[Picture]) -> None:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import logging
+from collections.abc import Sequence
 from contextlib import ExitStack
 from pathlib import Path
 
@@ -13,7 +14,14 @@ from rdc.media.centroid import first_valid, workspace_centroid
 from rdc.media.database import ImageRow, write_rows
 from rdc.media.gps import check_system
 from rdc.media.lists import georef_lines, list_text
-from rdc.media.pictures import copy_pictures, folder_cameras, gps_positions, pictures_table
+from rdc.media.pictures import (
+    check_enough_pictures,
+    copy_pictures,
+    folder_cameras,
+    gps_positions,
+    pictures_table,
+    write_skipped_list,
+)
 from rdc.media.sky import generate_sky_masks
 from rdc.media.videos import VideoOptions, videos_to_colmap
 from rdc.steps import Context
@@ -23,14 +31,21 @@ logger = logging.getLogger(__name__)
 
 def run_pictures(ctx: Context) -> list[Path]:
     """Step 2: pictures into the image root, their cameras and rows in a new
-    `scan_thorough.db`, their GPS in `georef.txt` and `pictures_metadata.csv`, sky masks."""
+    `scan_thorough.db`, their GPS in `georef.txt` and `pictures_metadata.csv`, sky masks.
+
+    Pictures that cannot be decoded are skipped with a warning and listed in
+    `unreadable_pictures.txt` (the summary counts them); the step stops only when they
+    leave fewer than 2 images and no video."""
     options, workspace, source = ctx.options, ctx.layout.workspace, ctx.layout.input
     check_system(options.system)
     with ExitStack() as stack:
         folder = stack.enter_context(atomic_path(workspace.individual_pictures))
         folder.mkdir()
-        pictures = copy_pictures(
+        pictures, skipped = copy_pictures(
             source.pictures, folder, pic_ext=options.pic_ext, raw_ext=options.raw_ext
+        )
+        check_enough_pictures(
+            pictures, skipped, other_images=_has_videos(source.videos, options.vid_ext)
         )
         cameras, _ = folder_cameras(pictures, options.generic_model)
         xyz = gps_positions(pictures, options.system)
@@ -60,12 +75,22 @@ def run_pictures(ctx: Context) -> list[Path]:
     )
     images = [workspace.colmap_img_root / name for name in table["image_path"]]
     generate_sky_masks(images, workspace.colmap_img_root, workspace.masks, overwrite=True)
+    listed = write_skipped_list(workspace.unreadable_pictures, skipped)
     return [
         workspace.individual_pictures,
         workspace.thorough_db,
         workspace.georef_txt,
         workspace.pictures_metadata,
+        *([listed] if listed is not None else []),
     ]
+
+
+def _has_videos(folder: Path, vid_ext: Sequence[str]) -> bool:
+    """Whether `folder` holds a video (whose frames join the pictures in step 4)."""
+    wanted = {e.lower() for e in vid_ext}
+    return folder.is_dir() and any(
+        p.suffix.lower() in wanted and p.is_file() for p in folder.rglob("*")
+    )
 
 
 def video_options_of(ctx: Context) -> VideoOptions:

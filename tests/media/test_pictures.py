@@ -147,3 +147,56 @@ def test_unreadable_raw_and_mixed_sizes_are_refused(tmp_path: Path) -> None:
     with pytest.raises(RdcError, match=r"different sizes"):
         run_pictures(ctx)
     assert not ctx.layout.workspace.individual_pictures.exists()
+
+
+def _truncate(path: Path) -> Path:
+    data = path.read_bytes()
+    path.write_bytes(data[: len(data) * 2 // 3])
+    return path
+
+
+def test_an_unreadable_picture_is_skipped_by_its_input_name(
+    tmp_path: Path, caplog: pytest.LogCaptureFixture
+) -> None:
+    ctx = _context(tmp_path)
+    pictures = ctx.layout.input.pictures
+    for i in (1, 2):
+        write_jpeg(pictures / f"drone/0{i}.jpg", (64, 48), gps=(48.8566, 2.3522 + i * 1e-4, 60.0))
+    truncated = _truncate(write_jpeg(pictures / "drone/03.jpg", (64, 48), seed=3))
+    (pictures / "drone/04.png").write_bytes(b"\x89PNG\r\n\x1a\n not a png")
+    with caplog.at_level(logging.WARNING):
+        outputs = run_pictures(ctx)
+    ws = ctx.layout.workspace
+    assert "2 of 4 pictures cannot be read and are skipped" in caplog.text
+    assert f"{truncated}: cannot decode it" in caplog.text  # the input file, not the copy
+    assert "Individual_pictures" not in caplog.text
+    assert sorted(p.name for p in (ws.individual_pictures / "drone").iterdir()) == [
+        "01.jpg",
+        "02.jpg",
+    ]
+    assert len(existing_images(ws.thorough_db)) == 2
+    listed = ws.unreadable_pictures.read_text().splitlines()
+    assert [line.split("\t")[0] for line in listed] == [
+        str(truncated),
+        str(pictures / "drone/04.png"),
+    ]
+    assert ws.unreadable_pictures in outputs
+    truncated.unlink()
+    (pictures / "drone/04.png").unlink()
+    run_pictures(ctx)  # all readable now: the list goes
+    assert not ws.unreadable_pictures.exists()
+
+
+def test_too_few_readable_pictures_stop_the_step_unless_videos_follow(tmp_path: Path) -> None:
+    ctx = _context(tmp_path)
+    pictures = ctx.layout.input.pictures
+    write_jpeg(pictures / "a/01.jpg", (64, 48))
+    bad = _truncate(write_jpeg(pictures / "a/02.jpg", (64, 48), seed=2))
+    with pytest.raises(RdcError, match="leaves 1 and no video") as caught:
+        run_pictures(ctx)
+    assert f"{bad}: cannot decode it" in str(caught.value)
+    assert not ctx.layout.workspace.individual_pictures.exists()
+    (ctx.layout.input.videos).mkdir(parents=True)
+    (ctx.layout.input.videos / "flight.mp4").write_bytes(b"frames come from here")
+    run_pictures(ctx)
+    assert len(existing_images(ctx.layout.workspace.thorough_db)) == 1
