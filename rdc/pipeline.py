@@ -131,6 +131,10 @@ def summary(reports: list[StepReport], total_s: float, layout: Layout | None = N
         extra = f" ({r.reason})" if r.reason else ""
         lines.append(f"  step {r.number:>2} {r.title}: {r.status}{extra}, {r.duration_s:.1f} s")
     lines.append(f"  total: {total_s:.1f} s")
+    skipped = layout.workspace.unreadable_pictures if layout is not None else None
+    if skipped is not None and skipped.is_file():
+        count = len(skipped.read_text().splitlines())
+        lines.append(f"  pictures skipped, unreadable: {count} (listed in {skipped})")
     if layout is not None and layout.converted.dataset.is_dir():
         for video, frames, with_depth in dataset_counts(layout.converted.dataset):
             lines.append(f"  {video}: {with_depth} of {frames} frames with ground truth")
