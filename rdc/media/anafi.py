@@ -97,8 +97,13 @@ def anafi_metadata(vmeta_csv: Path, video: VideoInfo, system: str) -> pd.DataFra
     `location_latitude/longitude/altitude`) of a vmeta-extract CSV."""
     try:
         raw = pd.read_csv(vmeta_csv, sep=r"\s+")
-    except (pd.errors.ParserError, pd.errors.EmptyDataError) as error:
-        raise RdcError(f"vmeta-extract wrote an unreadable CSV: {error}", path=vmeta_csv) from error
+    except (pd.errors.ParserError, pd.errors.EmptyDataError, UnicodeDecodeError) as error:
+        raise RdcError(
+            f"vmeta-extract wrote an unreadable CSV of its metadata: {error}",
+            path=video.path,  # the input, not the temporary CSV
+            fix="check the video plays and holds Anafi metadata; otherwise give "
+            "<video>_metadata.csv",
+        ) from error
     missing = [c for c in VMETA_COLUMNS if c not in raw.columns]
     if missing:
         raise RdcError(
@@ -115,6 +120,19 @@ def anafi_metadata(vmeta_csv: Path, video: VideoInfo, system: str) -> pd.DataFra
             fix="check the video plays to its end; otherwise give <video>_metadata.csv",
         )
     raw = raw.reset_index(drop=True)
+    columns = list(VMETA_COLUMNS)
+    numbers = raw[columns].apply(pd.to_numeric, errors="coerce")
+    words = (numbers.isna() & raw[columns].notna()).to_numpy()
+    if words.any():
+        row, at = (int(i) for i in np.argwhere(words)[0])
+        raise RdcError(
+            f"vmeta-extract's CSV, column {columns[at]!r}, row {row + 1}: "
+            f"{raw[columns[at]].iloc[row]!r} is not a number",
+            path=video.path,
+            fix="check the video's metadata with vmeta-extract; otherwise give "
+            "<video>_metadata.csv",
+        )
+    raw[columns] = numbers
     n = len(raw)
     valid = raw["location_valid"].to_numpy().astype(bool)
     xyz = gps_to_system(
