@@ -187,6 +187,15 @@ def read_metadata_csv(path: Path | str, video: VideoInfo) -> pd.DataFrame:
             path=path,
             fix=_CSV_FIX,
         )
+    if video.truncated and len(table) > video.n_frames:
+        raise RdcError(
+            f"the video is truncated: its index lists {video.indexed_frames} frames and "
+            f"{path.name} has {len(table)} rows, but only the first {video.n_frames} frames "
+            "are in the file",
+            path=video.path,
+            fix="copy the video again (from the drone's card), or cut its metadata CSV to the "
+            f"first {video.n_frames} rows",
+        )
     if len(table) != video.n_frames:
         raise RdcError(
             f"{len(table)} rows but the video {video.path.name} has {video.n_frames} frames: "

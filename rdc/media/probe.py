@@ -36,6 +36,8 @@ class VideoInfo:
         time_us: `(n_frames,)` int64 presentation time of each frame, microseconds from the
             stream's start (the first frame at 0 when the stream starts at 0).
         codec: decoder name (e.g. `h264`).
+        indexed_frames: frames the container's index lists (0: it lists none).
+        truncated: the index lists more frames than the file holds (its end is missing).
     """
 
     path: Path
@@ -44,6 +46,8 @@ class VideoInfo:
     fps: float
     time_us: npt.NDArray[np.int64]
     codec: str
+    indexed_frames: int = 0
+    truncated: bool = False
 
     @property
     def n_frames(self) -> int:
@@ -77,12 +81,10 @@ def probe_video(path: Path | str) -> VideoInfo:
             stream = container.streams.video[0]
             time_base = stream.time_base or Fraction(1, 1_000_000)
             start = stream.start_time or 0
-            pts = [
-                packet.pts
-                for packet in container.demux(stream)
-                if packet.pts is not None and packet.size and not packet.is_discard
-            ]
+            packets = [p for p in container.demux(stream) if p.pts is not None and p.size]
+            pts = [packet.pts for packet in packets if not packet.is_discard]
             rate = stream.average_rate or stream.guessed_rate or stream.base_rate
+            indexed = int(stream.frames or 0)
         with av.open(str(path)) as container:
             stream = container.streams.video[0]
             first = next(container.decode(stream), None)
@@ -105,7 +107,15 @@ def probe_video(path: Path | str) -> VideoInfo:
     else:
         fps = 30.0
         logger.warning("%s: no frame rate in the file, %g fps assumed", path, fps)
-    info = VideoInfo(path, int(width), int(height), fps, time_us, codec)
+    truncated = indexed > len(packets)
+    info = VideoInfo(path, int(width), int(height), fps, time_us, codec, indexed, truncated)
+    if truncated:
+        logger.warning(
+            "%s: the video is truncated: its index lists %d frames, %d are in the file",
+            path,
+            indexed,
+            len(packets),
+        )
     logger.debug(
         "%s: %dx%d, %.3f fps, %d frames (%s)", path, width, height, fps, info.n_frames, codec
     )
