@@ -17,7 +17,7 @@ import numpy as np
 
 from rdc.errors import RdcError
 from rdc.fsutil import atomic_path
-from rdc.media.database import CameraSpec, add_reserved_rows
+from rdc.media.database import CameraSpec, add_reserved_rows, check_database
 from rdc.media.lists import read_list
 from rdc.media.metadata import POSITION_COLUMNS, read_video_metadata
 
@@ -34,6 +34,8 @@ def add_frames_to_database(database: Path, metadata: Path, frame_list: Path) -> 
         raise RdcError(
             "no such frame list", path=frame_list, fix="give lowfps.txt or a full_chunk_<n>.txt"
         )
+    if database.is_file():
+        check_database(database)
     table = read_video_metadata(metadata, required=_REQUIRED)
     names = read_list(frame_list)
     index = {name: i for i, name in enumerate(table["image_path"])}

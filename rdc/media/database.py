@@ -64,15 +64,36 @@ class ImageRow:
     position: tuple[float, float, float] | None = None
 
 
+_DATABASE_FIX = (
+    "give a COLMAP database (e.g. the workspace's scan_thorough.db), or copy it again from "
+    "the workspace"
+)
+
+
 @contextlib.contextmanager
 def sqlite_connection(path: Path) -> Iterator[sqlite3.Connection]:
-    """A connection to the SQLite database `path`, committed when the block ends without error."""
+    """A connection to the SQLite database `path`, committed when the block ends without error.
+
+    A file that is not a database (or a damaged one) raises `RdcError` naming it."""
     connection = sqlite3.connect(str(path))
     try:
         yield connection
         connection.commit()
+    except sqlite3.DatabaseError as error:
+        if type(error) is not sqlite3.DatabaseError:  # a query's error, not the file's
+            raise
+        raise RdcError(f"not a readable database: {error}", path=path, fix=_DATABASE_FIX) from error
     finally:
         connection.close()
+
+
+def check_database(path: Path) -> None:
+    """Raise `RdcError` naming `path` unless it is a COLMAP database whose images can be read
+    (before working on a copy of it, so that the message names the file given)."""
+    try:
+        existing_images(path)
+    except sqlite3.Error as error:
+        raise RdcError(f"not a COLMAP database: {error}", path=path, fix=_DATABASE_FIX) from error
 
 
 def ensure_database(path: Path) -> None:
@@ -287,3 +308,19 @@ def add_reserved_rows(
     write_rows(path, missing, rows)
     logger.info("%s: %d images added, %d already there", path, len(rows), len(names) - len(rows))
     return [int(i) for i in ids]
+
+
+def set_position_uncertainty(path: Path, horizontal_m: float, vertical_m: float) -> int:
+    """Give every pose prior of the database the covariance of a GPS fix with these standard
+    deviations (metres); the number of priors. The mapper weighs the priors by it."""
+    covariance = np.diag([horizontal_m**2, horizontal_m**2, vertical_m**2])
+    database = pycolmap.Database.open(str(path))
+    try:
+        priors = database.read_all_pose_priors()
+        with pycolmap.DatabaseTransaction(database):
+            for prior in priors:
+                prior.position_covariance = covariance
+                database.update_pose_prior(prior)
+    finally:
+        database.close()
+    return len(priors)
