@@ -15,11 +15,19 @@ from rdc.frames import ned_quat_from_cam_from_world
 
 
 def write_video(
-    path: Path, n_frames: int = 30, width: int = 64, height: int = 48, fps: int = 10
+    path: Path,
+    n_frames: int = 30,
+    width: int = 64,
+    height: int = 48,
+    fps: int = 10,
+    *,
+    faststart: bool = False,
 ) -> Path:
-    """An H.264 video whose frame `n` (1-based) shows `n` as its mean grey level step."""
+    """An H.264 video whose frame `n` (1-based) shows `n` as its mean grey level step
+    (with `faststart`, its index before the frames, as cameras write it)."""
     path.parent.mkdir(parents=True, exist_ok=True)
-    with av.open(str(path), mode="w", format="mp4") as container:
+    options = {"movflags": "faststart"} if faststart else {}
+    with av.open(str(path), mode="w", format="mp4", options=options) as container:
         stream = container.add_stream("libx264", rate=Fraction(fps, 1))
         stream.width, stream.height, stream.pix_fmt = width, height, "yuv420p"
         stream.options = {"preset": "ultrafast", "crf": "10"}
