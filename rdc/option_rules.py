@@ -37,9 +37,9 @@ class Rule(Protocol):
 
 def _show(value: Any) -> str:
     """`value` as the user typed it: -3 for -3.0, 0.05 for 0.05."""
-    if isinstance(value, float) and math.isfinite(value):
-        return f"{value:g}"
-    return str(value)
+    if isinstance(value, float) and value.is_integer():
+        return str(int(value))
+    return repr(value) if isinstance(value, float) else str(value)
 
 
 @dataclass(frozen=True)
@@ -154,6 +154,20 @@ class Below:
         if other is None or float(value) < float(other):
             return None
         return f"must be < {self.flag} ({_show(other)}), got {_show(value)}"
+
+
+@dataclass(frozen=True)
+class Above:
+    """More than another option's value (`dest`, shown as `flag`)."""
+
+    dest: str
+    flag: str
+
+    def problem(self, value: Any, args: argparse.Namespace) -> str | None:
+        other = getattr(args, self.dest, None)
+        if other is None or float(value) > float(other):
+            return None
+        return f"must be > {self.flag} ({_show(other)}), got {_show(value)}"
 
 
 @dataclass(frozen=True)

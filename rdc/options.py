@@ -29,6 +29,7 @@ from pathlib import Path
 from typing import Any
 
 from rdc.option_rules import (
+    Above,
     Below,
     Both,
     CheckedParser,
@@ -483,7 +484,7 @@ RULES: dict[str, Rule] = {
     "max_num_matches": count(1),
     "vocab_tree": ExistingFile(),
     "stereo_min_depth": Both(positive(), Below("stereo_max_depth", "--stereo_max_depth")),
-    "stereo_max_depth": positive(),
+    "stereo_max_depth": Both(positive(), Above("stereo_min_depth", "--stereo_min_depth")),
     # Occlusion mesh
     "normals_radius": positive(),
     "normals_neighbours": count(3),

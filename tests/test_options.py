@@ -231,6 +231,8 @@ def test_every_numeric_and_path_option_has_a_rule(script: str) -> None:
         (["--orientation_weight", "-1"], "option --orientation_weight: must be >= 0, got -1"),
         (["--stereo_min_depth", "5", "--stereo_max_depth", "2"],
          "option --stereo_min_depth: must be < --stereo_max_depth (2), got 5"),
+        (["--stereo_max_depth", "0.05"],
+         "option --stereo_max_depth: must be > --stereo_min_depth (0.1), got 0.05"),
         (["--skip_step", "3", "0"], "option --skip_step: must be >= 1, got 0"),
         (["--vocab_tree", "nothing.bin"], "option --vocab_tree: no such file: nothing.bin"),
         (["--eth3d", "nowhere"], "option --eth3d: no such folder: nowhere"),
