@@ -26,7 +26,8 @@ def test_a_sample_gives_earlier_frames_by_displacement(
     sample = engine[0]
     # Frames 9, 8, 7, 6 (interpolated: its pose is valid) and 5; frame 4 has no pose.
     assert len(sample) == 5
-    np.testing.assert_allclose(sample.displacements, STEP_M * np.arange(5), rtol=1e-6)
+    # Index 0 is the test frame itself: inv(pose) @ pose leaves ~1e-16 m, not an exact 0.
+    np.testing.assert_allclose(sample.displacements, STEP_M * np.arange(5), rtol=1e-6, atol=1e-9)
     image, intrinsics, pose = sample.get_frame()
     assert image.shape == (HEIGHT // 2, WIDTH // 2, 3) and image.dtype == np.uint8
     np.testing.assert_allclose(intrinsics, [[15, 0, 8], [0, 15, 6], [0, 0, 1]])

@@ -76,4 +76,4 @@ def test_evaluate_a_perfect_and_a_doubled_estimate(tmp_path: Path) -> None:
     invariant = evaluate(
         tmp_path, estimates, files, options=EvaluationOptions(scale_invariant=True)
     )
-    assert invariant.rows()[4]["AbsDiff"] == pytest.approx(0.0)
+    assert invariant.rows()[4]["AbsDiff"] == pytest.approx(0.0, abs=1e-12)
