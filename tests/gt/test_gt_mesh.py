@@ -62,7 +62,8 @@ def test_raycast_depth_and_max_depth() -> None:
     mesh = TriangleMesh([[-10, -10, 5], [10, -10, 5], [0, 10, 5]], [[0, 1, 2]])
     scene = OcclusionScene([mesh, TriangleMesh.empty()])
     directions = np.array([[0, 0, 1.0], [0.1, 0.1, 1.0], [0, 0, -1.0]])
-    np.testing.assert_allclose(scene.cast(np.zeros(3), directions), [5, 5, np.inf])
+    # float32 ray parameters from Embree, whose kernels depend on the CPU: ~2 ulps at 5 m
+    np.testing.assert_allclose(scene.cast(np.zeros(3), directions), [5, 5, np.inf], atol=1e-6)
     np.testing.assert_allclose(scene.cast(np.zeros(3), directions, max_t=4.0), [np.inf] * 3)
     assert np.isinf(OcclusionScene([]).cast(np.zeros(3), directions)).all()
 
