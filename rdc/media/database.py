@@ -310,10 +310,22 @@ def add_reserved_rows(
     return [int(i) for i in ids]
 
 
-def set_position_uncertainty(path: Path, horizontal_m: float, vertical_m: float) -> int:
-    """Give every pose prior of the database the covariance of a GPS fix with these standard
-    deviations (metres); the number of priors. The mapper weighs the priors by it."""
+@contextlib.contextmanager
+def position_uncertainty(path: Path, horizontal_m: float, vertical_m: float) -> Iterator[int]:
+    """Within the block, every pose prior of the database has the covariance of a GPS fix
+    with these standard deviations (metres), which the mapper weighs the priors by; yields
+    their number. After it, the covariances are unknown again (NaN), as steps 2 and 3 write
+    them: pycolmap 4.2's sequential matching with loop detection corrupts a database whose
+    priors have a covariance (`database disk image is malformed`, the process aborted)."""
     covariance = np.diag([horizontal_m**2, horizontal_m**2, vertical_m**2])
+    count = _set_prior_covariance(path, covariance)
+    try:
+        yield count
+    finally:
+        _set_prior_covariance(path, np.full((3, 3), np.nan))
+
+
+def _set_prior_covariance(path: Path, covariance: npt.NDArray[np.float64]) -> int:
     database = pycolmap.Database.open(str(path))
     try:
         priors = database.read_all_pose_priors()

@@ -102,6 +102,13 @@ class MappingOptions:
     """Cameras whose intrinsics are known and must not be refined."""
     image_names: tuple[str, ...] = ()
     """Map only these images (default: every image of the database with features)."""
+    initial_pair: tuple[int, int] | None = None
+    """Image ids of the pair to start from (default: the mapper chooses)."""
+    position_priors: bool = False
+    """Weigh the database's position priors in the bundle adjustments (robust loss), so
+    the model is mapped in their frame and cannot drift far from them."""
+    gps_noise_m: float = 2.0
+    """With `position_priors`: the priors' horizontal standard deviation (vertical twice)."""
     min_num_matches: int = 15
     num_threads: int = -1
 

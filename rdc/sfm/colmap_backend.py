@@ -481,6 +481,14 @@ class ColmapBackend:
                     "--image_list_path",
                     stack.enter_context(_list_file(options.image_names, scratch)),
                 ]
+            if options.initial_pair is not None:
+                args += [
+                    "--Mapper.init_image_id1", options.initial_pair[0],
+                    "--Mapper.init_image_id2", options.initial_pair[1],
+                ]  # fmt: skip
+            if options.position_priors:
+                # COLMAP 3's mapper has no position priors: the quality gate judges the model
+                logger.info("COLMAP %d.%d maps without the position priors", *self.version)
             if options.input_model is not None:
                 args += [
                     "--input_path", _export_model(options.input_model, scratch / "input"),

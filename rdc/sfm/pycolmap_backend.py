@@ -24,6 +24,7 @@ import pycolmap
 from PIL import Image
 
 from rdc.fsutil import atomic_path
+from rdc.media.database import position_uncertainty
 from rdc.sfm.backend import (
     BundleOptions,
     ExhaustivePairing,
@@ -257,13 +258,25 @@ class PycolmapBackend:
         pipeline.constant_cameras = set(options.constant_camera_ids)
         if options.image_names:
             pipeline.image_names = list(options.image_names)
+        if options.initial_pair is not None:
+            pipeline.init_image_id1, pipeline.init_image_id2 = options.initial_pair
+        if options.position_priors:
+            pipeline.use_prior_position = True
+            pipeline.use_robust_loss_on_prior_position = True
         return pipeline
 
     def map(
         self, database: Path, image_root: Path, output: Path, options: MappingOptions
     ) -> list[Path]:
         pipeline = self._pipeline_options(options)
-        with native_output_to_log(), _scratch(output) as scratch:
+        sigma = options.gps_noise_m
+        with (
+            native_output_to_log(),
+            _scratch(output) as scratch,
+            position_uncertainty(database, sigma, 2 * sigma)
+            if options.position_priors
+            else contextlib.nullcontext(),
+        ):
             models = pycolmap.incremental_mapping(
                 database,
                 image_root,

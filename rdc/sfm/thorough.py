@@ -17,6 +17,8 @@ from __future__ import annotations
 
 import logging
 import shutil
+import tempfile
+from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
@@ -33,6 +35,7 @@ from rdc.sfm.backend import (
     BundleOptions,
     ExhaustivePairing,
     ExtractionOptions,
+    ImportedPairs,
     MappingOptions,
     MatchingOptions,
     Pairing,
@@ -40,8 +43,11 @@ from rdc.sfm.backend import (
     SpatialPairing,
     VocabTreePairing,
 )
+from rdc.sfm.initial_pair import picture_pairs_by_inliers
 from rdc.sfm.models import model_format, read_model, write_model
+from rdc.sfm.pairs import database_priors, prior_pairs, write_pairs
 from rdc.sfm.pycolmap_backend import PycolmapBackend
+from rdc.sfm.quality import GPS_NOISE_M, ModelQuality, model_quality, problems
 from rdc.steps import Context
 
 logger = logging.getLogger(__name__)
@@ -131,11 +137,25 @@ def workspace_vocab_tree(
     return backend.build_vocab_tree(workspace.thorough_db, tree)
 
 
-def _pairing(ctx: Context, backend: PhotogrammetryBackend, n_images: int) -> Pairing:
+def _pairing(
+    ctx: Context, backend: PhotogrammetryBackend, names: list[str], pairs_file: Path
+) -> Pairing:
     options, workspace = ctx.options, ctx.layout.workspace
+    n_images = len(names)
     if options.match_method is MatchMethod.EXHAUSTIVE:
         return ExhaustivePairing()
     if options.match_method is MatchMethod.SPATIAL:
+        orientations, _ = video_priors(workspace.full_metadata)
+        priors = database_priors(workspace.thorough_db, names, orientations)
+        if len(priors) >= 2 and not any(" " in name for name in priors):
+            pairs = prior_pairs(priors)
+            logger.info(
+                "%d pairs from the positions of %d images (%d with an orientation)",
+                len(pairs),
+                len(priors),
+                sum(p.direction is not None for p in priors.values()),
+            )
+            return ImportedPairs(pairs_file=write_pairs(pairs_file, pairs))
         return SpatialPairing(max_num_neighbors=min(SPATIAL_NEIGHBOURS, max(5, n_images - 1)))
     tree = options.vocab_tree
     if tree is None:
@@ -143,6 +163,11 @@ def _pairing(ctx: Context, backend: PhotogrammetryBackend, n_images: int) -> Pai
     else:
         _checked_vocab_tree(tree, backend)
     return VocabTreePairing(vocab_tree=tree, num_images=min(100, max(5, n_images - 1)))
+
+
+def prior_positions(database: Path, names: list[str]) -> dict[str, np.ndarray]:
+    """name -> position prior (world frame) of the images of `names` that have one."""
+    return {name: prior.position for name, prior in database_priors(database, names).items()}
 
 
 def run_thorough(ctx: Context) -> list[Path]:
@@ -158,8 +183,9 @@ def run_thorough(ctx: Context) -> list[Path]:
     if not workspace.thorough_db.is_file():
         raise RdcError("no database", path=workspace.thorough_db, fix="run steps 2 and 3 first")
     logger.warning("thorough photogrammetry on %d images", len(names))
+    database = workspace.thorough_db
     backend.extract_features(
-        workspace.thorough_db,
+        database,
         workspace.colmap_img_root,
         names,
         ExtractionOptions(
@@ -168,44 +194,173 @@ def run_thorough(ctx: Context) -> list[Path]:
             more_features=options.more_sift_features,
         ),
     )
-    backend.match(
-        workspace.thorough_db,
-        _pairing(ctx, backend, len(names)),
-        MatchingOptions(max_num_matches=options.max_num_matches, guided=options.guided_matching),
+    matching = MatchingOptions(
+        max_num_matches=options.max_num_matches, guided=options.guided_matching
     )
-    constant = known_video_cameras(workspace.thorough_db)
-    with atomic_path(workspace.thorough) as tmp:
-        models = backend.map(
-            workspace.thorough_db,
-            workspace.colmap_img_root,
-            tmp,
-            MappingOptions(
-                multiple_models=options.multiple_models,
-                constant_camera_ids=constant,
-                image_names=tuple(names),
-            ),
+    with tempfile.TemporaryDirectory(prefix="rdc_pairs_") as scratch:
+        backend.match(
+            database, _pairing(ctx, backend, names, Path(scratch) / "pairs.txt"), matching
         )
+    mapping = ThoroughMapping(ctx, backend, names)
+    with atomic_path(workspace.thorough) as tmp:
+        best = mapping.run(tmp, matching)
+    return [workspace.thorough / best.name]
+
+
+class ThoroughMapping:
+    """Step 4's mapping with its quality gate (`rdc.sfm.quality`) and remedies, in order:
+
+    1. mapping started from the best connected pair of pictures (`rdc.sfm.initial_pair`),
+       with the GPS priors where at least 3 images have one;
+    2. mapping started where the mapper chooses;
+    3. the images left out matched with every image of the scan, and mapping again.
+
+    After each mapping the images left out get a second chance (retrieval among the
+    registered images by the vocabulary tree, then registration) and the model its final
+    bundle adjustment. The first model that passes the gate is kept; when none does, the
+    step stops with the figures at fault, never passing a wrong model on.
+    """
+
+    def __init__(self, ctx: Context, backend: PhotogrammetryBackend, names: list[str]):
+        self.ctx = ctx
+        self.backend = backend
+        self.names = names
+        self.workspace = ctx.layout.workspace
+        self.database = self.workspace.thorough_db
+        self.positions = prior_positions(self.database, names)
+        self.use_priors = len(self.positions) >= 3 and isinstance(backend, PycolmapBackend)
+        self.constant = known_video_cameras(self.database)
+
+    def run(self, folder: Path, matching: MatchingOptions) -> Path:
+        starts = picture_pairs_by_inliers(self.database, self.names)[:1]
+        attempts: list[tuple[str, tuple[int, int] | None]] = [
+            (f"started from pictures {pair[0]} and {pair[1]}", pair) for pair in starts
+        ] + [("started where the mapper chose", None)]
+        failures: list[str] = []
+        for number, (how, start) in enumerate(attempts, 1):
+            model, found = self._attempt(folder, start, number, how)
+            if not found:
+                return model
+            failures.append(f"{how}: " + "; ".join(found))
+        left_out = self._quality(model).missing if model.exists() else tuple(self.names)
+        if left_out:
+            logger.warning(
+                "the thorough model fails its checks: %d images left out matched with every "
+                "image of the scan, and mapping again",
+                len(left_out),
+            )
+            self._match_left_out(left_out, matching)
+            again = picture_pairs_by_inliers(self.database, self.names)[:1]
+            model, found = self._attempt(
+                folder, again[0] if again else None, len(attempts) + 1, "after more pairs"
+            )
+            if not found:
+                return model
+            failures.append(
+                "after matching the images left out with every image: " + "; ".join(found)
+            )
+        raise RdcError(
+            "the thorough model is wrong, whatever the start: " + " | ".join(failures),
+            path=self.database,
+            fix="check the pictures and video frames overlap and their GPS positions are right "
+            "(the images named above); try --match_method exhaustive, more --total_frames, or "
+            "pictures taken for photogrammetry",
+        )
+
+    def _attempt(
+        self, folder: Path, start: tuple[int, int] | None, number: int, how: str
+    ) -> tuple[Path, list[str]]:
+        if folder.exists():
+            shutil.rmtree(folder)  # the previous attempt's
+        try:
+            models = self.backend.map(
+                self.database,
+                self.workspace.colmap_img_root,
+                folder,
+                MappingOptions(
+                    multiple_models=self.ctx.options.multiple_models,
+                    constant_camera_ids=self.constant,
+                    image_names=tuple(self.names),
+                    initial_pair=start,
+                    position_priors=self.use_priors,
+                    gps_noise_m=GPS_NOISE_M,
+                ),
+            )
+        except RdcError as error:
+            logger.warning("mapping %d (%s): %s", number, how, error)
+            return folder / "0", ["the mapper built no model"]
         best = models[0]
-        if not options.multiple_models:
+        if not self.ctx.options.multiple_models:
             for other in models[1:]:
                 shutil.rmtree(other)
-        # The seed's last `colmap bundle_adjuster`, refining the distortion too and, for the
-        # pictures' cameras (EXIF gives no principal point), the principal point; cameras
+        self._second_chance(best)
+        # The original's last `colmap bundle_adjuster`, refining the distortion too and, for
+        # the pictures' cameras (EXIF gives no principal point), the principal point; cameras
         # known from video metadata stay as they are.
-        backend.bundle_adjust(
+        self.backend.bundle_adjust(
             best,
             best,
             BundleOptions(
                 refine_extra_params=True,
                 refine_principal_point=True,
-                constant_camera_ids=constant,
+                constant_camera_ids=self.constant,
             ),
         )
-        registered = read_model(best).num_reg_images()
-    logger.warning(
-        "thorough model: %d of %d images registered (%s)", registered, len(names), best.name
-    )
-    return [workspace.thorough / best.name]
+        quality = self._quality(best)
+        found = problems(quality, metric=self.use_priors)
+        logger.log(
+            logging.INFO if not found else logging.WARNING,
+            "mapping %d (%s): %s%s",
+            number,
+            how,
+            quality.describe(),
+            "" if not found else " -- " + "; ".join(found),
+        )
+        return best, found
+
+    def _quality(self, model: Path) -> ModelQuality:
+        return model_quality("thorough model", read_model(model), self.names, self.positions)
+
+    def _second_chance(self, model: Path) -> None:
+        """Images the mapper left out: matched with the images the vocabulary tree finds
+        like them, then registered into the model."""
+        rec = read_model(model)
+        posed = {im.name for im in rec.images.values() if im.has_pose}
+        left_out = [n for n in self.names if n not in posed]
+        if not left_out:
+            return
+        tree = workspace_vocab_tree(self.ctx.options, self.workspace, self.backend)
+        with tempfile.TemporaryDirectory(prefix="rdc_left_out_") as scratch:
+            listed = Path(scratch) / "left_out.txt"
+            listed.write_text("".join(f"{n}\n" for n in left_out))
+            self.backend.match(
+                self.database,
+                VocabTreePairing(
+                    vocab_tree=tree,
+                    num_images=min(50, max(5, len(self.names) - 1)),
+                    match_list=listed,
+                ),
+                MatchingOptions(max_num_matches=self.ctx.options.max_num_matches),
+            )
+        report = self.backend.register(
+            self.database, self.workspace.colmap_img_root, model, model, left_out
+        )
+        logger.info(
+            "second chance: %d of the %d images left out registered",
+            len(report.registered),
+            len(left_out),
+        )
+
+    def _match_left_out(self, left_out: Sequence[str], matching: MatchingOptions) -> None:
+        pairs = sorted(
+            {(a, b) if a < b else (b, a) for a in left_out for b in self.names if a != b}
+        )
+        with tempfile.TemporaryDirectory(prefix="rdc_pairs_") as scratch:
+            self.backend.match(
+                self.database,
+                ImportedPairs(pairs_file=write_pairs(Path(scratch) / "pairs.txt", sorted(pairs))),
+                matching,
+            )
 
 
 def biggest_model(thorough: Path) -> Path:
@@ -247,6 +402,7 @@ def run_georegistration(ctx: Context) -> list[Path]:
     rec = read_model(biggest_model(workspace.thorough))
     references = read_georef(workspace.georef_txt) if workspace.georef_txt.is_file() else {}
     orientations, groups = video_priors(workspace.full_metadata)
+    names = [im.name for im in rec.images.values()]
     georegister(
         rec,
         references,
@@ -254,6 +410,23 @@ def run_georegistration(ctx: Context) -> list[Path]:
         orientations=orientations,
         groups=groups,
     )
+    check_georegistration(rec, names, references)
     write_model(rec, workspace.georef)
     write_model(rec, workspace.georef_full)
     return [workspace.georef, workspace.georef_full]
+
+
+def check_georegistration(
+    rec: pycolmap.Reconstruction, names: list[str], references: dict[str, np.ndarray]
+) -> None:
+    """Step 5's gate: the georeferenced model's cameras within the GPS noise of their
+    positions, at the GPS's scale (`rdc.sfm.quality`); `RdcError` naming the figure."""
+    quality = model_quality("georeferenced model", rec, names, references)
+    found = problems(quality, metric=True)
+    logger.info("%s", quality.describe())
+    if found:
+        raise RdcError(
+            "the georegistration is implausible: " + "; ".join(found),
+            fix="the thorough model (step 4) or the GPS positions of the images named are "
+            "wrong: check them, then run step 4 again",
+        )
