@@ -217,6 +217,12 @@ class Workspace:
         return self.root / "unreadable_pictures.txt"
 
     @property
+    def videos_not_localized(self) -> Path:
+        """The videos step 6 could not localize, with why (JSON: `<WxH>/<stem>` -> reason);
+        later steps skip them. Absent when every video was localized."""
+        return self.root / "videos_not_localized.json"
+
+    @property
     def full_metadata(self) -> Path:
         """Every video's `metadata.csv` in one file (default of `--full_metadata`)."""
         return self.root / "full_metadata.csv"

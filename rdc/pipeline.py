@@ -20,6 +20,7 @@ from rdc.validate import (
     estimate_space,
     warn_free_space,
 )
+from rdc.video_status import read_not_localized
 
 logger = logging.getLogger(__name__)
 
@@ -135,6 +136,9 @@ def summary(reports: list[StepReport], total_s: float, layout: Layout | None = N
     if skipped is not None and skipped.is_file():
         count = len(skipped.read_text().splitlines())
         lines.append(f"  pictures skipped, unreadable: {count} (listed in {skipped})")
+    if layout is not None:
+        for video, why in read_not_localized(layout.workspace.videos_not_localized).items():
+            lines.append(f"  {video}: not localized, skipped ({why})")
     if layout is not None and layout.converted.dataset.is_dir():
         for video, frames, with_depth in dataset_counts(layout.converted.dataset):
             lines.append(f"  {video}: {with_depth} of {frames} frames with ground truth")

@@ -38,6 +38,7 @@ from rdc.dataset.evaluation_list import EvaluationListOptions, construct_evaluat
 from rdc.errors import RdcError
 from rdc.layout import INDIVIDUAL_PICTURES, Layout
 from rdc.steps import PIPELINE_STEPS, Context, Step
+from rdc.video_status import read_not_localized
 
 logger = logging.getLogger(__name__)
 
@@ -71,8 +72,12 @@ def _video_units(layout: Layout, registration: Path | None) -> list[ConversionUn
                 continue
             for stem_dir in _subfolders(resolution_dir):
                 keys[(resolution_dir.name, stem_dir.name)] = None
+    not_localized = read_not_localized(workspace.videos_not_localized)
     units = []
     for resolution, stem in keys:
+        if f"{resolution}/{stem}" in not_localized:
+            logger.info("%s/%s: not localized (step 6), not converted", resolution, stem)
+            continue
         final = raw.video_models(resolution, stem).final_model
         models = raw.video_models(resolution, stem)
         if not final.is_dir():

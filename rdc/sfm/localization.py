@@ -30,6 +30,10 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
+import numpy as np
+import pandas as pd
+import pycolmap
+
 from rdc.errors import RdcError
 from rdc.fsutil import atomic_path, write_text_atomic
 from rdc.layout import VideoFolder, VideoWorkspace
@@ -48,6 +52,7 @@ from rdc.sfm.backend import (
     SequentialPairing,
 )
 from rdc.sfm.models import images_by_name, read_model, write_model
+from rdc.sfm.quality import Gate, model_quality, problems
 from rdc.sfm.thorough import (
     backend_for,
     known_video_cameras,
@@ -56,6 +61,7 @@ from rdc.sfm.thorough import (
 )
 from rdc.sfm.video_model import extract_video, filter_video_model
 from rdc.steps import Context, step_named
+from rdc.video_status import write_not_localized
 
 logger = logging.getLogger(__name__)
 
@@ -130,7 +136,7 @@ class VideoLocalizer:
             MatchingOptions(max_num_matches=self.options.max_num_matches),
         )
 
-    def localize(self, video: VideoToLocalize) -> VideoWorkspace:
+    def localize(self, video: VideoToLocalize) -> LocalizedVideo:
         options, workspace = self.options, self.workspace
         folder, stem = video.folder, video.folder.stem
         video_ws = workspace.video_workspace(video.resolution, stem)
@@ -218,20 +224,88 @@ class VideoLocalizer:
             len(interpolated),
         )  # fmt: skip
 
-        # f. into the raw output; free the workspace
+        return LocalizedVideo(video, final, registered, len(metadata), metadata)
+
+    def publish(self, localized: LocalizedVideo) -> VideoWorkspace:
+        """f. The video's models and frames into the raw output; the workspace freed."""
+        video, stem = localized.video, localized.video.folder.stem
+        video_ws = self.workspace.video_workspace(video.resolution, stem)
         raw = self.ctx.layout.raw
         raw_models = raw.video_models(video.resolution, stem)
         with atomic_path(raw_models.root) as tmp:
             shutil.copytree(video_ws.root, tmp, ignore=shutil.ignore_patterns("*.db", ".*"))
         raw_frames = raw.video_folder(video.resolution, stem)
         with atomic_path(raw_frames.root) as tmp:
-            shutil.copytree(folder.root, tmp, ignore=shutil.ignore_patterns(".*"))
-        if options.save_space:
-            keep = set(thorough) | set(lowfps)
-            for name in metadata["image_path"]:
+            shutil.copytree(video.folder.root, tmp, ignore=shutil.ignore_patterns(".*"))
+        if self.options.save_space:
+            keep = set(thorough_images(self.workspace)) | set(read_list(video.folder.lowfps_list))
+            root = self.workspace.colmap_img_root
+            for name in localized.metadata["image_path"]:
                 if name not in keep:
                     (root / name).unlink(missing_ok=True)
         return raw_models
+
+    def unpublish(self, video: VideoToLocalize) -> None:
+        """Remove what an earlier run published of a video that is not localized now."""
+        raw = self.ctx.layout.raw
+        for folder in (
+            raw.video_models(video.resolution, video.folder.stem).root,
+            raw.video_folder(video.resolution, video.folder.stem).root,
+        ):
+            if folder.is_dir():
+                shutil.rmtree(folder)
+
+
+@dataclass(frozen=True)
+class LocalizedVideo:
+    """What step 6 made of a video, before its gate."""
+
+    video: VideoToLocalize
+    final: pycolmap.Reconstruction
+    localized: int
+    """Frames localized by the photogrammetry (not interpolated)."""
+    frames: int
+    metadata: pd.DataFrame
+
+
+MIN_LOCALIZED_SHARE = 0.5
+"""Share of a video's frames that must be localized (not interpolated) for its dataset."""
+
+
+def localization_problems(localized: LocalizedVideo) -> list[str]:
+    """Step 6's gate for one video: enough frames localized, and their camera centres
+    where the video's GPS says, at its scale (the model is georeferenced already; the
+    similarity absorbs the video's GPS bias)."""
+    found = []
+    share = localized.localized / max(1, localized.frames)
+    if share < MIN_LOCALIZED_SHARE:
+        found.append(
+            f"only {localized.localized} of {localized.frames} frames localized "
+            f"({100 * share:.0f} % < {100 * MIN_LOCALIZED_SHARE:.0f} %)"
+        )
+        return found
+    positions = video_positions(localized.metadata)
+    names = [im.name for im in localized.final.images.values()]
+    quality = model_quality(localized.video.folder.stem, localized.final, names, positions)
+    found += [
+        p
+        for p in problems(quality, Gate(min_registered_share=0.0), metric=True)
+        if "registered" not in p
+    ]
+    return found
+
+
+def video_positions(metadata: pd.DataFrame) -> dict[str, np.ndarray]:
+    """image name -> GPS position (world frame) of the frames with a valid location."""
+    if not all(c in metadata for c in ("x", "y", "z")):
+        return {}
+    valid = np.isfinite(metadata[["x", "y", "z"]].to_numpy(dtype=np.float64)).all(axis=1)
+    if "location_valid" in metadata:
+        valid &= metadata["location_valid"].to_numpy(dtype=bool)
+    rows = metadata[valid]
+    return dict(
+        zip(rows["image_path"], rows[["x", "y", "z"]].to_numpy(dtype=np.float64), strict=True)
+    )
 
 
 def run_video_localization(ctx: Context) -> list[Path]:
@@ -244,7 +318,8 @@ def run_video_localization(ctx: Context) -> list[Path]:
         return []
     localizer = VideoLocalizer(ctx, backend_for(ctx.options))
     units = ctx.units(step_named("video_localization"))
-    outputs, failed = [], []
+    outputs: list[Path] = []
+    failed: dict[str, str] = {}
     for video in videos:
         key = f"{video.resolution}/{video.folder.stem}"
         final = ctx.layout.raw.video_models(video.resolution, video.folder.stem).final_model
@@ -253,18 +328,23 @@ def run_video_localization(ctx: Context) -> list[Path]:
             continue
         started = time.time()
         try:
-            localizer.localize(video)
+            localized = localizer.localize(video)
+            found = localization_problems(localized)
         except RdcError as error:
-            logger.error("%s could not be localized, skipped: %s", key, error)
-            failed.append(key)
+            found = [str(error)]
+        if found:
+            logger.error("%s is not localized, later steps skip it: %s", key, "; ".join(found))
+            localizer.unpublish(video)
+            failed[key] = "; ".join(found)
             continue
+        localizer.publish(localized)
         units.mark_done(key, outputs=[final], started=started)
         outputs.append(final)
-    if failed:
-        logger.warning("videos not localized: %s", ", ".join(failed))
+    write_not_localized(workspace.videos_not_localized, failed)
     if not outputs:
         raise RdcError(
-            f"no video could be localized ({', '.join(failed)})",
+            "no video could be localized: "
+            + " | ".join(f"{key}: {why}" for key, why in failed.items()),
             fix="see the log; check the videos overlap the thorough reconstruction",
         )
     return outputs
