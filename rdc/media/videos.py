@@ -293,6 +293,7 @@ def _sample(videos: Sequence[Video], options: VideoOptions, n_pictures: int) -> 
                 video.table["sampled"] = video.table["lowfps"].to_numpy()
                 preselected += int(video.table["sampled"].sum())
     budget = options.total_frames - n_pictures - preselected
+    budget -= _sample_evenly_without_positions(videos, budget)
     xyz_parts, q_parts, weight_parts, group_parts, owners = [], [], [], [], []
     relative_group = 0
     for index, video in enumerate(videos):
@@ -310,11 +311,6 @@ def _sample(videos: Sequence[Video], options: VideoOptions, n_pictures: int) -> 
         group_parts.append(np.full(len(rows), 0 if video.absolute else relative_group))
         owners.append(np.stack([np.full(len(rows), index), rows], axis=1))
     if not xyz_parts:
-        if budget > 0:
-            logger.warning(
-                "no video has positions: no frame sampled for the thorough scan%s",
-                "" if options.include_lowfps_thorough else " (see --include_lowfps_thorough)",
-            )
         return
     if budget <= 0:
         logger.warning(
@@ -333,6 +329,30 @@ def _sample(videos: Sequence[Video], options: VideoOptions, n_pictures: int) -> 
     for index, video in enumerate(videos):
         rows = owner[owner[:, 0] == index, 1]
         video.table.loc[rows, "sampled"] = True
+
+
+def _sample_evenly_without_positions(videos: Sequence[Video], budget: int) -> int:
+    """Frames for the thorough scan from the videos that have no position at all (and no
+    frame chosen yet), spread evenly in time: each takes its share of `budget` by its
+    number of frames, as the others do. The number of frames taken."""
+    if budget <= 0:
+        return 0
+    total = sum(len(video.table) for video in videos)
+    taken = 0
+    for video in videos:
+        xyz = video.table[list(POSITION_COLUMNS)].to_numpy(dtype=np.float64)
+        if np.isfinite(xyz).all(axis=1).any() or video.table["sampled"].any():
+            continue
+        count = min(len(video.table), max(1, round(budget * len(video.table) / total)))
+        rows = np.unique(np.linspace(0, len(video.table) - 1, count).round().astype(int))
+        video.table.loc[rows, "sampled"] = True
+        taken += len(rows)
+        logger.info(
+            "%s has no positions: %d frames for the thorough scan, evenly in time",
+            video.source.path.name,
+            len(rows),
+        )
+    return taken
 
 
 def _no_sampling(videos: Sequence[Video], options: VideoOptions) -> None:

@@ -121,7 +121,10 @@ def test_sampling_lists_and_georef(ingested: tuple[Path, dict[str, np.ndarray]])
     image_root = root / "ws/COLMAP_img_root"
     thorough = (image_root / "video_frames_for_thorough_scan.txt").read_text().splitlines()
     assert len(thorough) == 20 - 2  # --total_frames minus the pictures already there
-    assert not [n for n in thorough if "/hand/" in n]  # generic: not without the option
+    # the generic video has no positions: its share of --total_frames (25 of the 115 frames)
+    # spread evenly in time
+    hand = [n for n in thorough if "/hand/" in n]
+    assert [int(n[-9:-4]) for n in hand] == [1, 9, 17, 25]
     georef = (image_root / "georef.txt").read_text().splitlines()
     assert georef[0] == "Individual_pictures/a/1.jpg 1.0 2.0 3.0"
     sampled_gps = [n for n in thorough if "/alpha/" in n or "/beta/" in n]
