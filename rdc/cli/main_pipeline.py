@@ -7,7 +7,7 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from rdc.cli import entry_point
-from rdc.option_rules import output_folder
+from rdc.option_rules import count, output_folder
 from rdc.options import full_parser, options_from_args
 from rdc.pipeline import run_pipeline
 
@@ -15,6 +15,7 @@ from rdc.pipeline import run_pipeline
 def build_parser() -> argparse.ArgumentParser:
     parser = full_parser()
     parser.rules["demo"] = output_folder()
+    parser.rules["demo_seed"] = count(minimum=0)
     demo = parser.add_argument_group("Demo")
     demo.add_argument(
         "--demo",
@@ -32,6 +33,13 @@ def build_parser() -> argparse.ArgumentParser:
         help="Scene of the demo: small (3 videos, about 15 minutes on 2 cores) or tiny (a "
         "3-5 minute check).",
     )
+    demo.add_argument(
+        "--demo_seed",
+        type=int,
+        default=0,
+        metavar="N",
+        help="Seed of the demo's scene: another seed, another layout, trajectories and noise.",
+    )
     return parser
 
 
@@ -42,7 +50,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.demo is not None and not options.show_steps:
         from rdc.demo import run_demo
 
-        run_demo(args.demo, options, preset=args.demo_preset)
+        run_demo(args.demo, options, preset=args.demo_preset, seed=args.demo_seed)
         return 0
     run_pipeline(options, lidar=True)
     return 0
