@@ -30,6 +30,7 @@ import numpy as np
 
 from rdc.errors import RdcError
 from rdc.fsutil import atomic_path
+from rdc.layout import Workspace
 from rdc.lidar.align_scans import align_scans
 from rdc.lidar.filtering import remove_statistical_outliers
 from rdc.lidar.icp import IcpOptions, IcpResult, icp
@@ -92,20 +93,27 @@ def _write(ctx: Context, matrix: np.ndarray) -> list[Path]:
     return [workspace.matrix_thorough, workspace.aligned_mlp]
 
 
-def _check(result: IcpResult) -> None:
-    logger.warning(
-        "registration: scale %.5f, RMS residual %.3f m, inliers %.0f %%",
-        result.scale,
-        result.rms_residual_m,
-        100 * result.inlier_fraction,
+def _plausible(result: IcpResult) -> bool:
+    return (
+        result.inlier_fraction >= MIN_INLIER_FRACTION and abs(result.scale - 1) <= MAX_SCALE_CHANGE
     )
-    if result.inlier_fraction < MIN_INLIER_FRACTION or abs(result.scale - 1) > MAX_SCALE_CHANGE:
-        raise RdcError(
-            f"the registration is implausible: {100 * result.inlier_fraction:.0f} % inliers "
-            f"(at least {100 * MIN_INLIER_FRACTION:.0f} % expected), scale {result.scale:.3f}",
-            fix="check the georegistration (GPS, --system) or use --registration_method "
-            "interactive with a matrix made by hand",
-        )
+
+
+def _describe(result: IcpResult) -> str:
+    return (
+        f"scale {result.scale:.5f}, RMS residual {result.rms_residual_m:.3f} m, inliers "
+        f"{100 * result.inlier_fraction:.0f} %"
+    )
+
+
+START_OFFSETS_M = (
+    (0.0, 0.0, 0.0),
+    (0.0, 0.0, 4.0), (0.0, 0.0, -4.0),
+    (4.0, 0.0, 0.0), (-4.0, 0.0, 0.0), (0.0, 4.0, 0.0), (0.0, -4.0, 0.0),
+)  # fmt: skip
+"""Starts of the ICP, as translations of the georegistered reconstruction (metres): the
+georegistered start first, then shifts of twice the GPS noise (its bias; vertical first),
+tried only while no start gives a plausible registration."""
 
 
 def register_simple(ctx: Context) -> np.ndarray:
@@ -118,13 +126,51 @@ def register_simple(ctx: Context) -> np.ndarray:
         "reconstruction cloud: %d points kept, %d outliers removed", len(cleaned.xyz), sor.removed
     )
     lidar = load_project_cloud(workspace.lidar_mlp).xyz.astype(np.float64)
-    result = icp(
-        cleaned.xyz.astype(np.float64),
-        lidar,
-        options=IcpOptions(with_scale=True, max_normal_angle_deg=None),
+    tried = []
+    for offset in START_OFFSETS_M:
+        start = np.eye(4)
+        start[:3, 3] = offset
+        result = icp(
+            cleaned.xyz.astype(np.float64),
+            lidar,
+            initial=start,
+            options=IcpOptions(with_scale=True, max_normal_angle_deg=None),
+        )
+        if _plausible(result):
+            logger.warning("registration: %s", _describe(result))
+            return result.target_from_source
+        logger.warning(
+            "registration from the start shifted by %s m implausible (%s): another start",
+            offset,
+            _describe(result),
+        )
+        tried.append(result)
+    best = max(tried, key=lambda r: r.inlier_fraction)
+    raise RdcError(
+        f"the registration is implausible from every start (best: {_describe(best)}; at least "
+        f"{100 * MIN_INLIER_FRACTION:.0f} % inliers and a scale within "
+        f"{100 * MAX_SCALE_CHANGE:.0f} % of 1 expected); upstream, "
+        + georegistration_figures(workspace),
+        fix="check the georegistration (GPS, --system) and the thorough model (steps 4, 5), or "
+        "use --registration_method interactive with a matrix made by hand",
     )
-    _check(result)
-    return result.target_from_source
+
+
+def georegistration_figures(workspace: Workspace) -> str:
+    """What the georeferenced model says of itself against its GPS positions, for a message."""
+    from rdc.sfm.align import read_georef
+    from rdc.sfm.models import read_model
+    from rdc.sfm.quality import model_quality, problems
+
+    if not workspace.georef.is_dir() or not workspace.georef_txt.is_file():
+        return "no georeferenced model with GPS positions to compare"
+    rec = read_model(workspace.georef)
+    names = [im.name for im in rec.images.values()]
+    references = read_georef(workspace.georef_txt)
+    quality = model_quality("the georeferenced model", rec, names, references)
+    found = problems(quality, metric=True)
+    verdict = " -- implausible: " + "; ".join(found) if found else " (plausible)"
+    return quality.describe() + verdict
 
 
 def register_eth3d(ctx: Context) -> np.ndarray:

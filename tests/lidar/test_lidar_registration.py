@@ -83,9 +83,22 @@ def test_unrelated_clouds_fail_loudly(tmp_path: Path) -> None:
     rng = np.random.default_rng(0)
     noise = rng.uniform(0, 40, (5000, 3))
     write_ply(layout.workspace.georef_dense_ply, PointCloud(noise.astype(np.float32)))
-    with pytest.raises(RdcError, match="implausible"):
+    with pytest.raises(RdcError, match="implausible from every start") as raised:
         run_registration(Context(PipelineOptions(), layout))
+    assert "upstream, no georeferenced model" in str(raised.value)
     assert not layout.workspace.matrix_thorough.exists()
+
+
+def test_a_start_far_off_is_tried_again_from_shifted_starts(
+    tmp_path: Path, caplog: pytest.LogCaptureFixture
+) -> None:
+    # a GPS bias of 8 m in height: too far for the ICP from the georegistered start
+    truth = _similarity(1.0, 0.0, (0.0, 0.0, 8.0))
+    layout = _scene(tmp_path, truth)
+    run_registration(Context(PipelineOptions(SOR=(10, 3)), layout))
+    displacement, rotation_deg, _ = _errors(np.loadtxt(layout.workspace.matrix_thorough), truth)
+    assert displacement < 0.02 and rotation_deg < 0.1
+    assert "another start" in caplog.text
 
 
 def test_interactive_uses_a_valid_matrix_and_refuses_others(tmp_path: Path) -> None:
