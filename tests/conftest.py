@@ -122,9 +122,9 @@ TINY_HELD_BACK_PICTURES = {
     "survey/grid": ("grid_0004.jpg", "grid_0013.jpg"),
     "survey/orbit": ("orbit_0002.jpg", "orbit_0006.jpg"),
 }
-TINY_PIPELINE_FLAGS = (
-    "--total_frames", "40", "--match_method", "exhaustive", "--filter_models", "--splats",
-)  # fmt: skip
+# The pipeline's default matching (vocabulary tree); a thorough scan of 40 images (not the
+# default 500, more than the scene's frames) keeps the fixture to about two minutes.
+TINY_PIPELINE_FLAGS = ("--total_frames", "40", "--filter_models", "--splats")
 
 
 @dataclass(frozen=True)

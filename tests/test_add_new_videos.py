@@ -108,3 +108,50 @@ def test_a_video_added_to_a_finished_workspace(
     assert rerun.returncode == 0, rerun.stderr[-3000:]
     assert rerun.stdout.count("already done") == 11
     assert _files(*old_outputs) == before
+
+
+def _noise_video(path: Path, frames: int, width: int, height: int, fps: int) -> None:
+    """A real H.264 video of random noise: every frame different, nothing to match."""
+    import av
+    import numpy as np
+
+    rng = np.random.default_rng(0)
+    with av.open(str(path), "w") as container:
+        stream = container.add_stream("libx264", rate=fps)
+        stream.width, stream.height, stream.pix_fmt = width, height, "yuv420p"
+        for _ in range(frames):
+            image = rng.integers(0, 256, (height, width, 3), dtype=np.uint8)
+            container.mux(stream.encode(av.VideoFrame.from_ndarray(image, format="rgb24")))
+        container.mux(stream.encode())
+
+
+@pytest.mark.slow
+def test_a_video_that_cannot_be_localized_is_skipped_and_the_run_finishes(
+    tiny_partial_workspace: PartialWorkspace, tmp_path: Path
+) -> None:
+    from rdc.video_status import read_not_localized
+
+    partial = tiny_partial_workspace.copy(tmp_path)
+    layout = Layout.from_folders(partial.input, partial.workspace, partial.raw, partial.converted)
+    # noise with the held-back flight's telemetry: positions, but nothing the model knows
+    _noise_video(partial.input / "Videos" / "noise_01.mp4", 90, 320, 240, 30)
+    shutil.copy2(
+        partial.held / "Videos" / TINY_HELD_BACK_VIDEO[1],
+        partial.input / "Videos" / "noise_01_metadata.csv",
+    )
+    env = {**os.environ, "PYTHONPATH": str(PROJECT_ROOT)}
+    command = [
+        sys.executable, str(PROJECT_ROOT / "main_pipeline.py"), *partial.folder_args(),
+        *TINY_PIPELINE_FLAGS, "--add_new_videos", "--log", str(tmp_path / "add.log"),
+    ]  # fmt: skip
+    result = subprocess.run(command, env=env, capture_output=True, text=True, timeout=1500)
+    assert result.returncode == 0, result.stderr[-3000:]
+    assert "320x240/noise_01 is not localized, later steps skip it" in result.stderr
+    line = next(x for x in result.stdout.splitlines() if "320x240/noise_01:" in x)
+    assert "not localized, skipped (" in line and "frames localized" in line, line
+    assert "320x240/flight_01: " in result.stdout  # the other video keeps its dataset
+    failed = read_not_localized(layout.workspace.videos_not_localized)
+    assert list(failed) == ["320x240/noise_01"]
+    assert not layout.raw.video_models("320x240", "noise_01").root.exists()
+    assert not layout.converted.video_dataset("320x240", "noise_01").exists()
+    assert layout.converted.video_dataset("320x240", "flight_01").is_dir()

@@ -28,8 +28,7 @@ def test_the_demo_on_the_tiny_scene(tiny_scene: Path, tmp_path: Path) -> None:
     before = sorted((p, p.stat().st_mtime_ns) for p in folders.input.rglob("*"))
     command = [
         sys.executable, str(PROJECT_ROOT / "main_pipeline.py"),
-        "--demo", str(folders.root), "--demo_preset", "tiny", "--total_frames", "40",
-        "--match_method", "exhaustive",
+        "--demo", str(folders.root), "--demo_preset", "tiny",  # the demo's own settings
         "--inspect_dataset", "--gt_images", "--log", str(tmp_path / "run.log"),
     ]  # fmt: skip
     env = {**os.environ, "PYTHONPATH": str(PROJECT_ROOT)}
@@ -56,16 +55,19 @@ def test_the_demo_on_the_tiny_scene(tiny_scene: Path, tmp_path: Path) -> None:
     assert not scores["missing_videos"]
     assert overall["frames_localized"] >= 0.9 * overall["frames_in_truth"]
     assert overall["frames_with_depth"] >= 0.7 * overall["frames_in_truth"]
-    # Figures on tiny (2026-12-13): ATE 1.1 cm, median |rel| 0.30 %, outliers 0.87 %,
-    # density 57 %. The bounds leave room for run-to-run changes of the reconstruction.
-    assert overall["ate_rmse_m"] < 0.05
-    assert overall["abs_rel_median"] < 0.01
-    assert overall["outlier_rate"] < 0.02
-    assert overall["density"] > 0.4
+    # Figures on tiny with the demo's settings (2026-12-17): 180/180 localized, ATE 1.0 cm,
+    # median |rel| 0.24 %, outliers 0.47 %, density 54 %. Bounds about twice those.
+    assert overall["frames_localized"] == overall["frames_in_truth"]
+    assert overall["ate_rmse_m"] < 0.02
+    assert overall["abs_rel_median"] < 0.005
+    assert overall["outlier_rate"] < 0.01
+    assert overall["density"] > 0.45
+    # the thorough scan's 100 images all registered (the wrong model of issue 23: 63)
+    assert "thorough model: 100 of 100 images registered" in (tmp_path / "run.log").read_text()
     # issue 6: after georegistration (GPS of about 1 m noise) centres within 0.5 m, rotations
-    # within 0.5 deg (median); tiny 2026-12-13: 0.33 m, 0.32 deg
+    # within 0.5 deg (median); tiny 2026-12-17: 0.32 m, 0.38 deg
     georef = model_errors(folders.truth, folders.workspace / "Thorough" / "georef")
-    assert georef["images"] >= 30
+    assert georef["images"] == 100
     assert georef["centre_error_median_m"] < 0.5 and georef["rotation_error_median_deg"] < 0.5
 
     rerun = subprocess.run(command, env=env, capture_output=True, text=True)
