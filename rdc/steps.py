@@ -58,6 +58,12 @@ class Context:
     layout: Layout
     runner: StepRunner | None = None
 
+    @property
+    def full_metadata(self) -> Path:
+        """Every video's metadata in one file: `--full_metadata` when given, else the
+        workspace's; the one path that step 3 writes and steps 4 and 5 read."""
+        return self.options.full_metadata or self.layout.workspace.full_metadata
+
     def units(self, step: Step) -> UnitTracker:
         """Per-unit (per video) resume bookkeeping for `step`."""
         if self.runner is None:

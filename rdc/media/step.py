@@ -112,7 +112,7 @@ def video_options_of(ctx: Context) -> VideoOptions:
         pic_ext=tuple(o.pic_ext),
         nw=o.nw,
         ffmpeg=o.ffmpeg,
-        full_metadata=o.full_metadata or workspace.full_metadata,
+        full_metadata=ctx.full_metadata,
         mask_root=workspace.masks,
     )
 

@@ -145,7 +145,7 @@ def _pairing(
     if options.match_method is MatchMethod.EXHAUSTIVE:
         return ExhaustivePairing()
     if options.match_method is MatchMethod.SPATIAL:
-        orientations, _ = video_priors(workspace.full_metadata)
+        orientations, _ = video_priors(ctx.full_metadata)
         priors = database_priors(workspace.thorough_db, names, orientations)
         if len(priors) >= 2 and not any(" " in name for name in priors):
             pairs = prior_pairs(priors)
@@ -401,7 +401,7 @@ def run_georegistration(ctx: Context) -> list[Path]:
     workspace = ctx.layout.workspace
     rec = read_model(biggest_model(workspace.thorough))
     references = read_georef(workspace.georef_txt) if workspace.georef_txt.is_file() else {}
-    orientations, groups = video_priors(workspace.full_metadata)
+    orientations, groups = video_priors(ctx.full_metadata)
     names = [im.name for im in rec.images.values()]
     georegister(
         rec,

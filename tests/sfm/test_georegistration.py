@@ -2,8 +2,12 @@
 
 from __future__ import annotations
 
+import logging
+from pathlib import Path
+
 import numpy as np
 import pycolmap
+import pytest
 from scipy.spatial.transform import Rotation
 
 from rdc.sfm.align import georegister, refine_georegistration
@@ -114,3 +118,46 @@ def test_without_priors_the_refinement_is_the_least_squares_fit() -> None:
     assert sim3 is not None
     assert abs(sim3.scale - 1) < 1e-3 and np.linalg.norm(sim3.translation) < 0.05
     assert refine_georegistration(rec, list(references)[:2], references) is None
+
+
+def test_step_5_reads_the_full_metadata_where_full_metadata_puts_it(
+    tmp_path: Path, caplog: pytest.LogCaptureFixture
+) -> None:
+    import pandas as pd
+
+    from rdc.frames import ned_quat_from_cam_from_world
+    from rdc.layout import Layout
+    from rdc.media.metadata import QUATERNION_COLUMNS
+    from rdc.options import PipelineOptions
+    from rdc.sfm.models import read_model, write_model
+    from rdc.sfm.thorough import run_georegistration
+    from rdc.steps import Context
+
+    rng = np.random.default_rng(0)
+    rec, centres = _scene(rng)
+    references, orientations, groups = _measurements(rng, rec, centres)
+    layout = Layout.from_folders(tmp_path / "in", tmp_path / "ws", tmp_path / "r", tmp_path / "c")
+    workspace = layout.workspace
+    write_model(rec, workspace.thorough / "0")
+    workspace.georef_txt.parent.mkdir(parents=True, exist_ok=True)
+    workspace.georef_txt.write_text(
+        "".join(f"{n} {x} {y} {z}\n" for n, (x, y, z) in references.items())
+    )
+    rows = [
+        [name, groups[name], 1, *ned_quat_from_cam_from_world(r)]
+        for name, r in orientations.items()
+    ]
+    custom = tmp_path / "elsewhere" / "all_metadata.csv"
+    custom.parent.mkdir()
+    columns = ["image_path", "video", "location_valid", *QUATERNION_COLUMNS]
+    pd.DataFrame(rows, columns=columns).to_csv(custom, index=False)
+
+    caplog.set_level(logging.INFO, logger="rdc.sfm.align")
+    run_georegistration(Context(PipelineOptions(full_metadata=custom), layout))
+    assert "rotation from 40 orientations" in caplog.text  # the custom file's priors
+    with_priors = _errors(read_model(workspace.georef), centres)
+    caplog.clear()
+    run_georegistration(Context(PipelineOptions(), layout))  # the default path: nothing there
+    assert "orientations" not in caplog.text
+    without = _errors(read_model(workspace.georef), centres)
+    assert with_priors[1] < without[1]  # the orientations fix the rotation better
