@@ -15,6 +15,10 @@ Each image is paired with
   the half field of view of each other, in front of both cameras, within
   `max_range_m`. Cameras on the far side of an orbit look at the same object from
   100 m away; no distance criterion finds them.
+
+Images with no position prior (a video without telemetry) are paired along their
+folder (`sequence_pairs`); the images the mapper then leaves out get a second chance
+by retrieval (`rdc.sfm.thorough`).
 """
 
 from __future__ import annotations
@@ -22,7 +26,7 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
-from pathlib import Path
+from pathlib import Path, PurePosixPath
 
 import numpy as np
 import pycolmap
@@ -142,6 +146,19 @@ def prior_pairs(
             candidates, score = candidates[is_oriented[candidates]], score[is_oriented[candidates]]
             add(i, candidates[np.argsort(score, kind="stable")[:view_neighbours]])
     return sorted(pairs)
+
+
+def sequence_pairs(names: Sequence[str], overlap: int = 10) -> list[tuple[str, str]]:
+    """Pairs of the images that have no position: each with the next `overlap` images of
+    its folder by name (a video's frames in time, a survey's pictures in order)."""
+    folders: dict[str, list[str]] = {}
+    for name in sorted(names):
+        folders.setdefault(str(PurePosixPath(name).parent), []).append(name)
+    pairs = []
+    for members in folders.values():
+        for i, first in enumerate(members):
+            pairs += [(first, second) for second in members[i + 1 : i + 1 + overlap]]
+    return pairs
 
 
 def write_pairs(path: Path, pairs: Sequence[tuple[str, str]]) -> Path:

@@ -45,7 +45,7 @@ from rdc.sfm.backend import (
 )
 from rdc.sfm.initial_pair import picture_pairs_by_inliers
 from rdc.sfm.models import model_format, read_model, write_model
-from rdc.sfm.pairs import database_priors, prior_pairs, write_pairs
+from rdc.sfm.pairs import database_priors, prior_pairs, sequence_pairs, write_pairs
 from rdc.sfm.pycolmap_backend import PycolmapBackend
 from rdc.sfm.quality import GPS_NOISE_M, ModelQuality, model_quality, problems
 from rdc.steps import Context
@@ -147,15 +147,20 @@ def _pairing(
     if options.match_method is MatchMethod.SPATIAL:
         orientations, _ = video_priors(ctx.full_metadata)
         priors = database_priors(workspace.thorough_db, names, orientations)
-        if len(priors) >= 2 and not any(" " in name for name in priors):
+        if len(priors) >= 2 and not any(" " in name for name in names):
             pairs = prior_pairs(priors)
+            unplaced = [name for name in names if name not in priors]
+            along = sequence_pairs(unplaced)
             logger.info(
-                "%d pairs from the positions of %d images (%d with an orientation)",
+                "%d pairs from the positions of %d images (%d with an orientation), %d along "
+                "the folders of the %d without a position",
                 len(pairs),
                 len(priors),
                 sum(p.direction is not None for p in priors.values()),
+                len(along),
+                len(unplaced),
             )
-            return ImportedPairs(pairs_file=write_pairs(pairs_file, pairs))
+            return ImportedPairs(pairs_file=write_pairs(pairs_file, pairs + along))
         return SpatialPairing(max_num_neighbors=min(SPATIAL_NEIGHBOURS, max(5, n_images - 1)))
     tree = options.vocab_tree
     if tree is None:

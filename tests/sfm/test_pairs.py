@@ -9,7 +9,7 @@ import numpy as np
 import pycolmap
 
 from rdc.media.database import CameraSpec, ImageRow, write_rows
-from rdc.sfm.pairs import ImagePrior, database_priors, prior_pairs, write_pairs
+from rdc.sfm.pairs import ImagePrior, database_priors, prior_pairs, sequence_pairs, write_pairs
 
 HFOV = math.radians(70)
 
@@ -87,3 +87,17 @@ def test_priors_are_read_from_the_database_for_the_scan_images_only(tmp_path: Pa
     assert math.isclose(priors["Individual_pictures/a.jpg"].hfov_rad, math.pi / 2)
     pairs = write_pairs(tmp_path / "pairs.txt", prior_pairs(priors))
     assert pairs.read_text() == "Individual_pictures/a.jpg Videos/v/v_00001.jpg\n"
+
+
+def test_images_without_a_position_are_paired_along_their_folder() -> None:
+    names = [f"Videos/v/v_{i:05d}.jpg" for i in range(1, 6)] + ["Videos/w/w_00001.jpg"]
+    pairs = sequence_pairs(names, overlap=2)
+    assert pairs == [
+        ("Videos/v/v_00001.jpg", "Videos/v/v_00002.jpg"),
+        ("Videos/v/v_00001.jpg", "Videos/v/v_00003.jpg"),
+        ("Videos/v/v_00002.jpg", "Videos/v/v_00003.jpg"),
+        ("Videos/v/v_00002.jpg", "Videos/v/v_00004.jpg"),
+        ("Videos/v/v_00003.jpg", "Videos/v/v_00004.jpg"),
+        ("Videos/v/v_00003.jpg", "Videos/v/v_00005.jpg"),
+        ("Videos/v/v_00004.jpg", "Videos/v/v_00005.jpg"),
+    ]
