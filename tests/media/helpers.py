@@ -1,4 +1,5 @@
-"""Small inputs written in `tmp_path`: videos (PyAV), metadata CSVs, JPEGs with EXIF GPS."""
+"""Small inputs written in `tmp_path`: videos (PyAV), metadata CSVs, JPEGs with EXIF GPS, and
+a picture for the RAW (DNG) tests."""
 
 from __future__ import annotations
 
@@ -132,3 +133,15 @@ def write_jpeg(
         exif[0x8769] = {0xA405: focal_35mm}
     image.save(path, quality=95, exif=exif.tobytes())
     return path
+
+
+def scene_picture(width: int = 160, height: int = 120, *, sky_rows: int = 12) -> np.ndarray:
+    """A smooth coloured texture under a white sky (LibRaw's automatic brightness makes
+    the picture's 99th percentile white: a picture with 1 % white is developed unscaled)."""
+    yy, xx = np.mgrid[0:height, 0:width] / 8.0
+    red = 120 + 60 * np.sin(xx) * np.cos(yy / 2)
+    green = 110 + 50 * np.cos(xx / 3 + yy)
+    blue = 90 + 40 * np.sin((xx + yy) / 2)
+    rgb = np.clip(np.stack([red, green, blue], axis=-1), 0, 255).astype(np.uint8)
+    rgb[:sky_rows] = 255
+    return rgb

@@ -5,22 +5,24 @@ from __future__ import annotations
 
 import logging
 import sqlite3
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
 import pyproj
 import pytest
+from PIL import Image
 
 from rdc.errors import RdcError
 from rdc.layout import Layout
 from rdc.lidar.centroid import write_centroid
-from rdc.media import pictures as pictures_module
 from rdc.media.database import existing_images
 from rdc.media.step import run_pictures
 from rdc.options import PipelineOptions
 from rdc.steps import Context
-from tests.media.helpers import write_jpeg
+from rdc.synthetic.dng import DngTags, write_dng
+from tests.media.helpers import scene_picture, write_jpeg
 
 CENTROID = np.array([651_000.0, 6_862_000.0, 30.0])
 
@@ -105,31 +107,45 @@ def test_without_lidar_the_first_gps_position_is_the_centroid(tmp_path: Path) ->
     np.testing.assert_allclose([float(v) for v in first[1:]], 0.0, atol=1e-9)
 
 
-def test_raw_pictures_are_developed(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+def test_a_real_dng_is_developed_with_its_gps(tmp_path: Path) -> None:
+    """Step 2 on a DNG that LibRaw decodes (rawpy, not a stand-in): developed into the image
+    root, its EXIF GPS in georef.txt, its focal length in the folder's camera."""
     ctx = _context(tmp_path)
     pictures = ctx.layout.input.pictures
-    pictures.mkdir(parents=True)
-    (pictures / "IMG_1.ARW").write_bytes(b"raw data")
-    (pictures / "IMG_2.NEF").write_bytes(b"raw data")
-    write_jpeg(pictures / "IMG_2.jpg", (64, 48))  # the camera's JPEG beside its RAW
-
-    class FakeRaw:
-        def __enter__(self) -> FakeRaw:
-            return self
-
-        def __exit__(self, *args: object) -> None:
-            return None
-
-        def postprocess(self, **kwargs: object) -> np.ndarray:
-            return np.full((48, 64, 3), 128, np.uint8)
-
-    import rawpy
-
-    monkeypatch.setattr(rawpy, "imread", lambda path: FakeRaw())
+    write_centroid(ctx.layout.workspace.lidar / "scan_centroid.txt", CENTROID)
+    source = scene_picture()  # 160x120
+    tags = DngTags(gps=(48.8566, 2.3522, 60.0), focal_35mm=24)
+    write_dng(pictures / "drone/IMG_1.DNG", source, tags)
+    write_dng(pictures / "drone/IMG_2.DNG", source[:, ::-1].copy(), replace(tags, gps=None))
+    (pictures / "drone/IMG_3.NEF").write_bytes(b"raw data")  # the camera's JPEG beside it
+    write_jpeg(pictures / "drone/IMG_3.jpg", (160, 120))
     run_pictures(ctx)
-    folder = ctx.layout.workspace.individual_pictures
-    assert sorted(p.name for p in folder.iterdir()) == ["IMG_1.jpg", "IMG_2.jpg"]
-    assert pictures_module.read_exif(folder / "IMG_1.jpg").width == 64
+
+    ws = ctx.layout.workspace
+    folder = ws.individual_pictures / "drone"
+    assert sorted(p.name for p in folder.iterdir()) == ["IMG_1.jpg", "IMG_2.jpg", "IMG_3.jpg"]
+    assert not ws.unreadable_pictures.exists()
+    with Image.open(folder / "IMG_1.jpg") as developed:
+        assert developed.format == "JPEG" and developed.size == (160, 120)
+        pixels = np.asarray(developed.convert("RGB")).astype(int)
+    error = np.abs(pixels - source.astype(int))
+    assert error.mean() < 2.0  # measured 0.99 (demosaicing, JPEG at quality 95)
+    assert np.percentile(error, 99) <= 12  # measured 6 (the sky's edge)
+
+    georef = dict(line.split(maxsplit=1) for line in ws.georef_txt.read_text().splitlines())
+    assert list(georef) == ["Individual_pictures/drone/IMG_1.jpg"]  # IMG_2 has no GPS
+    x, y = _lambert(48.8566, 2.3522)
+    expected = np.array([x, y, 60.0]) - CENTROID
+    xyz = [float(v) for v in georef["Individual_pictures/drone/IMG_1.jpg"].split()]
+    np.testing.assert_allclose(xyz, expected, atol=1e-3)  # EXIF seconds to 1e-6
+    table = pd.read_csv(ws.pictures_metadata)
+    assert table["location_valid"].tolist() == [1, 0, 0]
+    assert table["width"].tolist() == [160] * 3 and table["height"].tolist() == [120] * 3
+    with sqlite3.connect(ws.thorough_db) as db:
+        ((prior, params),) = db.execute("SELECT prior_focal_length, params FROM cameras")
+    assert prior == 1  # the focal length came from the DNG's EXIF
+    focal = np.frombuffer(params, dtype=np.float64)[0]
+    assert focal == pytest.approx(24 * 160 / 36.0)
 
 
 def test_unreadable_raw_and_mixed_sizes_are_refused(tmp_path: Path) -> None:
