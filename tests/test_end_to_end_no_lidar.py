@@ -1,4 +1,5 @@
-"""`main_pipeline_no_lidar.py` on the tiny synthetic scene without its lidar, scored."""
+"""`main_pipeline_no_lidar.py` from its first step on the tiny synthetic scene without its
+lidar, scored against the truth."""
 
 from __future__ import annotations
 
@@ -8,54 +9,60 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from rdc.synthetic.evaluate import evaluate
-from tests.conftest import TINY_PIPELINE_FLAGS, PartialWorkspace
+from tests.conftest import TINY_PIPELINE_FLAGS
 
 PROJECT_ROOT = Path(__file__).resolve().parents[1]
 
 
 @pytest.mark.slow
-def test_no_lidar_pipeline_on_the_tiny_scene(
-    tiny_partial_workspace: PartialWorkspace, tiny_scene: Path, tmp_path: Path
-) -> None:
-    """Steps 8 to 11 of `main_pipeline_no_lidar.py` (its own cloud cleaning, then the
-    occlusion mesh, ground truth and dataset from that cloud) on a copy of the shared tiny
-    workspace: steps 2 to 7 are the same steps in both pipelines and the shared run made them
-    (`tests/test_end_to_end.py` runs the whole of the lidar pipeline)."""
-    copy = tiny_partial_workspace.copy(tmp_path / "copy")
-    shutil.rmtree(copy.input / "Lidar")
+def test_no_lidar_pipeline_on_the_tiny_scene(tiny_scene: Path, tmp_path: Path) -> None:
+    given = tmp_path / "in"
+    shutil.copytree(tiny_scene / "Input", given, ignore=shutil.ignore_patterns("Lidar"))
+    folders = [
+        "--input_folder", str(given), "--workspace", str(tmp_path / "ws"),
+        "--raw_output_folder", str(tmp_path / "raw"),
+        "--converted_output_folder", str(tmp_path / "conv"),
+    ]  # fmt: skip
     command = [
-        sys.executable, str(PROJECT_ROOT / "main_pipeline_no_lidar.py"), *copy.folder_args(),
+        sys.executable, str(PROJECT_ROOT / "main_pipeline_no_lidar.py"), *folders,
         *TINY_PIPELINE_FLAGS, "--log", str(tmp_path / "run.log"),
     ]  # fmt: skip
     env = {**os.environ, "PYTHONPATH": str(PROJECT_ROOT)}
-    result = subprocess.run(
-        [*command, "--begin_step", "8"], env=env, capture_output=True, text=True, timeout=1500
-    )
+    result = subprocess.run(command, env=env, capture_output=True, text=True, timeout=1500)
     assert result.returncode == 0, result.stderr[-3000:]
-    assert "Summary:" in result.stdout and "step  8 Reconstruction point cloud" in result.stdout
-    assert "320x240/flight_01:" in result.stdout and "frames with ground truth" in result.stdout
+    for step in range(2, 12):  # its own steps, from the pictures on
+        line = next(x for x in result.stdout.splitlines() if x.startswith(f"  step {step:>2} "))
+        assert ": done" in line, line
+    assert "step  8 Reconstruction point cloud" in result.stdout
     log = (tmp_path / "run.log").read_text()
     assert "metres only as far as the georegistration's scale is right" in log
-    assert (copy.workspace / "matrix_thorough.txt").is_file()
+    # step 8 wrote the identity registration: the cloud is the reconstruction's own
+    np.testing.assert_array_equal(np.loadtxt(tmp_path / "ws" / "matrix_thorough.txt"), np.eye(4))
 
-    scores = evaluate(tiny_scene / "truth", copy.converted / "dataset")
-    flight = scores["videos"]["320x240/flight_01"]
-    assert flight["frames_localized"] >= 0.9 * flight["frames_in_truth"]
-    assert flight["frames_with_depth"] >= 0.7 * flight["frames_in_truth"]
-    # Figures on tiny, CPU (the sparse cloud), 2026-12-13, both videos: 161 of 180 frames with
-    # depth, density 14 % (62 % with the lidar), median |rel| 0.68 %, outliers 4.9 %, ATE
-    # 1.1 cm, scale 1.0017 (the georegistration's). Loose bounds that still catch a broken step.
-    assert flight["density"] > 0.05
-    assert flight["abs_rel_median"] < 0.02
-    assert flight["outlier_rate"] < 0.12
-    assert flight["ate_rmse_m"] < 0.05
-    assert abs(flight["scale"] - 1) < 0.03
-
-    rerun = subprocess.run(
-        [*command, "--begin_step", "8", "--resume_work"], env=env, capture_output=True, text=True
+    scores = evaluate(tiny_scene / "truth", tmp_path / "conv" / "dataset")
+    assert not scores["missing_videos"]
+    overall = scores["overall"]
+    print(
+        f"no lidar: {overall['frames_localized']}/{overall['frames_in_truth']} localized, "
+        f"{overall['frames_with_depth']} with depth, density {overall['density']:.3f}, median "
+        f"|rel| {overall['abs_rel_median']:.4f}, outliers {overall['outlier_rate']:.4f}, ATE "
+        f"{overall['ate_rmse_m']:.3f} m, scale {overall['scale']:.4f}"
     )
+    assert overall["frames_localized"] == overall["frames_in_truth"]
+    assert overall["frames_with_depth"] >= 0.8 * overall["frames_in_truth"]
+    # Figures on tiny, CPU (the sparse cloud), 2026-12-17: 165 of 180 frames with depth,
+    # density 12.6 %, median |rel| 1.54 % (the scale's 0.96 %: without a lidar the metres
+    # are the GPS's), outliers 2.8 %, ATE 1.0 cm, scale 0.9904. Bounds about twice those.
+    assert overall["density"] > 0.06
+    assert overall["abs_rel_median"] < 0.03
+    assert overall["outlier_rate"] < 0.06
+    assert overall["ate_rmse_m"] < 0.02
+    assert abs(overall["scale"] - 1) < 0.02
+
+    rerun = subprocess.run([*command, "--resume_work"], env=env, capture_output=True, text=True)
     assert rerun.returncode == 0, rerun.stderr[-3000:]
-    assert rerun.stdout.count("already done") == 4  # steps 8 to 11
+    assert rerun.stdout.count("already done") == 10  # steps 2 to 11
