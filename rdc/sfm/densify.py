@@ -1,7 +1,7 @@
 """Step 7: the reconstruction's point cloud, `Thorough/georef_dense.ply` and its `.vis`.
 
 With CUDA (a `--colmap` executable built with CUDA, or a CUDA build of
-pycolmap) this is the seed's densification: images undistorted into
+pycolmap) this is the original's densification: images undistorted into
 `Thorough/dense`, patch-match stereo with geometric consistency
 (`--stereo_min_depth`, `--stereo_max_depth`), and stereo fusion.
 Without CUDA, as on a plain CPU machine, patch-match stereo cannot run: the
@@ -28,6 +28,7 @@ from rdc.fsutil import atomic_path
 from rdc.gt.vis import Visibility, write_vis
 from rdc.lidar.cloud import PointCloud
 from rdc.lidar.io import write_ply
+from rdc.options import PipelineOptions
 from rdc.sfm.colmap_backend import ColmapBackend, supports_patch_match
 from rdc.sfm.models import read_model
 from rdc.sfm.native_log import native_output_to_log
@@ -36,7 +37,7 @@ from rdc.steps import Context
 logger = logging.getLogger(__name__)
 
 MAX_IMAGE_SIZE = 1000
-"""The seed's `image_undistorter --max_image_size 1000`."""
+"""The original's `image_undistorter --max_image_size 1000`."""
 
 
 def sparse_cloud(rec: pycolmap.Reconstruction) -> tuple[PointCloud, Visibility]:
@@ -75,7 +76,31 @@ def _dense_by_colmap(ctx: Context, executable: Path) -> None:
     )
 
 
+def patch_match_options(options: PipelineOptions) -> pycolmap.PatchMatchOptions:
+    """The original's `patch_match_stereo` settings: geometric consistency, depths from
+    `--stereo_min_depth` to `--stereo_max_depth` (metres: the model is georeferenced), images
+    at most `MAX_IMAGE_SIZE` pixels (the size they were undistorted to)."""
+    stereo = pycolmap.PatchMatchOptions()
+    stereo.geom_consistency = True
+    stereo.depth_min = options.stereo_min_depth
+    stereo.depth_max = options.stereo_max_depth
+    stereo.max_image_size = MAX_IMAGE_SIZE
+    return stereo
+
+
+def _cuda_failed(what: str, error: Exception, dense: Path) -> RdcError:
+    return RdcError(
+        f"step 7 (densification): {what} of this CUDA build of pycolmap failed: "
+        f"{type(error).__name__}: {error}",
+        path=dense,
+        fix="install the CPU build of pycolmap (pip install pycolmap; step 7 then makes the "
+        "sparse cloud), or give --colmap a COLMAP built with CUDA, which step 7 uses instead",
+    )
+
+
 def _dense(ctx: Context) -> None:
+    """The original's densification by a CUDA pycolmap; `RdcError` when its patch-match
+    stereo or fusion fails (no cloud or `.vis` is left half-written)."""
     options, workspace = ctx.options, ctx.layout.workspace
     logger.warning("densification: patch-match stereo on CUDA (pycolmap)")
     with native_output_to_log():
@@ -90,14 +115,19 @@ def _dense(ctx: Context) -> None:
             output_type="COLMAP",
             undistort_options=undistort,
         )
-        stereo = pycolmap.PatchMatchOptions()
-        stereo.geom_consistency = True
-        stereo.depth_min = options.stereo_min_depth
-        stereo.depth_max = options.stereo_max_depth
-        pycolmap.patch_match_stereo(workspace.dense, options=stereo)
+        try:
+            pycolmap.patch_match_stereo(workspace.dense, options=patch_match_options(options))
+        except (ValueError, RuntimeError) as error:  # a CPU build: "requires CUDA"
+            raise _cuda_failed("patch-match stereo", error, workspace.dense) from error
         with atomic_path(workspace.georef_dense_ply) as tmp:
-            pycolmap.stereo_fusion(tmp, workspace.dense, input_type="geometric", output_type="PLY")
             vis = Path(f"{tmp}.vis")
+            try:
+                pycolmap.stereo_fusion(
+                    tmp, workspace.dense, input_type="geometric", output_type="PLY"
+                )
+            except (ValueError, RuntimeError) as error:
+                vis.unlink(missing_ok=True)
+                raise _cuda_failed("stereo fusion", error, workspace.dense) from error
         vis.replace(Path(f"{workspace.georef_dense_ply}.vis"))
 
 

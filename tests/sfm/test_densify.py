@@ -6,16 +6,23 @@ import shutil
 import sys
 from pathlib import Path
 
+import cv2
 import numpy as np
 import pycolmap
 import pytest
 
+from rdc.errors import RdcError
 from rdc.gt.vis import read_vis
 from rdc.layout import Layout
 from rdc.lidar.io import read_ply
 from rdc.options import PipelineOptions
 from rdc.sfm.colmap_backend import supports_patch_match
-from rdc.sfm.densify import run_densification, sparse_cloud
+from rdc.sfm.densify import (
+    MAX_IMAGE_SIZE,
+    patch_match_options,
+    run_densification,
+    sparse_cloud,
+)
 from rdc.sfm.models import write_model
 from rdc.steps import Context
 
@@ -44,8 +51,9 @@ def test_sparse_cloud_with_visibility_and_normals_towards_the_cameras(tmp_path: 
 
 COLMAP = shutil.which("colmap")
 
-# A stand-in for a COLMAP 3.8 built with CUDA: it answers the probes, records every
-# command line, and writes what each dense command would (the fused cloud: 3 points).
+# A stand-in for a COLMAP 3.8 built with CUDA (none is installable here): it answers the
+# probes, records every command line, and writes what each dense command would (the fused
+# cloud: 3 points).
 STAND_IN = """#!{python}
 import json, sys
 from pathlib import Path
@@ -84,7 +92,7 @@ def _layout_with_model(tmp_path: Path) -> Layout:
     return layout
 
 
-def test_a_colmap_with_cuda_densifies_as_the_seed(tmp_path: Path) -> None:
+def test_a_colmap_with_cuda_densifies_as_the_original(tmp_path: Path) -> None:
     calls = tmp_path / "calls.jsonl"
     colmap = tmp_path / "bin" / "colmap"
     colmap.parent.mkdir()
@@ -124,3 +132,52 @@ def test_a_colmap_without_cuda_falls_back_to_the_sparse_cloud(
     assert "cannot run patch_match_stereo" in caplog.text
     assert "no CUDA, so no patch-match stereo" in caplog.text
     assert len(read_ply(ply).xyz) == 50
+
+
+def test_patch_match_options_are_the_originals() -> None:
+    stereo = patch_match_options(PipelineOptions(stereo_min_depth=2.0, stereo_max_depth=150.0))
+    assert stereo.geom_consistency is True
+    assert (stereo.depth_min, stereo.depth_max) == (2.0, 150.0)
+    assert stereo.max_image_size == MAX_IMAGE_SIZE == 1000
+    defaults = patch_match_options(PipelineOptions())
+    assert (defaults.depth_min, defaults.depth_max) == pytest.approx((0.1, 100.0))
+
+
+def _layout_with_images(tmp_path: Path) -> tuple[Layout, pycolmap.Reconstruction]:
+    """A model whose images exist (textured noise, 1200x900: more than `MAX_IMAGE_SIZE`)."""
+    options = pycolmap.SyntheticDatasetOptions(
+        num_frames_per_rig=3, num_points3D=50, camera_width=1200, camera_height=900
+    )
+    rec = pycolmap.synthesize_dataset(options)
+    layout = Layout.from_folders(tmp_path / "in", tmp_path / "ws", tmp_path / "r", tmp_path / "c")
+    write_model(rec, layout.workspace.georef_full)
+    rng = np.random.default_rng(0)
+    for image in rec.images.values():
+        path = layout.workspace.colmap_img_root / image.name
+        path.parent.mkdir(parents=True, exist_ok=True)
+        cv2.imwrite(str(path), rng.integers(0, 255, (900, 1200, 3), dtype=np.uint8))
+    return layout, rec
+
+
+def test_a_cuda_pycolmap_undistorts_then_a_failing_patch_match_stops_step_7(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The branch of a CUDA build of pycolmap (`has_cuda` is what chooses it), run on this
+    CPU build: the real undistortion, then the real patch-match stereo, which needs CUDA."""
+    layout, rec = _layout_with_images(tmp_path)
+    monkeypatch.setattr(pycolmap, "has_cuda", True)
+    with pytest.raises(RdcError, match=r"step 7 \(densification\): patch-match stereo") as caught:
+        run_densification(Context(PipelineOptions(), layout))
+    assert "requires CUDA" in str(caught.value)
+    assert caught.value.fix is not None and "CPU build of pycolmap" in caught.value.fix
+    dense = layout.workspace.dense
+    undistorted = sorted((dense / "images").rglob("*.*"))
+    assert len(undistorted) == rec.num_reg_images()
+    for path in undistorted:
+        height, width = cv2.imread(str(path)).shape[:2]
+        assert max(width, height) == MAX_IMAGE_SIZE
+    model = pycolmap.Reconstruction(dense / "sparse")
+    assert {camera.model_name for camera in model.cameras.values()} == {"PINHOLE"}
+    ply = layout.workspace.georef_dense_ply
+    assert not ply.exists() and not Path(f"{ply}.vis").exists()
+    assert not list(ply.parent.glob(f".{ply.name}*"))  # no temporary left
