@@ -296,6 +296,30 @@ def test_continue_mapping_a_pycolmap_database_from_a_model_with_fixed_frames(
 
 
 @needs_colmap
+def test_the_mapper_starts_from_the_pair_it_is_given(
+    matched: tuple[RenderedScene, Path], tmp_path: Path, caplog: pytest.LogCaptureFixture
+) -> None:
+    scene, database = matched
+    database = _copy(database, tmp_path)
+    names = tuple(scene.names[:9])
+    db = pycolmap.Database.open(database)
+    ids = [db.read_image_with_name(n).image_id for n in names[3:5]]
+    db.close()
+    with caplog.at_level(logging.DEBUG):
+        models = _backend().map(
+            database,
+            scene.root,
+            tmp_path / "sparse",
+            MappingOptions(image_names=names, initial_pair=(ids[0], ids[1]), position_priors=True),
+        )
+    assert f"--Mapper.init_image_id1 {ids[0]} --Mapper.init_image_id2 {ids[1]}" in caplog.text
+    assert "maps without the position priors" in caplog.text  # COLMAP 3 has none
+    mapped = read_model(models[0])
+    residual = _sim3_residual(_centres(mapped, list(names)), _true_centres(scene, list(names)))
+    assert residual < CENTRE_TOLERANCE_M
+
+
+@needs_colmap
 def test_only_some_constant_cameras_are_mapped_by_pycolmap(
     tmp_path: Path, caplog: pytest.LogCaptureFixture
 ) -> None:
