@@ -171,6 +171,21 @@ class Above:
 
 
 @dataclass(frozen=True)
+class Needs:
+    """A choice that needs another option: the value `when` needs `dest` (shown as `flag`)
+    to be given."""
+
+    when: str
+    dest: str
+    flag: str
+
+    def problem(self, value: Any, args: argparse.Namespace) -> str | None:
+        if str(value) != self.when or getattr(args, self.dest, None) is not None:
+            return None
+        return f"{value} needs {self.flag}"
+
+
+@dataclass(frozen=True)
 class ExistingFile:
     """A file that exists."""
 
