@@ -37,6 +37,7 @@ from rdc.option_rules import (
     Every,
     ExistingFile,
     ExistingFolder,
+    Needs,
     Program,
     Rule,
     count,
@@ -57,6 +58,15 @@ class MatchMethod(StrEnum):
     VOCAB_TREE = "vocab_tree"
     EXHAUSTIVE = "exhaustive"
     SPATIAL = "spatial"
+
+
+class MetadataSource(StrEnum):
+    AUTO = "auto"
+    CSV = "csv"
+    PARROT = "parrot"
+    SRT = "srt"
+    PDRAW = "pdraw"
+    NONE = "none"
 
 
 class NormalsMethod(StrEnum):
@@ -192,7 +202,7 @@ class PipelineOptions:
         None,
         EXECUTABLES,
         "PDrAW native-wrapper.sh, to read Anafi metadata with vmeta-extract. "
-        "Without it, <video>_metadata.csv files are read when present.",
+        "Without it, Parrot videos are read natively (see --metadata_source).",
         metavar="FILE",
         type=Path,
     )
@@ -292,6 +302,15 @@ class PipelineOptions:
         False,
         VIDEO,
         "Also use low-fps frames of videos without GPS in the thorough photogrammetry (longer).",
+    )
+    metadata_source: MetadataSource = _opt(
+        MetadataSource.AUTO,
+        VIDEO,
+        "Where each video's telemetry comes from: auto (the first found of <video>_metadata.csv, "
+        "the video's Parrot metadata track, a DJI <video>.SRT beside it, PDrAW's vmeta-extract "
+        "with --nw), or one of them forced (csv, parrot, srt, pdraw), or none.",
+        type=MetadataSource,
+        choices=list(MetadataSource),
     )
     generic_model: str = _opt(
         "OPENCV",
@@ -479,6 +498,7 @@ RULES: dict[str, Rule] = {
     "num_neighbours": count(0),
     "lowfps": count(1),
     "max_sequence_length": count(1),
+    "metadata_source": Needs("pdraw", "nw", "--nw"),
     "full_metadata": output_file(outside="input_folder"),
     # Photogrammetry
     "max_num_matches": count(1),
