@@ -81,7 +81,7 @@ SEED_DEFAULTS = {
 }
 OUR_DEFAULTS = {"nw": None, "colmap": None, "eth3d": None, "ffmpeg": None, "pcl_util": None,
                 "vocab_tree": None, "reconstruction_splats": True,
-                "guided_matching": False}  # fmt: skip
+                "guided_matching": False, "metadata_source": "auto"}  # fmt: skip
 
 
 def test_every_option_has_a_known_default() -> None:
@@ -94,6 +94,14 @@ def test_defaults_parsed_from_an_empty_command_line_equal_the_seeds() -> None:
     for name, expected in {**SEED_DEFAULTS, **OUR_DEFAULTS}.items():
         assert getattr(options, name) == expected, name
     assert options == PipelineOptions()
+
+
+def test_metadata_source_pdraw_needs_nw(capsys: pytest.CaptureFixture[str]) -> None:
+    assert full_parser().parse_args(["--metadata_source", "srt"]).metadata_source == "srt"
+    with pytest.raises(SystemExit) as exit_:
+        full_parser().parse_args(["--metadata_source", "pdraw"])
+    assert exit_.value.code == 2
+    assert "option --metadata_source: pdraw needs --nw" in capsys.readouterr().err
 
 
 def test_reconstruction_splats_are_on_unless_turned_off() -> None:
