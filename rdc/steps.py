@@ -432,6 +432,7 @@ _VIDEO_OPTIONS = (
     "max_sequence_length",
     "include_lowfps_thorough",
     "generic_model",
+    "metadata_source",
     "save_space",
     "vid_ext",
     "pic_ext",
