@@ -2,14 +2,19 @@
 
 For every video under the video folder (the seed's `videos_to_colmap.py`):
 
-1. probe it (PyAV) and read its metadata: `<stem>_metadata.csv` beside it, else
-   PDrAW's vmeta-extract when `nw` is given, else none (a *generic* video);
+1. probe it (PyAV) and read its telemetry (`rdc.media.telemetry`): `<stem>_metadata.csv`
+   beside it, else the video's Parrot metadata track, else a DJI SRT sidecar, else PDrAW's
+   vmeta-extract when `nw` is given, else none (a *generic* video); `metadata_source`
+   forces one. The log says which each video used and how many of its frames got a
+   position and an orientation;
 2. centre its positions on the centroid (videos with absolute positions);
 3. give its frames COLMAP cameras (one per group of equal model, size and
-   parameters; Anafi cameras also by frame rate; one per generic video) and
-   reserve their database rows;
-4. select the thorough-scan frames (`rdc.media.sampling`), the low-fps frames
-   and the localization chunks;
+   parameters; Parrot cameras also by frame rate; one per video whose intrinsics are
+   not known) and reserve their database rows (a pose prior for the frames with a
+   position);
+4. select the thorough-scan frames (`rdc.media.sampling`; frames without an
+   orientation by their position alone, said once), the low-fps frames and the
+   localization chunks;
 5. write `COLMAP_img_root/Videos/<W>x<H>/<stem>/` with `metadata.csv`,
    `lowfps.txt`, `full_chunk_<n>.txt`, `georef.txt`, `video.json` and the
    frames (with `save_space`, only the sampled and low-fps ones);
@@ -48,7 +53,6 @@ from tqdm import tqdm
 from rdc.errors import RdcError
 from rdc.fsutil import atomic_path
 from rdc.layout import VIDEOS, VideoFolder, frame_name, resolution_name
-from rdc.media import anafi
 from rdc.media.database import (
     CameraSpec,
     ImageRow,
@@ -63,9 +67,6 @@ from rdc.media.lists import georef_lines, list_text, read_list
 from rdc.media.metadata import (
     POSITION_COLUMNS,
     QUATERNION_COLUMNS,
-    generic_metadata,
-    metadata_csv_for,
-    read_metadata_csv,
     read_video_metadata,
     to_csv_table,
     write_metadata,
@@ -81,6 +82,8 @@ from rdc.media.sampling import (
     separate_groups,
 )
 from rdc.media.sky import generate_sky_masks
+from rdc.media.telemetry import SOURCES, VideoTelemetry
+from rdc.media.telemetry import read_video_metadata as read_telemetry
 
 logger = logging.getLogger(__name__)
 
@@ -110,6 +113,8 @@ class VideoOptions:
     vid_ext: tuple[str, ...] = (".mp4", ".MP4")
     pic_ext: tuple[str, ...] = (".jpg", ".JPG", ".png", ".PNG")
     nw: Path | None = None
+    metadata_source: str = "auto"
+    """Where the videos' telemetry comes from (`rdc.media.telemetry.SOURCES`)."""
     ffmpeg: Path | None = None
     output_format: str = "bin"
     full_metadata: Path | None = None
@@ -131,8 +136,13 @@ class Video:
 
     source: VideoSource
     info: VideoInfo
-    kind: str  # "csv", "anafi" or "generic"
+    kind: str  # "csv", "parrot", "srt", "anafi" (PDrAW) or "generic"
     table: pd.DataFrame
+    known_intrinsics: bool = True
+    """The camera parameters come from the telemetry or a calibration (else the generic
+    model's guess: one camera for the video, refined by the photogrammetry)."""
+    telemetry: dict[str, object] = field(default_factory=dict)
+    """Where the telemetry came from, for `video.json`."""
     folder: VideoFolder = field(init=False)
     resolution: str = field(init=False)
 
@@ -184,33 +194,51 @@ def find_videos(
     return [VideoSource(p, ngt is not None and ngt in p.resolve().parents) for p in found]
 
 
+_KINDS = {"pdraw": "anafi", "none": "generic"}
+"""`Video.kind` of a telemetry source (the others keep their names)."""
+
+
 def load_video(source: VideoSource, options: VideoOptions, info: VideoInfo | None = None) -> Video:
-    """Probe a video (unless `info` is given) and read its metadata (CSV, vmeta-extract,
-    or generic)."""
+    """Probe a video (unless `info` is given) and read its telemetry (`rdc.media.telemetry`:
+    CSV, Parrot track, DJI SRT, vmeta-extract, or none: a generic video)."""
     info = probe_video(source.path) if info is None else info
-    csv = metadata_csv_for(source.path)
-    if csv.is_file():
-        return Video(source, info, "csv", read_metadata_csv(csv, info))
-    if options.nw is not None:
-        try:
-            table = anafi.read_anafi_metadata(options.nw, info, options.system)
-            return Video(source, info, "anafi", table)
-        except RdcError as error:
-            logger.warning(
-                "%s: no Anafi metadata (%s); treated as a generic video",
-                source.path,
-                str(error).splitlines()[0],
-            )
-    logger.info("%s: no metadata, a generic video (%s)", source.path, options.generic_model)
-    return Video(source, info, "generic", generic_metadata(info, options.generic_model))
+    found: VideoTelemetry = read_telemetry(
+        info,
+        source=options.metadata_source,
+        system=options.system,
+        generic_model=options.generic_model,
+        nw=options.nw,
+    )
+    logger.info("%s", found.summary(source.path))
+    if found.kind == "none":
+        logger.info("%s: a generic video (%s)", source.path, options.generic_model)
+    kind = _KINDS.get(found.kind, found.kind)
+    telemetry: dict[str, object] = {
+        "source": found.kind,
+        "file": None if found.path is None else str(found.path),
+        "description": found.description,
+        "frames_with_position": found.frames_with_position,
+        "frames_with_orientation": found.frames_with_orientation,
+        "known_intrinsics": found.known_intrinsics,
+    }
+    return Video(source, info, kind, found.table, found.known_intrinsics, telemetry)
 
 
-def _check_nw(nw: Path | None) -> None:
+def _check_nw(nw: Path | None, metadata_source: str = "auto") -> None:
     if nw is not None and not (Path(nw).is_file() and os.access(nw, os.X_OK)):
         raise RdcError(
             "--nw is not an executable file",
             path=nw,
             fix="give the native-wrapper.sh of a PDrAW build, or leave --nw out",
+        )
+    if metadata_source not in SOURCES:
+        raise RdcError(
+            f"unknown metadata source {metadata_source!r}", fix=f"use one of {', '.join(SOURCES)}"
+        )
+    if metadata_source == "pdraw" and nw is None:
+        raise RdcError(
+            "--metadata_source pdraw needs --nw",
+            fix="give --nw the native-wrapper.sh of a PDrAW build, or another metadata source",
         )
 
 
@@ -253,12 +281,12 @@ def _assign_cameras(videos: Sequence[Video], first_id: int) -> dict[int, CameraS
     cameras: dict[int, CameraSpec] = {}
     for index, video in enumerate(videos):
         group: tuple[object, ...]
-        if video.kind == "generic":
+        if video.kind == "generic" or not video.known_intrinsics:
             group = ("generic", index)
-        elif video.kind == "anafi":
-            group = ("anafi", round(video.info.fps, 3))
+        elif video.kind in ("anafi", "parrot"):
+            group = ("parrot", round(video.info.fps, 3))
         else:
-            group = ("csv",)
+            group = (video.kind,)
         pairs = pd.Series(
             list(zip(video.table["camera_model"], video.table["camera_params"], strict=True))
         )
@@ -273,7 +301,7 @@ def _assign_cameras(videos: Sequence[Video], first_id: int) -> dict[int, CameraS
                     video.info.width,
                     video.info.height,
                     tuple(float(v) for v in values),
-                    prior_focal_length=video.kind != "generic",
+                    prior_focal_length=video.kind != "generic" and video.known_intrinsics,
                 )
             camera_of_code[code] = keys[key]
         video.table["camera_id"] = camera_of_code[codes]
@@ -322,7 +350,16 @@ def _sample(videos: Sequence[Video], options: VideoOptions, n_pictures: int) -> 
         )
         return
     xyz_all = separate_groups(np.concatenate(xyz_parts), np.concatenate(group_parts))
-    features = sampling_features(xyz_all, np.concatenate(q_parts), options.orientation_weight)
+    q_all = np.concatenate(q_parts)
+    unknown = ~np.isfinite(q_all).all(axis=1)
+    if unknown.any() and options.orientation_weight > 0:
+        logger.info(
+            "optimal sampling: %d of %d frames have no orientation: they are sampled by "
+            "their position alone (no orientation term)",
+            int(unknown.sum()),
+            len(q_all),
+        )
+    features = sampling_features(xyz_all, q_all, options.orientation_weight)
     weights = None if options.resolution_weight == 0 else np.concatenate(weight_parts)
     chosen = optimal_sample(features, budget, weights, seed=options.seed)
     owner = np.concatenate(owners)[chosen]
@@ -405,11 +442,12 @@ def _kept_videos(
         wanted = [(int(i), int(c)) for i, c in zip(table["db_id"], table["camera_id"], strict=True)]
         if found == wanted:
             info = folder / "video.json"
-            kind = json.loads(info.read_text()).get("kind") if info.is_file() else None
-            resolution = folder.parent.name
-            kept.append(
-                KeptVideo(VideoFolder(folder, folder.name), resolution, table, kind == "generic")
+            described = json.loads(info.read_text()) if info.is_file() else {}
+            generic = described.get("kind") == "generic" or not described.get(
+                "known_intrinsics", True
             )
+            resolution = folder.parent.name
+            kept.append(KeptVideo(VideoFolder(folder, folder.name), resolution, table, generic))
             continue
         names = set(table["image_path"].astype(str))
         if any(f is not None for f in found) or names & thorough:
@@ -482,6 +520,8 @@ def _video_info_json(video: Video) -> str:
         "frames": video.info.n_frames,
         "codec": video.info.codec,
         "kind": video.kind,
+        "known_intrinsics": video.known_intrinsics,
+        "telemetry": video.telemetry,
         "absolute_positions": video.absolute,
         "no_groundtruth": video.source.no_groundtruth,
     }
@@ -534,7 +574,7 @@ def videos_to_colmap(
     Raises `RdcError` for unreadable videos or metadata before writing anything.
     """
     check_system(options.system)
-    _check_nw(options.nw)
+    _check_nw(options.nw, options.metadata_source)
     if options.lowfps <= 0:
         raise RdcError(f"--lowfps {options.lowfps} must be positive", fix="e.g. --lowfps 1")
     colmap_img_root = Path(colmap_img_root)
@@ -653,7 +693,7 @@ def videos_to_colmap(
             video.table["db_id"] = np.arange(next_image, next_image + n)
             next_image += n
             xyz = video.table[list(POSITION_COLUMNS)].to_numpy(dtype=np.float64)
-            prior = video.table["location_valid"].to_numpy()
+            prior = video.table["location_valid"].to_numpy() & np.isfinite(xyz).all(axis=1)
             for name, image_id, camera_id, position, has in zip(
                 video.table["image_path"],
                 video.table["db_id"],
