@@ -12,7 +12,14 @@ import numpy as np
 from rdc.cli import entry_point
 from rdc.cli._common import add_verbosity, parser
 from rdc.logs import setup_logging
-from rdc.option_rules import ExistingFile, ExistingFolder, Rule, output_file, output_folder
+from rdc.option_rules import (
+    ExistingFile,
+    ExistingFolder,
+    Needs,
+    Rule,
+    output_file,
+    output_folder,
+)
 from rdc.options import FIELDS
 from rdc.options import RULES as PIPELINE_RULES
 
@@ -27,6 +34,7 @@ RULES: dict[str, Rule] = {
     "mask_root": output_folder(),
     "full_metadata": output_file(),
     "fps": PIPELINE_RULES["lowfps"],
+    "metadata_source": Needs("pdraw", "nw", "--nw"),
     **{
         name: PIPELINE_RULES[name]
         for name in (
@@ -95,6 +103,14 @@ def build_parser() -> argparse.ArgumentParser:
         default=None,
         metavar="FILE",
         help="PDrAW native-wrapper.sh (Anafi metadata through vmeta-extract)",
+    )
+    p.add_argument(
+        "--metadata_source",
+        choices=["auto", "csv", "parrot", "srt", "pdraw", "none"],
+        default="auto",
+        help="where each video's telemetry comes from: auto (the first found of "
+        "<video>_metadata.csv, the video's Parrot metadata track, a DJI <video>.SRT beside "
+        "it, vmeta-extract with --nw), or one forced",
     )
     p.add_argument(
         "--ffmpeg",
@@ -205,6 +221,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         vid_ext=tuple(args.vid_ext),
         pic_ext=tuple(args.pic_ext),
         nw=args.nw,
+        metadata_source=args.metadata_source,
         ffmpeg=args.ffmpeg,
         output_format=args.output_format,
         full_metadata=args.full_metadata,
@@ -218,6 +235,14 @@ def main(argv: Sequence[str] | None = None) -> int:
         _centroid_provider(args.centroid_path),
         no_groundtruth=args.video_folder / "no_groundtruth",
     )
+    for video in result.videos:
+        t = video.telemetry
+        print(
+            f"{video.source.path.name}: telemetry {t.get('source')}"
+            + (f" ({Path(str(t['file'])).name})" if t.get("file") else "")
+            + f", {t.get('frames_with_position')} of {len(video.table)} frames with a position, "
+            f"{t.get('frames_with_orientation')} with an orientation"
+        )
     print(
         f"{len(result.videos)} videos, {len(result.thorough)} frames for the thorough scan, "
         f"{len(result.georef)} georeferenced images"

@@ -111,6 +111,7 @@ def video_options_of(ctx: Context) -> VideoOptions:
         vid_ext=tuple(o.vid_ext),
         pic_ext=tuple(o.pic_ext),
         nw=o.nw,
+        metadata_source=str(o.metadata_source),
         ffmpeg=o.ffmpeg,
         full_metadata=ctx.full_metadata,
         mask_root=workspace.masks,
