@@ -54,7 +54,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     valid = int(table["location_valid"].sum())
     oriented = int(table["frame_quat_w"].notna().sum())
     print(
-        f"{telemetry.description}: {len(table)} rows, {valid} with a position, "
+        f"{telemetry.label}: {len(table)} rows, {valid} with a position, "
         f"{oriented} with an orientation -> {args.out}"
     )
     return 0

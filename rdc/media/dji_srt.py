@@ -361,8 +361,8 @@ def read_srt(path: Path | str) -> SrtCues:
         f = _line_fields([text[a:b] for a, b in zip(offsets.tolist(), stops, strict=True)])
         _order_pairs(f, notes)
     parsed = np.isfinite(f.lat) & np.isfinite(f.lon)
-    cut = None
-    if n > 1 and not parsed[-1]:
+    cut = None  # the last cue without a position after one with: the file ends inside it
+    if n > 1 and not parsed[-1] and parsed[-2]:
         cut = int(number[-1])
     problems: dict[int, str] = {}
     for k in np.flatnonzero(~parsed[: n - 1] if cut is not None else ~parsed).tolist():

@@ -131,6 +131,11 @@ class Telemetry:
     def __len__(self) -> int:
         return int(self.time_s.shape[0])
 
+    @property
+    def label(self) -> str:
+        """E.g. `DJI SRT sidecar flight.SRT (per frame [key: value] fields)`."""
+        return f"{SOURCE_NAMES[self.source]} {self.path.name} ({self.description})"
+
 
 def _nan(n: int, *shape: int) -> F64:
     return np.full((n, *shape), np.nan)
@@ -228,10 +233,8 @@ def read_parrot_track(path: Path | str, movie: Movie | None = None) -> Telemetry
         kinds[record.kind] = kinds.get(record.kind, 0) + 1
     _check_bad(path, bad, len(samples), "records", "record")
     keep = np.asarray(numbers, dtype=np.int64) - 1
-    description = (
-        f"Parrot metadata track {track.track_id} ({track.mime_format.split('=')[-1]}: "
-        + ", ".join(f"{count} {kind}" for kind, count in kinds.items())
-        + ")"
+    description = f"track {track.track_id}, {track.mime_format.split('=')[-1]}: " + ", ".join(
+        f"{count} {kind} records" for kind, count in kinds.items()
     )
     telemetry = _from_records(records, numbers, times[keep], path, description)
     telemetry.session = session_metadata(movie.items)
@@ -257,7 +260,7 @@ def read_parrot_record_file(path: Path | str, mime: str | None = None) -> Teleme
                 path=path,
                 fix="give the raw bytes of one sample of a Parrot metadata track",
             ) from first
-    return _from_records([record], [1], np.zeros(1), path, f"one Parrot {record.kind} record")
+    return _from_records([record], [1], np.zeros(1), path, f"one {record.kind} record")
 
 
 def _check_bad(path: Path, bad: list[tuple[int, str]], total: int, what: str, one: str) -> None:
@@ -306,7 +309,7 @@ def srt_telemetry(cues: SrtCues) -> Telemetry:
     return Telemetry(
         source="srt",
         path=cues.path,
-        description=f"DJI SRT {cues.path.name} ({cues.form})",
+        description=cues.form,
         number=cues.number,
         time_s=cues.start_s,
         latitude=cues.latitude,
