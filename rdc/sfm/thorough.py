@@ -47,7 +47,7 @@ from rdc.sfm.initial_pair import picture_pairs_by_inliers
 from rdc.sfm.models import model_format, read_model, write_model
 from rdc.sfm.pairs import database_priors, prior_pairs, sequence_pairs, write_pairs
 from rdc.sfm.pycolmap_backend import PycolmapBackend
-from rdc.sfm.quality import GPS_NOISE_M, ModelQuality, model_quality, problems
+from rdc.sfm.quality import GPS_NOISE_M, Gate, ModelQuality, model_quality, problems
 from rdc.steps import Context
 
 logger = logging.getLogger(__name__)
@@ -226,8 +226,15 @@ class ThoroughMapping:
     step stops with the figures at fault, never passing a wrong model on.
     """
 
-    def __init__(self, ctx: Context, backend: PhotogrammetryBackend, names: list[str]):
+    def __init__(
+        self,
+        ctx: Context,
+        backend: PhotogrammetryBackend,
+        names: list[str],
+        gate: Gate | None = None,
+    ):
         self.ctx = ctx
+        self.gate = gate or Gate()
         self.backend = backend
         self.names = names
         self.workspace = ctx.layout.workspace
@@ -312,7 +319,7 @@ class ThoroughMapping:
             ),
         )
         quality = self._quality(best)
-        found = problems(quality, metric=self.use_priors)
+        found = problems(quality, self.gate, metric=self.use_priors)
         logger.log(
             logging.INFO if not found else logging.WARNING,
             "mapping %d (%s): %s%s",
@@ -324,7 +331,9 @@ class ThoroughMapping:
         return best, found
 
     def _quality(self, model: Path) -> ModelQuality:
-        return model_quality("thorough model", read_model(model), self.names, self.positions)
+        return model_quality(
+            "thorough model", read_model(model), self.names, self.positions, gate=self.gate
+        )
 
     def _second_chance(self, model: Path) -> None:
         """Images the mapper left out: matched with the images the vocabulary tree finds
