@@ -66,11 +66,14 @@ def generate(
     *,
     workers: int | None = None,
     overwrite: bool = False,
+    telemetry: str = "csv",
 ) -> Path:
     """See `rdc.synthetic.generate.generate`."""
     from rdc.synthetic.generate import generate as _generate
 
-    return _generate(out_dir, preset, seed, workers=workers, overwrite=overwrite)
+    return _generate(
+        out_dir, preset, seed, workers=workers, overwrite=overwrite, telemetry=telemetry
+    )
 
 
 def evaluate(truth_dir: Path | str, dataset_dir: Path | str) -> dict[str, Any]:

@@ -45,6 +45,15 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument(
         "--overwrite", action="store_true", help="replace an existing scene or folder at --out"
     )
+    parser.add_argument(
+        "--telemetry",
+        choices=("csv", "parrot", "srt", "mixed"),
+        default="csv",
+        help="how the videos' GPS and attitude are written: csv (<stem>_metadata.csv), parrot "
+        "(a Parrot metadata track of v3 records in each MP4), srt (a DJI per-frame SRT "
+        "sidecar, positions only), mixed (Parrot, DJI 1 Hz SRT with gimbal angles, DJI "
+        "per-frame SRT and CSV in turn)",
+    )
     parser.add_argument("-v", "--verbose", action="count", default=0, help="-v info, -vv debug")
     parser.add_argument("--log", type=Path, default=None, help="also log everything to this file")
     return parser
@@ -59,7 +68,14 @@ def main(argv: Sequence[str] | None = None) -> int:
     from rdc.synthetic.preview import write_preview
 
     started = time.perf_counter()
-    out = generate(args.out, args.preset, args.seed, workers=args.workers, overwrite=args.overwrite)
+    out = generate(
+        args.out,
+        args.preset,
+        args.seed,
+        workers=args.workers,
+        overwrite=args.overwrite,
+        telemetry=args.telemetry,
+    )
     if args.preview is not None:
         write_preview(out, args.preview)
     print(

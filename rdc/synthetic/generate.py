@@ -25,6 +25,13 @@ from rdc.synthetic.pictures import exif_bytes, system_to_wgs84
 from rdc.synthetic.presets import Preset, VideoSpec, get_preset
 from rdc.synthetic.scene import SCENE_ORIGIN_SYSTEM, Scene, build_scene
 from rdc.synthetic.seeding import rng_for
+from rdc.synthetic.telemetry import (
+    MIXED_CYCLE,
+    frame_times_s,
+    srt_one_hz,
+    srt_per_frame,
+    write_parrot_track,
+)
 from rdc.synthetic.texture import TextureBank
 from rdc.synthetic.trajectories import picture_poses, video_path
 from rdc.synthetic.videos import VideoWriter, count_decoded_frames, metadata_rows, write_metadata
@@ -38,6 +45,8 @@ FORMAT = "rdc-synthetic/1"
 SYSTEM = "EPSG:2154"
 PICTURE_TIME = datetime.datetime(2024, 5, 14, 10, 0, 0)
 BATCH_FRAMES = 24
+TELEMETRY = ("csv", "parrot", "srt", "mixed")
+"""The values of `--telemetry`: how the videos' telemetry is written (`rdc.synthetic.telemetry`)."""
 
 
 @dataclass
@@ -59,17 +68,24 @@ def generate(
     *,
     workers: int | None = None,
     overwrite: bool = False,
+    telemetry: str = "csv",
 ) -> Path:
     """Write the scene of `preset` and `seed` into `out_dir` (`Input/` and `truth/`).
 
     Deterministic for a given preset and seed. When `out_dir` already holds that
     very scene it is left as it is (unless `overwrite`); a different scene or any
     other content is only replaced with `overwrite`. The folder appears complete
-    or not at all.
+    or not at all. `telemetry` (`TELEMETRY`) says how the videos' noisy GPS and
+    attitude are written: `csv` (`<stem>_metadata.csv`), `parrot` (a Parrot metadata
+    track in each MP4), `srt` (a DJI per-frame SRT sidecar, positions only) or `mixed`
+    (the videos take Parrot, DJI 1 Hz SRT with gimbal angles, DJI per-frame SRT and CSV
+    in turn).
     """
     out = Path(out_dir)
     p = get_preset(preset) if isinstance(preset, str) else preset
-    if _already_there(out, p, seed, overwrite):
+    if telemetry not in TELEMETRY:
+        raise RdcError(f"unknown telemetry {telemetry!r}", fix=f"use one of {', '.join(TELEMETRY)}")
+    if _already_there(out, p, seed, overwrite, telemetry):
         logger.info("%s already holds the %s scene of seed %d; nothing to do", out, p.name, seed)
         return out
     started = time.perf_counter()
@@ -83,8 +99,11 @@ def generate(
         lidar_info, frames = _write_lidar(tmp, p, seed, scene, pool)
         pictures_info = _write_pictures(tmp, p, seed, scene, pool, frames)
         videos_info = {}
+        kinds = _telemetry_kinds(p, telemetry)
         for spec in p.videos:
-            videos_info[spec.stem] = _write_video(tmp, p, seed, spec, scene, pool, frames)
+            videos_info[spec.stem] = _write_video(
+                tmp, p, seed, spec, scene, pool, frames, kinds.get(spec.stem, "csv")
+            )
         truth_files.write_mesh_ply(
             tmp / "truth" / truth_files.MESH_PLY,
             scene.mesh.triangles + frames.world_from_scene,
@@ -94,6 +113,7 @@ def generate(
             "format": FORMAT,
             "preset": p.name,
             "seed": seed,
+            "telemetry": telemetry,
             "system": SYSTEM,
             "site_m": p.site_m,
             "centroid": [float(v) for v in frames.centroid],
@@ -121,23 +141,35 @@ def generate(
     return out
 
 
-def _already_there(out: Path, preset: Preset, seed: int, overwrite: bool) -> bool:
+def _telemetry_kinds(preset: Preset, telemetry: str) -> dict[str, str]:
+    """Each video's telemetry kind (`rdc.synthetic.telemetry.KINDS`), by stem."""
+    with_metadata = [spec.stem for spec in preset.videos if spec.metadata]
+    if telemetry == "mixed":
+        return {stem: MIXED_CYCLE[k % len(MIXED_CYCLE)] for k, stem in enumerate(with_metadata)}
+    return dict.fromkeys(with_metadata, telemetry)
+
+
+def _already_there(
+    out: Path, preset: Preset, seed: int, overwrite: bool, telemetry: str = "csv"
+) -> bool:
     scene_json = out / "truth" / truth_files.SCENE_JSON
     if scene_json.is_file():
         try:
             info = json.loads(scene_json.read_text())
         except json.JSONDecodeError:
             info = {}
-        same = (info.get("format"), info.get("preset"), info.get("seed")) == (
-            FORMAT,
-            preset.name,
-            seed,
-        )
+        same = (
+            info.get("format"),
+            info.get("preset"),
+            info.get("seed"),
+            info.get("telemetry", "csv"),
+        ) == (FORMAT, preset.name, seed, telemetry)
         if same and not overwrite:
             return True
         if not overwrite:
             raise RdcError(
-                f"holds another synthetic scene ({info.get('preset')}, seed {info.get('seed')})",
+                f"holds another synthetic scene ({info.get('preset')}, seed {info.get('seed')}, "
+                f"telemetry {info.get('telemetry', 'csv')})",
                 path=out,
                 fix="pass --overwrite to replace it, or choose another --out",
             )
@@ -302,6 +334,7 @@ def _write_video(
     scene: Scene,
     pool: WorkerPool,
     frames: _Frames,
+    telemetry: str = "csv",
 ) -> dict[str, Any]:
     started = time.perf_counter()
     rng = rng_for(seed, "video", spec.stem)
@@ -364,12 +397,14 @@ def _write_video(
             preset.orientation_noise_deg,
             rng_for(seed, "metadata", spec.stem),
         )
-        metadata = relative.removesuffix(".mp4") + "_metadata.csv"
-        write_metadata(root / "Input" / metadata, rows)
+        metadata = _write_telemetry(
+            root / "Input", relative, telemetry, rows, camera, centres_world + frames.centroid
+        )
     logger.info("video %s: %d frames in %.1f s", spec.stem, n, time.perf_counter() - started)
     return {
         "path": relative,
         "metadata": metadata,
+        "telemetry": telemetry if spec.metadata else None,
         "no_groundtruth": spec.no_groundtruth,
         "depth": with_depth,
         "style": str(spec.style),
@@ -377,3 +412,34 @@ def _write_video(
         "frames": n,
         **camera.to_json(),
     }
+
+
+def _write_telemetry(
+    input_dir: Path,
+    relative: str,
+    kind: str,
+    rows: list[dict[str, Any]],
+    camera: CameraSpec,
+    true_centres_system: F64,
+) -> str | None:
+    """Write a video's telemetry of `kind` (`rdc.synthetic.telemetry`); the file beside the
+    video, relative to `input_dir` (None for a Parrot track, inside the video)."""
+    stem = relative.removesuffix(".mp4")
+    if kind == "csv":
+        write_metadata(input_dir / f"{stem}_metadata.csv", rows)
+        return f"{stem}_metadata.csv"
+    xyz = np.array([[float(r["x"]), float(r["y"]), float(r["z"])] for r in rows])
+    quats = np.array([[float(r[f"frame_quat_{c}"]) for c in "wxyz"] for r in rows])
+    video = input_dir / relative
+    if kind == "parrot":
+        write_parrot_track(video, camera, xyz, quats, true_centres_system)
+        return None
+    times = frame_times_s(video)
+    times = times - times[0]
+    if kind == "srt":
+        text = srt_per_frame(camera, xyz, times, float(true_centres_system[0, 2]))
+    else:
+        fps = 1.0 / float(np.median(np.diff(times))) if len(times) > 1 else 30.0
+        text = srt_one_hz(xyz, quats, times, xyz[0], fps)
+    (input_dir / f"{stem}.SRT").write_text(text, encoding="utf-8")
+    return f"{stem}.SRT"
