@@ -1,4 +1,5 @@
-"""Fixtures of the ground-truth tests: the demo scene and its occluders, built once."""
+"""Fixtures of the ground-truth tests: the demo scene and its occluders, built once, with
+the options a user gets by default (`main_pipeline.py`'s)."""
 
 from __future__ import annotations
 
@@ -11,9 +12,9 @@ from rdc.gt.mesh_io import TriangleMesh
 from rdc.gt.occlusion_mesh import poisson_occlusion_mesh
 from rdc.gt.splats import create_splats
 from rdc.gt.vis import voxel_subsample
+from rdc.options import PipelineOptions
 
-MESH_RESOLUTION_M = 0.25
-SPLAT_THRESHOLD_M = 0.05
+DEFAULTS = PipelineOptions()
 
 
 @dataclass
@@ -25,17 +26,20 @@ class SceneWithOccluders:
 
 @pytest.fixture(scope="session")
 def demo() -> SceneWithOccluders:
-    """The demo scene (1.5 cm lidar noise), its trimmed Poisson mesh and its splats."""
+    """The demo scene (1.5 cm lidar noise), its trimmed Poisson mesh (`--mesh_resolution`)
+    and the splats `--splats` adds (`--splat_threshold`, `--max_splat_size`), as step 9
+    makes them."""
     scene = make_scene(noise_m=0.015)
-    xyz, normals = voxel_subsample(scene.lidar_xyz, MESH_RESOLUTION_M, scene.lidar_normals)
+    resolution = DEFAULTS.mesh_resolution
+    xyz, normals = voxel_subsample(scene.lidar_xyz, resolution, scene.lidar_normals)
     assert normals is not None
-    mesh = poisson_occlusion_mesh(xyz, normals, MESH_RESOLUTION_M)
+    mesh = poisson_occlusion_mesh(xyz, normals, resolution)
     splats = create_splats(
         scene.lidar_xyz,
         scene.lidar_normals,
         mesh,
-        SPLAT_THRESHOLD_M,
-        2.5 * SPLAT_THRESHOLD_M,
+        DEFAULTS.splat_threshold,
+        DEFAULTS.effective_max_splat_size,
         corner_test=True,
     )
     return SceneWithOccluders(scene, mesh, splats)
