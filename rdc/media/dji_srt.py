@@ -38,6 +38,7 @@ from __future__ import annotations
 import logging
 import re
 from dataclasses import dataclass, field
+from itertools import repeat
 from pathlib import Path
 
 import numpy as np
@@ -55,9 +56,11 @@ MAX_BAD_SHARE = 0.5
 
 _TIME = r"(\d+):(\d\d):(\d\d)[,.](\d{1,3})"
 _CUE = re.compile(
-    r"^[ \t]*(\d+)[ \t]*\n[ \t]*" + _TIME + r"[ \t]*-->[ \t]*" + _TIME + r"[^\n]*(?:\n|$)",
+    r"(^[ \t]*(\d+)[ \t]*\n[ \t]*" + _TIME + r"[ \t]*-->[ \t]*" + _TIME + r"[^\n]*(?:\n|$))",
     re.MULTILINE,
 )
+"""A cue's number and timing lines: the whole, then the number and the start and end times
+(hours, minutes, seconds, milliseconds); `_CUE.split(text)` gives 11 strings a cue."""
 _NUMBER = r"[-+]?\d+(?:\.\d+)?"
 _KEY_VALUE = re.compile(r"([A-Za-z_]+)\s*:\s*(" + _NUMBER + r")")
 _DRONE = re.compile(r"\[\s*Drone\s*:([^\]]*)\]", re.IGNORECASE)
@@ -126,8 +129,16 @@ class SrtCues:
         return bool(np.median(np.diff(self.start_s)) < 0.5)
 
 
-def _seconds(h: str, m: str, s: str, ms: str) -> float:
-    return int(h) * 3600 + int(m) * 60 + int(s) + int(ms.ljust(3, "0")) / 1000.0
+def _ints(values: list[str]) -> I64:
+    """Decimal integers (as the cue regex matched them) parsed at once."""
+    return np.fromstring(" ".join(values), dtype=np.int64, sep=" ")
+
+
+def _seconds(h: list[str], m: list[str], s: list[str], ms: list[str]) -> F64:
+    """Times of `HH:MM:SS,mmm` fields (milliseconds with 1 to 3 digits: `,5` is 500 ms)."""
+    digits = np.fromiter(map(len, ms), dtype=np.int64, count=len(ms))
+    fraction = _ints(ms) * 10.0 ** (3 - digits) / 1000.0
+    return _ints(h) * 3600.0 + _ints(m) * 60.0 + _ints(s) + fraction
 
 
 def read_text(path: Path) -> str:
@@ -194,34 +205,41 @@ lets the regex engine skip through the text, several times faster than one alter
 _WANTED_PATTERNS = {key: re.compile(key + r"\s*:\s*(" + _NUMBER + ")") for key in _WANTED}
 
 
-def _per_cue(text: str, starts: I64, n: int) -> dict[str, tuple[I64, list[str]]]:
-    """`{key: (cue index, values)}` of the wanted keys in `text`, the first value of a key
-    in a cue only; `starts` are the payloads' offsets."""
+def _per_cue(text: str, payloads: list[str], starts: I64) -> dict[str, tuple[I64, np.ndarray]]:
+    """`{key: (cue index, values as written)}` of the wanted keys in `text`, the first value
+    of a key in a cue only; `payloads` are the cues' payloads, `starts` their offsets."""
+    n = len(payloads)
     out = {}
     for key, pattern in _WANTED_PATTERNS.items():
         if key not in text:
             continue
-        positions, values = [], []
-        for match in pattern.finditer(text):
-            positions.append(match.start())
-            values.append(match.group(1))
-        cue = np.searchsorted(starts, np.asarray(positions, dtype=np.int64), side="right") - 1
+        values = np.array(pattern.findall(text))
+        counts = np.fromiter(map(str.count, payloads, repeat(key)), dtype=np.int64, count=n)
+        if counts.max() <= 1 and len(values) == int(counts.sum()):
+            # each cue names the key once at most, and with a value: the values in cue order
+            out[key.lower()] = (np.flatnonzero(counts), values)
+            continue
+        positions = np.fromiter(
+            (m.start() for m in pattern.finditer(text)), dtype=np.int64, count=len(values)
+        )
+        cue = np.searchsorted(starts, positions, side="right") - 1
         first = np.ones(len(cue), dtype=bool)
         first[1:] = cue[1:] != cue[:-1]
         keep = first & (cue >= 0) & (cue < n)
-        out[key.lower()] = (cue[keep], [v for v, k in zip(values, keep.tolist(), strict=True) if k])
+        out[key.lower()] = (cue[keep], values[keep])
     return out
 
 
-def _bracket_fields(text: str, starts: I64, n: int) -> _Fields:
+def _bracket_fields(text: str, payloads: list[str], starts: I64) -> _Fields:
+    n = len(payloads)
     f = _Fields(n)
-    found = _per_cue(text, starts, n)
+    found = _per_cue(text, payloads, starts)
 
     def put(target: np.ndarray, key: str, column: int | None = None) -> None:
         if key not in found:
             return
-        cues, values = found[key]
-        numbers = np.asarray(values, dtype=np.float64)
+        cues, written = found[key]
+        numbers = written.astype(np.float64)
         if column is None:
             target[cues] = numbers
         else:
@@ -238,14 +256,14 @@ def _bracket_fields(text: str, starts: I64, n: int) -> _Fields:
     for column, key in enumerate(("gb_yaw", "gb_pitch", "gb_roll")):
         put(f.gimbal, key, column)
     put(f.focal, "focal_len")
-    if "focal_len" in found:
-        cues, values = found["focal_len"]
-        f.focal_tenfold[cues] = ["." not in v for v in values]
+    if "focal_len" in found:  # written as integers (no decimal point): 280 for 28 mm
+        cues, written = found["focal_len"]
+        f.focal_tenfold[cues] = np.char.find(written.astype(str), ".") < 0
     put(f.zoom, "dzoom_ratio")
     for key in ("framecnt", "srtcnt"):
         if key in found:
-            cues, values = found[key]
-            f.frame_count[cues] = np.asarray(values, dtype=np.float64).astype(np.int64)
+            cues, written = found[key]
+            f.frame_count[cues] = written.astype(np.float64).astype(np.int64)
     if "Drone" in text or "drone" in text:
         for match in _DRONE.finditer(text):
             cue = int(np.searchsorted(starts, match.start(), side="right")) - 1
@@ -339,26 +357,27 @@ def read_srt(path: Path | str) -> SrtCues:
     has no cue, or mostly bad cues."""
     path = Path(path)
     text = read_text(path)
-    matches = list(_CUE.finditer(text))
-    if not matches:
+    parts = _CUE.split(text)  # text before, then per cue: header, its 9 groups, payload
+    n = (len(parts) - 1) // 11
+    if n == 0:
         raise RdcError(
             "no subtitle cue (a number, then a line 'HH:MM:SS,mmm --> HH:MM:SS,mmm')",
             path=path,
             fix="give the .SRT file the drone wrote beside the video, unedited",
         )
-    n = len(matches)
-    groups = [m.groups() for m in matches]
-    number = np.asarray([int(g[0]) for g in groups], dtype=np.int64)
-    start = np.asarray([_seconds(*g[1:5]) for g in groups])
-    end = np.asarray([_seconds(*g[5:9]) for g in groups])
-    offsets = np.asarray([m.end() for m in matches], dtype=np.int64)
-    stops = [m.start() for m in matches[1:]] + [len(text)]
-    form = _form([text[a:b] for a, b in zip(offsets[:20].tolist(), stops[:20], strict=False)])
+    number = _ints(parts[2::11])
+    start = _seconds(parts[3::11], parts[4::11], parts[5::11], parts[6::11])
+    end = _seconds(parts[7::11], parts[8::11], parts[9::11], parts[10::11])
+    payloads = parts[11::11]
+    header_length = np.fromiter(map(len, parts[1::11]), dtype=np.int64, count=n)
+    payload_length = np.fromiter(map(len, payloads), dtype=np.int64, count=n)
+    offsets = len(parts[0]) + np.cumsum(header_length) + np.cumsum(payload_length) - payload_length
+    form = _form(payloads[:20])
     notes: list[str] = []
     if form == FORM_BRACKETS:
-        f = _bracket_fields(text, offsets, n)
+        f = _bracket_fields(text, payloads, offsets)
     else:
-        f = _line_fields([text[a:b] for a, b in zip(offsets.tolist(), stops, strict=True)])
+        f = _line_fields(payloads)
         _order_pairs(f, notes)
     parsed = np.isfinite(f.lat) & np.isfinite(f.lon)
     cut = None  # the last cue without a position after one with: the file ends inside it

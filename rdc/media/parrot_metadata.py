@@ -55,6 +55,9 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
+import numpy as np
+import numpy.typing as npt
+
 MIME_PREFIX = "application/octet-stream;type=com.parrot.videometadata"
 MIME_V1 = MIME_PREFIX + "1"
 MIME_V2 = MIME_PREFIX + "2"
@@ -547,6 +550,177 @@ def encode_v3(
         extensions = _HEADER.pack(EXT_TIMESTAMP_ID, 2) + struct.pack(">Q", timestamp_us)
     raw = base + extensions
     return _HEADER.pack(V3_ID, (len(raw) - 4) // 4) + raw[4:]
+
+
+# --------------------------------------------------------------------------- many at once
+
+_V3_DTYPE = np.dtype(
+    [
+        ("id", ">u2"),
+        ("words", ">u2"),
+        ("ground", ">i4"),
+        ("lat", ">i4"),
+        ("lon", ">i4"),
+        ("alt_sv", ">i4"),
+        ("speed", ">i2", (4,)),
+        ("drone_quat", ">i2", (4,)),
+        ("base_quat", ">i2", (4,)),
+        ("frame_quat", ">i2", (4,)),
+        ("exposure", ">u2"),
+        ("gain", ">u2"),
+        ("awb", ">u2", (2,)),
+        ("fov", ">u2", (2,)),
+        ("link", ">u4"),
+        ("rssi", "i1"),
+        ("battery", "u1"),
+        ("state", "u1"),
+        ("mode", "u1"),
+    ]
+)
+_V2_DTYPE = np.dtype(
+    [
+        ("id", ">u2"),
+        ("words", ">u2"),
+        ("ground", ">i4"),
+        ("lat", ">i4"),
+        ("lon", ">i4"),
+        ("alt_sv", ">i4"),
+        ("speed", ">i2", (4,)),
+        ("drone_quat", ">i2", (4,)),
+        ("frame_quat", ">i2", (4,)),
+        ("pan_tilt", ">i2", (2,)),
+        ("exposure", ">i2"),
+        ("gain", ">u2"),
+        ("state", "u1"),
+        ("mode", "u1"),
+        ("rssi", "i1"),
+        ("battery", "u1"),
+    ]
+)
+assert _V3_DTYPE.itemsize == _V3_BASE.size and _V2_DTYPE.itemsize == _V2_BASE.size
+
+
+@dataclass
+class RecordArrays:
+    """What the telemetry needs of many records, one value per record (NaN where unknown)."""
+
+    kind: list[str]
+    latitude: npt.NDArray[np.float64]
+    longitude: npt.NDArray[np.float64]
+    altitude_m: npt.NDArray[np.float64]
+    location_valid: npt.NDArray[np.bool_]
+    frame_quat: npt.NDArray[np.float64]
+    speed_ned: npt.NDArray[np.float64]
+    hfov_deg: npt.NDArray[np.float64]
+    vfov_deg: npt.NDArray[np.float64]
+    errors: dict[int, str]
+    """The records that do not decode: index -> what is wrong."""
+
+
+def _gather(
+    buffer: npt.NDArray[np.uint8], offsets: npt.NDArray[np.int64], width: int
+) -> np.ndarray:
+    """`(N, width)` bytes from `buffer` at each offset."""
+    return buffer[offsets[:, None] + np.arange(width)]
+
+
+def _extensions_fit(
+    buffer: npt.NDArray[np.uint8], starts: npt.NDArray[np.int64], ends: npt.NDArray[np.int64]
+) -> npt.NDArray[np.bool_]:
+    """Whether each record's chain of extensions (from `starts`) ends within `ends`."""
+    ok = np.ones(len(starts), dtype=bool)
+    pos = starts.copy()
+    active = pos + 4 <= ends
+    while active.any():
+        rows = np.flatnonzero(active)
+        words = _gather(buffer, pos[rows] + 2, 2).astype(np.int64)
+        step = 4 + 4 * (words[:, 0] * 256 + words[:, 1])
+        pos[rows] += step
+        ok[rows] &= pos[rows] <= ends[rows]
+        active = ok & (pos + 4 <= ends)
+    return ok
+
+
+def _fill_base(out: RecordArrays, rows: npt.NDArray[np.int64], base: np.ndarray, v3: bool) -> None:
+    lat = base["lat"].astype(np.float64) / 2.0**22
+    lon = base["lon"].astype(np.float64) / 2.0**22
+    valid = (lat != NO_FIX) & (lon != NO_FIX)
+    altitude = (base["alt_sv"].astype(np.int64) >> 8) / 256.0
+    out.latitude[rows] = np.where(valid, lat, np.nan)
+    out.longitude[rows] = np.where(valid, lon, np.nan)
+    out.altitude_m[rows] = np.where(valid, altitude, np.nan)
+    out.location_valid[rows] = valid
+    out.frame_quat[rows] = base["frame_quat"].astype(np.float64) / 2.0**14
+    out.speed_ned[rows] = base["speed"][:, :3].astype(np.float64) / 256.0
+    if v3:  # 0: not given
+        fov = base["fov"].astype(np.float64) / 256.0
+        out.hfov_deg[rows] = np.where(fov[:, 0] > 0, fov[:, 0], np.nan)
+        out.vfov_deg[rows] = np.where(fov[:, 1] > 0, fov[:, 1], np.nan)
+
+
+def decode_records(
+    buffer: npt.NDArray[np.uint8],
+    offsets: npt.NDArray[np.int64],
+    sizes: npt.NDArray[np.int64],
+    mime: str | None = None,
+) -> RecordArrays:
+    """Decode the records at `offsets` (of `sizes` bytes) of `buffer` (a file's bytes):
+    v3 and v2 records all at once (their base fields and the lengths of their extensions
+    checked), the others one by one (`decode_record`). A record that does not decode is
+    left NaN and listed in `errors`."""
+    n = len(offsets)
+    out = RecordArrays(
+        kind=[""] * n,
+        latitude=np.full(n, np.nan),
+        longitude=np.full(n, np.nan),
+        altitude_m=np.full(n, np.nan),
+        location_valid=np.zeros(n, dtype=bool),
+        frame_quat=np.full((n, 4), np.nan),
+        speed_ned=np.full((n, 3), np.nan),
+        hfov_deg=np.full(n, np.nan),
+        vfov_deg=np.full(n, np.nan),
+        errors={},
+    )
+    proto = mime is not None and mime.strip().endswith("videometadataproto")
+    head = np.zeros((n, 4), dtype=np.uint8)
+    long_enough = sizes >= 4
+    if long_enough.any():
+        head[long_enough] = _gather(buffer, offsets[long_enough], 4)
+    ident = head[:, 0].astype(np.int64) * 256 + head[:, 1]
+    claimed = 4 + 4 * (head[:, 2].astype(np.int64) * 256 + head[:, 3])
+    done = np.zeros(n, dtype=bool)
+    for code, dtype, name in ((V3_ID, _V3_DTYPE, "v3"), (V2_ID, _V2_DTYPE, "v2")):
+        if proto:
+            break
+        fits = (ident == code) & long_enough & (sizes >= dtype.itemsize) & (claimed <= sizes)
+        rows = np.flatnonzero(fits)
+        if len(rows) == 0:
+            continue
+        starts = offsets[rows]
+        fits[rows] = _extensions_fit(buffer, starts + dtype.itemsize, starts + claimed[rows])
+        rows = np.flatnonzero(fits)
+        base = np.ascontiguousarray(_gather(buffer, offsets[rows], dtype.itemsize))
+        _fill_base(out, rows, base.view(dtype)[:, 0], code == V3_ID)
+        for k in rows.tolist():
+            out.kind[k] = name
+        done[rows] = True
+    for k in np.flatnonzero(~done).tolist():
+        raw = bytes(buffer[offsets[k] : offsets[k] + sizes[k]])
+        try:
+            record = decode_record(raw, mime)
+        except RecordError as error:
+            out.errors[k] = str(error)
+            continue
+        out.kind[k] = record.kind
+        out.latitude[k], out.longitude[k] = record.latitude, record.longitude
+        out.altitude_m[k], out.location_valid[k] = record.altitude_m, record.location_valid
+        if record.frame_quat is not None:
+            out.frame_quat[k] = record.frame_quat
+        if record.speed is not None and record.kind in ("v2", "v3", "proto"):
+            out.speed_ned[k] = record.speed
+        out.hfov_deg[k] = record.hfov_deg or np.nan
+        out.vfov_deg[k] = record.vfov_deg or np.nan
+    return out
 
 
 # --------------------------------------------------------------------------- session

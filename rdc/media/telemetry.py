@@ -44,6 +44,7 @@ from __future__ import annotations
 
 import logging
 import math
+import mmap
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -63,13 +64,14 @@ from rdc.media.metadata import (
     metadata_csv_for,
     read_metadata_csv,
 )
-from rdc.media.mp4_boxes import Movie, Mp4Error, Track, read_movie, read_samples
+from rdc.media.mp4_boxes import Movie, Mp4Error, Track, read_movie
 from rdc.media.parrot_metadata import (
     MIME_PROTO,
-    ParrotRecord,
+    RecordArrays,
     RecordError,
     SessionMetadata,
     decode_record,
+    decode_records,
     is_parrot_mime,
     session_metadata,
 )
@@ -164,43 +166,34 @@ def _video_start_s(movie: Movie, track: Track) -> float:
     return float(video.presentation_s().min())
 
 
-def _quat_or_nan(q: tuple[float, float, float, float] | None) -> tuple[float, ...]:
-    if q is None:
-        return (math.nan,) * 4
-    norm = math.sqrt(sum(c * c for c in q))
-    if not 0.9 < norm < 1.1:
-        return (math.nan,) * 4
-    return tuple(c / norm for c in q)
+def _unit_quaternions(q: F64) -> F64:
+    """`(N, 4)` quaternions normalised; NaN where unknown or far from unit norm (zeros)."""
+    norm = np.linalg.norm(q, axis=1)
+    good = np.isfinite(norm) & (norm > 0.9) & (norm < 1.1)
+    out = np.full_like(q, np.nan)
+    out[good] = q[good] / norm[good, None]
+    return out
 
 
-def _from_records(
-    records: list[ParrotRecord], numbers: list[int], times_s: F64, path: Path, description: str
+def _parrot_telemetry(
+    records: RecordArrays, keep: npt.NDArray[np.int64], times_s: F64, path: Path, description: str
 ) -> Telemetry:
-    n = len(records)
-    speed = _nan(n, 3)
-    for k, r in enumerate(records):
-        if r.speed is not None and r.kind in ("v2", "v3", "proto"):
-            speed[k] = r.speed
+    n = len(keep)
+    speed = records.speed_ned[keep]
     return Telemetry(
         source="parrot",
         path=path,
         description=description,
-        number=np.asarray(numbers, dtype=np.int64),
+        number=keep + 1,
         time_s=times_s,
-        latitude=np.array([r.latitude for r in records], dtype=np.float64).reshape(n),
-        longitude=np.array([r.longitude for r in records], dtype=np.float64).reshape(n),
-        altitude_m=np.array([r.altitude_m for r in records], dtype=np.float64).reshape(n),
-        location_valid=np.array([r.location_valid for r in records], dtype=bool).reshape(n),
-        quat=np.array([_quat_or_nan(r.frame_quat) for r in records], dtype=np.float64).reshape(
-            n, 4
-        ),
+        latitude=records.latitude[keep],
+        longitude=records.longitude[keep],
+        altitude_m=records.altitude_m[keep],
+        location_valid=records.location_valid[keep],
+        quat=_unit_quaternions(records.frame_quat[keep]),
         gimbal_deg=_nan(n, 3),
-        hfov_deg=np.array(
-            [r.hfov_deg if r.hfov_deg else math.nan for r in records], dtype=np.float64
-        ).reshape(n),
-        vfov_deg=np.array(
-            [r.vfov_deg if r.vfov_deg else math.nan for r in records], dtype=np.float64
-        ).reshape(n),
+        hfov_deg=records.hfov_deg[keep],
+        vfov_deg=records.vfov_deg[keep],
         focal_35mm=_nan(n),
         speed_ned=speed,
     )
@@ -216,27 +209,23 @@ def read_parrot_track(path: Path | str, movie: Movie | None = None) -> Telemetry
     track = parrot_track(movie)
     if track is None:
         return None
-    samples = read_samples(path, track)
-    times = track.presentation_s() - _video_start_s(movie, track)
-    records: list[ParrotRecord] = []
-    numbers: list[int] = []
-    bad: list[tuple[int, str]] = []
-    kinds: dict[str, int] = {}
-    for k, raw in enumerate(samples):
+    with open(path, "rb") as f, mmap.mmap(f.fileno(), 0, access=mmap.ACCESS_READ) as data:
+        buffer = np.frombuffer(data, dtype=np.uint8)
         try:
-            record = decode_record(raw, track.mime_format)
-        except RecordError as error:
-            bad.append((k + 1, str(error)))
-            continue
-        records.append(record)
-        numbers.append(k + 1)
-        kinds[record.kind] = kinds.get(record.kind, 0) + 1
-    _check_bad(path, bad, len(samples), "records", "record")
-    keep = np.asarray(numbers, dtype=np.int64) - 1
+            records = decode_records(buffer, track.offsets, track.sizes, track.mime_format)
+        finally:
+            del buffer  # the mmap closes only once no array holds it
+    times = track.presentation_s() - _video_start_s(movie, track)
+    bad = [(k + 1, message) for k, message in sorted(records.errors.items())]
+    _check_bad(path, bad, track.n_samples, "records", "record")
+    keep = np.flatnonzero([k not in records.errors for k in range(track.n_samples)])
+    kinds: dict[str, int] = {}
+    for k in keep.tolist():
+        kinds[records.kind[k]] = kinds.get(records.kind[k], 0) + 1
     description = f"track {track.track_id}, {track.mime_format.split('=')[-1]}: " + ", ".join(
         f"{count} {kind} records" for kind, count in kinds.items()
     )
-    telemetry = _from_records(records, numbers, times[keep], path, description)
+    telemetry = _parrot_telemetry(records, keep.astype(np.int64), times[keep], path, description)
     telemetry.session = session_metadata(movie.items)
     return telemetry
 
@@ -249,18 +238,24 @@ def read_parrot_record_file(path: Path | str, mime: str | None = None) -> Teleme
         raw = path.read_bytes()
     except OSError as error:
         raise RdcError(f"cannot read the file: {error}", path=path) from error
+    record_mime = mime
     try:
         record = decode_record(raw, mime)
     except RecordError as first:
         try:
             record = decode_record(raw, MIME_PROTO)
+            record_mime = MIME_PROTO
         except RecordError:
             raise RdcError(
                 f"record 1: {first}",
                 path=path,
                 fix="give the raw bytes of one sample of a Parrot metadata track",
             ) from first
-    return _from_records([record], [1], np.zeros(1), path, f"one {record.kind} record")
+    raw_array = np.frombuffer(raw, dtype=np.uint8)
+    records = decode_records(raw_array, np.zeros(1, np.int64), np.array([len(raw)]), record_mime)
+    return _parrot_telemetry(
+        records, np.zeros(1, np.int64), np.zeros(1), path, f"one {record.kind} record"
+    )
 
 
 def _check_bad(path: Path, bad: list[tuple[int, str]], total: int, what: str, one: str) -> None:
