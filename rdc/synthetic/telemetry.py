@@ -70,10 +70,16 @@ def _speed_ned(xyz_system: F64, times_s: F64) -> F64:
 
 
 def write_parrot_track(
-    video: Path, camera: CameraSpec, xyz_system: F64, quats_wxyz: F64, true_xyz_system: F64
+    video: Path,
+    camera: CameraSpec,
+    xyz_system: F64,
+    quats_wxyz: F64,
+    true_xyz_system: F64,
+    times_s: F64 | None = None,
 ) -> None:
-    """Add a Parrot v3 metadata track to `video` (one record per frame)."""
-    times = frame_times_s(video)
+    """Add a Parrot v3 metadata track to `video`: one record per frame, at the frames'
+    presentation times (or at `times_s`, movie timeline, seconds)."""
+    times = frame_times_s(video) if times_s is None else np.asarray(times_s, dtype=np.float64)
     if len(times) != len(xyz_system):
         raise RuntimeError(f"{video}: {len(times)} frames but {len(xyz_system)} positions")
     lon_lat_alt = system_to_wgs84(xyz_system)
