@@ -6,6 +6,7 @@ from __future__ import annotations
 import math
 import struct
 
+import numpy as np
 import pytest
 
 from rdc.media.parrot_metadata import (
@@ -13,6 +14,7 @@ from rdc.media.parrot_metadata import (
     MIME_V1,
     RecordError,
     decode_record,
+    decode_records,
     encode_v3,
     parse_iso6709,
     session_metadata,
@@ -243,3 +245,32 @@ def test_session_metadata_from_meta_keys_udta_atoms_and_the_json_comment() -> No
     assert (older.picture_hfov_deg, older.picture_vfov_deg) == (80.0, 49.0)
     assert parse_iso6709("+500.0+500.0/") is None
     assert not session_metadata({"©too": "Lavf60"}).is_parrot
+
+
+def test_many_records_at_once_decode_as_one_by_one() -> None:
+    cut_extension = OFFICIAL_V3[:-4]  # the LFIC extension claims 4 bytes more than remain
+    cut_extension = (
+        cut_extension[:2] + struct.pack(">H", (len(cut_extension) - 4) // 4) + (cut_extension[4:])
+    )
+    samples = [
+        OFFICIAL_V3,
+        encode_v3(latitude=None, longitude=None, altitude_m=0.0, frame_quat=(1, 0, 0, 0)),
+        b"\x12\x34" + bytes(70),
+        cut_extension,
+        encode_v3(latitude=-33.9, longitude=151.2, altitude_m=-2.0, frame_quat=(0, 1, 0, 0)),
+    ]
+    buffer = np.frombuffer(b"".join(samples), dtype=np.uint8)
+    sizes = np.array([len(s) for s in samples])
+    offsets = np.concatenate([[0], np.cumsum(sizes)[:-1]])
+    records = decode_records(buffer, offsets, sizes)
+    assert sorted(records.errors) == [2, 3]
+    for k in (0, 1, 4):
+        one = decode_record(samples[k])
+        assert records.location_valid[k] == one.location_valid
+        np.testing.assert_array_equal(
+            [records.latitude[k], records.longitude[k], records.altitude_m[k]],
+            [one.latitude, one.longitude, one.altitude_m],
+        )
+        assert tuple(records.frame_quat[k]) == one.frame_quat
+    assert records.hfov_deg[0] == pytest.approx(0.7, abs=2.0**-8)
+    assert np.isnan(records.hfov_deg[4])  # 0: not given
