@@ -1,0 +1,124 @@
+"""The steps of the run: each one's state and time from its marker (`rdc.steps`), what the
+script that just ran did with it, and the options the markers recorded."""
+
+from __future__ import annotations
+
+import datetime
+import json
+from collections.abc import Sequence
+from pathlib import Path
+
+from rdc.report.context import ReportContext
+from rdc.report.html import Markup, join, missing, paragraph, table, tag
+from rdc.steps import NO_LIDAR_STEPS, PIPELINE_STEPS, Marker, Step, StepReport
+
+
+def main_steps(ctx: ReportContext) -> tuple[str, Sequence[Step]]:
+    """The main pipeline's steps, or `main_pipeline_no_lidar.py`'s when its markers say so."""
+    folder = ctx.layout.workspace.state / "steps"
+    if (folder / f"{NO_LIDAR_STEPS[6].marker_name}.json").is_file() or (
+        not (folder / f"{PIPELINE_STEPS[0].marker_name}.json").is_file()
+        and (folder / f"{PIPELINE_STEPS[1].marker_name}.json").is_file()
+    ):
+        return "main_pipeline_no_lidar.py", NO_LIDAR_STEPS
+    return "main_pipeline.py", PIPELINE_STEPS
+
+
+def _when(seconds: float) -> str:
+    return datetime.datetime.fromtimestamp(seconds).strftime("%Y-%m-%d %H:%M:%S")
+
+
+def _units(folder: Path) -> str:
+    """`k done: a (12.0 s), b (3.1 s)` for the per-video markers in `folder`."""
+    if not folder.is_dir():
+        return ""
+    units = [m for m in (Marker.load(p) for p in sorted(folder.glob("*.json"))) if m is not None]
+    if not units:
+        return ""
+    shown = ", ".join(f"{u.key} ({u.duration_s:.1f} s)" for u in units[:12])
+    return f"{len(units)} done: {shown}" + (", ..." if len(units) > 12 else "")
+
+
+def _state(step: Step, marker: Marker | None, report: StepReport | None) -> str:
+    state = "not done"
+    if marker is not None:
+        gone = [p for p in marker.outputs if not Path(p).exists()]
+        state = "done" + (f", {len(gone)} outputs since removed" if gone else "")
+    if report is not None and report.status != "done":
+        reason = f" ({report.reason})" if report.reason else ""
+        state = report.status + reason + (f"; marker: {state}" if marker is not None else "")
+    return state
+
+
+def steps_table(
+    ctx: ReportContext, script: str, state_folder: Path, steps: Sequence[Step], this_run: bool
+) -> Markup:
+    """One row per step: state, start, duration, its videos; with what this run did when
+    `this_run` (the hook's `RunInfo` is for these steps). Adds the at-a-glance row."""
+    run = ctx.run if this_run else None
+    reported = {r.number: r for r in run.reports} if run is not None else {}
+    failed = None
+    if run is not None and run.error is not None:
+        failed = next((s.number for s in steps if s.number not in reported), None)
+    body, total, done = [], 0.0, 0
+    for step in steps:
+        marker = Marker.load(state_folder / "steps" / f"{step.marker_name}.json")
+        report = reported.get(step.number)
+        state = _state(step, marker, report)
+        if step.number == failed and run is not None:
+            state = f"failed: {run.error}"
+        elif marker is None and (report is None or report.status == "done"):
+            ctx.note_missing(f"{script}: step {step.number} ({step.title}) not done")
+        if marker is not None:
+            total += marker.duration_s
+            done += 1
+        cells = [
+            step.number,
+            step.title,
+            state,
+            _when(marker.started) if marker is not None else "",
+            f"{marker.duration_s:.1f}" if marker is not None else "",
+            _units(state_folder / "steps" / step.marker_name),
+        ]
+        row = join(tag("td", c, class_="num" if isinstance(c, int) else None) for c in cells)
+        body.append(tag("tr", row, class_="error" if step.number == failed else None))
+    headers = ("step", "", "state", "started", "seconds", "per video or folder")
+    head = tag("tr", join(tag("th", h) for h in headers))
+    glance = f"{done} of {len(steps)} steps done, {total:.1f} s"
+    if failed is not None:
+        glance += f"; stopped at step {failed}"
+    ctx.at_a_glance(script, glance)
+    return join(
+        [
+            tag("table", Markup(tag("thead", head) + tag("tbody", join(body)))),
+            paragraph(f"Time of the steps done: {total:.1f} s (from their markers)."),
+        ]
+    )
+
+
+def options_table(ctx: ReportContext, folders: Sequence[Path]) -> Markup:
+    """The options the step markers in `folders` recorded, with the steps that use each."""
+    values: dict[str, dict[str, list[str]]] = {}
+    for folder in folders:
+        for path in sorted((folder / "steps").glob("*.json")):
+            marker = Marker.load(path)
+            if marker is None:
+                continue
+            for name, value in marker.options.items():
+                shown = json.dumps(value)
+                values.setdefault(name, {}).setdefault(shown, []).append(str(marker.step))
+    if not values:
+        return missing("No step marker: no step has finished yet.")
+    rows = [
+        [f"--{name}", value, ", ".join(steps)]
+        for name, by_value in sorted(values.items())
+        for value, steps in by_value.items()
+    ]
+    return join(
+        [
+            paragraph(
+                "The options each finished step recorded in its marker (Workspace/.rdc/steps):"
+            ),
+            table(["option", "value", "steps"], rows),
+        ]
+    )

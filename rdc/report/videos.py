@@ -1,0 +1,268 @@
+"""The videos section: per video, its trajectory over the lidar, its frames' states and
+ground-truth density, and a few 4-panel frames; the videos step 6 could not localize."""
+
+from __future__ import annotations
+
+import logging
+
+import numpy as np
+
+from rdc.report.clouds import lidar_points
+from rdc.report.context import ReportContext
+from rdc.report.density import Density, frame_density
+from rdc.report.html import Markup, figure, join, missing, number, paragraph, table, tag
+from rdc.report.panels import panel_frames
+from rdc.report.plots import STATE_COLOURS, new_figure, safe_name, save
+from rdc.report.video_data import (
+    INTERPOLATED,
+    LOCALIZED,
+    NOT_REGISTERED,
+    STATE_NAMES,
+    FrameStates,
+    Trajectory,
+    VideoPaths,
+    find_videos,
+    frame_states,
+    trajectory,
+)
+from rdc.video_status import read_not_localized
+
+logger = logging.getLogger(__name__)
+
+FOOTPRINT_POINTS = 40_000
+"""Lidar points drawn under the trajectories."""
+
+
+def section(ctx: ReportContext) -> Markup:
+    """The whole videos section."""
+    parts = []
+    not_localized = read_not_localized(ctx.layout.workspace.videos_not_localized)
+    if not_localized:
+        parts.append(paragraph("Videos step 6 could not localize (no depth made for them):"))
+        parts.append(table(["video", "why"], sorted(not_localized.items())))
+        for key in not_localized:
+            ctx.note_missing(f"video {key}: not localized (step 6)")
+    videos = find_videos(ctx)
+    if not videos:
+        ctx.note_missing("no video: none extracted (step 3)")
+        parts.append(missing("No video in the workspace or the outputs (step 3 not done?)."))
+    for video in videos:
+        parts.append(_guarded_video(ctx, video, video.key in not_localized))
+    return join(parts)
+
+
+def _guarded_video(ctx: ReportContext, video: VideoPaths, failed: bool) -> Markup:
+    try:
+        body = video_section(ctx, video, failed)
+    except Exception as error:  # one video's bad file never hides the others
+        logger.error(
+            "report: video %s could not be shown (%s: %s)", video.key, type(error).__name__, error
+        )
+        logger.debug("report: video %s", video.key, exc_info=True)
+        body = missing(f"Could not be shown: {type(error).__name__}: {error}")
+    return Markup(tag("h3", video.key, id=f"video-{safe_name(video.key)}") + body)
+
+
+def video_section(ctx: ReportContext, video: VideoPaths, failed: bool) -> Markup:
+    """One video: what it is, then its figures and what is missing."""
+    info = video.info()
+    parts = [paragraph(_describe(info))]
+    if failed:
+        parts.append(missing("Not localized by step 6: no ground truth or dataset for it."))
+    states = frame_states(video)
+    path = trajectory(ctx, video)
+    if path is not None:
+        parts.append(_trajectory_figure(ctx, video, path))
+    elif not failed:
+        parts.append(missing("No positions: neither telemetry nor a final model (step 6)."))
+    if states is None:
+        ctx.note_missing(f"video {video.key}: no final model (step 6)")
+        parts.append(missing("Frames' states unknown: no final model yet (step 6)."))
+        ctx.at_a_glance(f"video {video.key}", "not localized" if failed else "no final model yet")
+        return join(parts)
+    density = None if info.get("no_groundtruth") else frame_density(video, states)
+    if density is None and not info.get("no_groundtruth") and not failed:
+        ctx.note_missing(f"video {video.key}: no ground truth (step 10)")
+        parts.append(missing("No depth map: ground truth not made yet (step 10)."))
+    parts.append(_frames_figure(ctx, video, states, density))
+    panels = panel_frames(ctx.out, video, states)
+    if not panels and not failed and not info.get("no_groundtruth"):
+        ctx.note_missing(f"video {video.key}: no dataset folder (step 11)")
+        parts.append(missing("No converted frames: dataset not made yet (step 11)."))
+    if panels:
+        figures = [
+            figure(
+                p.file,
+                f"Frame {p.frame} ({p.state})",
+                alt=f"frame {p.frame}",
+                full_size=True,
+                width=p.width * p.zoom if p.zoom > 1 else None,
+            )
+            for p in panels
+        ]
+        parts.append(tag("div", join(figures), class_="frames"))
+        zoom = panels[0].zoom
+        parts.append(
+            paragraph(
+                f"4-panel frames from {panels[0].source}: the image (top left), its ground-truth "
+                "depth (top right, rainbow from red near to violet far, black: none), both "
+                "blended (bottom left), the occlusion depth (bottom right, dark near, light "
+                "far). Each is normalised by the frame's largest depth; an orange border marks "
+                "an interpolated pose."
+                + (f" Shown {zoom} times their {panels[0].width} pixels." if zoom > 1 else ""),
+                class_="caption",
+            )
+        )
+    ctx.at_a_glance(f"video {video.key}", _glance(states, density, path))
+    return join(parts)
+
+
+def _glance(states: FrameStates, density: Density | None, path: Trajectory | None) -> str:
+    text = (
+        f"{states.count(LOCALIZED) + states.count(INTERPOLATED)} of {len(states.frames)} frames "
+        f"localized ({states.count(INTERPOLATED)} interpolated, "
+        f"{states.count(NOT_REGISTERED)} not registered)"
+    )
+    if density is not None:
+        shares = density.share[np.isfinite(density.share)]
+        text += f"; {density.with_depth} of {len(density.frames)} frames read with ground truth"
+        if shares.size:
+            text += f", median density {number(100 * float(np.median(shares)), 1)} %"
+    distances = path.distances_m() if path is not None else np.zeros(0)
+    if distances.size:
+        text += f"; {number(float(np.median(distances)))} m from the telemetry (median)"
+    return text
+
+
+def _describe(info: dict[str, object]) -> str:
+    if not info:
+        return "No video.json (step 3): the video's source and size are unknown."
+    text = (
+        f"{info.get('frames', '?')} frames of {info.get('width', '?')} x {info.get('height', '?')} "
+        f"pixels at {number(_float(info.get('fps')), 2)} frames per second, telemetry: "
+        f"{info.get('kind', 'unknown')}; source {info.get('source', '?')}."
+    )
+    if info.get("no_groundtruth"):
+        text += " Used for mapping only (no_groundtruth): no depth is made for it."
+    return text
+
+
+def _float(value: object) -> float | None:
+    return float(value) if isinstance(value, int | float) else None
+
+
+def _trajectory_figure(ctx: ReportContext, video: VideoPaths, path: Trajectory) -> Markup:
+    both = np.concatenate([path.telemetry[:, :2], path.localized[:, :2]])
+    low, high = both.min(axis=0), both.max(axis=0)
+    margin = max(10.0, 0.25 * float((high - low).max()))
+    low, high = low - margin, high + margin
+    aspect = float((high[1] - low[1]) / (high[0] - low[0]))
+    fig, ax = new_figure(8.0, float(np.clip(6.4 * aspect + 1.2, 3.5, 10.0)))
+    lidar = lidar_points(ctx, FOOTPRINT_POINTS)
+    if lidar is not None:
+        inside = np.all((lidar[:, :2] >= low) & (lidar[:, :2] <= high), axis=1)
+        shown = lidar[inside]
+        points = ax.scatter(
+            shown[:, 0], shown[:, 1], c=shown[:, 2], s=1.5, cmap="Greys", rasterized=True
+        )
+        fig.colorbar(points, ax=ax, label="lidar point height z (m)", shrink=0.8)
+    if len(path.telemetry):
+        ax.plot(
+            path.telemetry[:, 0],
+            path.telemetry[:, 1],
+            "-",
+            color="#f57c00",
+            lw=1.5,
+            label=f"telemetry ({len(path.telemetry)} positions)",
+        )
+    if len(path.localized):
+        ax.plot(
+            path.localized[:, 0],
+            path.localized[:, 1],
+            ".",
+            color="#1565c0",
+            ms=4,
+            label=f"localized ({len(path.localized)} frames)",
+        )
+        ax.plot(*path.localized[0, :2], "*", color="#1565c0", ms=14, label="first localized frame")
+    ax.set_xlim(low[0], high[0])
+    ax.set_ylim(low[1], high[1])
+    ax.set_aspect("equal")
+    ax.set_xlabel("x (m, the --system's easting minus the centroid)")
+    ax.set_ylabel("y (m, northing minus the centroid)")
+    ax.set_title(f"{video.key}: top view")
+    ax.grid(True, alpha=0.3)
+    ax.legend(loc="upper right", fontsize=9)
+    name = save(fig, ctx.out, f"{safe_name(video.key)}_trajectory.png")
+    distances = path.distances_m()
+    caption = (
+        "Camera positions seen from above, over the lidar (grey, darker higher). Localized: "
+        "the final model's camera centres moved onto the lidar by matrix_thorough.txt; "
+        "telemetry: the video's metadata.csv."
+    )
+    if distances.size:
+        caption += (
+            f" Over the {distances.size} frames with both, the localized position is "
+            f"{number(float(np.median(distances)))} m from the telemetry's (median; 90 %: "
+            f"{number(float(np.quantile(distances, 0.9)))} m), which is the GPS's error more "
+            "than the localization's."
+        )
+    return figure(name, caption, alt=f"trajectory of {video.key}")
+
+
+def _frames_figure(
+    ctx: ReportContext, video: VideoPaths, states: FrameStates, density: Density | None
+) -> Markup:
+    from matplotlib.colors import ListedColormap
+    from matplotlib.patches import Patch
+
+    rows = 2 if density is not None else 1
+    fig, axes = new_figure(
+        10.0, 1.6 + 2.4 * (rows - 1), rows, sharex=True, squeeze=False, height_ratios=[1, 3][:rows]
+    )
+    strip = axes[0, 0]
+    colours = [STATE_COLOURS[name] for name in STATE_NAMES]
+    first, last = int(states.frames.min()), int(states.frames.max())
+    strip.imshow(
+        states.states[None, :],
+        aspect="auto",
+        cmap=ListedColormap(colours),
+        vmin=0,
+        vmax=2,
+        interpolation="nearest",
+        extent=(first - 0.5, last + 0.5, 0, 1),
+    )
+    strip.set_yticks([])
+    handles = [
+        Patch(color=STATE_COLOURS[STATE_NAMES[s]], label=f"{STATE_NAMES[s]}: {states.count(s)}")
+        for s in (LOCALIZED, INTERPOLATED, NOT_REGISTERED)
+    ]
+    strip.legend(
+        handles=handles,
+        loc="lower right",
+        bbox_to_anchor=(1.0, 1.0),
+        ncol=3,
+        fontsize=9,
+        frameon=False,
+    )
+    strip.set_title(f"{video.key}: state of each frame", loc="left")
+    caption = f"The state of each of the {len(states.frames)} frames, from {states.source}."
+    if density is not None:
+        ax = axes[1, 0]
+        ax.plot(density.frames, 100 * density.share, ".-", color="#1565c0", ms=3, lw=1)
+        ax.set_ylim(0, 100)
+        ax.set_ylabel("pixels with ground truth (%)")
+        ax.grid(True, alpha=0.3)
+        ax.set_xlabel("frame")
+        shares = density.share[np.isfinite(density.share)]
+        caption += (
+            f" Below, the share of each frame's pixels that have a ground-truth depth, from "
+            f"{density.source}: {density.with_depth} of the {len(density.frames)} frames read "
+            f"have a depth map"
+            + (f", median {number(100 * float(np.median(shares)), 1)} %" if shares.size else "")
+            + "; gaps are frames without one (interpolated or not registered)."
+        )
+    else:
+        strip.set_xlabel("frame")
+    name = save(fig, ctx.out, f"{safe_name(video.key)}_frames.png")
+    return figure(name, caption, alt=f"frames of {video.key}")
