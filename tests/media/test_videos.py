@@ -394,3 +394,75 @@ def test_pipeline_steps_2_and_3(tmp_path: Path) -> None:
     for frame in folder.root.glob("*.jpg"):
         assert ws.mask_of(frame.relative_to(ws.colmap_img_root).as_posix()).is_file()
     assert ws.full_metadata.is_file()
+
+
+def test_drone_telemetry_through_step_3(tmp_path: Path, caplog: pytest.LogCaptureFixture) -> None:
+    """A Parrot video (positions and orientations), a DJI SRT video without orientations
+    covering half of it, and a DJI 1 Hz one without focal length: the sources, the counts,
+    the cameras, and no pose prior without a position."""
+    import logging
+
+    import pyproj
+
+    from rdc.media.mp4_writer import add_metadata_track
+    from rdc.media.parrot_metadata import MIME_V3, encode_v3
+    from rdc.synthetic.telemetry import frame_times_s
+
+    videos = tmp_path / "Input/Videos"
+    to_wgs84 = pyproj.Transformer.from_crs(2154, 4326, always_xy=True)
+    lon, lat = to_wgs84.transform(CENTROID[0], CENTROID[1])
+    parrot = write_video(videos / "parrot.mp4", 20, fps=10)
+    samples = [
+        encode_v3(
+            latitude=lat + k * 1e-5,
+            longitude=lon,
+            altitude_m=60.0,
+            frame_quat=(0.5, 0.5, 0.5, 0.5),
+            hfov_deg=60.0,
+            vfov_deg=45.0,
+        )
+        for k in range(20)
+    ]
+    add_metadata_track(parrot, samples, frame_times_s(parrot), MIME_V3)
+    write_video(videos / "dji.mp4", 20, fps=10)
+    cues = [
+        f"{k + 1}\n00:00:00,{k * 100:03d} --> 00:00:0{(k + 1) // 10},{(k + 1) % 10 * 100:03d}\n"
+        f"[focal_len: 24.00] [latitude: {lat - k * 1e-5:.6f}] [longitude: {lon:.6f}] "
+        f"[abs_alt: 55.000]\n"
+        for k in range(10)  # the first second of two
+    ]
+    (videos / "dji.SRT").write_text("\n".join(cues))
+    write_video(videos / "p4.mp4", 30, fps=10)
+    one_hz = [
+        f"{k + 1}\n00:00:0{k},000 --> 00:00:0{k + 1},000\n"
+        f"F/2.8, SS 500, ISO 100, EV 0, GPS ({lon + k * 1e-5:.6f}, {lat:.6f}, 15), "
+        f"D 1.00m, H 20.00m, G.PRY (-30.0°, 0.0°, {10 * k:.1f}°)\n"
+        for k in range(3)
+    ]
+    (videos / "p4.SRT").write_text("\n".join(one_hz), encoding="utf-8")
+    with caplog.at_level(logging.INFO, logger="rdc.media"):
+        result = _run(tmp_path, total_frames=12)
+    kinds = {v.info.stem: v.kind for v in result.videos}  # type: ignore[attr-defined]
+    assert kinds == {"parrot": "parrot", "dji": "srt", "p4": "srt"}
+    root = tmp_path / "ws/COLMAP_img_root/Videos"
+    described = {s: json.loads((root / f"64x48/{s}/video.json").read_text()) for s in kinds}
+    assert described["parrot"]["telemetry"]["frames_with_orientation"] == 20
+    assert described["dji"]["telemetry"]["frames_with_position"] == 10
+    assert described["dji"]["telemetry"]["frames_with_orientation"] == 0
+    assert described["p4"]["telemetry"]["frames_with_orientation"] == 30
+    assert not described["p4"]["known_intrinsics"]
+    assert "dji.mp4: DJI SRT sidecar dji.SRT (per frame" in caplog.text
+    assert caplog.text.count("sampled by their position alone") == 1
+    tables = {s: pd.read_csv(root / f"64x48/{s}/metadata.csv") for s in kinds}
+    db = tmp_path / "ws/scan_thorough.db"
+    with sqlite3.connect(db) as connection:
+        assert connection.execute("SELECT COUNT(*) FROM pose_priors").fetchone()[0] == 20 + 10 + 30
+        prior = dict(connection.execute("SELECT camera_id, prior_focal_length FROM cameras"))
+    with pycolmap.Database.open(str(db)) as database:
+        positions = np.array([p.position for p in database.read_all_pose_priors()])
+    assert positions.shape == (60, 3) and np.isfinite(positions).all()
+    assert prior[int(tables["parrot"]["camera_id"][0])] == 1
+    assert prior[int(tables["dji"]["camera_id"][0])] == 1
+    assert prior[int(tables["p4"]["camera_id"][0])] == 0
+    assert tables["dji"]["location_valid"].tolist() == [1] * 10 + [0] * 10
+    assert np.isnan(tables["dji"]["x"][10:]).all()
