@@ -131,6 +131,10 @@ def run_demo(
     scores = evaluate(folders.truth, folders.converted_output / "dataset")
     scores["preset"], scores["seed"] = preset, seed
     folders.scores.write_text(json.dumps(scores, indent=2) + "\n")
+    from rdc.pipeline import layout_of
+    from rdc.report import write_report_safely
+
+    write_report_safely(layout_of(options), log=options.log, input_folder=folders.input)
     print(format_scores(scores))
     print(f"  scores: {folders.scores}")
     return DemoResult(options, generation_s, reports, pipeline_s, scores)
