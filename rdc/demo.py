@@ -111,6 +111,7 @@ def run_demo(
     base: PipelineOptions | None = None,
     preset: str = "small",
     seed: int = 0,
+    telemetry: str = "csv",
 ) -> DemoResult:
     """Generate the scene (once), run the pipeline on it, score it; see the module docstring."""
     from rdc.pipeline import run_pipeline
@@ -121,7 +122,7 @@ def run_demo(
     options = demo_options(base or PipelineOptions(), folders)
     started = time.perf_counter()
     print(f"demo: the {preset} synthetic scene (seed {seed}) in {folders.scene}", flush=True)
-    generate(folders.scene, preset, seed)
+    generate(folders.scene, preset, seed, telemetry=telemetry)
     generation_s = time.perf_counter() - started
 
     started = time.perf_counter()
@@ -129,7 +130,7 @@ def run_demo(
     pipeline_s = time.perf_counter() - started
 
     scores = evaluate(folders.truth, folders.converted_output / "dataset")
-    scores["preset"], scores["seed"] = preset, seed
+    scores["preset"], scores["seed"], scores["telemetry"] = preset, seed, telemetry
     folders.scores.write_text(json.dumps(scores, indent=2) + "\n")
     from rdc.pipeline import layout_of
     from rdc.report import write_report_safely

@@ -40,6 +40,14 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="N",
         help="Seed of the demo's scene: another seed, another layout, trajectories and noise.",
     )
+    demo.add_argument(
+        "--demo_telemetry",
+        choices=("csv", "parrot", "srt", "mixed"),
+        default="csv",
+        help="How the demo's videos carry their GPS and attitude: metadata CSVs, Parrot metadata "
+        "tracks, DJI SRT sidecars (positions only), or a mix (`python -m rdc.synthetic "
+        "--telemetry`).",
+    )
     return parser
 
 
@@ -50,7 +58,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.demo is not None and not options.show_steps:
         from rdc.demo import run_demo
 
-        run_demo(args.demo, options, preset=args.demo_preset, seed=args.demo_seed)
+        run_demo(
+            args.demo,
+            options,
+            preset=args.demo_preset,
+            seed=args.demo_seed,
+            telemetry=args.demo_telemetry,
+        )
         return 0
     run_pipeline(options, lidar=True)
     return 0
