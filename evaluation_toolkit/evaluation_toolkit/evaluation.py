@@ -17,7 +17,9 @@ keeps it; estimates are clipped to `[min_depth, max_depth]`, and with
 Writes `OUT/results.csv` (columns `algorithm`, `averaging`, then the metrics of
 `evaluation_toolkit.metrics.METRICS`; one row per algorithm and averaging: `pooled`,
 `per_image`, `norm`, `lognorm`), `OUT/results.md` (the same table in Markdown, also
-printed), and PNG plots (`evaluation_toolkit.plots`). Metrics are exact; plots of
+printed), PNG plots (`evaluation_toolkit.plots`), and `OUT/results.html`, a page with
+the tables, the spread of the per-image metrics and the plots
+(`evaluation_toolkit.html_page`). Metrics are exact; plots of
 distributions and quantiles use a random sample of at most `plot_samples_per_image`
 pixels per frame.
 """
@@ -245,15 +247,23 @@ def results_markdown(result: EvaluationResult) -> str:
 
 
 def write_results(result: EvaluationResult, output_dir: Path, plots: bool = True) -> list[Path]:
-    """`results.csv`, `results.md` and (with `plots`) the PNG plots in `output_dir`."""
+    """`results.csv`, `results.md`, (with `plots`) the PNG plots, and `results.html`, the page
+    showing them all (`evaluation_toolkit.html_page`), in `output_dir`."""
+    from evaluation_toolkit.html_page import plot_per_image, results_html
+
     output_dir.mkdir(parents=True, exist_ok=True)
     written = [output_dir / "results.csv", output_dir / "results.md"]
     written[0].write_text(results_csv(result))
     written[1].write_text(results_markdown(result))
+    figures: list[Path] = []
     if plots:
         from evaluation_toolkit.plots import plot_all
 
-        written += plot_all(result, output_dir)
+        per_image = plot_per_image(result, output_dir)
+        figures = ([per_image] if per_image is not None else []) + plot_all(result, output_dir)
+    written += figures
+    written.append(output_dir / "results.html")
+    written[-1].write_text(results_html(result, figures), encoding="utf-8")
     return written
 
 

@@ -178,6 +178,11 @@ class MetricAccumulator:
     def num_images(self) -> int:
         return len(self._per_image)
 
+    @property
+    def per_image(self) -> list[dict[str, float]]:
+        """The metrics of each image added, in order (`METRICS` -> value)."""
+        return [dict(image) for image in self._per_image]
+
     def results(self) -> dict[str, dict[str, float]]:
         """`{averaging: {metric: value}}` for every averaging of `AVERAGINGS`."""
         if self._count == 0:
