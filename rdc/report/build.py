@@ -38,7 +38,7 @@ def glance_section(ctx: ReportContext) -> Markup:
     """The first table: one row per thing a person checks first."""
     if not ctx.glance:
         return missing("Nothing done yet.")
-    return table(["", ""], ctx.glance)
+    return table(None, ctx.glance)
 
 
 def report_folder(layout: Layout) -> Path:

@@ -49,17 +49,22 @@ def missing(text: object) -> Markup:
 
 
 def table(
-    headers: Sequence[object], rows: Iterable[Sequence[object]], *, class_: str | None = None
+    headers: Sequence[object] | None,
+    rows: Iterable[Sequence[object]],
+    *,
+    class_: str | None = None,
 ) -> Markup:
-    """A table; cells are escaped unless `Markup`; numbers are right-aligned."""
-    head = tag("tr", join(tag("th", h) for h in headers))
+    """A table (no header row when `headers` is None); cells are escaped unless `Markup`;
+    numbers are right-aligned."""
+    head = tag("tr", join(tag("th", h) for h in headers)) if headers else Markup("")
     body = []
     for row in rows:
         cells = [
             tag("td", cell, class_="num" if isinstance(cell, int | float) else None) for cell in row
         ]
         body.append(tag("tr", join(cells)))
-    return tag("table", Markup(tag("thead", head) + tag("tbody", join(body))), class_=class_)
+    thead = tag("thead", head) if headers else Markup("")
+    return tag("table", Markup(thead + tag("tbody", join(body))), class_=class_)
 
 
 def figure(
@@ -116,7 +121,7 @@ img.full { max-width: none; } img.zoom { image-rendering: pixelated; }
 .frames { display: flex; flex-wrap: wrap; gap: 0 1.5em; overflow-x: auto; }
 .frames figure { margin: 0.5em 0; } p.caption { color: #57606a; font-size: 0.9em; }
 .missing { color: #9a3412; } .failed { color: #b42318; font-weight: bold; }
-.ok { color: #1a7f37; } code, pre { font-size: 0.9em; }
+.ok { color: #1a7f37; } .nowrap { white-space: nowrap; } code, pre { font-size: 0.9em; }
 pre { white-space: pre-wrap; background: #f6f8fa; padding: 0.5em; }
 .summary { background: #fff8c5; border: 1px solid #d4a72c; padding: 0.4em 1em; }
 """

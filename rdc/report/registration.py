@@ -110,7 +110,7 @@ def section(ctx: ReportContext) -> Markup:
             "matrix_thorough.txt maps the reconstruction onto the lidar "
             f"({workspace.matrix_thorough}):"
         ),
-        table(["", ""], rows),
+        table(None, rows),
     ]
     if not workspace.lidar_mlp.is_file():
         parts.append(

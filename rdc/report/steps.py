@@ -14,7 +14,15 @@ from rdc.steps import NO_LIDAR_STEPS, PIPELINE_STEPS, Marker, Step, StepReport
 
 
 def main_steps(ctx: ReportContext) -> tuple[str, Sequence[Step]]:
-    """The main pipeline's steps, or `main_pipeline_no_lidar.py`'s when its markers say so."""
+    """The steps of the workspace's markers: those of the script that just ran, else the main
+    pipeline's, or `main_pipeline_no_lidar.py`'s when its markers say so."""
+    run = ctx.run
+    if run is not None and run.state_folder == ctx.layout.workspace.state:
+        if tuple(run.steps) == NO_LIDAR_STEPS:
+            return "main_pipeline_no_lidar.py", NO_LIDAR_STEPS
+        if tuple(run.steps) == PIPELINE_STEPS:
+            return "main_pipeline.py", PIPELINE_STEPS
+        return "the pipeline", run.steps
     folder = ctx.layout.workspace.state / "steps"
     if (folder / f"{NO_LIDAR_STEPS[6].marker_name}.json").is_file() or (
         not (folder / f"{PIPELINE_STEPS[0].marker_name}.json").is_file()
@@ -76,7 +84,7 @@ def steps_table(
             step.number,
             step.title,
             state,
-            _when(marker.started) if marker is not None else "",
+            tag("span", _when(marker.started), class_="nowrap") if marker is not None else "",
             f"{marker.duration_s:.1f}" if marker is not None else "",
             _units(state_folder / "steps" / step.marker_name),
         ]

@@ -76,8 +76,9 @@ def video_section(ctx: ReportContext, video: VideoPaths, failed: bool) -> Markup
     elif not failed:
         parts.append(missing("No positions: neither telemetry nor a final model (step 6)."))
     if states is None:
-        ctx.note_missing(f"video {video.key}: no final model (step 6)")
-        parts.append(missing("Frames' states unknown: no final model yet (step 6)."))
+        if not failed:
+            ctx.note_missing(f"video {video.key}: no final model (step 6)")
+            parts.append(missing("Frames' states unknown: no final model yet (step 6)."))
         ctx.at_a_glance(f"video {video.key}", "not localized" if failed else "no final model yet")
         return join(parts)
     density = None if info.get("no_groundtruth") else frame_density(video, states)
@@ -120,7 +121,7 @@ def video_section(ctx: ReportContext, video: VideoPaths, failed: bool) -> Markup
 def _glance(states: FrameStates, density: Density | None, path: Trajectory | None) -> str:
     text = (
         f"{states.count(LOCALIZED) + states.count(INTERPOLATED)} of {len(states.frames)} frames "
-        f"localized ({states.count(INTERPOLATED)} interpolated, "
+        f"with a pose ({states.count(INTERPOLATED)} of them interpolated, "
         f"{states.count(NOT_REGISTERED)} not registered)"
     )
     if density is not None:
