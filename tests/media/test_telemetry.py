@@ -14,6 +14,7 @@ import pandas as pd
 import pytest
 from scipy.spatial.transform import Rotation
 
+from rdc.cli import telemetry as telemetry_cli
 from rdc.errors import RdcError
 from rdc.media.gps import gps_to_system
 from rdc.media.mp4_writer import add_metadata_track
@@ -223,19 +224,19 @@ def _command(*args: str | Path) -> subprocess.CompletedProcess[str]:
 def test_the_telemetry_command(tmp_path: Path) -> None:
     srt = _srt(tmp_path / "f.SRT", 4)
     out = tmp_path / "f.csv"
-    result = _command(srt, "--out", out)
+    result = _command(srt, "--out", out)  # as users run it; in-process below
     assert result.returncode == 0, result.stderr
     table = pd.read_csv(out)
     assert tuple(table.columns) == TELEMETRY_COLUMNS and len(table) == 4
     assert table["latitude"][1] == pytest.approx(45.00001) and table["location_valid"].all()
     assert table["frame_quat_w"].isna().all()
     video = _parrot_video(tmp_path / "p.mp4", n=5)
-    assert _command(video, "--out", out).returncode == 0
+    assert telemetry_cli.main([str(video), "--out", str(out)]) == 0
     table = pd.read_csv(out)
     assert len(table) == 5 and table["hfov_deg"][0] == 60.0 and table["frame_quat_w"][0] == 0.5
     record = tmp_path / "record.bin"
     record.write_bytes(OFFICIAL_V3)
-    assert _command(record, "--out", out, "--format", "parrot-record").returncode == 0
+    assert telemetry_cli.main([str(record), "--out", str(out), "--format", "parrot-record"]) == 0
     assert pd.read_csv(out)["latitude"][0] == pytest.approx(0.1, abs=1e-6)
 
 
@@ -248,12 +249,13 @@ def test_the_telemetry_command(tmp_path: Path) -> None:
     ],
 )
 def test_bad_input_exits_2_naming_the_file_and_the_record(
-    tmp_path: Path, content: bytes, fmt: str, message: str
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], content: bytes, fmt: str, message: str
 ) -> None:
     source = tmp_path / "record.bin"
     source.write_bytes(content)
-    result = _command(source, "--out", tmp_path / "out.csv", "--format", fmt)
-    assert result.returncode == 2
-    assert "Traceback" not in result.stderr
-    assert re.search(message, result.stderr), result.stderr
+    status = telemetry_cli.main([str(source), "--out", str(tmp_path / "out.csv"), "--format", fmt])
+    err = capsys.readouterr().err
+    assert status == 2
+    assert "Traceback" not in err
+    assert re.search(message, err), err
     assert not (tmp_path / "out.csv").exists()
