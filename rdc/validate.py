@@ -116,20 +116,38 @@ def _video_pixels(videos: Sequence[Path]) -> float:
 
 
 def check_video_metadata(input_folder: Path, vid_ext: Sequence[str]) -> int:
-    """Read every video's `<stem>_metadata.csv` against the video, before any work.
+    """Read every video's telemetry, before any work: its `<stem>_metadata.csv` against the
+    video, else its Parrot metadata track, else its DJI SRT sidecar (the order of
+    `rdc.media.telemetry`).
 
-    A wrong row count, a missing column or a bad value stops the run here, naming the
-    file and the line, instead of in step 3 after the lidar preparation. Returns the
-    number of metadata files checked.
+    A wrong row count, a missing column or a bad value, a track or SRT file mostly bad,
+    stops the run here, naming the file and the line, record or cue, instead of in step 3
+    after the lidar preparation. Returns the number of telemetry files checked.
     """
+    from rdc.media.dji_srt import read_srt, srt_for
     from rdc.media.metadata import metadata_csv_for, read_metadata_csv
+    from rdc.media.mp4_boxes import Mp4Error, read_movie
     from rdc.media.probe import probe_video
+    from rdc.media.telemetry import parrot_track, read_parrot_track
 
     checked = 0
     for video in _files(Path(input_folder) / "Videos", vid_ext):
         csv = metadata_csv_for(video)
         if csv.is_file():
             read_metadata_csv(csv, probe_video(video))
+            checked += 1
+            continue
+        try:
+            movie = read_movie(video)
+        except Mp4Error:
+            movie = None  # not for us to judge: probing the video says what is wrong
+        if movie is not None and parrot_track(movie) is not None:
+            read_parrot_track(video, movie)
+            checked += 1
+            continue
+        srt = srt_for(video)
+        if srt is not None:
+            read_srt(srt)
             checked += 1
     return checked
 
