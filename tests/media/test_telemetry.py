@@ -259,3 +259,17 @@ def test_bad_input_exits_2_naming_the_file_and_the_record(
     assert "Traceback" not in err
     assert re.search(message, err), err
     assert not (tmp_path / "out.csv").exists()
+
+
+def test_the_pipeline_checks_every_video_s_telemetry_before_any_work(tmp_path: Path) -> None:
+    from rdc.validate import check_video_metadata
+
+    videos = tmp_path / "Input" / "Videos"
+    _parrot_video(videos / "parrot.mp4", n=5)
+    write_video(videos / "dji.mp4", n_frames=5)
+    _srt(videos / "dji.SRT", 5)
+    write_video(videos / "plain.mp4", n_frames=5)
+    assert check_video_metadata(tmp_path / "Input", (".mp4",)) == 2
+    (videos / "dji.SRT").write_text("1\n00:00:00,000 --> 00:00:01,000\n[iso: 100]\n\n" * 2)
+    with pytest.raises(RdcError, match=r"dji\.SRT: 2 of 2 cues"):
+        check_video_metadata(tmp_path / "Input", (".mp4",))
