@@ -105,8 +105,9 @@ class Section:
 STYLE = """
 body { font-family: sans-serif; margin: 0 auto; max-width: 1400px; padding: 0 1.5em 3em;
   color: #1d2327; background: #fff; line-height: 1.4; }
-h1 { margin-top: 0.8em; } h2, h3 { scroll-margin-top: 3em; } h2 { border-bottom: 2px solid #d0d7de; padding-bottom: 0.2em;
-  margin-top: 2em; } h3 { margin-top: 1.6em; }
+h1 { margin-top: 0.8em; } h2, h3 { scroll-margin-top: 3em; }
+h2 { border-bottom: 2px solid #d0d7de; padding-bottom: 0.2em; margin-top: 2em; }
+h3 { margin-top: 1.6em; }
 nav { position: sticky; top: 0; background: #f6f8fa; padding: 0.5em 0.8em;
   border-bottom: 1px solid #d0d7de; }
 nav a { margin-right: 1.2em; color: #0b57a4; text-decoration: none; }
