@@ -208,3 +208,41 @@ def test_damaged_files_are_said_not_raised(run: SmallRun) -> None:
     assert "lidar registration unreadable" in text
     assert "Could not be shown" in text  # the video's damaged model, said in its section
     assert "The run" in text and "6 of 11 steps done" in text
+
+
+def test_a_demos_scores_beside_its_folders(run: SmallRun) -> None:
+    import json
+
+    metrics = {
+        "frames_in_truth": 10, "frames_with_depth": 7, "frames_localized": 8, "density": 0.5,
+        "abs_rel_median": 0.0025, "outlier_rate": 0.004, "a1": 0.999, "ate_rmse_m": 0.012,
+        "rotation_error_median_deg": 0.02, "scale": 1.001,
+    }  # fmt: skip
+    scores = {
+        "dataset": str(run.layout.converted.dataset),
+        "videos": {"64x48/v": metrics},
+        "missing_videos": ["x"],
+        "overall": metrics,
+    }
+    scores_path = run.root / "scores.json"
+    scores_path.write_text(json.dumps({**scores, "dataset": str(run.root / "another")}))
+    assert "Not a demo" in write_report(run.layout).read_text()  # another dataset's scores
+    scores_path.write_text(json.dumps(scores))
+    text = write_report(run.layout).read_text()
+    assert "scores against the truth" in text and "median |relative error| 0.25 %" in text
+    assert "<td>8 of 10</td>" in text and "0.012 m" in text
+    assert "no dataset folder: x" in text
+
+
+def test_picture_localization_steps_have_their_table(run: SmallRun) -> None:
+    from rdc.picture_localization import PICTURE_LOCALIZATION_STEPS
+    from rdc.steps import Marker
+
+    folder = run.layout.workspace.picture_localization_state / "steps"
+    folder.mkdir(parents=True)
+    step = PICTURE_LOCALIZATION_STEPS[0]
+    marker = Marker(step.number, step.key, {"pic_ext": [".jpg"]}, "", "", [], 1.7e9, 2.5)
+    (folder / f"{step.marker_name}.json").write_text(marker.dumps())
+    text = write_report(run.layout).read_text()
+    assert "<td>picture_localization.py</td><td>1 of 5 steps done, 2.5 s</td>" in text
+    assert "--pic_ext" in text
