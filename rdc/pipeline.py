@@ -88,7 +88,7 @@ def run_pipeline(options: PipelineOptions, *, lidar: bool = True) -> list[StepRe
             logger.warning("--add_new_videos: what is done is kept, as with --resume_work")
             options = replace(options, resume_work=True)
     warn_free_space(layout, estimate_space(options.input_folder, options.vid_ext))
-    check_video_metadata(options.input_folder, options.vid_ext)
+    check_video_metadata(options.input_folder, options.vid_ext, str(options.metadata_source))
     return run_steps(StepRunner(steps, layout.workspace.state, kept=kept), options, layout)
 
 

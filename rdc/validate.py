@@ -115,10 +115,11 @@ def _video_pixels(videos: Sequence[Path]) -> float:
     return total
 
 
-def check_video_metadata(input_folder: Path, vid_ext: Sequence[str]) -> int:
-    """Read every video's telemetry, before any work: its `<stem>_metadata.csv` against the
-    video, else its Parrot metadata track, else its DJI SRT sidecar (the order of
-    `rdc.media.telemetry`).
+def check_video_metadata(input_folder: Path, vid_ext: Sequence[str], source: str = "auto") -> int:
+    """Read every video's telemetry, before any work: with `source` "auto" (the order of
+    `rdc.media.telemetry`) its `<stem>_metadata.csv` against the video, else its Parrot
+    metadata track, else its DJI SRT sidecar; with "csv", "parrot" or "srt" (the
+    `--metadata_source` forced) that one only; with "pdraw" or "none", nothing.
 
     A wrong row count, a missing column or a bad value, a track or SRT file mostly bad,
     stops the run here, naming the file and the line, record or cue, instead of in step 3
@@ -133,19 +134,20 @@ def check_video_metadata(input_folder: Path, vid_ext: Sequence[str]) -> int:
     checked = 0
     for video in _files(Path(input_folder) / "Videos", vid_ext):
         csv = metadata_csv_for(video)
-        if csv.is_file():
+        if source in ("auto", "csv") and csv.is_file():
             read_metadata_csv(csv, probe_video(video))
             checked += 1
             continue
-        try:
-            movie = read_movie(video)
-        except Mp4Error:
-            movie = None  # not for us to judge: probing the video says what is wrong
-        if movie is not None and parrot_track(movie) is not None:
-            read_parrot_track(video, movie)
-            checked += 1
-            continue
-        srt = srt_for(video)
+        if source in ("auto", "parrot"):
+            try:
+                movie = read_movie(video)
+            except Mp4Error:
+                movie = None  # not for us to judge: probing the video says what is wrong
+            if movie is not None and parrot_track(movie) is not None:
+                read_parrot_track(video, movie)
+                checked += 1
+                continue
+        srt = srt_for(video) if source in ("auto", "srt") else None
         if srt is not None:
             read_srt(srt)
             checked += 1

@@ -273,3 +273,8 @@ def test_the_pipeline_checks_every_video_s_telemetry_before_any_work(tmp_path: P
     (videos / "dji.SRT").write_text("1\n00:00:00,000 --> 00:00:01,000\n[iso: 100]\n\n" * 2)
     with pytest.raises(RdcError, match=r"dji\.SRT: 2 of 2 cues"):
         check_video_metadata(tmp_path / "Input", (".mp4",))
+    # a forced source is the only one checked: a bad SRT does not stop a Parrot-only run
+    assert check_video_metadata(tmp_path / "Input", (".mp4",), "parrot") == 1
+    assert check_video_metadata(tmp_path / "Input", (".mp4",), "none") == 0
+    with pytest.raises(RdcError, match=r"dji\.SRT"):
+        check_video_metadata(tmp_path / "Input", (".mp4",), "srt")
