@@ -58,7 +58,9 @@ def test_small_run_report_in_chromium(tmp_path: Path) -> None:
 
 
 @pytest.mark.slow
-def test_tiny_scene_report_in_chromium(tiny_partial_workspace, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
+def test_tiny_scene_report_in_chromium(  # type: ignore[no-untyped-def]
+    tiny_partial_workspace, tiny_scene: Path, tmp_path: Path
+) -> None:
     run = tiny_partial_workspace
     # the pipeline's own report, written by its last step's hook
     hook_report = run.converted / "report" / "index.html"
@@ -70,6 +72,7 @@ def test_tiny_scene_report_in_chromium(tiny_partial_workspace, tmp_path: Path) -
         sys.executable, "-m", "rdc.report", "--workspace", str(run.workspace),
         "--raw_output_folder", str(run.raw), "--converted_output_folder", str(run.converted),
         "--input_folder", str(run.input), "--log", str(run.root / "main.log"), "--out", str(out),
+        "--truth", str(tiny_scene / "truth"),
     ]  # fmt: skip
     started = time.monotonic()
     done = subprocess.run(command, cwd=PROJECT_ROOT, capture_output=True, text=True, timeout=300)
@@ -85,6 +88,7 @@ def test_tiny_scene_report_in_chromium(tiny_partial_workspace, tmp_path: Path) -
     text = (out / "index.html").read_text()
     assert "11 of 11 steps done" in text and "Missing or not done" not in text
     assert "flight_01" in text and "registration_residuals.png" in text
+    assert "computed now against the truth" in text and "median |relative error|" in text
     # a trajectory, a frames figure and 3 four-panel frames per video, and the residuals
     videos = text.count("_trajectory.png")
     assert videos >= 1 and check.images == 5 * videos + 1
