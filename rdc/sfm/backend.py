@@ -44,8 +44,10 @@ class MatchingOptions:
     max_num_matches: int = 32768
     guided: bool = False
     """Guided matching: after the geometric verification, match again under the epipolar
-    geometry found. The seed asks for it in the thorough photogrammetry only (on a GPU); on a
-    CPU it takes 5 to 10 times the matching time (`--guided_matching`)."""
+    geometry found. The original asks for it in the thorough photogrammetry only (on a GPU);
+    on a CPU it doubles the inlier matches of the same pairs in 5.4 times pycolmap's matching
+    time (COLMAP 3.8's: 2.3 times; exhaustive, the tiny scene's 25 pictures:
+    `python benchmarks/sfm.py --preset tiny`) (`--guided_matching`)."""
     min_num_inliers: int = 15
     num_threads: int = -1
 
