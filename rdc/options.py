@@ -362,7 +362,7 @@ class PipelineOptions:
         False,
         PHOTOGRAMMETRY,
         "Guided matching in the thorough photogrammetry (the original always used it, on a "
-        "GPU): a few more matches, 5 to 10 times the matching time on a CPU.",
+        "GPU): twice the inlier matches, 5.4 times the matching time on a CPU (benchmarks/sfm.py).",
     )
     filter_models: bool = _opt(
         False,
