@@ -10,9 +10,11 @@ client package is needed.
 from __future__ import annotations
 
 import base64
+import contextlib
 import json
 import os
 import shutil
+import signal
 import socket
 import struct
 import subprocess
@@ -185,7 +187,10 @@ def open_page(
     executable = chromium_executable()
     if executable is None:
         raise FileNotFoundError("chromium is not installed")
-    with tempfile.TemporaryDirectory(prefix="rdc-chromium-") as profile_dir:
+    # chromium's helper processes may still write to the profile as it is removed
+    with tempfile.TemporaryDirectory(
+        prefix="rdc-chromium-", ignore_cleanup_errors=True
+    ) as profile_dir:
         profile = Path(profile_dir)
         command = [
             executable, "--headless", "--disable-gpu", "--no-sandbox", "--no-first-run",
@@ -194,7 +199,9 @@ def open_page(
             "--hide-scrollbars", "about:blank",
         ]  # fmt: skip
         log = open(profile / "chromium.log", "wb")
-        process = subprocess.Popen(command, stdout=log, stderr=subprocess.STDOUT)
+        process = subprocess.Popen(
+            command, stdout=log, stderr=subprocess.STDOUT, start_new_session=True
+        )
         try:
             port = _devtools_port(profile, process)
             with urllib.request.urlopen(f"http://127.0.0.1:{port}/json/list", timeout=10) as r:
@@ -206,13 +213,27 @@ def open_page(
             finally:
                 session.ws.close()
         finally:
-            process.terminate()
-            try:
-                process.wait(timeout=10)
-            except subprocess.TimeoutExpired:
-                process.kill()
-                process.wait()
+            _stop(process)
             log.close()
+
+
+def _stop(process: subprocess.Popen[bytes]) -> None:
+    """End chromium and every helper process it started (its own process group)."""
+    for sig, wait_s in ((signal.SIGTERM, 10.0), (signal.SIGKILL, 10.0)):
+        with contextlib.suppress(ProcessLookupError):
+            os.killpg(process.pid, sig)
+        try:
+            process.wait(timeout=wait_s)
+        except subprocess.TimeoutExpired:
+            continue
+        # the group's other members: gone once no process answers a null signal
+        deadline = time.monotonic() + wait_s
+        while time.monotonic() < deadline:
+            try:
+                os.killpg(process.pid, 0)
+            except ProcessLookupError:
+                return
+            time.sleep(0.05)
 
 
 def _check(session: _Session, page: Path, scroll_to: str | None) -> PageCheck:
