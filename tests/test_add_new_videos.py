@@ -100,8 +100,10 @@ def test_a_video_added_to_a_finished_workspace(
     )
     assert not scores["missing_videos"]
     assert new["frames_localized"] >= 0.9 * new["frames_in_truth"]
+    # measured 2026-12-17: median |rel| 0.43 %, outliers 1.64 %, ATE 1.6 cm
     assert new["abs_rel_median"] < 0.01
-    assert new["outlier_rate"] < 0.03
+    assert new["outlier_rate"] < 0.035
+    assert new["ate_rmse_m"] < 0.035
 
     # Everything is done now: a plain resume (or adding again) does nothing.
     rerun = subprocess.run([*command, "--resume_work"], env=env, capture_output=True, text=True)

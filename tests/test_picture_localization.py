@@ -207,7 +207,7 @@ def test_held_back_pictures_are_added_with_their_ground_truth(
     )
     assert np.median(pooled) < 0.02
     assert (pooled > 0.05).mean() < 0.05
-    assert max(centre_errors) < 1.0
+    assert max(centre_errors) < 0.35  # measured 0.02-0.17 m (2026-12-17)
 
     # A resumed run has nothing left to do; once added, the pictures are not new any more.
     resumed = subprocess.run([*command, "--resume_work"], env=env, capture_output=True, text=True)

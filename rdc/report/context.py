@@ -56,7 +56,7 @@ class ReportContext:
         if "registration" not in self.cache:
             path = self.layout.workspace.matrix_thorough
             matrix = None
-            if path.is_file():
+            if path.is_file() and path.read_text().strip():
                 try:
                     values = np.loadtxt(path, dtype=np.float64).reshape(-1)
                     if values.size == 16 and np.isfinite(values).all():
