@@ -433,12 +433,14 @@ _VIDEO_OPTIONS = (
     "include_lowfps_thorough",
     "generic_model",
     "metadata_source",
+    "nw",
+    "full_metadata",
     "save_space",
     "vid_ext",
     "pic_ext",
     "raw_ext",
 )
-_SFM_OPTIONS = ("max_num_matches", "match_method", "vocab_tree", "multiple_models")
+_SFM_OPTIONS = ("max_num_matches", "match_method", "vocab_tree", "multiple_models", "colmap")
 _OCCLUSION_OPTIONS = (
     "normals_method",
     "normals_radius",
@@ -533,7 +535,7 @@ PIPELINE_STEPS: tuple[Step, ...] = (
         "densification",
         "Full reconstruction point cloud densification",
         "rdc.sfm.densify:run_densification",
-        options=("stereo_min_depth", "stereo_max_depth"),
+        options=("stereo_min_depth", "stereo_max_depth", "colmap"),
         built_by="issue 7",
     ),
     Step(

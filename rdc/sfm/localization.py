@@ -276,23 +276,17 @@ def localization_problems(localized: LocalizedVideo) -> list[str]:
     """Step 6's gate for one video: enough frames localized, and their camera centres
     where the video's GPS says, at its scale (the model is georeferenced already; the
     similarity absorbs the video's GPS bias)."""
-    found = []
     share = localized.localized / max(1, localized.frames)
     if share < MIN_LOCALIZED_SHARE:
-        found.append(
+        return [
             f"only {localized.localized} of {localized.frames} frames localized "
             f"({100 * share:.0f} % < {100 * MIN_LOCALIZED_SHARE:.0f} %)"
-        )
-        return found
+        ]
     positions = video_positions(localized.metadata)
     names = [im.name for im in localized.final.images.values()]
     quality = model_quality(localized.video.folder.stem, localized.final, names, positions)
-    found += [
-        p
-        for p in problems(quality, Gate(min_registered_share=0.0), metric=True)
-        if "registered" not in p
-    ]
-    return found
+    # every image of the final model is registered: the share was judged above
+    return problems(quality, Gate(min_registered_share=0.0), metric=True)
 
 
 def video_positions(metadata: pd.DataFrame) -> dict[str, np.ndarray]:
