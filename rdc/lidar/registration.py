@@ -139,7 +139,7 @@ def register_simple(ctx: Context) -> np.ndarray:
         if _plausible(result):
             logger.warning("registration: %s", _describe(result))
             return result.target_from_source
-        logger.warning(
+        logger.info(
             "registration from the start shifted by %s m implausible (%s): another start",
             offset,
             _describe(result),

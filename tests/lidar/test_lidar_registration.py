@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import logging
 from pathlib import Path
 
 import numpy as np
@@ -95,6 +96,7 @@ def test_a_start_far_off_is_tried_again_from_shifted_starts(
     # a GPS bias of 8 m in height: too far for the ICP from the georegistered start
     truth = _similarity(1.0, 0.0, (0.0, 0.0, 8.0))
     layout = _scene(tmp_path, truth)
+    caplog.set_level(logging.INFO, logger="rdc.lidar.registration")
     run_registration(Context(PipelineOptions(SOR=(10, 3)), layout))
     displacement, rotation_deg, _ = _errors(np.loadtxt(layout.workspace.matrix_thorough), truth)
     assert displacement < 0.02 and rotation_deg < 0.1

@@ -103,3 +103,25 @@ def test_keep_only_images(tmp_path: Path) -> None:
     assert keep_only_images(db, ["Videos/v_2.jpg", "unknown.jpg"]) == 2
     assert existing_images(db) == {"Videos/v_2.jpg": (2, 1)}
     assert [_count(db, t) for t in ("cameras", "rigs", "frames", "pose_priors")] == [1, 1, 1, 1]
+
+
+def test_the_priors_have_a_covariance_only_within_the_block(tmp_path: Path) -> None:
+    from rdc.media.database import position_uncertainty
+
+    database = tmp_path / "priors.db"
+    camera = CameraSpec("PINHOLE", 64, 48, (50.0, 50.0, 32.0, 24.0))
+    write_rows(database, {1: camera}, [ImageRow(i, f"{i}.jpg", 1, (i, 0.0, 0.0)) for i in (1, 2)])
+
+    def covariances() -> list[np.ndarray]:
+        db = pycolmap.Database.open(database)
+        try:
+            return [np.asarray(p.position_covariance) for p in db.read_all_pose_priors()]
+        finally:
+            db.close()
+
+    assert all(np.isnan(c).all() for c in covariances())
+    with position_uncertainty(database, 2.0, 4.0) as count:
+        assert count == 2
+        for c in covariances():
+            np.testing.assert_array_equal(c, np.diag([4.0, 4.0, 16.0]))
+    assert all(np.isnan(c).all() for c in covariances())
