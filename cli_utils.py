@@ -1,4 +1,4 @@
-"""The seed's option groups, for scripts and notebooks that import `cli_utils` as the seed did.
+"""The original's option groups, for scripts and notebooks importing `cli_utils` as before.
 
 The options live in `rdc.options` (one place); this module only re-exports them.
 """

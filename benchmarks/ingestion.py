@@ -88,7 +88,7 @@ def find_ffmpeg(install: bool) -> tuple[str | None, str]:
 
 
 def ffmpeg_extract(exe: str, video: Path, folder: Path) -> None:
-    """The seed's command: every frame, `-qscale:v 2`."""
+    """The original's command: every frame, `-qscale:v 2`."""
     subprocess.run(
         [exe, "-nostdin", "-loglevel", "error", "-i", str(video), "-fps_mode", "passthrough",
          "-qscale:v", "2", str(folder / f"{video.stem}_%05d.jpg")],

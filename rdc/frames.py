@@ -1,6 +1,6 @@
-"""Coordinate-frame conversions of `CONTRACTS.md`, defined once for the whole project.
+"""Coordinate-frame conversions of `docs/formats.md`, defined once for the whole project.
 
-Frames (see `CONTRACTS.md`):
+Frames (see `docs/formats.md`):
 
 - world: system CRS (x east, y north, z up) minus the centroid, metres.
 - camera (COLMAP): x right, y down, z forward; poses are `cam_from_world`
@@ -23,16 +23,16 @@ from scipy.spatial.transform import Rotation
 
 FloatArray = NDArray[np.float64]
 
-#: `world2NED` of CONTRACTS.md: maps world (east, north, up) axes to NED (north, east, down).
+#: `world2NED` of docs/formats.md: maps world (east, north, up) axes to NED (north, east, down).
 NED_FROM_WORLD: FloatArray = np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])
 #: Its inverse (it is its own inverse: a swap of x, y and a flip of z).
 WORLD_FROM_NED: FloatArray = NED_FROM_WORLD.T.copy()
-#: `NED2cam` of CONTRACTS.md: maps body axes (forward, right, down) to COLMAP camera axes
+#: `NED2cam` of docs/formats.md: maps body axes (forward, right, down) to COLMAP camera axes
 #: (right, down, forward), i.e. it is `cam_from_body`.
 CAM_FROM_BODY: FloatArray = np.array([[0.0, 1.0, 0.0], [0.0, 0.0, 1.0], [1.0, 0.0, 0.0]])
 BODY_FROM_CAM: FloatArray = CAM_FROM_BODY.T.copy()
 
-#: The names CONTRACTS.md uses.
+#: The names docs/formats.md uses.
 world2NED = NED_FROM_WORLD
 NED2cam = CAM_FROM_BODY
 
@@ -63,7 +63,7 @@ def matrix_to_quat_wxyz(rotation: ArrayLike) -> FloatArray:
 def cam_from_world_from_ned_quat(q_body_to_ned_wxyz: ArrayLike) -> FloatArray:
     """COLMAP `cam_from_world` rotation from a metadata quaternion (rotation body -> NED).
 
-    `R_cam_from_world = NED2cam @ R(q)^T @ world2NED` (CONTRACTS.md).
+    `R_cam_from_world = NED2cam @ R(q)^T @ world2NED` (docs/formats.md).
     """
     ned_from_body = quat_wxyz_to_matrix(q_body_to_ned_wxyz)
     body_from_ned = np.swapaxes(ned_from_body, -1, -2)

@@ -1,11 +1,11 @@
 """Every path of the three trees the pipeline writes, defined once.
 
-- `Workspace`: where photogrammetry runs (the seed's Workspace).
+- `Workspace`: where photogrammetry runs (the original's Workspace).
 - `RawOutput`: full-size depth maps, occlusion depth, models and all frames.
 - `ConvertedOutput`: the dataset users take away, and its visualization.
 
 Videos are filed by resolution, `"<width>x<height>"`, then by stem. The names
-follow the seed's README; `CONTRACTS.md` fixes the file formats.
+follow the original's README; `docs/formats.md` fixes the file formats.
 """
 
 from __future__ import annotations
@@ -109,7 +109,7 @@ class VideoFolder:
     @property
     def georef_list(self) -> Path:
         """Thorough frames plus this video's low-fps frames with a GPS position (unused by
-        the pipeline; kept as the seed writes it)."""
+        the pipeline; kept as the original writes it)."""
         return self.root / "georef.txt"
 
     @property
@@ -151,7 +151,7 @@ class Workspace:
 
     @property
     def matrix_thorough(self) -> Path:
-        """4x4 registration matrix, reconstruction -> lidar (the seed's convention)."""
+        """4x4 registration matrix, reconstruction -> lidar (the original's convention)."""
         return self.root / "matrix_thorough.txt"
 
     @property

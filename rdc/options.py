@@ -1,4 +1,4 @@
-"""The pipeline's options: the seed's option groups, names, meanings and defaults, in one place.
+"""The pipeline's options: the original's option groups, names, meanings and defaults, in one place.
 
 Every option is a field of the frozen dataclass `PipelineOptions`; its metadata
 (argument group, help text, argparse details) builds the command line, so the
@@ -10,7 +10,7 @@ What each numeric and path option's value may be is in the table `RULES`, below 
 dataclass: the parsers check it once they have parsed, before any work
 (`rdc.option_rules`).
 
-Where we differ from the seed's defaults, on purpose:
+Where we differ from the original's defaults, on purpose:
 - the executables (`--colmap`, `--ffmpeg`, `--eth3d`, `--pcl_util`, `--nw`)
   default to none: the embedded libraries do the work, and a program is used
   only when its path is given;
@@ -74,7 +74,7 @@ class NormalsMethod(StrEnum):
     NEIGHBOURS = "neighbours"
 
 
-# Argument group titles, in the seed's order.
+# Argument group titles, in the original's order.
 MAIN = "Main options"
 LIDAR = "Lidar point cloud preparation"
 VIDEO = "Video extractor"
@@ -461,7 +461,7 @@ class PipelineOptions:
 
     @property
     def effective_max_splat_size(self) -> float:
-        """`max_splat_size`, or 2.5 * `splat_threshold` when unset (the seed's rule)."""
+        """`max_splat_size`, or 2.5 * `splat_threshold` when unset (the original's rule)."""
         if self.max_splat_size is not None:
             return self.max_splat_size
         return 2.5 * self.splat_threshold

@@ -1,6 +1,6 @@
 """`picture_localization.py`: new pictures added to a finished workspace, with their ground truth.
 
-The seed's guide ("In case you already have constructed a dataset and you still have the
+The original's guide ("In case you already have constructed a dataset and you still have the
 workspace"): the new pictures are localized in the thorough model and the lidar
 registration already computed gives their depth. Its own steps, run by `StepRunner`
 with markers in `Workspace/.rdc/picture_localization/` (so `--show_steps`,

@@ -110,7 +110,7 @@ class Step:
             raise NotBuiltError(
                 f"step {self.number} ({self.title}) is not built yet in this version of rdc"
                 + (f" ({self.built_by})" if self.built_by else ""),
-                fix=f"do this step by hand as in the seed's guide and pass --skip_step "
+                fix=f"do this step by hand as in the original's guide and pass --skip_step "
                 f"{self.number}, or stop the run before it",
             )
         if callable(impl):

@@ -40,7 +40,7 @@ def check_input_folder(
     pic_ext: Sequence[str],
     raw_ext: Sequence[str] = (),
 ) -> None:
-    """The input folder exists and has the seed's layout (Lidar/, Pictures/, Videos/)."""
+    """The input folder exists and has the original's layout (Lidar/, Pictures/, Videos/)."""
     root = Path(input_folder)
     layout_help = (
         "lay it out as Input/Lidar/*.las|*.laz|*.ply, Input/Pictures/<folder>/<subfolder>/*.jpg, "

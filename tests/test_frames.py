@@ -1,4 +1,4 @@
-"""The coordinate-frame conversions of CONTRACTS.md (`rdc.frames`)."""
+"""The coordinate-frame conversions of docs/formats.md (`rdc.frames`)."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""The seed's options: names, defaults, groups, and the typed object they parse into."""
+"""The original's options: names, defaults, groups, and the typed object they parse into."""
 
 from __future__ import annotations
 
@@ -23,7 +23,7 @@ from rdc.options import (
     options_from_args,
 )
 
-# The seed's defaults (its cli_utils.py and README). Executables and the vocabulary
+# The original's defaults (its cli_utils.py and README). Executables and the vocabulary
 # tree are the documented exceptions (None: use the embedded library / build a tree).
 SEED_DEFAULTS = {
     "input_folder": Path("."),

@@ -1,4 +1,4 @@
-"""Every script of the seed's guide answers -h; bad input gives a message and a non-zero exit."""
+"""Every script of the original's guide answers -h; bad input: a message, a non-zero exit."""
 
 from __future__ import annotations
 

@@ -19,9 +19,9 @@ Averagings (`AVERAGINGS`):
 
 - `pooled`: means over all valid pixels of all images;
 - `per_image`: each metric computed per image, then averaged over the images;
-- `norm`: the seed's "-Norm": means per ground-truth depth bin (`round(g)`, 1 m),
+- `norm`: the original's "-Norm": means per ground-truth depth bin (`round(g)`, 1 m),
   then averaged over the bins, so every depth range weighs the same;
-- `lognorm`: the seed's "-LogNorm": the same with bins of `round(10 log g) / 10`.
+- `lognorm`: the original's "-LogNorm": the same with bins of `round(10 log g) / 10`.
 """
 
 from __future__ import annotations

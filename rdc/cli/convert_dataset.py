@@ -1,6 +1,6 @@
 """`convert_dataset.py`: raw ground truth -> the KITTI-like dataset and its visualization.
 
-One video (or individual-picture folder) per call, as in the seed's guide (step 16).
+One video (or individual-picture folder) per call, as in the original's guide (step 16).
 The video's folder is placed in `--dataset_output_dir` like its frames are in the image
 root: frames at `Videos/<WxH>/<stem>/` go to `<dataset_output_dir>/<WxH>/<stem>/`, and
 the visualization to `<video_output_dir>/<WxH>/<stem>.mp4` (`--video`) or to PNGs in

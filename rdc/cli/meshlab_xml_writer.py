@@ -1,4 +1,4 @@
-"""`meshlab_xml_writer.py`: create and edit MeshLab projects (`.mlp`), as the seed's guide uses it.
+"""`meshlab_xml_writer.py`: create and edit MeshLab projects (`.mlp`), as in the original's guide.
 
     meshlab_xml_writer.py create --input_models a.ply b.ply --output_meshlab lidar.mlp
     meshlab_xml_writer.py add --input_models georef_dense.ply --start_index 0 \\

@@ -7,5 +7,5 @@
 - `rdc.dataset.split`: SfmLearner-style training folders (`split_dataset.py`).
 - `rdc.dataset.step`: step 11 of the pipeline, all of the above for every video.
 
-Formats: `CONTRACTS.md`, "Converted dataset".
+Formats: `docs/formats.md`, "Converted dataset".
 """

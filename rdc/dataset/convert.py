@@ -18,7 +18,7 @@ Inputs (see `rdc.dataset.io` for their exact formats):
   its scale `s = cbrt(det(M[:3, :3]))` makes the poses metric (the raw depth maps
   already are). None means `s = 1`.
 
-Outputs (`CONTRACTS.md`, "Converted dataset"), in `dataset_folder`:
+Outputs (`docs/formats.md`, "Converted dataset"), in `dataset_folder`:
 
 - `<stem>_<frame:05d>.jpg` for every frame whose image exists, cropped to a multiple
   of `downscale` and shrunk by it; `<stem>_<frame:05d>.npy`, float32 z-depth in metres

@@ -12,10 +12,10 @@ see `rdc.dataset.convert`) and writes, in the dataset root:
   only with `allow_interpolated_frames`);
 - `fpv.txt`: for each test frame, its flight path vector `x y` in pixels (COLMAP
   convention: the centre of the top-left pixel is (0.5, 0.5)): the image point the
-  camera is moving towards. The displacement direction is the seed's, the mean of
+  camera is moving towards. The displacement direction is the original's, the mean of
   `(c_k - c_{k-j}) / j` for j = 1, 2 (camera centres c in metres, earlier frames of
   the same valid run; the next frames for the first frame of a run); unlike the
-  seed, it is rotated into frame k's own camera axes before the pinhole projection
+  original, it is rotated into frame k's own camera axes before the pinhole projection
   `(fx dx / dz + cx, fy dy / dz + cy)`. A camera moving backwards (dz < 0) gives
   the point it moves away from; no motion gives `nan`.
 """

@@ -18,7 +18,7 @@ ground truth in `Raw_output/ground_truth_depth/<folder>` is converted like a vid
 (no metadata: its frames are the model's images), with one PNG per picture in
 `Converted_output/visualization/individual_pictures/<folder>/`.
 
-Each video is one resume unit. Depth maps are downscaled by `DOWNSCALE` as in the seed's
+Each video is one resume unit. Depth maps are downscaled by `DOWNSCALE` as in the original's
 pipeline; the evaluation list uses `EvaluationListOptions`' defaults.
 """
 
@@ -43,7 +43,7 @@ from rdc.video_status import read_not_localized
 logger = logging.getLogger(__name__)
 
 DOWNSCALE = 4
-"""The seed's pipeline converts with `--downscale 4`."""
+"""The original's pipeline converts with `--downscale 4`."""
 
 
 @dataclass(frozen=True)

@@ -1,4 +1,4 @@
-"""The seed's 4-panel visualization of a converted frame, and its encoding as an mp4.
+"""The original's 4-panel visualization of a converted frame, and its encoding as an mp4.
 
 ```
 +---+---+
@@ -28,7 +28,7 @@ from numpy.typing import NDArray
 logger = logging.getLogger(__name__)
 
 ORANGE_BGR = (0, 128, 255)
-"""RGB (255, 128, 0), the seed's border colour for interpolated frames."""
+"""RGB (255, 128, 0), the original's border colour for interpolated frames."""
 BORDER_PX = 5
 
 UInt8Image = NDArray[np.uint8]

@@ -1,6 +1,6 @@
-"""Occlusion geometry and ground-truth depth (the seed's steps 13 and 15; pipeline steps 9 and 10).
+"""Occlusion geometry and ground-truth depth (the original's steps 13, 15; pipeline steps 9, 10).
 
-What ETH3D's `NormalEstimator`, the seed's `CreateVisFile`, COLMAP's
+What ETH3D's `NormalEstimator`, the original's `CreateVisFile`, COLMAP's
 `delaunay_mesher` and ETH3D's `SplatCreator` and `GroundTruthCreator` did, as
 library code that runs on a CPU:
 

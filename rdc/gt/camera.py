@@ -8,7 +8,7 @@ is re-implemented here. The one exception is `point_pixels` for the two models
 without distortion (a division and an affine map), done in float32 where a
 frame's million points make the float64 copy and the call a tenth of step 10.
 
-Conventions (CONTRACTS.md): pixel coordinates are COLMAP's, the centre of the
+Conventions (docs/formats.md): pixel coordinates are COLMAP's, the centre of the
 top-left pixel is (0.5, 0.5), so a projection `(u, v)` falls in pixel
 `(floor(u), floor(v))`; camera frame x right, y down, z forward; depth is the
 z coordinate in the camera frame, metres.
@@ -53,7 +53,7 @@ def rescaled_camera(
 
     `width` wins over `rescale`; the height follows the aspect ratio (rounded).
     Focal lengths and principal point scale with the image, as COLMAP's
-    `Camera::Rescale` (and the seed's `resize_colmap_cameras.py`) do.
+    `Camera::Rescale` (and the original's `resize_colmap_cameras.py`) do.
     """
     out = copy_camera(camera)
     if width is not None:

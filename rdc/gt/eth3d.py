@@ -2,13 +2,13 @@
 
 Without `--eth3d`, rdc's own code does these jobs (`rdc.lidar.normals`,
 `rdc.lidar.align_scans`, `rdc.gt.splats`, `rdc.gt.ground_truth`). With it, the
-programs the seed's guide runs are run instead, with the guide's command lines:
+programs the original's guide runs are run instead, with the guide's command lines:
 
 - step 8 (`--registration_method eth3d`): `ICPScanAligner -i <reconstruction
   + lidar>.mlp -o <aligned>.mlp --number_of_scales 5` (guide step 11, option 1);
 - step 9: `NormalEstimator -i aligned.mlp -o Lidar/lidar_with_normals.ply`
   (guide step 13.1), plus `--neighbor_radius R` or `--neighbor_count K` as the
-  seed's wrapper passes them;
+  original's wrapper passes them;
 - step 9 with `--splats`: `SplatCreator --point_normal_cloud_path
   Lidar/lidar_with_normals.ply --mesh_path Lidar/occlusion_mesh.ply
   --output_path Lidar/splats.ply --distance_threshold T --max_splat_size S`
@@ -18,7 +18,7 @@ programs the seed's guide runs are run instead, with the guide's command lines:
   --output_folder_path <folder> --occlusion_mesh_path Lidar/occlusion_mesh.ply
   [--occlusion_splats_path <splats>] --max_occlusion_depth D --splat_radius R
   --write_point_cloud 0 --write_depth_maps 1 --write_occlusion_depth 1
-  --compress_depth_maps 1` (guide step 15; `--splat_radius` is the seed's
+  --compress_depth_maps 1` (guide step 15; `--splat_radius` is the original's
   `--eth3d_splat_radius`, which its wrapper passes).
 
 
@@ -32,7 +32,7 @@ Step 10 with ETH3D, per video (or picture folder):
 - ETH3D reads a COLMAP model in TEXT form (`cameras.txt`, `images.txt`): the
   frames of the unit are written as one into a scratch folder
   (`Workspace/eth3d_ground_truth/`), their cameras rescaled by
-  `--output_rescale` / `--output_width` first (as the seed's
+  `--output_rescale` / `--output_width` first (as the original's
   `resize_colmap_cameras.py` does before running ETH3D), so the maps have the
   size ours have;
 - ETH3D writes `<output>/ground_truth_depth/<image's parent folder>/<image
@@ -41,7 +41,7 @@ Step 10 with ETH3D, per video (or picture folder):
   checked against its camera's size and written into `Raw_output`'s layout
   (`ground_truth_depth/<folder>/`, `occlusion_depth/<folder>/`, the
   calibration into `Raw_output/calibration`, overwritten per video as in the
-  seed);
+  original);
 - units: ETH3D works in the model's units. rdc's depth maps are in metres: the
   metric options are divided by the registration's scale (that of
   `matrix_thorough.txt`) before they are handed to ETH3D
@@ -52,12 +52,12 @@ Step 10 with ETH3D, per video (or picture folder):
 - GroundTruthCreator stops on fewer than 2 images: such a unit gets no ground
   truth (a warning).
 
-Step 9 with ETH3D: the normals are NormalEstimator's (the seed runs it on
+Step 9 with ETH3D: the normals are NormalEstimator's (the original runs it on
 `aligned.mlp`); its file is kept as written (SplatCreator reads it), and for
 rdc's own uses (visibility file, Poisson mesh) its normals are oriented towards
 the cameras (or upwards), as ours are, since NormalEstimator orients them
 towards the scan's origin. Note that ETH3D's master NormalEstimator only reads
-`--neighbor_count` (default 8): `--neighbor_radius` is what the seed's wrapper
+`--neighbor_count` (default 8): `--neighbor_radius` is what the original's wrapper
 passes, and that build ignores it. The distances given to SplatCreator are
 those rdc's own splats use (`--splat_threshold`, `--max_splat_size`).
 """
@@ -108,7 +108,7 @@ SUBFOLDERS = (".", "bin")
 SCRATCH = "eth3d_ground_truth"
 """The workspace folder where GroundTruthCreator's inputs and outputs of a unit are kept."""
 NUMBER_OF_SCALES = 5
-"""ICPScanAligner's `--number_of_scales` in the seed's guide."""
+"""ICPScanAligner's `--number_of_scales` in the original's guide."""
 MIN_IMAGES = 2
 """GroundTruthCreator stops (LOG(FATAL)) on a model with fewer images."""
 MAX_POINT_SHIFT_M = 0.01
@@ -210,7 +210,7 @@ def normal_estimator_args(
     radius_m: float = 0.2,
     neighbours: int = 8,
 ) -> list[str]:
-    """`NormalEstimator -i <mlp> -o <ply>` and the neighbourhood, as the seed's wrapper."""
+    """`NormalEstimator -i <mlp> -o <ply>` and the neighbourhood, as the original's wrapper."""
     args = [os.fspath(exe), "-i", os.fspath(scan_alignment), "-o", os.fspath(output)]
     if method is NormalsMethod.NEIGHBOURS:
         return [*args, "--neighbor_count", str(int(neighbours))]

@@ -1,6 +1,6 @@
 """Inspection images (`--inspect_dataset`): lidar points drawn over sampled frames by depth.
 
-The seed opens ETH3D's DatasetInspector window at three points of the pipeline;
+The original opens ETH3D's DatasetInspector window at three points of the pipeline;
 here the same views are written as PNG files a person can look at, under
 `Workspace/inspection/`:
 

@@ -18,7 +18,7 @@ points' bounding cube times Poisson's 1.1 scale over 2^depth, is at most
 `resolution_m`.
 
 With a COLMAP executable (`--colmap`), COLMAP's `delaunay_mesher` on a dense
-workspace folder holding the lidar as `fused.ply` + `fused.ply.vis` (the seed's
+workspace folder holding the lidar as `fused.ply` + `fused.ply.vis` (the original's
 way) is run instead.
 """
 

@@ -9,7 +9,7 @@ Size: the square's half side (ETH3D's splat "radius": the corners are at
 `p + r (+-right +-up)`) is the point's mean distance to its 4 nearest
 neighbours, at most `max_splat_size_m`. A square of half side r around each
 point of a surface sampled at that spacing covers it with overlap; a square of
-side r would leave about half of it uncovered. The seed's guide says "square
+side r would leave about half of it uncovered. The original's guide says "square
 size"; ETH3D's code and the coverage argue for the half side, which is what
 this module does.
 

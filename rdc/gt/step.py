@@ -1,6 +1,6 @@
 """Pipeline steps 9 (occlusion mesh and splats) and 10 (ground truth): adapters to `rdc.gt`.
 
-Step 9, `run_occlusion_mesh`, as the seed's guide step 13:
+Step 9, `run_occlusion_mesh`, as the original's guide step 13:
 
 1. normals of the aligned lidar (`rdc.lidar.normals`), oriented towards the
    cameras that see each point when the dense cloud's visibility is there
@@ -22,7 +22,7 @@ Step 9, `run_occlusion_mesh`, as the seed's guide step 13:
 Step 10, `run_ground_truth`, as the guide's step 15, for every video's final
 model (`Raw_output/models/<WxH>/<stem>/final`) and, with `--gt_images`, the
 individual pictures: depth maps in `Raw_output/ground_truth_depth/<folder>/`
-and occlusion depth in `Raw_output/occlusion_depth/<folder>/` (as the seed
+and occlusion depth in `Raw_output/occlusion_depth/<folder>/` (as the original
 runs ETH3D, `--write_occlusion_depth 1`), one unit (resumable) per video.
 Depth is in metres: the models, the aligned lidar and the occlusion meshes live
 in the reconstruction's frame, which the scale of `matrix_thorough.txt` (the

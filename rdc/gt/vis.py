@@ -1,4 +1,4 @@
-"""COLMAP's binary `.vis` files, and visibility transfer (the seed's `CreateVisFile`).
+"""COLMAP's binary `.vis` files, and visibility transfer (the original's `CreateVisFile`).
 
 A `.vis` file sits beside a PLY cloud (`fused.ply.vis`) and lists, for each of
 its points in order, the images that see it. Little-endian, as COLMAP's

@@ -9,7 +9,7 @@ before it, already placed; with `passes=2` every non-reference mesh is then
 registered once more onto all the others. The refined matrices are written to
 `mlp_out` (which may be `mlp_in`).
 
-This also serves the seed's lidar-to-reconstruction registration "option 1"
+This also serves the original's lidar-to-reconstruction registration "option 1"
 (step 8): `meshlab_xml_writer add --start_index 0` puts the reconstruction
 first, so it stays fixed and the lidar scans move onto it.
 """
@@ -62,7 +62,7 @@ def align_scans(
     Args:
         mlp_in: the project to align.
         mlp_out: where the aligned project is written (atomically).
-        number_of_scales: ICP pyramid levels (the seed's `--number_of_scales`).
+        number_of_scales: ICP pyramid levels (the original's `--number_of_scales`).
         options: further ICP options (its `number_of_scales` is replaced).
         passes: 1 registers each mesh onto those before it; 2 then registers
             each onto all the others.

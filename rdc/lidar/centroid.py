@@ -3,7 +3,7 @@
 LAS coordinates are float64 in the system CRS (values up to millions of
 metres); the PLY files of the pipeline are float32, which holds such values only
 to the metre. Every georeferenced position is therefore stored minus one
-centroid (CONTRACTS.md, "world" frame), written as `<cloud>_centroid.txt`: three
+centroid (docs/formats.md, "world" frame), written as `<cloud>_centroid.txt`: three
 lines, x, y, z, each the shortest decimal that reads back to the same float64.
 
 float32 has a 24-bit significand: a value below 2**15 m = 32 768 m is rounded by

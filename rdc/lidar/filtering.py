@@ -1,7 +1,7 @@
 """Statistical outlier removal and voxel subsampling.
 
 Statistical outlier removal (SOR) follows PCL's `StatisticalOutlierRemoval`
-(the seed's `CloudSOR --knn K --std S`): for every point, the mean distance to
+(the original's `CloudSOR --knn K --std S`): for every point, the mean distance to
 its `k` nearest neighbours (itself excluded); over the whole cloud, the mean and
 the sample standard deviation of those mean distances; a point is kept when its
 mean distance is at most `mean + std_ratio * std`. It removes isolated points

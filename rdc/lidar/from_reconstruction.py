@@ -1,6 +1,6 @@
 """Step 8 of `main_pipeline_no_lidar.py`: the reconstruction's own cloud in place of the lidar.
 
-As the seed's "Reconstruction cleaning" step: the cloud of step 7,
+As the original's "Reconstruction cleaning" step: the cloud of step 7,
 `Thorough/georef_dense.ply` (the dense cloud with CUDA, the sparse one
 without), is cleaned by statistical outlier removal (`--SOR K STD`) and written
 as `Workspace/Lidar/georef_dense_filtered.ply`. Steps 9 and 10 then read it as

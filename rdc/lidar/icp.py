@@ -84,7 +84,7 @@ class IcpOptions:
     """Options of `icp`.
 
     Attributes:
-        number_of_scales: pyramid levels (the seed's `--number_of_scales`, 5).
+        number_of_scales: pyramid levels (the original's `--number_of_scales`, 5).
         resolution_m: voxel side of the finest level; None: twice the median
             nearest-neighbour spacing of the target.
         max_distance_factor: pairs farther than this many voxels are dropped.

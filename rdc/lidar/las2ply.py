@@ -10,7 +10,7 @@ they share one frame:
 - the float64 mean of the first LAS/LAZ cloud's points, else
 - zero (only PLY inputs).
 
-PLY inputs are taken to be in the world frame already (CONTRACTS.md: the input
+PLY inputs are taken to be in the world frame already (docs/formats.md: the input
 PLY files are already centred): their points pass through unchanged, only
 rewritten in the pipeline's PLY layout; their centroid file holds the shared
 centroid (zero when only PLY files are given and no centroid).

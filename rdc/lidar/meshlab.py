@@ -22,7 +22,7 @@ the last column: `project_from_mesh`, mapping a point of the mesh file
 (column vector, homogeneous) into the project's frame, as MeshLab and ETH3D's
 tools read it. File names are relative to the `.mlp`'s folder.
 
-The operations of the seed's `meshlab_xml_writer.py`: `create_project`,
+The operations of the original's `meshlab_xml_writer.py`: `create_project`,
 `add_meshes` (at a start index), `transform_project` (left-multiply every
 matrix, optionally by the inverse) and `remove_mesh`. Reading keeps a
 `RasterGroup` and extra mesh attributes; writing is atomic.
@@ -271,7 +271,7 @@ def set_transforms(project: MeshLabProject, transforms: Sequence[npt.ArrayLike])
 
 
 def read_transform(path: Path | str) -> np.ndarray:
-    """A 4x4 (or 3x4) matrix from a text file, as CloudCompare and the seed write it.
+    """A 4x4 (or 3x4) matrix from a text file, as CloudCompare and the original write it.
 
     Raises `RdcError` when the file is missing or holds no such matrix.
     """

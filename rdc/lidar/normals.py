@@ -2,7 +2,7 @@
 
 The normal of a point is the direction of least variance of its neighbourhood
 (the eigenvector of the smallest eigenvalue of the neighbours' covariance), as
-ETH3D's `NormalEstimator` and PCL compute it. Neighbourhoods, as the seed's
+ETH3D's `NormalEstimator` and PCL compute it. Neighbourhoods, as the original's
 `--normals_method` names them:
 
 - `neighbours`: the point and its `k - 1` nearest points (`--normals_neighbours`);
@@ -12,7 +12,7 @@ ETH3D's `NormalEstimator` and PCL compute it. Neighbourhoods, as the seed's
 
 Orientation: a normal points towards the sensor that saw the point when sensor
 positions are given (one position for the whole cloud, or one per point), else
-upwards (+z, the system's up; CONTRACTS.md). Walls seen from no known sensor
+upwards (+z, the system's up; docs/formats.md). Walls seen from no known sensor
 therefore have an arbitrary side.
 
 Everything is vectorised: neighbours come from `rdc.lidar.neighbours` in
@@ -174,8 +174,8 @@ def estimate_normals(
     Args:
         points: positions, any frame; float32 or float64.
         method: `neighbours` (the point and its k - 1 nearest) or `radius`.
-        k: neighbourhood size for `neighbours` (the seed's default is 8).
-        radius_m: neighbourhood radius for `radius` (the seed's default is 0.2 m).
+        k: neighbourhood size for `neighbours` (the original's default is 8).
+        radius_m: neighbourhood radius for `radius` (the original's default is 0.2 m).
         max_neighbours: cap on the neighbours within the radius (nearest kept).
         viewpoints: sensor position(s) to orient towards; None orients upwards.
     """

@@ -1,6 +1,6 @@
 """Step 1 of the pipeline, lidar preparation, as one library call.
 
-`prepare_lidar(inputs, lidar_folder, mlp_path)` does what the seed's step 1
+`prepare_lidar(inputs, lidar_folder, mlp_path)` does what the original's step 1
 (and its guide's manual steps 1 to 3) does:
 
 1. `las_to_ply`: every cloud -> `<lidar_folder>/<stem>.ply` + `<stem>_centroid.txt`,
@@ -34,11 +34,11 @@ logger = logging.getLogger(__name__)
 
 @dataclass(frozen=True, kw_only=True)
 class PrepareOptions:
-    """Options of lidar preparation (the seed's "PointCloud preparation" group and `--system`).
+    """Options of lidar preparation (the original's "PointCloud preparation" group and `--system`).
 
     Attributes:
         system: the pipeline's CRS, e.g. `"epsg:2154"`.
-        sor: `(k, std_ratio)` of statistical outlier removal (the seed's `--SOR 10 6`);
+        sor: `(k, std_ratio)` of statistical outlier removal (the original's `--SOR 10 6`);
             None skips it.
         pointcloud_resolution_m: voxel side of the subsampling (`--pointcloud_resolution`);
             None skips it.
@@ -73,7 +73,7 @@ class PreparedLidar:
 def find_lidar_inputs(folder: Path | str) -> list[Path]:
     """The clouds of an `Input/Lidar` folder: LAS/LAZ first, then PLY, each sorted by name.
 
-    The first LAS/LAZ file therefore gives the centroid, as in the seed.
+    The first LAS/LAZ file therefore gives the centroid, as in the original.
     """
     folder = Path(folder)
     if not folder.is_dir():
@@ -96,7 +96,7 @@ def clean_cloud(
     sor: tuple[int, float] | None = (10, 6.0),
     resolution_m: float | None = None,
 ) -> tuple[Path, SorResult | None]:
-    """SOR and/or voxel subsampling of one PLY file (the seed's `CloudSOR`), written atomically."""
+    """SOR and/or voxel subsampling of one PLY file (the original's `CloudSOR`), atomically."""
     cloud = read_ply(input_ply)
     result = None
     if sor is not None:

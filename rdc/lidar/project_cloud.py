@@ -2,7 +2,7 @@
 
 `merge_project(mlp, output_ply)` places every mesh of the project with its
 `project_from_mesh` matrix, stacks them, optionally computes normals
-(`rdc.lidar.normals`) and writes one PLY in the project's frame; the seed uses
+(`rdc.lidar.normals`) and writes one PLY in the project's frame; the original uses
 it as `NormalEstimator -i lidar.mlp -o lidar_with_normals.ply` (steps 8 and 9).
 Normals already in the files are rotated with their points; new ones are
 computed on the merged cloud, so that scans overlap in every neighbourhood.
@@ -28,10 +28,10 @@ logger = logging.getLogger(__name__)
 
 @dataclass(frozen=True, kw_only=True)
 class NormalsOptions:
-    """How to compute normals (the seed's `--normals_method`, `_radius`, `_neighbours`).
+    """How to compute normals (the original's `--normals_method`, `_radius`, `_neighbours`).
 
     Attributes:
-        method: `radius` (default, as in the seed) or `neighbours`.
+        method: `radius` (default, as in the original) or `neighbours`.
         radius_m: neighbourhood radius for `radius`, metres.
         neighbours: neighbourhood size for `neighbours`.
         viewpoints: sensor position(s) in the project frame to orient towards; None: upwards.

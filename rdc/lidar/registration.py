@@ -1,8 +1,8 @@
 """Step 8: register the reconstruction with the lidar (`--registration_method`).
 
-The result is the seed's pair of files: `matrix_thorough.txt`, the 4x4
+The result is the original's pair of files: `matrix_thorough.txt`, the 4x4
 similarity taking the reconstruction onto the lidar (the direction in which the
-seed registers, the reconstruction having fewer points), and `aligned.mlp`,
+original registers, the reconstruction having fewer points), and `aligned.mlp`,
 `lidar.mlp` moved by its inverse, so that the lidar lies in the cameras' frame.
 
 - `simple`: robust point-to-plane ICP with scale (Sim3), coarse to fine, from

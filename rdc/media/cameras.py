@@ -53,7 +53,7 @@ def param_names(model: str) -> str:
 
 
 def params_to_string(params: Sequence[float]) -> str:
-    """`(fx, fy, cx, cy)`: the tuple string of the metadata CSV (CONTRACTS.md), full precision."""
+    """`(fx, fy, cx, cy)`: the metadata CSV's tuple string (docs/formats.md), full precision."""
     return "(" + ", ".join(repr(float(p)) for p in params) + ")"
 
 

@@ -1,7 +1,7 @@
-"""The centroid of the world frame (CONTRACTS.md: world = system minus centroid).
+"""The centroid of the world frame (docs/formats.md: world = system minus centroid).
 
 With lidar, step 1 writes `Workspace/Lidar/<cloud>_centroid.txt`; the first one
-(sorted by name) is used. Without lidar, the seed's rule: the first valid GPS
+(sorted by name) is used. Without lidar, the original's rule: the first valid GPS
 position (pictures first, in name order, then videos), written once to
 `Workspace/gps_centroid.txt` so that every later step uses the same one.
 """

@@ -1,4 +1,4 @@
-"""Video frames to `<stem>_<frame:05d>.jpg` (frame 1-based, decoder order; CONTRACTS.md).
+"""Video frames to `<stem>_<frame:05d>.jpg` (frame 1-based, decoder order; docs/formats.md).
 
 By default PyAV decodes (the codec's own threads) and converts to BGR, and
 OpenCV's libjpeg-turbo encodes in a small thread pool at JPEG quality `JPEG_QUALITY`; each file is

@@ -1,6 +1,6 @@
 """GPS (WGS84 latitude, longitude, altitude) to the `--system` CRS and to local ENU.
 
-CONTRACTS.md: the system CRS is projected, metres, x east, y north, z up; the
+docs/formats.md: the system CRS is projected, metres, x east, y north, z up; the
 image GPS altitude is taken as the system's z as it is (no geoid model), so only
 the horizontal part of `--system` is used for the conversion.
 """

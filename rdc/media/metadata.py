@@ -1,6 +1,6 @@
 """Per-frame video metadata: the `<stem>_metadata.csv` input and the `metadata.csv` output.
 
-Input (CONTRACTS.md, "Video metadata CSV"): one row per decoded frame with
+Input (docs/formats.md, "Video metadata CSV"): one row per decoded frame with
 `time` (microseconds), `camera_model`, `camera_params` (a tuple string in COLMAP
 order), `x y z` (camera centre, system CRS, not centred; NaN when unknown),
 `frame_quat_w/x/y/z` (rotation body -> NED; NaN when unknown) and
@@ -75,7 +75,7 @@ OUTPUT_COLUMNS = (
 QUATERNION_NORM_TOLERANCE = 1e-2
 
 _CSV_FIX = (
-    "fix the CSV (CONTRACTS.md, 'Video metadata CSV': one row per decoded frame, columns "
+    "fix the CSV (docs/formats.md, 'Video metadata CSV': one row per decoded frame, columns "
     + ", ".join(REQUIRED_COLUMNS)
     + "), or move it away to treat the video as generic"
 )

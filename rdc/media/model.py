@@ -1,7 +1,7 @@
 """The inspection model: cameras and metadata poses of the video frames, no points.
 
-Written at `COLMAP_img_root/Videos` (the seed's place) for `colmap gui --import_path`.
-Poses follow CONTRACTS.md: `R_cam_from_world = NED2cam @ R(q)^T @ world2NED` from the
+Written at `COLMAP_img_root/Videos` (the original's place) for `colmap gui --import_path`.
+Poses follow docs/formats.md: `R_cam_from_world = NED2cam @ R(q)^T @ world2NED` from the
 metadata quaternion (body -> NED) and the camera centre in the world frame.
 """
 

@@ -38,7 +38,7 @@ The layouts are those of Parrot's libvideo-metadata (big-endian; a fixed-point f
 
 A latitude and longitude of 500 mean "no fix": the record's location is invalid. The
 altitude keeps its sign (the packed field is read as a signed integer). The frame
-quaternion is the camera's orientation as the body frame of CONTRACTS.md (x forward
+quaternion is the camera's orientation as the body frame of docs/formats.md (x forward
 along the optical axis, y right, z down) to NED, which is our `frame_quat_*`.
 
 Session metadata (`moov/meta` keys such as `com.parrot.picture.fov`, `udta` atoms such as

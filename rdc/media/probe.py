@@ -2,7 +2,7 @@
 
 Frames are counted by demuxing the packets of the first video stream, without
 decoding them (discarded and empty packets aside), and their presentation
-timestamps sorted: frame `n` (1-based, CONTRACTS.md) is the `n`-th frame the
+timestamps sorted: frame `n` (1-based, docs/formats.md) is the `n`-th frame the
 decoder returns. The first frame is decoded too, so that a video whose codec
 cannot be decoded is refused here, before anything is written.
 """
@@ -63,7 +63,7 @@ class VideoInfo:
 
     @property
     def quality(self) -> float:
-        """`width * height / fps`, the seed's quality index (pixels per second of frame rate)."""
+        """`width * height / fps`, the original's quality index (pixels x seconds per frame)."""
         return self.width * self.height / self.fps
 
 

@@ -1,6 +1,6 @@
 """Which frames go where: the optimal subset for the thorough scan, low-fps frames, chunks.
 
-Optimal sampling (the seed's): frames are points of the 6-D space
+Optimal sampling (the original's): frames are points of the 6-D space
 `[x, y, z, w * qx, w * qy, w * qz]` (metres; `w` is `--orientation_weight`, the
 quaternion body -> NED with `qw >= 0`), weighted by their video's quality
 `(width * height / fps) ** resolution_weight`. K-means puts `n` centres where

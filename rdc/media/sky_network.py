@@ -11,7 +11,7 @@ training classes, `CITYSCAPES_CLASSES`, 'sky' among them.
 A checkpoint is a `torch.save`d dict: `{"state_dict": ..., "num_classes": 19,
 "sky_class": 10, "width": 1.0, "input_width": 512}` (`save_checkpoint`); a dict
 with only `state_dict`, or a bare state dict, is read too, the class count
-taken from the last layer (with 20 classes, the seed's list with 'unlabeled'
+taken from the last layer (with 20 classes, the original's list with 'unlabeled'
 first, sky is 11). `train_sky_network` fits one on images with known sky, for
 tests and fine-tuning. Images go in as RGB in [0, 1], resized to `input_width`
 pixels wide (a multiple of 8 high), and the class map is resized back.

@@ -5,7 +5,7 @@ For each video, step 3 (`rdc.media.videos.load_video`) asks `read_video_metadata
 table (the columns of `rdc.media.metadata.read_metadata_csv`). The sources are tried in
 this order, the first one found wins (`--metadata_source auto`):
 
-1. `csv`: `<stem>_metadata.csv` beside the video (CONTRACTS.md), as it is;
+1. `csv`: `<stem>_metadata.csv` beside the video (docs/formats.md), as it is;
 2. `parrot`: the video's own timed-metadata track of Parrot records
    (`rdc.media.parrot_metadata`), read from the MP4's boxes (`rdc.media.mp4_boxes`);
 3. `srt`: a DJI SRT sidecar, `<stem>.SRT` or `<stem>.srt` (`rdc.media.dji_srt`);
@@ -24,7 +24,7 @@ covers have no position and no orientation. Parrot records without a GPS fix get
 positions integrated from their speed between the fixes, `location_valid` 0, as PDrAW's
 path does (`rdc.media.anafi.fill_positions`).
 
-Conventions of the table (CONTRACTS.md): positions are `--system` coordinates
+Conventions of the table (docs/formats.md): positions are `--system` coordinates
 (`rdc.media.gps.gps_to_system`, the altitude as the system's z, with its sign);
 `frame_quat_*` is the camera's orientation as the body frame (x forward along the optical
 axis, y right, z down) to NED: Parrot's frame (view) quaternion as it is, or DJI's gimbal

@@ -1,6 +1,6 @@
 """Step 3, `videos_to_colmap`: frames, metadata, optimal sampling, lists and database rows.
 
-For every video under the video folder (the seed's `videos_to_colmap.py`):
+For every video under the video folder (the original's `videos_to_colmap.py`):
 
 1. probe it (PyAV) and read its telemetry (`rdc.media.telemetry`): `<stem>_metadata.csv`
    beside it, else the video's Parrot metadata track, else a DJI SRT sidecar, else PDrAW's
@@ -98,7 +98,7 @@ CentroidProvider = Callable[[np.ndarray | None], np.ndarray | None]
 
 @dataclass(frozen=True, kw_only=True)
 class VideoOptions:
-    """Options of step 3 (the seed's names; see `rdc.options.PipelineOptions`)."""
+    """Options of step 3 (the original's names; see `rdc.options.PipelineOptions`)."""
 
     system: str = "epsg:2154"
     total_frames: int = 500
@@ -407,7 +407,7 @@ def _chunks(video: Video, options: VideoOptions) -> list[tuple[int, int]]:
 
 def _georef_fallback(videos: Sequence[Video]) -> Video | None:
     """Without any GPS, the relative video covering the largest extent stands in for GPS
-    in `georef.txt` (the seed's rule: a model rescaled right, if not placed right)."""
+    in `georef.txt` (the original's rule: a model rescaled right, if not placed right)."""
     best, best_extent = None, 0.0
     for video in videos:
         xyz = video.table[list(POSITION_COLUMNS)].to_numpy(dtype=np.float64)

@@ -1,11 +1,11 @@
 """Model alignment and merging, on `pycolmap.Reconstruction`s (backend-independent).
 
-- `georegister`: the seed's `colmap model_aligner` with `--ref_images_path
+- `georegister`: the original's `colmap model_aligner` with `--ref_images_path
   georef.txt --robust_alignment_max_error`: a Sim3 from the model to the GPS
   positions, robust to outliers; then refined (`refine_georegistration`) with
   what model_aligner ignores: the drone's orientation for video frames, and
   the fact that the frames of one video share their GPS bias.
-- `merge_models`: the seed's `colmap model_merger`: the images (with their
+- `merge_models`: the original's `colmap model_merger`: the images (with their
   poses) and points of `source` added to `target`, after an optional Sim3
   estimated from their common images.
 """
@@ -55,7 +55,7 @@ def georegister(
 
     RANSAC rejects references farther than `max_error` metres from the aligned
     camera centre (bad GPS fixes). With fewer than `min_common_images` usable
-    references the model is left as it is, unscaled, as the seed does. The
+    references the model is left as it is, unscaled, as the original does. The
     RANSAC estimate is then refined on its inliers by `refine_georegistration`
     with `orientations` (image name -> measured 3x3 `cam_from_world` rotation,
     in the references' frame) and `groups` (image name -> the name of the

@@ -1,4 +1,4 @@
-"""Rescaling cameras (the seed's `resize_colmap_cameras.py`)."""
+"""Rescaling cameras (the original's `resize_colmap_cameras.py`)."""
 
 from __future__ import annotations
 

@@ -520,7 +520,7 @@ class ColmapBackend:
         depth_max: float,
         max_image_size: int,
     ) -> Path:
-        """The seed's densification by this COLMAP (CUDA): `image_undistorter` of `model` into
+        """The original's densification by this COLMAP (CUDA): `image_undistorter` of `model` into
         `dense`, `patch_match_stereo` with geometric consistency, `stereo_fusion` into
         `output_ply` and its `.vis` (each appears complete or not at all; nothing half-written
         is left on failure)."""

@@ -1,7 +1,7 @@
 """Step 6: localize every frame of every video in the georeferenced model.
 
 Per video (`COLMAP_img_root/Videos/<WxH>/<stem>`, skipping `no_groundtruth`
-ones), as the seed's guide, step 10, with memory bounded by chunks:
+ones), as the original's guide, step 10, with memory bounded by chunks:
 
 a. all frames extracted (with `--save_space` only a subset was);
 b. sky masks of the frames;

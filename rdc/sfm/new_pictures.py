@@ -1,7 +1,7 @@
 """`picture_localization.py`, step 2: the new pictures registered in the georeferenced model.
 
 As COLMAP's FAQ "Register/localize new images into an existing reconstruction" and the
-seed's script:
+original's script:
 
 1. the new pictures (`new_pictures.txt`) matched against the database's images by
    `--match_method`: `exhaustive`, every new picture against every image with features;

@@ -9,7 +9,7 @@ refines the distortion. Video cameras whose intrinsics come from metadata stay
 constant: a video alone lets the focal length drift (see the pycolmap notes).
 
 Step 5 (`run_georegistration`): the biggest model aligned onto the GPS positions
-of `georef.txt` (RANSAC, 5 m, as the seed's model_aligner call), written to
+of `georef.txt` (RANSAC, 5 m, as the original's model_aligner call), written to
 `Thorough/georef` and as the first `Thorough/georef_full`.
 """
 

@@ -1,4 +1,4 @@
-"""Trajectory filtering of a localized video (the seed's `filter_colmap_model.py`).
+"""Trajectory filtering of a localized video (the original's `filter_colmap_model.py`).
 
 A drone cannot jump: a frame whose localized pose deviates from a smooth fit of
 its neighbours is a localization failure. For one video, in time order:

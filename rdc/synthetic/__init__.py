@@ -10,7 +10,7 @@ DIR/Input/
   Pictures/survey/grid/*.jpg   nearly nadir grid flight, OPENCV camera, EXIF GPS
   Pictures/survey/orbit/*.jpg  oblique orbit, another OPENCV camera, EXIF GPS
   Videos/<stem>.mp4            H.264, 30 fps, PINHOLE camera
-  Videos/<stem>_metadata.csv   CONTRACTS.md columns (noisy GPS and attitude)
+  Videos/<stem>_metadata.csv   docs/formats.md columns (noisy GPS and attitude)
   Videos/generic_01.mp4        small, medium: no metadata (intrinsics unknown)
   Videos/no_groundtruth/mapping_01.mp4 (+ metadata)   small, medium
 DIR/truth/

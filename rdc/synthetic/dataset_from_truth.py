@@ -1,4 +1,4 @@
-"""Write a converted dataset (CONTRACTS.md, "Converted dataset") straight from a scene's truth.
+"""Write a converted dataset (docs/formats.md, "Converted dataset") straight from a scene's truth.
 
 A perfect pipeline's output: for tests of the evaluator here and as a stand-in
 input for tests of later stages. Depth can be downscaled by an integer factor

@@ -1,7 +1,7 @@
 """EXIF of the photogrammetry pictures: camera make, model, focal length, and a noisy GPS fix.
 
 The GPS position is the true camera centre (EPSG:2154) plus Gaussian noise,
-converted to WGS84 with pyproj; the altitude is the system z (CONTRACTS.md: EXIF
+converted to WGS84 with pyproj; the altitude is the system z (docs/formats.md: EXIF
 altitude is taken as the system's z).
 """
 

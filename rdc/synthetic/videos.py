@@ -1,4 +1,4 @@
-"""H.264 videos (PyAV) and their metadata CSV as CONTRACTS.md defines it.
+"""H.264 videos (PyAV) and their metadata CSV as docs/formats.md defines it.
 
 The metadata simulates a drone's log: a GPS position with a slowly drifting bias
 plus white noise, and an attitude quaternion (body -> NED) with about a degree

@@ -3,7 +3,7 @@
 ETH3D's dataset-pipeline is not packaged and cannot be installed here, so the
 real programs never run in these tests. They check three things:
 
-- the command lines rdc builds, against those the seed's guide documents;
+- the command lines rdc builds, against those the original's guide documents;
 - the errors when `--eth3d` points to a folder without the programs;
 - rdc's driving of the programs, end to end through the pipeline hooks (steps
   8, 9 and 10: locate, run, collect the outputs into rdc's layout, mark units
@@ -53,7 +53,7 @@ from rdc.runner import ExternalProgramError
 from rdc.steps import PIPELINE_STEPS, Context, StepRunner
 
 # --------------------------------------------------------------------------- command lines
-# The seed's guide (seed/000_dfaefe7d5e8ae706.txt), steps 11, 13 and 15, verbatim.
+# The original's guide (seed/000_dfaefe7d5e8ae706.txt), steps 11, 13 and 15, verbatim.
 
 SEED_ICP = (
     "ETHD3D/build/ICPScanAligner -i Workspace/aligned.mlp -o Workspace/aligned.mlp "
@@ -126,11 +126,11 @@ def _ground_truth(splat_radius: float | None, splats: str | None) -> list[str]:
 def test_ground_truth_creator_command_line_is_the_seeds() -> None:
     seed = shlex.split(SEED_GROUND_TRUTH)
     assert _ground_truth(None, "Workspace/Lidar/splats.ply") == seed
-    # --eth3d_splat_radius goes to ETH3D's --splat_radius, as the seed's wrapper passes it
+    # --eth3d_splat_radius goes to ETH3D's --splat_radius, as the original's wrapper passes it
     at = seed.index("--max_occlusion_depth") + 2
     expected = [*seed[:at], "--splat_radius", "0.01", *seed[at:]]
     assert _ground_truth(0.01, "Workspace/Lidar/splats.ply") == expected
-    # without splats, no --occlusion_splats_path (the seed's wrapper leaves it out too)
+    # without splats, no --occlusion_splats_path (the original's wrapper leaves it out too)
     without = _ground_truth(None, None)
     assert "--occlusion_splats_path" not in without
     assert len(without) == len(seed) - 2

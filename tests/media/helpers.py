@@ -72,7 +72,7 @@ def metadata_frame(
     model: str = "PINHOLE",
     valid: bool = True,
 ) -> tuple[pd.DataFrame, np.ndarray, np.ndarray]:
-    """A metadata table (CONTRACTS.md) of an orbit, with the true world centres and
+    """A metadata table (docs/formats.md) of an orbit, with the true world centres and
     cam_from_world rotations."""
     centres, rotations = orbit(n)
     q = ned_quat_from_cam_from_world(rotations)
