@@ -146,12 +146,12 @@ def _flight(n: int, fps: float) -> tuple[np.ndarray, np.ndarray]:
 def telemetry_benchmark(work: Path, records: int, repeats: int) -> dict[str, object]:
     """Read a Parrot track of `records` v3 records and the DJI per-frame SRT of the same
     flight, each placed on the flight's frames (module docstring)."""
-    from rdc.synthetic.cameras import CameraSpec
+    from rdc.synthetic.cameras import SyntheticCamera
     from rdc.synthetic.telemetry import srt_per_frame, write_parrot_track
 
     fps = 30.0
     xyz, q = _flight(records, fps)
-    camera = CameraSpec("PINHOLE", 1920, 1080, (1400.0, 1400.0, 960.0, 540.0))
+    camera = SyntheticCamera("PINHOLE", 1920, 1080, (1400.0, 1400.0, 960.0, 540.0))
     video = make_video(work / "parrot.mp4", 64, 48, 2)
     times = np.arange(records) / fps
     started = time.perf_counter()

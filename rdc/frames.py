@@ -102,3 +102,10 @@ def rotation_angle_deg(rotation_a: ArrayLike, rotation_b: ArrayLike) -> FloatArr
     trace = np.einsum("...ij,...ij->...", a, b)  # trace(A^T B)
     cos = np.clip((trace - 1.0) / 2.0, -1.0, 1.0)
     return np.degrees(np.arccos(cos))
+
+
+def similarity_scale(matrix: ArrayLike) -> float:
+    """The scale `s` of a 4 x 4 (or 3 x 3) similarity `s R | t`: the cube root of the
+    determinant of its 3 x 3 part (negative for a mirror)."""
+    linear = np.asarray(matrix, dtype=np.float64)[:3, :3]
+    return float(np.cbrt(np.linalg.det(linear)))

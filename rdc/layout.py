@@ -132,6 +132,8 @@ def frame_name(stem: str, frame: int, ext: str = ".jpg") -> str:
 @dataclass(frozen=True)
 class Workspace:
     root: Path
+    full_metadata_file: Path | None = None
+    """`--full_metadata`, where given; else `full_metadata` is in the workspace."""
 
     # ---- lidar
     @property
@@ -148,6 +150,23 @@ class Workspace:
     def aligned_mlp(self) -> Path:
         """The lidar project after registration onto the reconstruction."""
         return self.root / "aligned.mlp"
+
+    @property
+    def lidar_and_reconstruction_mlp(self) -> Path:
+        """`--registration_method eth3d`: the lidar project with the reconstruction's cloud
+        as its first scan, before their alignment."""
+        return self.root / "lidar_and_reconstruction.mlp"
+
+    @property
+    def lidar_and_reconstruction_aligned_mlp(self) -> Path:
+        """The same project after the multi-scan alignment."""
+        return self.root / "lidar_and_reconstruction_aligned.mlp"
+
+    @property
+    def reconstruction_cloud(self) -> Path:
+        """`main_pipeline_no_lidar.py`: the reconstruction's cloud, outliers removed, in place
+        of a lidar scan."""
+        return self.lidar / "georef_dense_filtered.ply"
 
     @property
     def matrix_thorough(self) -> Path:
@@ -224,8 +243,9 @@ class Workspace:
 
     @property
     def full_metadata(self) -> Path:
-        """Every video's `metadata.csv` in one file (default of `--full_metadata`)."""
-        return self.root / "full_metadata.csv"
+        """Every video's `metadata.csv` in one file: `--full_metadata` when given, else
+        `full_metadata.csv` in the workspace; the one path step 3 writes and later steps read."""
+        return self.full_metadata_file or self.root / "full_metadata.csv"
 
     @property
     def new_pictures_list(self) -> Path:
@@ -287,6 +307,11 @@ class Workspace:
         return VideoWorkspace(self.video_reconstructions / resolution / stem)
 
     # ---- bookkeeping
+    @property
+    def eth3d_scratch(self) -> Path:
+        """`--eth3d`: step 10's working folder for GroundTruthCreator (removed after)."""
+        return self.root / "eth3d_ground_truth"
+
     @property
     def inspection(self) -> Path:
         """`--inspect_dataset`'s images, one folder per inspection point (`rdc.gt.inspection`)."""
@@ -399,11 +424,16 @@ class Layout:
 
     @classmethod
     def from_folders(
-        cls, input_folder: Path, workspace: Path, raw_output: Path, converted_output: Path
+        cls,
+        input_folder: Path,
+        workspace: Path,
+        raw_output: Path,
+        converted_output: Path,
+        full_metadata: Path | None = None,
     ) -> Layout:
         return cls(
             input=InputFolder(Path(input_folder)),
-            workspace=Workspace(Path(workspace)),
+            workspace=Workspace(Path(workspace), full_metadata),
             raw=RawOutput(Path(raw_output)),
             converted=ConvertedOutput(Path(converted_output)),
         )

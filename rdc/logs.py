@@ -1,4 +1,9 @@
-"""Logging set-up shared by every entry point: `-v`/`-vv` for the terminal, `--log FILE` for all."""
+"""Logging set-up shared by every entry point: `-q`, `-v`, `-vv` for the terminal, `--log FILE`
+for everything.
+
+On the terminal, by default, rdc's own progress (INFO) and every warning; the libraries'
+information only from `-v`.
+"""
 
 from __future__ import annotations
 
@@ -30,18 +35,40 @@ def _terminal_stream() -> TextIO:
     return _terminal_streams[fd]
 
 
+class _TerminalLevels(logging.Filter):
+    """Lets through records of rdc's loggers from `own` up, the others' from `others` up."""
+
+    def __init__(self, own: int, others: int):
+        super().__init__()
+        self.own, self.others = own, others
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        mine = record.name == "rdc" or record.name.startswith("rdc.")
+        return record.levelno >= (self.own if mine else self.others)
+
+
+TERMINAL_LEVELS = {
+    -1: (logging.WARNING, logging.WARNING),  # -q
+    0: (logging.INFO, logging.WARNING),
+    1: (logging.DEBUG, logging.INFO),  # -v
+}
+"""verbosity -> (rdc's level, the libraries' level) on the terminal; -vv and more: DEBUG."""
+
+
 def setup_logging(verbosity: int = 0, log_file: Path | None = None) -> None:
     """Configure the root logger.
 
-    verbosity 0 shows warnings, 1 (`-v`) information, 2 (`-vv`) debug messages
-    on stderr. `log_file`, when given, receives everything at debug level,
-    including the output of external programs (see `rdc.runner`).
+    On stderr: `verbosity` -1 (`-q`) warnings only; 0 rdc's progress too; 1 (`-v`) rdc's
+    details and the libraries' information; 2 (`-vv`) everything. `log_file`, when given,
+    receives everything at debug level, including the output of external programs (see
+    `rdc.runner`).
     """
     reset_logging()
     root = logging.getLogger()
     root.setLevel(logging.DEBUG)
     terminal = logging.StreamHandler(_terminal_stream())
-    terminal.setLevel({0: logging.WARNING, 1: logging.INFO}.get(verbosity, logging.DEBUG))
+    own, others = TERMINAL_LEVELS.get(max(verbosity, -1), (logging.DEBUG, logging.DEBUG))
+    terminal.addFilter(_TerminalLevels(own, others))
     terminal.setFormatter(logging.Formatter("%(levelname)s %(name)s: %(message)s"))
     _installed.append(terminal)
     if log_file is not None:

@@ -157,9 +157,17 @@ class PipelineOptions:
     verbose: int = _opt(
         0,
         MAIN,
-        "Terminal verbosity: -v for progress, -vv for details.",
+        "Terminal verbosity: progress by default, -v for details, -vv for everything.",
         flags=("-v", "--verbose"),
         action="count",
+        exclusive="verbosity",
+    )
+    quiet: bool = _opt(
+        False,
+        MAIN,
+        "Terminal: warnings and errors only (--log still gets everything).",
+        flags=("-q", "--quiet"),
+        exclusive="verbosity",
     )
     resume_work: bool = _opt(
         False,
@@ -346,7 +354,8 @@ class PipelineOptions:
     triangulate: bool = _opt(
         False,
         PHOTOGRAMMETRY,
-        "Re-triangulate the points of each video's model after localization.",
+        "Re-triangulate each chunk of a video's frames after its registration, then a short "
+        "bundle adjustment of the new frames (the low-fps model's images held).",
     )
     multiple_models: bool = _opt(
         False,

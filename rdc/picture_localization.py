@@ -33,13 +33,20 @@ import shutil
 from collections import defaultdict
 from pathlib import Path
 
+from rdc import step_options as so
 from rdc.errors import RdcError
 from rdc.fsutil import atomic_path
 from rdc.layout import Layout
 from rdc.options import PipelineOptions
 from rdc.pipeline import open_run, run_steps
 from rdc.sfm.models import images_by_name, model_format, poses_only_model, read_model, write_model
-from rdc.steps import Context, Step, StepReport, StepRunner, step_named
+from rdc.step_options import (
+    ConversionStepOptions,
+    PicturesGroundTruthStepOptions,
+    RebuildStepOptions,
+    StepOptions,
+)
+from rdc.steps import Context, Step, StepReport, StepRunner
 
 logger = logging.getLogger(__name__)
 
@@ -49,7 +56,7 @@ PICTURE_LOCALIZATION_STEPS: tuple[Step, ...] = (
         "new_pictures",
         "New pictures preparation: copy, cameras, GPS, database rows, sky masks, features",
         "rdc.media.new_pictures:run",
-        options=("pic_ext", "raw_ext", "generic_model", "more_sift_features"),
+        options=so.NewPicturesStepOptions,
         reads_input=("Pictures",),
     ),
     Step(
@@ -57,37 +64,28 @@ PICTURE_LOCALIZATION_STEPS: tuple[Step, ...] = (
         "registration",
         "Registration of the new pictures in the georeferenced model, bundle adjustment",
         "rdc.sfm.new_pictures:run",
-        options=(
-            "max_num_matches",
-            "match_method",
-            "vocab_tree",
-            "map_new_images",
-            "bundle_adjuster_steps",
-        ),
+        options=so.NewPicturesRegistrationStepOptions,
     ),
     Step(
         3,
         "occlusion_mesh",
         "Densification and occlusion mesh rebuilt with the new pictures (--rebuild_occlusion_mesh)",
         "rdc.picture_localization:run_rebuild",
-        options=(
-            "rebuild_occlusion_mesh",
-            *step_named("densification").options,
-            *step_named("occlusion_mesh").options,
-        ),
+        options=so.RebuildStepOptions,
     ),
     Step(
         4,
         "ground_truth",
         "Ground truth of the new pictures",
         "rdc.picture_localization:run_ground_truth",
-        options=tuple(o for o in step_named("ground_truth").options if o != "gt_images"),
+        options=so.PicturesGroundTruthStepOptions,
     ),
     Step(
         5,
         "conversion",
         "Conversion of the new pictures' folders into the dataset",
         "rdc.picture_localization:run_conversion",
+        options=so.ConversionStepOptions,
     ),
 )
 
@@ -131,21 +129,23 @@ def check_finished_workspace(layout: Layout, options: PipelineOptions) -> None:
 # --------------------------------------------------------------------------- step 3
 
 
-def run_rebuild(ctx: Context) -> list[Path]:
+def run_rebuild(ctx: Context[RebuildStepOptions]) -> list[Path]:
     """Step 3: the main pipeline's steps 7 and 9 on the extended `georef_full`."""
-    from rdc.gt.step import run_occlusion_mesh
-    from rdc.sfm.densify import run_densification
+    from rdc.gt.step import occlusion_mesh
+    from rdc.sfm.densify import densify
 
-    if not ctx.options.rebuild_occlusion_mesh:
-        logger.warning("occlusion mesh kept as it is (no --rebuild_occlusion_mesh)")
+    options, workspace = ctx.options, ctx.layout.workspace
+    if not options.rebuild_occlusion_mesh:
+        logger.info("occlusion mesh kept as it is (no --rebuild_occlusion_mesh)")
         return []
-    return [*run_densification(ctx), *run_occlusion_mesh(ctx)]
+    depth_range = (options.stereo_min_depth, options.stereo_max_depth)
+    return [*densify(workspace, options.colmap, depth_range), *occlusion_mesh(workspace, options)]
 
 
 # --------------------------------------------------------------------------- step 4
 
 
-def registered_new_pictures(ctx: Context) -> dict[str, list[str]]:
+def registered_new_pictures(ctx: Context[StepOptions]) -> dict[str, list[str]]:
     """The new pictures registered in `georef_full`, by output folder."""
     from rdc.gt.step import picture_folder
     from rdc.sfm.new_pictures import read_new_pictures
@@ -174,7 +174,7 @@ def _copy_image(source: Path, target: Path) -> None:
         shutil.copy2(source, tmp)
 
 
-def run_ground_truth(ctx: Context) -> list[Path]:
+def run_ground_truth(ctx: Context[PicturesGroundTruthStepOptions]) -> list[Path]:
     """Step 4 (module docstring)."""
     from rdc.gt.ground_truth import frame_jobs
     from rdc.gt.step import metric_renderer, write_ground_truth
@@ -183,7 +183,7 @@ def run_ground_truth(ctx: Context) -> list[Path]:
     grouped = registered_new_pictures(ctx)
     rec = read_model(workspace.georef_full)
     by_name = images_by_name(rec)
-    renderer, scale = metric_renderer(ctx)
+    renderer, scale = metric_renderer(workspace, options)
     outputs: list[Path] = []
     for folder, new in sorted(grouped.items()):
         models = raw.pictures_models(folder)
@@ -200,15 +200,20 @@ def run_ground_truth(ctx: Context) -> list[Path]:
         jobs = frame_jobs(
             final, options.output_rescale, options.output_width, include=todo.__contains__
         )
-        logger.warning("%s: ground truth of %d pictures", folder, len(jobs))
-        outputs += [models.final_model, *write_ground_truth(ctx, folder, jobs, renderer, scale)]
+        logger.info("%s: ground truth of %d pictures", folder, len(jobs))
+        outputs += [
+            models.final_model,
+            *write_ground_truth(
+                ctx.layout, folder, jobs, renderer, scale, inspect=options.inspect_dataset
+            ),
+        ]
     return outputs
 
 
 # --------------------------------------------------------------------------- step 5
 
 
-def run_conversion(ctx: Context) -> list[Path]:
+def run_conversion(ctx: Context[ConversionStepOptions]) -> list[Path]:
     """Step 5 (module docstring)."""
     from rdc.dataset.step import convert_unit, picture_units, registration_matrix
 

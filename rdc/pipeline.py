@@ -36,6 +36,7 @@ def layout_of(options: PipelineOptions) -> Layout:
         options.workspace,
         options.raw_output_folder,
         options.converted_output_folder,
+        options.full_metadata,
     )
 
 
@@ -45,7 +46,7 @@ def open_run(options: PipelineOptions, steps: Sequence[Step], *, lidar: bool) ->
     if options.show_steps:
         print(format_steps(steps))
         return None
-    setup_logging(options.verbose, options.log)
+    setup_logging(-1 if options.quiet else options.verbose, options.log)
     layout = layout_of(options)
     check_input_folder(
         options.input_folder,
@@ -85,7 +86,7 @@ def run_pipeline(options: PipelineOptions, *, lidar: bool = True) -> list[StepRe
     if options.add_new_videos:
         kept = steps_kept_when_adding_videos(layout, steps)
         if not options.resume_work:
-            logger.warning("--add_new_videos: what is done is kept, as with --resume_work")
+            logger.info("--add_new_videos: what is done is kept, as with --resume_work")
             options = replace(options, resume_work=True)
     warn_free_space(layout, estimate_space(options.input_folder, options.vid_ext))
     check_video_metadata(options.input_folder, options.vid_ext, str(options.metadata_source))
@@ -114,9 +115,9 @@ def steps_kept_when_adding_videos(layout: Layout, steps: Sequence[Step]) -> froz
     registered = workspace.matrix_thorough.is_file() and workspace.aligned_mlp.is_file()
     for step in steps:
         if step.key == "lidar_registration" and step.number in kept and not registered:
-            logger.warning("--add_new_videos: no lidar registration yet, step 8 will run")
+            logger.info("--add_new_videos: no lidar registration yet, step 8 will run")
             kept.discard(step.number)
-    logger.warning(
+    logger.info(
         "--add_new_videos: steps %s kept as done; step 3 adds the new videos only",
         ", ".join(map(str, sorted(kept))),
     )

@@ -28,7 +28,6 @@ built yet has `None` and stops the run with a message saying so.
 from __future__ import annotations
 
 import dataclasses
-import enum
 import hashlib
 import importlib
 import json
@@ -38,31 +37,35 @@ import time
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Generic, TypeVar
 
+from rdc import step_options as so
 from rdc.errors import NotBuiltError, RdcError
 from rdc.fsutil import write_text_atomic
 from rdc.layout import Layout
 from rdc.options import PipelineOptions
+from rdc.step_options import StepOptions, jsonable
 
 logger = logging.getLogger(__name__)
 
 MARKER_VERSION = 1
 
 
-@dataclass(frozen=True)
-class Context:
-    """What one run hands to every step: its options, its paths, its bookkeeping."""
+OptionsT = TypeVar("OptionsT", bound=StepOptions, covariant=True)
 
-    options: PipelineOptions
+
+@dataclass(frozen=True)
+class Context(Generic[OptionsT]):
+    """What one run hands to a step: the step's own options (`rdc.step_options`), the
+    run's paths and its bookkeeping."""
+
+    options: OptionsT
     layout: Layout
     runner: StepRunner | None = None
-
-    @property
-    def full_metadata(self) -> Path:
-        """Every video's metadata in one file: `--full_metadata` when given, else the
-        workspace's; the one path that step 3 writes and steps 4 and 5 read."""
-        return self.options.full_metadata or self.layout.workspace.full_metadata
+    resume: bool = False
+    """`--resume_work`: the units (videos) done before are skipped."""
+    keep_done: bool = False
+    """`--add_new_videos`: the units done before are kept although an earlier step changed."""
 
     def units(self, step: Step) -> UnitTracker:
         """Per-unit (per video) resume bookkeeping for `step`."""
@@ -71,7 +74,7 @@ class Context:
         return self.runner.unit_tracker(step, self)
 
 
-StepFunction = Callable[[Context], Iterable[Path] | None]
+StepFunction = Callable[[Context[Any]], Iterable[Path] | None]
 """A step: does its work, returns the main paths it wrote (checked when resuming)."""
 
 
@@ -84,8 +87,9 @@ class Step:
     title: str
     implementation: str | StepFunction | None
     """`"module:function"`, a function, or None while the stage is not built."""
-    options: tuple[str, ...] = ()
-    """Names of the options the step's outputs depend on (a change redoes the step)."""
+    options: type[StepOptions] = StepOptions
+    """The options the step reads (`rdc.step_options`): the only ones it sees, and those
+    its marker records (a change redoes the step)."""
     substeps: tuple[str, ...] = ()
     """What the step does for each of its units (videos), for `--show_steps`."""
     reads_input: tuple[str, ...] = ()
@@ -121,23 +125,6 @@ class Step:
 
 
 # --------------------------------------------------------------------------- markers
-
-
-def _jsonable(value: Any) -> Any:
-    if isinstance(value, enum.Enum):
-        return value.value
-    if isinstance(value, Path):
-        return str(value)
-    if isinstance(value, tuple | list):
-        return [_jsonable(v) for v in value]
-    if isinstance(value, dict):
-        return {str(k): _jsonable(v) for k, v in value.items()}
-    return value
-
-
-def options_snapshot(options: PipelineOptions, names: Sequence[str]) -> dict[str, Any]:
-    """The values of `names` in `options`, as JSON values."""
-    return {name: _jsonable(getattr(options, name)) for name in sorted(names)}
 
 
 def folder_fingerprint(root: Path) -> str:
@@ -238,7 +225,7 @@ class UnitTracker:
 
     def is_done(self, unit: str, extra_options: dict[str, Any] | None = None) -> bool:
         """True when resuming and `unit` finished before with the same options and upstream."""
-        options = {**self.options, **_jsonable(extra_options or {})}
+        options = {**self.options, **jsonable(extra_options or {})}
         marker = Marker.load(self._path(unit))
         if not self.resume or marker is None:
             self._path(unit).unlink(missing_ok=True)
@@ -271,7 +258,7 @@ class UnitTracker:
         marker = Marker(
             step=-1,
             key=unit,
-            options={**self.options, **_jsonable(extra_options or {})},
+            options={**self.options, **jsonable(extra_options or {})},
             inputs="",
             upstream=self.upstream,
             outputs=[str(p) for p in outputs],
@@ -305,13 +292,13 @@ class StepRunner:
             parts.append(f"{earlier.number}:{_digest(path.read_text()) if path.exists() else '-'}")
         return _digest("\n".join(parts))
 
-    def unit_tracker(self, step: Step, ctx: Context) -> UnitTracker:
+    def unit_tracker(self, step: Step, ctx: Context[StepOptions]) -> UnitTracker:
         return UnitTracker(
             folder=self.state_folder / "steps" / step.marker_name,
-            resume=ctx.options.resume_work,
+            resume=ctx.resume,
             upstream=self._upstream_digest(step),
-            options=options_snapshot(ctx.options, step.options),
-            keep_done=ctx.options.add_new_videos,
+            options=ctx.options.snapshot(),
+            keep_done=ctx.keep_done,
         )
 
     def _restamp(self, step: Step) -> None:
@@ -323,11 +310,11 @@ class StepRunner:
             marker.upstream = upstream
             write_text_atomic(path, marker.dumps())
 
-    def _why_redo(self, step: Step, ctx: Context, marker: Marker | None) -> str | None:
+    def _why_redo(self, step: Step, ctx: Context[StepOptions], marker: Marker | None) -> str | None:
         """None when `step` can be skipped as already done, else the reason to redo it."""
         if marker is None:
             return "not done before"
-        changed = _differences(marker.options, options_snapshot(ctx.options, step.options))
+        changed = _differences(marker.options, ctx.options.snapshot())
         if changed:
             return "options changed (" + "; ".join(changed) + ")"
         if marker.inputs != inputs_fingerprint(ctx.layout.input.root, step.reads_input):
@@ -359,7 +346,6 @@ class StepRunner:
         ]
 
     def run(self, options: PipelineOptions, layout: Layout) -> list[StepReport]:
-        ctx = Context(options=options, layout=layout, runner=self)
         chosen = {s.number for s in self.selected(options)}
         for step in self.steps:
             if step.number in self.kept:
@@ -379,16 +365,17 @@ class StepRunner:
                 self.reports.append(StepReport(step.number, step.title, "skipped", reason=reason))
                 continue
             function = step.resolve()
+            ctx = step_context(step, options, layout, self)
             marker_path = self.marker_path(step)
             marker = Marker.load(marker_path)
             why = self._why_redo(step, ctx, marker)
             if options.resume_work and why is None:
-                logger.warning("step %d (%s): already done, skipped", step.number, step.title)
+                logger.info("step %d (%s): already done, skipped", step.number, step.title)
                 self.reports.append(StepReport(step.number, step.title, "already done"))
                 continue
             if options.resume_work and marker is not None:
-                logger.warning("step %d (%s): redone, %s", step.number, step.title, why)
-            logger.warning("step %d: %s", step.number, step.title)
+                logger.info("step %d (%s): redone, %s", step.number, step.title, why)
+            logger.info("step %d: %s", step.number, step.title)
             upstream = self._upstream_digest(step)
             marker_path.unlink(missing_ok=True)
             started = time.time()
@@ -397,7 +384,7 @@ class StepRunner:
             done = Marker(
                 step=step.number,
                 key=step.key,
-                options=options_snapshot(options, step.options),
+                options=ctx.options.snapshot(),
                 inputs=inputs_fingerprint(layout.input.root, step.reads_input),
                 upstream=upstream,
                 outputs=[str(p) for p in (outputs or [])],
@@ -422,51 +409,13 @@ def format_steps(steps: Sequence[Step]) -> str:
 
 # --------------------------------------------------------------------------- the pipeline
 
-_VIDEO_OPTIONS = (
-    "total_frames",
-    "orientation_weight",
-    "resolution_weight",
-    "num_neighbours",
-    "system",
-    "lowfps",
-    "max_sequence_length",
-    "include_lowfps_thorough",
-    "generic_model",
-    "metadata_source",
-    "nw",
-    "full_metadata",
-    "save_space",
-    "vid_ext",
-    "pic_ext",
-    "raw_ext",
-)
-_SFM_OPTIONS = ("max_num_matches", "match_method", "vocab_tree", "multiple_models", "colmap")
-_OCCLUSION_OPTIONS = (
-    "normals_method",
-    "normals_radius",
-    "normals_neighbours",
-    "mesh_resolution",
-    "splats",
-    "splat_threshold",
-    "max_splat_size",
-    "reconstruction_splats",
-    "eth3d",
-)
-_GT_OPTIONS = (
-    "max_occlusion_depth",
-    "eth3d_splat_radius",
-    "output_rescale",
-    "output_width",
-    "eth3d",
-)
-
 PIPELINE_STEPS: tuple[Step, ...] = (
     Step(
         1,
         "lidar_preparation",
         "Lidar point cloud preparation",
         "rdc.lidar.step:run",
-        options=("SOR", "pointcloud_resolution", "system"),
+        options=so.LidarStepOptions,
         reads_input=("Lidar",),
         kept_when_adding_videos=True,
         built_by="issue 4",
@@ -476,7 +425,7 @@ PIPELINE_STEPS: tuple[Step, ...] = (
         "pictures",
         "Pictures preparation",
         "rdc.media.step:run_pictures",
-        options=("system", "pic_ext", "raw_ext", "generic_model"),
+        options=so.PicturesStepOptions,
         reads_input=("Pictures",),
         kept_when_adding_videos=True,
         built_by="issue 5",
@@ -486,7 +435,7 @@ PIPELINE_STEPS: tuple[Step, ...] = (
         "videos",
         "Extracting videos and selecting optimal frames for a thorough scan",
         "rdc.media.step:run_videos",
-        options=_VIDEO_OPTIONS,
+        options=so.VideosStepOptions,
         reads_input=("Videos",),
         built_by="issue 5",
     ),
@@ -495,7 +444,7 @@ PIPELINE_STEPS: tuple[Step, ...] = (
         "thorough_photogrammetry",
         "First thorough photogrammetry",
         "rdc.sfm.thorough:run_thorough",
-        options=(*_SFM_OPTIONS, "more_sift_features", "guided_matching"),
+        options=so.ThoroughStepOptions,
         kept_when_adding_videos=True,
         built_by="issue 6",
     ),
@@ -504,6 +453,7 @@ PIPELINE_STEPS: tuple[Step, ...] = (
         "georegistration",
         "Alignment of the photogrammetric reconstruction with GPS",
         "rdc.sfm.thorough:run_georegistration",
+        options=so.GeoregistrationStepOptions,
         kept_when_adding_videos=True,
         built_by="issue 6",
     ),
@@ -512,15 +462,7 @@ PIPELINE_STEPS: tuple[Step, ...] = (
         "video_localization",
         "Video localization with respect to the reconstruction",
         "rdc.sfm.localization:run_video_localization",
-        options=(
-            *_SFM_OPTIONS,
-            "lowfps",
-            "max_sequence_length",
-            "num_neighbours",
-            "filter_models",
-            "triangulate",
-            "save_space",
-        ),
+        options=so.LocalizationStepOptions,
         substeps=(
             "Full video extraction",
             "Sky mask generation",
@@ -535,7 +477,7 @@ PIPELINE_STEPS: tuple[Step, ...] = (
         "densification",
         "Full reconstruction point cloud densification",
         "rdc.sfm.densify:run_densification",
-        options=("stereo_min_depth", "stereo_max_depth", "colmap"),
+        options=so.DensificationStepOptions,
         built_by="issue 7",
     ),
     Step(
@@ -543,7 +485,7 @@ PIPELINE_STEPS: tuple[Step, ...] = (
         "lidar_registration",
         "Alignment of the photogrammetric reconstruction with the lidar point cloud",
         "rdc.lidar.registration:run_registration",
-        options=("registration_method", "SOR", "eth3d"),
+        options=so.RegistrationStepOptions,
         kept_when_adding_videos=True,
         built_by="issue 7",
     ),
@@ -552,7 +494,7 @@ PIPELINE_STEPS: tuple[Step, ...] = (
         "occlusion_mesh",
         "Occlusion mesh and splats",
         "rdc.gt.step:run_occlusion_mesh",
-        options=(*_OCCLUSION_OPTIONS, "colmap"),
+        options=so.OcclusionStepOptions,
         built_by="issue 7",
     ),
     Step(
@@ -560,7 +502,7 @@ PIPELINE_STEPS: tuple[Step, ...] = (
         "ground_truth",
         "Ground truth creation",
         "rdc.gt.step:run_ground_truth",
-        options=(*_GT_OPTIONS, "gt_images", "splats", "reconstruction_splats"),
+        options=so.GroundTruthStepOptions,
         substeps=("Creating ground-truth depth and occlusion depth",),
         built_by="issue 7",
     ),
@@ -569,7 +511,7 @@ PIPELINE_STEPS: tuple[Step, ...] = (
         "conversion",
         "Dataset conversion, visualization and evaluation list",
         "rdc.dataset.step:run",
-        options=("gt_images",),
+        options=so.ConversionStepOptions,
         substeps=("Convert to the KITTI-like dataset", "Visualization video"),
         built_by="issue 8",
     ),
@@ -582,7 +524,7 @@ NO_LIDAR_STEPS: tuple[Step, ...] = tuple(
         "reconstruction_cloud",
         "Reconstruction point cloud cleaning, as the ground truth in place of a lidar scan",
         "rdc.lidar.from_reconstruction:run",
-        options=("SOR",),
+        options=so.ReconstructionCloudStepOptions,
         substeps=(
             "Statistical outlier removal (--SOR) of the dense (CUDA) or sparse cloud",
             "Identity registration: aligned.mlp and matrix_thorough.txt",
@@ -597,6 +539,22 @@ NO_LIDAR_STEPS: tuple[Step, ...] = tuple(
 reconstruction's own cloud instead of registering a lidar. The other steps keep the main
 pipeline's numbers, so that `--skip_step`, `--begin_step` and the messages that name a step
 mean the same step in both scripts."""
+
+
+def step_context(
+    step: Step | str, options: PipelineOptions, layout: Layout, runner: StepRunner | None = None
+) -> Context[StepOptions]:
+    """What `step` (or the pipeline step named `step`) is handed in a run with `options`:
+    for calling one step on its own, as a script or a test does."""
+    if isinstance(step, str):
+        step = step_named(step)
+    return Context(
+        options=step.options.of(options),
+        layout=layout,
+        runner=runner,
+        resume=options.resume_work,
+        keep_done=options.add_new_videos,
+    )
 
 
 def step_named(key: str) -> Step:

@@ -81,7 +81,7 @@ SEED_DEFAULTS = {
 }
 OUR_DEFAULTS = {"nw": None, "colmap": None, "eth3d": None, "ffmpeg": None, "pcl_util": None,
                 "vocab_tree": None, "reconstruction_splats": True,
-                "guided_matching": False, "metadata_source": "auto"}  # fmt: skip
+                "guided_matching": False, "metadata_source": "auto", "quiet": False}  # fmt: skip
 
 
 def test_every_option_has_a_known_default() -> None:

@@ -19,7 +19,7 @@ from rdc.layout import Layout
 from rdc.logs import reset_logging
 from rdc.media.step import run_pictures
 from rdc.options import PipelineOptions
-from rdc.steps import Context
+from rdc.steps import step_context
 from tests.conftest import TINY_HELD_BACK_PICTURES, PartialWorkspace
 from tests.media.helpers import write_jpeg
 
@@ -45,7 +45,7 @@ def _finished_looking_workspace(tmp_path: Path) -> Layout:
     of the input all in its database."""
     layout = Layout.from_folders(tmp_path / "in", tmp_path / "ws", tmp_path / "raw", tmp_path / "c")
     write_jpeg(layout.input.pictures / "drone/grid/01.jpg", (80, 60))
-    run_pictures(Context(PipelineOptions(), layout))
+    run_pictures(step_context("pictures", PipelineOptions(), layout))
     ws = layout.workspace
     for model in (ws.georef, ws.georef_full):
         model.mkdir(parents=True)

@@ -2,7 +2,10 @@
 
 from __future__ import annotations
 
+import ast
+import dataclasses
 import json
+import logging
 import os
 import signal
 import subprocess
@@ -18,7 +21,8 @@ from rdc.errors import NotBuiltError, RdcError
 from rdc.fsutil import atomic_path
 from rdc.layout import Layout
 from rdc.options import PipelineOptions
-from rdc.steps import PIPELINE_STEPS, Context, Step, StepRunner, format_steps
+from rdc.step_options import StepOptions
+from rdc.steps import NO_LIDAR_STEPS, PIPELINE_STEPS, Context, Step, StepRunner, format_steps
 
 PROJECT_ROOT = Path(__file__).resolve().parents[1]
 
@@ -36,10 +40,120 @@ def test_pipeline_has_the_seeds_steps_in_order() -> None:
     assert "6) Video localization" in listing and "Sky mask generation" in listing
 
 
-def test_step_options_are_real_options() -> None:
-    for step in PIPELINE_STEPS:
-        for name in step.options:
-            assert hasattr(PipelineOptions(), name), (step.key, name)
+def _all_steps() -> list[Step]:
+    from rdc.picture_localization import PICTURE_LOCALIZATION_STEPS
+
+    return [*PIPELINE_STEPS, *NO_LIDAR_STEPS, *PICTURE_LOCALIZATION_STEPS]
+
+
+def test_step_options_are_real_options_of_the_same_types() -> None:
+    fields = {f.name: f for f in dataclasses.fields(PipelineOptions)}
+    for step in _all_steps():
+        assert issubclass(step.options, StepOptions), step.key
+        for f in dataclasses.fields(step.options):
+            assert f.name in fields, (step.key, f.name)
+            assert f.type == fields[f.name].type, (step.key, f.name, f.type)
+        assert step.options.of(PipelineOptions()).snapshot().keys() == step.options.recorded_names()
+
+
+def test_a_step_that_reads_an_option_it_does_not_declare_fails(setup) -> None:
+    _, runner, layout = setup
+
+    def sneaky(ctx: Context[StepOptions]) -> None:
+        ctx.options.total_frames  # type: ignore[attr-defined]  # noqa: B018
+
+    steps = [replace(runner.steps[0], implementation=sneaky)]
+    with pytest.raises(AttributeError, match="total_frames"):
+        StepRunner(steps, runner.state_folder).run(PipelineOptions(), layout)
+
+
+SCRIPT_MODULES = {
+    "rdc/options.py", "rdc/option_rules.py", "rdc/step_options.py", "rdc/steps.py",
+    "rdc/pipeline.py", "rdc/demo.py", "rdc/picture_localization.py",
+}  # fmt: skip
+
+
+def test_only_the_scripts_see_the_whole_options() -> None:
+    """Step code gets its own options only (`rdc.step_options`): no other module of rdc
+    takes `PipelineOptions` (the command-line scripts under `rdc/cli` do)."""
+    root = Path(__file__).resolve().parents[1]
+    offenders = []
+    for path in sorted((root / "rdc").rglob("*.py")):
+        relative = path.relative_to(root).as_posix()
+        if relative in SCRIPT_MODULES or relative.startswith("rdc/cli/"):
+            continue
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.Name | ast.Attribute) and "PipelineOptions" in (
+                getattr(node, "id", None),
+                getattr(node, "attr", None),
+            ):
+                offenders.append(relative)
+            if isinstance(node, ast.ImportFrom) and any(
+                alias.name == "PipelineOptions" for alias in node.names
+            ):
+                offenders.append(relative)
+    assert offenders == []
+
+
+def _recorded_steps(root: Path) -> tuple[list[Step], list[int]]:
+    """The pipeline's steps, their options as they are, their work a file each."""
+    calls: list[int] = []
+
+    def fake(number: int):  # type: ignore[no-untyped-def]
+        def run(ctx: Context[StepOptions]) -> list[Path]:
+            calls.append(number)
+            out = root / f"out{number}.txt"
+            with atomic_path(out) as tmp:
+                tmp.write_text(str(ctx.options.snapshot()))
+            return [out]
+
+        return run
+
+    return [replace(s, implementation=fake(s.number)) for s in PIPELINE_STEPS], calls
+
+
+@pytest.mark.parametrize(
+    ("changed", "first_redone"),
+    [
+        ({"colmap": Path("/usr/bin/colmap")}, 4),  # steps 4, 6, 7 and 9 run the executable
+        ({"stereo_max_depth": 80.0}, 7),
+        ({"nw": Path("/opt/bin/nw")}, 3),
+        ({"full_metadata": Path("/data/all_metadata.csv")}, 3),
+        ({"pcl_util": Path("/opt/pcl_util/build")}, 1),
+        ({"splats": True}, 9),
+        ({"inspect_dataset": True}, None),  # drawn images only: nothing is redone
+    ],
+)
+def test_a_resumed_run_redoes_the_steps_that_read_a_changed_option(
+    tmp_path: Path, changed: dict[str, object], first_redone: int | None
+) -> None:
+    steps, calls = _recorded_steps(tmp_path / "outputs")
+    layout = Layout.from_folders(tmp_path / "in", tmp_path / "ws", tmp_path / "r", tmp_path / "c")
+    (tmp_path / "in").mkdir()
+    StepRunner(steps, layout.workspace.state).run(PipelineOptions(), layout)
+    calls.clear()
+    resumed = replace(PipelineOptions(resume_work=True), **changed)  # type: ignore[arg-type]
+    StepRunner(steps, layout.workspace.state).run(resumed, layout)
+    expected = [] if first_redone is None else list(range(first_redone, 12))
+    assert calls == expected
+
+
+def test_adding_colmap_redoes_the_densification_and_what_follows(tmp_path: Path) -> None:
+    steps, calls = _recorded_steps(tmp_path / "outputs")
+    layout = Layout.from_folders(tmp_path / "in", tmp_path / "ws", tmp_path / "r", tmp_path / "c")
+    (tmp_path / "in").mkdir()
+    StepRunner(steps, layout.workspace.state).run(PipelineOptions(), layout)
+    calls.clear()
+    resumed = PipelineOptions(resume_work=True, colmap=Path("/usr/bin/colmap"), begin_step=7)
+    StepRunner(steps, layout.workspace.state).run(resumed, layout)
+    assert calls == [7, 8, 9, 10, 11]
+    marker = json.loads((layout.workspace.state / "steps" / "07_densification.json").read_text())
+    assert marker["options"]["colmap"] == "/usr/bin/colmap"
+
+
+@dataclasses.dataclass(frozen=True, kw_only=True, slots=True)
+class _Frames(StepOptions):
+    total_frames: int
 
 
 class Recorder:
@@ -49,12 +163,12 @@ class Recorder:
         self.root = root
         self.calls: list[int] = []
 
-    def step(self, number: int, options: tuple[str, ...] = ()) -> Step:
-        def run(ctx: Context) -> list[Path]:
+    def step(self, number: int, options: type[StepOptions] = StepOptions) -> Step:
+        def run(ctx: Context[StepOptions]) -> list[Path]:
             self.calls.append(number)
             out = self.root / f"out{number}.txt"
             with atomic_path(out) as tmp:
-                tmp.write_text(f"{number} {ctx.options.total_frames}")
+                tmp.write_text(f"{number} {ctx.options.snapshot()}")
             return [out]
 
         return Step(number, f"fake{number}", f"Fake step {number}", run, options=options)
@@ -63,7 +177,7 @@ class Recorder:
 @pytest.fixture
 def setup(tmp_path: Path) -> tuple[Recorder, StepRunner, Layout]:
     recorder = Recorder(tmp_path / "outputs")
-    steps = [recorder.step(1), recorder.step(2, ("total_frames",)), recorder.step(3)]
+    steps = [recorder.step(1), recorder.step(2, _Frames), recorder.step(3)]
     layout = Layout.from_folders(tmp_path / "in", tmp_path / "ws", tmp_path / "r", tmp_path / "c")
     (tmp_path / "in").mkdir()
     return recorder, StepRunner(steps, layout.workspace.state), layout
@@ -121,6 +235,7 @@ def test_without_resume_everything_is_redone(setup) -> None:
 def test_resume_redoes_a_step_whose_options_changed_and_the_steps_after_it(
     setup, caplog: pytest.LogCaptureFixture
 ) -> None:
+    caplog.set_level(logging.INFO, logger="rdc.steps")
     recorder, runner, layout = setup
     runner.run(PipelineOptions(), layout)
     recorder.calls.clear()
@@ -170,6 +285,7 @@ def test_kept_steps_are_not_run_and_not_redone_later(setup) -> None:
 def test_only_the_input_folders_a_step_reads_are_fingerprinted(
     setup, caplog: pytest.LogCaptureFixture
 ) -> None:
+    caplog.set_level(logging.INFO, logger="rdc.steps")
     recorder, runner, layout = setup
     steps = [replace(runner.steps[0], reads_input=("Videos",)), *runner.steps[1:]]
     StepRunner(steps, runner.state_folder).run(PipelineOptions(), layout)
@@ -190,20 +306,19 @@ def test_units_done_before_are_kept_when_adding_videos(setup) -> None:
     runner.run(PipelineOptions(), layout)
     out = layout.workspace.root / "video_a.txt"
     out.write_text("a")
-    resume = PipelineOptions(resume_work=True)
-    ctx = Context(resume, layout, runner)
+    ctx = Context(_Frames.of(PipelineOptions()), layout, runner, resume=True)
     ctx.units(runner.steps[1]).mark_done("video_a", outputs=[out])
     (recorder.root / "out1.txt").unlink()
     _fresh(runner).run(PipelineOptions(resume_work=True, begin_step=1, skip_step=(2, 3)), layout)
     # step 1 redone: the unit is stale, unless adding videos (then re-stamped)
-    adding = Context(replace(resume, add_new_videos=True), layout, runner)
+    adding = replace(ctx, keep_done=True)
     assert adding.units(runner.steps[1]).is_done("video_a")
     assert ctx.units(runner.steps[1]).is_done("video_a")
     assert not adding.units(runner.steps[1]).is_done("video_a", extra_options={"fps": 2})
 
 
 def test_adding_videos_needs_a_thorough_model_and_keeps_its_steps(tmp_path: Path) -> None:
-    from rdc.media.database import ensure_database
+    from rdc.database import ensure_database
     from rdc.pipeline import steps_kept_when_adding_videos
     from rdc.steps import NO_LIDAR_STEPS
 
@@ -248,7 +363,7 @@ def test_a_step_not_built_says_so(setup) -> None:
 
 def test_unit_tracker_resumes_per_unit(setup) -> None:
     _, runner, layout = setup
-    ctx = Context(PipelineOptions(resume_work=True), layout, runner)
+    ctx = Context(_Frames.of(PipelineOptions()), layout, runner, resume=True)
     units = ctx.units(runner.steps[1])
     out = layout.workspace.root / "video_a.txt"
     out.parent.mkdir(parents=True, exist_ok=True)
@@ -258,7 +373,7 @@ def test_unit_tracker_resumes_per_unit(setup) -> None:
     assert units.is_done("video_a")
     assert not units.is_done("video_b")
     assert not ctx.units(runner.steps[1]).is_done("video_a", extra_options={"fps": 2})
-    no_resume = Context(PipelineOptions(), layout, runner).units(runner.steps[1])
+    no_resume = replace(ctx, resume=False).units(runner.steps[1])
     assert not no_resume.is_done("video_a")
 
 
@@ -268,9 +383,11 @@ KILLABLE = textwrap.dedent(
     from pathlib import Path
     from rdc.fsutil import atomic_path
     from rdc.layout import Layout
+    from rdc.logs import setup_logging
     from rdc.options import PipelineOptions
     from rdc.steps import Step, StepRunner
 
+    setup_logging(0)  # as the scripts: rdc's progress on the terminal
     root = Path(sys.argv[1])
     slow = sys.argv[2] == "slow"
 

@@ -24,8 +24,22 @@ def parser(description: str, rules: Mapping[str, Rule] | None = None) -> Checked
 
 
 def add_verbosity(p: argparse.ArgumentParser) -> None:
-    p.add_argument(
-        "-v", "--verbose", action="count", default=0, help="-v for progress, -vv for details"
+    """`-v`/`-vv`, `-q` (stored together as `verbose`: -1 for `-q`) and `--log`."""
+    terminal = p.add_mutually_exclusive_group()
+    terminal.add_argument(
+        "-v",
+        "--verbose",
+        action="count",
+        default=0,
+        help="progress by default, -v for details, -vv for everything",
+    )
+    terminal.add_argument(
+        "-q",
+        "--quiet",
+        dest="verbose",
+        action="store_const",
+        const=-1,
+        help="warnings and errors only",
     )
     p.add_argument("--log", type=Path, default=None, metavar="FILE", help="log everything here")
 

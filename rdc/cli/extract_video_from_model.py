@@ -11,7 +11,7 @@ from rdc.cli._common import add_verbosity, parser
 from rdc.logs import setup_logging
 from rdc.option_rules import ExistingFile, ExistingFolder, Rule, output_folder
 from rdc.sfm.models import read_model, write_model
-from rdc.sfm.video_model import extract_video, read_video_metadata
+from rdc.sfm.video_model import extract_video, read_frames_in_time_order
 
 RULES: dict[str, Rule] = {
     "input_model": ExistingFolder(),
@@ -50,7 +50,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     setup_logging(args.verbose, args.log)
     rec = read_model(args.input_model)
-    video = extract_video(rec, read_video_metadata(args.metadata_path))
+    video = extract_video(rec, read_frames_in_time_order(args.metadata_path))
     write_model(video, args.output_model, args.output_format)
     print(f"{video.num_images()} frames written to {args.output_model}")
     return 0

@@ -14,7 +14,7 @@ from rdc.logs import setup_logging
 from rdc.option_rules import ExistingFile, Rule, count, output_file, positive
 from rdc.sfm.models import check_model_file_name, read_model, write_model_file
 from rdc.sfm.trajectory import FilterSettings
-from rdc.sfm.video_model import filter_video_model, read_video_metadata
+from rdc.sfm.video_model import filter_video_model, read_frames_in_time_order
 
 logger = logging.getLogger(__name__)
 
@@ -106,7 +106,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     setup_logging(args.verbose, args.log)
     check_model_file_name(args.output_images_colmap, "images")
     rec = read_model(args.input_images_colmap.parent)
-    metadata = read_video_metadata(args.metadata)
+    metadata = read_frames_in_time_order(args.metadata)
     settings = FilterSettings(
         degree=args.filter_degree,
         window_s=args.filter_time,
@@ -121,7 +121,7 @@ def main(argv: Sequence[str] | None = None) -> int:
 
         plot = args.output_images_colmap.with_suffix(".png")
         plot_filtered_trajectory(rec, filtered, metadata, report, plot)
-        logger.warning("trajectory plot: %s", plot)
+        logger.info("trajectory plot: %s", plot)
     print(
         f"{report.frames} frames, {report.registered} localized, {len(report.rejected)} rejected, "
         f"{len(report.interpolated)} interpolated"

@@ -192,7 +192,7 @@ def _centroid_provider(path: Path | None) -> Callable[[np.ndarray | None], np.nd
         if fixed is not None:
             return fixed
         if first is not None:
-            logger.warning(
+            logger.info(
                 "no --centroid_path: the first valid GPS position %s is the centroid",
                 np.array2string(first, precision=3),
             )

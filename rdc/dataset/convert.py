@@ -64,7 +64,7 @@ import yaml
 from numpy.typing import NDArray
 from tqdm import tqdm
 
-from rdc.dataset.frames import FrameJob, convert_frames
+from rdc.dataset.frames import ConversionJob, convert_frames
 from rdc.dataset.io import (
     CameraInfo,
     FloatArray,
@@ -73,7 +73,7 @@ from rdc.dataset.io import (
     frames_per_second,
     read_final_model,
     read_frame_list,
-    read_video_metadata,
+    read_frame_table,
     registration_scale,
 )
 from rdc.dataset.visualization import VideoWriter
@@ -208,7 +208,7 @@ def _frames(
     """The frames, in frame order, and the video's framerate (30 when unknown)."""
     fps = 30.0
     if sources.metadata_path is not None:
-        metadata = read_video_metadata(sources.metadata_path)
+        metadata = read_frame_table(sources.metadata_path)
         paths = metadata["image_path"].tolist()
         numbers = [int(f) for f in metadata["frame"]]
         fps = frames_per_second(metadata["time"].to_numpy())
@@ -318,7 +318,7 @@ def convert_video(
     single_camera = next(iter(cameras)) if len(cameras) == 1 else None
     small_cameras = {c: c.downscaled(options.downscale) for c in cameras}
 
-    jobs: list[FrameJob] = []
+    jobs: list[ConversionJob] = []
     missing_depth: list[str] = []
     intrinsics = np.full((len(frames), 4), np.nan)
     for i, frame in enumerate(frames):
@@ -345,7 +345,7 @@ def convert_video(
             if sources.occlusion_dir is not None:
                 occlusion_path = depth_file(sources.occlusion_dir, frame.image_path)
         jobs.append(
-            FrameJob(
+            ConversionJob(
                 image_path=image_path,
                 output_name=frame.output_name,
                 output_dir=Path(),  # set below, once the temporary folder exists
@@ -492,7 +492,7 @@ def output_paths(
     `<visualization_root>/individual_pictures/<folder>/`.
     """
     if sources.metadata_path is not None:
-        image_paths = read_video_metadata(sources.metadata_path)["image_path"].tolist()
+        image_paths = read_frame_table(sources.metadata_path)["image_path"].tolist()
     else:
         image_paths = sorted(read_final_model(sources.final_model))
     if not image_paths:

@@ -1,6 +1,6 @@
 """Converting one frame: resized image, block-minimum depth `.npy`, 4-panel visualization.
 
-A frame is a `FrameJob` (plain, picklable values) so that frames can be processed in
+A frame is a `ConversionJob` (plain, picklable values) so that frames can be processed in
 worker processes (`convert_frames`); this module imports nothing heavy.
 """
 
@@ -32,7 +32,7 @@ SIZE_FIX = (
 
 
 @dataclass(frozen=True)
-class FrameJob:
+class ConversionJob:
     """What converting one frame needs."""
 
     image_path: Path
@@ -140,8 +140,8 @@ def resize_image(image: UInt8Image, camera_size: tuple[int, int], downscale: int
     return np.ascontiguousarray(image)
 
 
-def convert_frame(job: FrameJob) -> FrameResult:
-    """Write `<output_name>.jpg` (and `.npy`, `.png`) for one frame; see `FrameJob`."""
+def convert_frame(job: ConversionJob) -> FrameResult:
+    """Write `<output_name>.jpg` (and `.npy`, `.png`) for one frame; see `ConversionJob`."""
     read = cv2.imread(str(job.image_path), cv2.IMREAD_COLOR)
     if read is None:
         raise RdcError(
@@ -201,7 +201,7 @@ def convert_frame(job: FrameJob) -> FrameResult:
     return FrameResult(job.output_name, True, depth_written, visualization)
 
 
-def _convert_frame_in_worker(job: FrameJob) -> FrameResult | _Failure:
+def _convert_frame_in_worker(job: ConversionJob) -> FrameResult | _Failure:
     try:
         return convert_frame(job)
     except RdcError as error:
@@ -212,7 +212,7 @@ def _init_worker() -> None:
     cv2.setNumThreads(1)
 
 
-def convert_frames(jobs: Iterable[FrameJob], threads: int = 1) -> Iterator[FrameResult]:
+def convert_frames(jobs: Iterable[ConversionJob], threads: int = 1) -> Iterator[FrameResult]:
     """`convert_frame` of every job, results in the jobs' order.
 
     With `threads` > 1 the frames are converted by a pool of worker processes, with at

@@ -30,6 +30,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from rdc.errors import RdcError
+from rdc.frames import similarity_scale
 
 if TYPE_CHECKING:
     import pandas as pd
@@ -205,10 +206,10 @@ def registration_scale(path: Path | None) -> float:
             path=path,
             fix="the matrix must map the reconstruction onto the lidar with a positive scale",
         )
-    return float(np.cbrt(det))
+    return similarity_scale(values.reshape(4, 4))
 
 
-def read_video_metadata(path: Path) -> pd.DataFrame:
+def read_frame_table(path: Path) -> pd.DataFrame:
     """The video's frames: `image_path`, `frame` (1-based), `time` (us, nan when absent).
 
     Sorted by frame. Raises `RdcError` on a missing file or a missing `image_path` column.

@@ -37,6 +37,7 @@ from rdc.dataset.convert import ConversionOptions, VideoSources, convert_video
 from rdc.dataset.evaluation_list import EvaluationListOptions, construct_evaluation_metadata
 from rdc.errors import RdcError
 from rdc.layout import INDIVIDUAL_PICTURES, Layout
+from rdc.step_options import ConversionStepOptions
 from rdc.steps import PIPELINE_STEPS, Context, Step
 from rdc.video_status import read_not_localized
 
@@ -188,7 +189,7 @@ def _conversion_step() -> Step:
     return next(s for s in PIPELINE_STEPS if s.key == "conversion")
 
 
-def run(ctx: Context) -> list[Path]:
+def run(ctx: Context[ConversionStepOptions]) -> list[Path]:
     """Step 11: convert every unit (resumable per video), then the evaluation list."""
     layout = ctx.layout
     units = find_conversion_units(layout, pictures=ctx.options.gt_images)

@@ -30,11 +30,6 @@ MIN_RAY_Z = 1e-6
 """Rays whose unit bearing has z below this (at or beyond 90 degrees off axis) have no z-depth."""
 
 
-def camera_model_names() -> list[str]:
-    """Every COLMAP camera model name pycolmap knows (without `INVALID`)."""
-    return [name for name in pycolmap.CameraModelId.__members__ if name != "INVALID"]
-
-
 def copy_camera(camera: pycolmap.Camera) -> pycolmap.Camera:
     """An independent copy of `camera` (same id, model, size and parameters)."""
     return pycolmap.Camera(

@@ -67,7 +67,7 @@ from __future__ import annotations
 import logging
 import os
 import shutil
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path, PurePosixPath
 from typing import TYPE_CHECKING
@@ -88,8 +88,8 @@ from rdc.options import NormalsMethod
 from rdc.runner import run_program
 
 if TYPE_CHECKING:
-    from rdc.options import PipelineOptions
-    from rdc.steps import Context
+    from rdc.layout import Layout, Workspace
+    from rdc.step_options import GroundTruthStepOptions
 
 logger = logging.getLogger(__name__)
 
@@ -105,7 +105,6 @@ PROGRAMS = (
 )
 SUBFOLDERS = (".", "bin")
 """Where in the `--eth3d` folder the programs are looked for, in order."""
-SCRATCH = "eth3d_ground_truth"
 """The workspace folder where GroundTruthCreator's inputs and outputs of a unit are kept."""
 NUMBER_OF_SCALES = 5
 """ICPScanAligner's `--number_of_scales` in the original's guide."""
@@ -165,10 +164,11 @@ class Eth3d:
     build: Path
 
     @classmethod
-    def of(cls, options: PipelineOptions) -> Eth3d:
-        if options.eth3d is None:
-            raise ValueError("Eth3d.of needs options with --eth3d")
-        return cls(Path(options.eth3d))
+    def of(cls, build: Path | None) -> Eth3d:
+        """`--eth3d`'s build folder (given: the caller checks that it is)."""
+        if build is None:
+            raise ValueError("Eth3d.of needs the --eth3d build folder")
+        return cls(Path(build))
 
     def program(self, name: str) -> Path:
         return find_program(self.build, name)
@@ -330,21 +330,26 @@ def ground_truth_creator_args(
 
 
 def eth3d_normals(
-    ctx: Context, xyz: np.ndarray, viewpoints: npt.ArrayLike | None = None
+    eth3d: Eth3d,
+    workspace: Workspace,
+    xyz: np.ndarray,
+    viewpoints: npt.ArrayLike | None = None,
+    *,
+    method: NormalsMethod,
+    radius_m: float,
+    neighbours: int,
 ) -> np.ndarray:
     """NormalEstimator on `aligned.mlp` -> `Lidar/lidar_with_normals.ply`; its normals of
     `xyz` (the project's points, in order) oriented towards `viewpoints` (else upwards)."""
-    opts, workspace = ctx.options, ctx.layout.workspace
-    eth3d = Eth3d.of(opts)
     exe = eth3d.program(NORMAL_ESTIMATOR)
     with atomic_path(workspace.lidar_with_normals) as tmp:
         args = normal_estimator_args(
             exe,
             workspace.aligned_mlp,
             tmp,
-            method=opts.normals_method,
-            radius_m=opts.normals_radius,
-            neighbours=opts.normals_neighbours,
+            method=method,
+            radius_m=radius_m,
+            neighbours=neighbours,
         )
         eth3d.run(args, [tmp])
     cloud = read_ply(workspace.lidar_with_normals)
@@ -369,10 +374,10 @@ def eth3d_normals(
     return orient_normals(normals, xyz, viewpoints)
 
 
-def eth3d_splats(ctx: Context) -> TriangleMesh:
+def eth3d_splats(
+    eth3d: Eth3d, workspace: Workspace, splat_threshold: float, max_splat_size: float
+) -> TriangleMesh:
     """SplatCreator on `lidar_with_normals.ply` and the occlusion mesh -> `Lidar/splats.ply`."""
-    opts, workspace = ctx.options, ctx.layout.workspace
-    eth3d = Eth3d.of(opts)
     exe = eth3d.program(SPLAT_CREATOR)
     with atomic_path(workspace.splats) as tmp:
         args = splat_creator_args(
@@ -380,8 +385,8 @@ def eth3d_splats(ctx: Context) -> TriangleMesh:
             workspace.lidar_with_normals,
             workspace.occlusion_mesh,
             tmp,
-            opts.splat_threshold,
-            opts.effective_max_splat_size,
+            splat_threshold,
+            max_splat_size,
         )
         eth3d.run(args, [tmp])
     return read_mesh(workspace.splats)
@@ -420,13 +425,14 @@ def write_text_state(folder: Path, jobs: Sequence[FrameJob]) -> Path:
     return folder
 
 
-def occlusion_splats(ctx: Context, scratch: Path) -> Path | None:
+def occlusion_splats(
+    workspace: Workspace, scratch: Path, *, splats: bool, reconstruction_splats: bool
+) -> Path | None:
     """The splats ETH3D is to occlude with (`--splats`, reconstruction splats), as one PLY."""
-    opts, workspace = ctx.options, ctx.layout.workspace
     paths = []
-    if opts.reconstruction_splats and workspace.reconstruction_splats.exists():
+    if reconstruction_splats and workspace.reconstruction_splats.exists():
         paths.append(workspace.reconstruction_splats)
-    if opts.splats:
+    if splats:
         if not workspace.splats.exists():
             raise RdcError(
                 "--splats is set but there are no splats",
@@ -449,17 +455,18 @@ def occlusion_splats(ctx: Context, scratch: Path) -> Path | None:
 class Eth3dGroundTruth:
     """Step 10 for one unit at a time with GroundTruthCreator (module docstring)."""
 
-    ctx: Context
+    layout: Layout
     eth3d: Eth3d
+    max_occlusion_depth_m: float
+    splat_radius_m: float
     scale: float
     """Reconstruction units -> metres (the registration's scale)."""
     scratch: Path
     splats: Path | None
 
     @classmethod
-    def of(cls, ctx: Context) -> Eth3dGroundTruth:
-        workspace = ctx.layout.workspace
-        eth3d = Eth3d.of(ctx.options)
+    def of(cls, layout: Layout, eth3d: Eth3d, options: GroundTruthStepOptions) -> Eth3dGroundTruth:
+        workspace = layout.workspace
         eth3d.program(GROUND_TRUTH_CREATOR)  # fails before any work when it is missing
         for needed, step in ((workspace.aligned_mlp, 8), (workspace.occlusion_mesh, 9)):
             if not needed.is_file():
@@ -467,16 +474,30 @@ class Eth3dGroundTruth:
         scale = registration_scale(
             workspace.matrix_thorough if workspace.matrix_thorough.is_file() else None
         )
-        scratch = workspace.root / SCRATCH
+        scratch = workspace.eth3d_scratch
         if scratch.exists():
             shutil.rmtree(scratch)
         scratch.mkdir(parents=True)
         if scale != 1.0:
             logger.info("ETH3D works in the model's units: its depth maps are scaled by %g", scale)
-        return cls(ctx, eth3d, scale, scratch, occlusion_splats(ctx, scratch))
+        splats = occlusion_splats(
+            workspace,
+            scratch,
+            splats=options.splats,
+            reconstruction_splats=options.reconstruction_splats,
+        )
+        return cls(
+            layout,
+            eth3d,
+            options.max_occlusion_depth,
+            options.eth3d_splat_radius,
+            scale,
+            scratch,
+            splats,
+        )
 
     def arguments(self, state: Path, output: Path) -> list[str]:
-        opts, layout = self.ctx.options, self.ctx.layout
+        layout = self.layout
         return ground_truth_creator_args(
             self.eth3d.program(GROUND_TRUTH_CREATOR),
             scan_alignment=layout.workspace.aligned_mlp,
@@ -485,13 +506,13 @@ class Eth3dGroundTruth:
             output_folder=output,
             occlusion_mesh=layout.workspace.occlusion_mesh,
             occlusion_splats=self.splats,
-            max_occlusion_depth=opts.max_occlusion_depth / self.scale,
-            splat_radius=opts.eth3d_splat_radius / self.scale,
+            max_occlusion_depth=self.max_occlusion_depth_m / self.scale,
+            splat_radius=self.splat_radius_m / self.scale,
         )
 
     def __call__(self, folder: str, jobs: list[FrameJob]) -> list[Path]:
         """Depth and occlusion depth of `jobs` into `Raw_output`'s `<folder>/` (metres)."""
-        raw = self.ctx.layout.raw
+        raw = self.layout.raw
         if len(jobs) < MIN_IMAGES:
             logger.warning(
                 "%s: %d image(s), ETH3D's GroundTruthCreator needs %d or more: no ground truth",
@@ -537,8 +558,3 @@ class Eth3dGroundTruth:
             shutil.move(calibration, raw.calibration)
         shutil.rmtree(unit)
         return [depth_dir, occlusion_dir]
-
-
-def eth3d_ground_truth_writer(ctx: Context) -> Callable[[str, list[FrameJob]], list[Path]]:
-    """What step 10 calls per unit with `--eth3d` (`Eth3dGroundTruth`)."""
-    return Eth3dGroundTruth.of(ctx)

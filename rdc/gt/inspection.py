@@ -65,7 +65,7 @@ from rdc.gt.raycast import OcclusionScene
 from rdc.gt.spatial_index import BlockIndex
 
 if TYPE_CHECKING:
-    from rdc.steps import Context
+    from rdc.layout import Layout, Workspace
 
 logger = logging.getLogger(__name__)
 
@@ -371,16 +371,11 @@ class Inspector:
                     raise RuntimeError(f"could not encode {name}")
                 (tmp / name).write_bytes(buffer.tobytes())
                 names.append(name)
-        logger.warning("inspection images: %s (%d frames)", out_dir, len(names))
+        logger.info("inspection images: %s (%d frames)", out_dir, len(names))
         return [out_dir / name for name in names]
 
 
 # --------------------------------------------------------------------------- pipeline hooks
-
-
-def inspection_folder(ctx: Context, point: str) -> Path:
-    """`Workspace/inspection/<point>`."""
-    return ctx.layout.workspace.inspection / point
 
 
 def _safely(what: str, action: Callable[[], list[Path]]) -> list[Path]:
@@ -392,68 +387,68 @@ def _safely(what: str, action: Callable[[], list[Path]]) -> list[Path]:
         return []
 
 
-def _thorough_jobs(ctx: Context, scale: float) -> list[FrameJob]:
-    workspace = ctx.layout.workspace
+def _thorough_jobs(workspace: Workspace, scale: float) -> list[FrameJob]:
     model = workspace.georef_full if workspace.georef_full.exists() else workspace.georef
     jobs = frame_jobs(pycolmap.Reconstruction(model))
     return [replace(job, translation=job.translation * scale) for job in jobs]
 
 
-def _scale(ctx: Context) -> float:
+def _scale(workspace: Workspace) -> float:
     from rdc.dataset.io import registration_scale
 
-    matrix = ctx.layout.workspace.matrix_thorough
+    matrix = workspace.matrix_thorough
     return registration_scale(matrix if matrix.is_file() else None)
 
 
-def _lidar(ctx: Context, scale: float, options: InspectionOptions) -> np.ndarray:
+def _lidar(workspace: Workspace, scale: float, options: InspectionOptions) -> np.ndarray:
     from rdc.lidar.project_cloud import load_project_cloud
 
-    xyz = load_project_cloud(ctx.layout.workspace.aligned_mlp).xyz
+    xyz = load_project_cloud(workspace.aligned_mlp).xyz
     return subsample_points(xyz, options.max_points, options.seed).astype(np.float64) * scale
 
 
-def _thorough_roots(ctx: Context) -> list[Path]:
-    return [ctx.layout.workspace.colmap_img_root, ctx.layout.raw.colmap_img_root]
-
-
-def inspect_registration(ctx: Context, options: InspectionOptions | None = None) -> list[Path]:
+def inspect_registration(
+    layout: Layout, gt_options: GroundTruthOptions, options: InspectionOptions | None = None
+) -> list[Path]:
     """After step 8: the thorough model's frames with the registered lidar (`1_registration`)."""
-    from rdc.gt.step import ground_truth_options
-
     options = options or InspectionOptions()
+    workspace = layout.workspace
 
     def run() -> list[Path]:
-        scale = _scale(ctx)
+        scale = _scale(workspace)
         inspector = Inspector.build(
-            _lidar(ctx, scale, options), gt_options=ground_truth_options(ctx), options=options
+            _lidar(workspace, scale, options), gt_options=gt_options, options=options
         )
-        jobs = _thorough_jobs(ctx, scale)
-        return inspector.write(jobs, _thorough_roots(ctx), inspection_folder(ctx, REGISTRATION))
+        roots = [workspace.colmap_img_root, layout.raw.colmap_img_root]
+        jobs = _thorough_jobs(workspace, scale)
+        return inspector.write(jobs, roots, workspace.inspection / REGISTRATION)
 
     return _safely(REGISTRATION, run)
 
 
-def inspect_occlusion_mesh(ctx: Context, options: InspectionOptions | None = None) -> list[Path]:
-    """After step 9: the thorough model's frames with the occluders (`2_occlusion_mesh`)."""
-    from rdc.gt.step import ground_truth_options, occluders
-
+def inspect_occlusion_mesh(
+    layout: Layout,
+    occluders: Sequence[TriangleMesh],
+    gt_options: GroundTruthOptions,
+    options: InspectionOptions | None = None,
+) -> list[Path]:
+    """After step 9: the thorough model's frames with `occluders` (`2_occlusion_mesh`)."""
     options = options or InspectionOptions()
+    workspace = layout.workspace
 
     def run() -> list[Path]:
-        scale = _scale(ctx)
-        meshes = [TriangleMesh(mesh.vertices * scale, mesh.faces) for mesh in occluders(ctx)]
-        inspector = Inspector.build(
-            _lidar(ctx, scale, options), meshes, ground_truth_options(ctx), options
-        )
-        jobs = _thorough_jobs(ctx, scale)
-        return inspector.write(jobs, _thorough_roots(ctx), inspection_folder(ctx, OCCLUSION_MESH))
+        scale = _scale(workspace)
+        meshes = [TriangleMesh(mesh.vertices * scale, mesh.faces) for mesh in occluders]
+        inspector = Inspector.build(_lidar(workspace, scale, options), meshes, gt_options, options)
+        roots = [workspace.colmap_img_root, layout.raw.colmap_img_root]
+        jobs = _thorough_jobs(workspace, scale)
+        return inspector.write(jobs, roots, workspace.inspection / OCCLUSION_MESH)
 
     return _safely(OCCLUSION_MESH, run)
 
 
 def inspect_video(
-    ctx: Context,
+    layout: Layout,
     folder: str,
     jobs: Sequence[FrameJob],
     renderer: GroundTruthRenderer,
@@ -470,7 +465,7 @@ def inspect_video(
         inspector = Inspector.build(
             renderer.index.xyz, gt_options=renderer.options, options=options, scene=renderer.scene
         )
-        roots = [ctx.layout.raw.colmap_img_root, ctx.layout.workspace.colmap_img_root]
-        return inspector.write(jobs, roots, inspection_folder(ctx, point))
+        roots = [layout.raw.colmap_img_root, layout.workspace.colmap_img_root]
+        return inspector.write(jobs, roots, layout.workspace.inspection / point)
 
     return _safely(point, run)

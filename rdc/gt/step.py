@@ -49,7 +49,7 @@ from scipy.spatial import cKDTree
 
 from rdc.dataset.io import registration_scale
 from rdc.errors import RdcError
-from rdc.gt.eth3d import eth3d_ground_truth_writer, eth3d_normals, eth3d_splats
+from rdc.gt.eth3d import Eth3d, Eth3dGroundTruth, eth3d_normals, eth3d_splats
 from rdc.gt.ground_truth import (
     FrameJob,
     GroundTruthOptions,
@@ -65,9 +65,10 @@ from rdc.gt.occlusion_mesh import (
     write_oriented_points,
 )
 from rdc.gt.splats import create_splats, reconstruction_splats
-from rdc.gt.vis import Visibility, read_vis, transfer_visibility, voxel_subsample, write_vis
-from rdc.layout import INDIVIDUAL_PICTURES
+from rdc.gt.vis import Visibility, read_vis, transfer_visibility, write_vis
+from rdc.layout import INDIVIDUAL_PICTURES, Layout, RawOutput, Workspace
 from rdc.lidar.cloud import PointCloud
+from rdc.lidar.filtering import voxel_means
 from rdc.lidar.io import read_ply, write_ply
 from rdc.lidar.normals import estimate_normals
 from rdc.lidar.project_cloud import load_project_cloud
@@ -75,7 +76,8 @@ from rdc.sfm.colmap_backend import supports_delaunay_meshing
 from rdc.sfm.models import poses_only_model, write_model
 
 if TYPE_CHECKING:
-    from rdc.steps import Context, Step, UnitTracker
+    from rdc.step_options import GroundTruthStepOptions, OcclusionStepOptions
+    from rdc.steps import Context, UnitTracker
 
 logger = logging.getLogger(__name__)
 
@@ -84,26 +86,16 @@ RECONSTRUCTION_MIN_VIEWS = 3
 """Reconstructed points seen by fewer images are not trusted to occlude."""
 
 
-def _pipeline_step(key: str) -> Step:
-    from rdc.steps import PIPELINE_STEPS
-
-    return next(step for step in PIPELINE_STEPS if step.key == key)
-
-
-def _units(ctx: Context, key: str) -> UnitTracker | None:
-    return ctx.units(_pipeline_step(key)) if ctx.runner is not None else None
-
-
 # --------------------------------------------------------------------------- step 9
 
 
 def camera_centres(model_path: Path) -> np.ndarray:
     """(I, 3) world centres of a model's registered images by image id (the `.vis` order)."""
     reconstruction = pycolmap.Reconstruction(model_path)
-    centres = []
-    for image_id in sorted(reconstruction.reg_image_ids()):
-        matrix = np.asarray(reconstruction.images[image_id].cam_from_world().matrix())
-        centres.append(-matrix[:, :3].T @ matrix[:, 3])
+    centres = [
+        reconstruction.images[image_id].projection_center()
+        for image_id in sorted(reconstruction.reg_image_ids())
+    ]
     return np.array(centres, dtype=np.float64).reshape(-1, 3)
 
 
@@ -142,10 +134,25 @@ def lidar_viewpoints(
     return views
 
 
-def run_occlusion_mesh(ctx: Context) -> list[Path]:
-    """Step 9: lidar normals, visibility transfer, occlusion mesh, splats (module docstring)."""
-    opts = ctx.options
-    workspace = ctx.layout.workspace
+def run_occlusion_mesh(ctx: Context[OcclusionStepOptions]) -> list[Path]:
+    """Step 9 (module docstring); with `--inspect_dataset`, its inspection images."""
+    opts, layout = ctx.options, ctx.layout
+    outputs = occlusion_mesh(layout.workspace, opts)
+    if opts.inspect_dataset:
+        from rdc.gt.inspection import inspect_occlusion_mesh
+
+        meshes = occluders(
+            layout.workspace, splats=opts.splats, reconstruction_splats=opts.reconstruction_splats
+        )
+        settings = ground_truth_settings(opts.max_occlusion_depth, opts.eth3d_splat_radius)
+        inspect_occlusion_mesh(layout, meshes, settings)
+    return outputs
+
+
+def occlusion_mesh(workspace: Workspace, opts: OcclusionStepOptions) -> list[Path]:
+    """Lidar normals, visibility transfer, occlusion mesh, splats (module docstring), from
+    the workspace's aligned lidar and reconstruction; the paths written."""
+    eth3d = Eth3d.of(opts.eth3d) if opts.eth3d is not None else None
     cloud = load_project_cloud(workspace.aligned_mlp)
     xyz = cloud.xyz
     dense_path = workspace.georef_dense_ply
@@ -166,8 +173,16 @@ def run_occlusion_mesh(ctx: Context) -> list[Path]:
         views = mean_viewpoints(dense_vis, camera_centres(model))
         viewpoints = lidar_viewpoints(xyz, dense_xyz, views)
     logger.info("normals of %d lidar points (%s)", len(xyz), opts.normals_method.value)
-    if opts.eth3d is not None:  # ETH3D's NormalEstimator writes lidar_with_normals.ply
-        normals = eth3d_normals(ctx, xyz, viewpoints)
+    if eth3d is not None:  # ETH3D's NormalEstimator writes lidar_with_normals.ply
+        normals = eth3d_normals(
+            eth3d,
+            workspace,
+            xyz,
+            viewpoints,
+            method=opts.normals_method,
+            radius_m=opts.normals_radius,
+            neighbours=opts.normals_neighbours,
+        )
     else:
         normals = estimate_normals(
             xyz,
@@ -182,7 +197,7 @@ def run_occlusion_mesh(ctx: Context) -> list[Path]:
         )
     outputs = [workspace.lidar_with_normals]
 
-    sub_xyz, sub_normals = voxel_subsample(xyz, opts.mesh_resolution, normals)
+    sub_xyz, sub_normals, _ = voxel_means(xyz, opts.mesh_resolution, normals)
     assert sub_normals is not None
     fused = workspace.dense / FUSED
     if dense_xyz is not None and dense_vis is not None:
@@ -222,8 +237,10 @@ def run_occlusion_mesh(ctx: Context) -> list[Path]:
     outputs.append(workspace.occlusion_mesh)
 
     if opts.splats:
-        if opts.eth3d is not None:  # ETH3D's SplatCreator writes splats.ply
-            splats = eth3d_splats(ctx)
+        if eth3d is not None:  # ETH3D's SplatCreator writes splats.ply
+            splats = eth3d_splats(
+                eth3d, workspace, opts.splat_threshold, opts.effective_max_splat_size
+            )
         else:
             splats = create_splats(
                 xyz,
@@ -254,33 +271,32 @@ def run_occlusion_mesh(ctx: Context) -> list[Path]:
             write_mesh(workspace.reconstruction_splats, extra)
             logger.info("%d reconstruction splats", len(extra) // 2)
             outputs.append(workspace.reconstruction_splats)
-    if opts.inspect_dataset:
-        from rdc.gt.inspection import inspect_occlusion_mesh
-
-        inspect_occlusion_mesh(ctx)
     return outputs
 
 
 # --------------------------------------------------------------------------- step 10
 
 
-def ground_truth_options(ctx: Context) -> GroundTruthOptions:
-    """A run's ground-truth settings (tolerance and boundary band: `--eth3d_splat_radius`)."""
-    opts = ctx.options
+def ground_truth_settings(
+    max_occlusion_depth: float, eth3d_splat_radius: float
+) -> GroundTruthOptions:
+    """The renderer's settings from `--max_occlusion_depth` and `--eth3d_splat_radius` (the
+    tolerance and the boundary band)."""
     return GroundTruthOptions(
-        max_occlusion_depth_m=opts.max_occlusion_depth,
-        tolerance_m=opts.eth3d_splat_radius,
-        boundary_radius_m=opts.eth3d_splat_radius,
+        max_occlusion_depth_m=max_occlusion_depth,
+        tolerance_m=eth3d_splat_radius,
+        boundary_radius_m=eth3d_splat_radius,
     )
 
 
-def occluders(ctx: Context) -> list[TriangleMesh]:
+def occluders(
+    workspace: Workspace, *, splats: bool, reconstruction_splats: bool
+) -> list[TriangleMesh]:
     """The occlusion mesh, plus the splats when `--splats`, plus the reconstruction splats."""
-    workspace = ctx.layout.workspace
     meshes = [read_mesh(workspace.occlusion_mesh)]
-    if ctx.options.reconstruction_splats and workspace.reconstruction_splats.exists():
+    if reconstruction_splats and workspace.reconstruction_splats.exists():
         meshes.append(read_mesh(workspace.reconstruction_splats))
-    if ctx.options.splats:
+    if splats:
         if not workspace.splats.exists():
             raise RdcError(
                 "--splats is set but there are no splats",
@@ -291,9 +307,8 @@ def occluders(ctx: Context) -> list[TriangleMesh]:
     return meshes
 
 
-def _video_models(ctx: Context) -> list[tuple[str, Path]]:
+def _video_models(raw: RawOutput) -> list[tuple[str, Path]]:
     """(stem, final model) of every video, from `Raw_output/models/<WxH>/<stem>/final`."""
-    raw = ctx.layout.raw
     found = []
     if raw.models.exists():
         for resolution in sorted(p for p in raw.models.iterdir() if p.is_dir()):
@@ -315,7 +330,7 @@ def picture_folder(name: str) -> str:
     return PurePosixPath(name).parent.name
 
 
-def write_picture_models(ctx: Context, rec: pycolmap.Reconstruction) -> list[Path]:
+def write_picture_models(raw: RawOutput, rec: pycolmap.Reconstruction) -> list[Path]:
     """`Raw_output/models/Individual_pictures/<folder>/final` of every picture folder of `rec`.
 
     Each holds the folder's posed pictures (cameras and poses, no points), as a video's
@@ -327,16 +342,17 @@ def write_picture_models(ctx: Context, rec: pycolmap.Reconstruction) -> list[Pat
             grouped[picture_folder(image.name)].append(image_id)
     finals = []
     for folder, ids in sorted(grouped.items()):
-        final = ctx.layout.raw.pictures_models(folder).final_model
+        final = raw.pictures_models(folder).final_model
         write_model(poses_only_model(rec, ids), final, "txt")
         finals.append(final)
     return finals
 
 
-def _picture_jobs(ctx: Context) -> dict[str, list[FrameJob]]:
+def _picture_jobs(
+    layout: Layout, output_rescale: float, output_width: int | None
+) -> dict[str, list[FrameJob]]:
     """Individual pictures' frames by output folder (their parent folder's name, as ETH3D)."""
-    opts = ctx.options
-    raw, workspace = ctx.layout.raw, ctx.layout.workspace
+    raw, workspace = layout.raw, layout.workspace
     models = sorted((raw.models / INDIVIDUAL_PICTURES).glob("*/final"))
     if not models:
         model = workspace.georef_full if workspace.georef_full.exists() else workspace.georef
@@ -346,13 +362,13 @@ def _picture_jobs(ctx: Context) -> dict[str, list[FrameJob]]:
                 path=workspace.georef_full,
                 fix="run the photogrammetry steps first",
             )
-        models = write_picture_models(ctx, pycolmap.Reconstruction(model))
+        models = write_picture_models(raw, pycolmap.Reconstruction(model))
     grouped: dict[str, list[FrameJob]] = defaultdict(list)
     for model in models:
         jobs = frame_jobs(
             pycolmap.Reconstruction(model),
-            opts.output_rescale,
-            opts.output_width,
+            output_rescale,
+            output_width,
             include=lambda name: name.startswith(INDIVIDUAL_PICTURES + "/"),
         )
         for job in jobs:
@@ -360,19 +376,30 @@ def _picture_jobs(ctx: Context) -> dict[str, list[FrameJob]]:
     return dict(grouped)
 
 
-def run_ground_truth(ctx: Context) -> list[Path]:
-    """Step 10: ground-truth and occlusion depth of every video frame (and picture)."""
-    opts = ctx.options
-    raw = ctx.layout.raw
-    units = _units(ctx, "ground_truth")
+def run_ground_truth(ctx: Context[GroundTruthStepOptions]) -> list[Path]:
+    """Step 10 (module docstring), a unit (resumable) per video and picture folder."""
+    from rdc.steps import step_named
+
+    units = ctx.units(step_named("ground_truth")) if ctx.runner is not None else None
+    return ground_truth(ctx.layout, ctx.options, units)
+
+
+def ground_truth(
+    layout: Layout, opts: GroundTruthStepOptions, units: UnitTracker | None = None
+) -> list[Path]:
+    """Ground-truth and occlusion depth of every video frame (and, with `--gt_images`,
+    picture) of `layout`'s models; `units` skips and records the videos done."""
+    raw = layout.raw
     work: list[tuple[str, list[FrameJob]]] = []
-    for stem, final in _video_models(ctx):
+    for stem, final in _video_models(raw):
         if units is not None and units.is_done(stem):
             continue
         jobs = frame_jobs(pycolmap.Reconstruction(final), opts.output_rescale, opts.output_width)
         work.append((stem, jobs))
     if opts.gt_images:
-        for folder, jobs in sorted(_picture_jobs(ctx).items()):
+        for folder, jobs in sorted(
+            _picture_jobs(layout, opts.output_rescale, opts.output_width).items()
+        ):
             if units is not None and units.is_done(f"pictures/{folder}"):
                 continue
             work.append((f"pictures/{folder}", jobs))
@@ -381,10 +408,16 @@ def run_ground_truth(ctx: Context) -> list[Path]:
         return [raw.ground_truth_depth]
     write: Callable[[str, list[FrameJob]], list[Path]]
     if opts.eth3d is not None:  # ETH3D's GroundTruthCreator, per unit
-        write = eth3d_ground_truth_writer(ctx)
+        write = Eth3dGroundTruth.of(layout, Eth3d.of(opts.eth3d), opts)
     else:
-        renderer, scale = metric_renderer(ctx)
-        write = partial(write_ground_truth, ctx, renderer=renderer, scale=scale)
+        renderer, scale = metric_renderer(layout.workspace, opts)
+        write = partial(
+            write_ground_truth,
+            layout,
+            renderer=renderer,
+            scale=scale,
+            inspect=opts.inspect_dataset,
+        )
     for unit, jobs in work:
         outputs = write(unit.removeprefix("pictures/"), jobs)
         if units is not None:
@@ -392,21 +425,27 @@ def run_ground_truth(ctx: Context) -> list[Path]:
     return [raw.ground_truth_depth]
 
 
-def metric_renderer(ctx: Context) -> tuple[GroundTruthRenderer, float]:
+def metric_renderer(
+    workspace: Workspace, opts: GroundTruthStepOptions
+) -> tuple[GroundTruthRenderer, float]:
     """The renderer over the aligned lidar and the occluders, in metres, and the scale
     (reconstruction -> metres) the frames' translations are to be multiplied by.
 
     The models and the aligned lidar are in the reconstruction's frame; the registration's
     scale turns it into metres, so that depth maps (and the tolerances) are metric.
     """
-    workspace = ctx.layout.workspace
     scale = registration_scale(
         workspace.matrix_thorough if workspace.matrix_thorough.is_file() else None
     )
     renderer = build_renderer(
         load_project_cloud(workspace.aligned_mlp).xyz * scale,
-        [TriangleMesh(mesh.vertices * scale, mesh.faces) for mesh in occluders(ctx)],
-        ground_truth_options(ctx),
+        [
+            TriangleMesh(mesh.vertices * scale, mesh.faces)
+            for mesh in occluders(
+                workspace, splats=opts.splats, reconstruction_splats=opts.reconstruction_splats
+            )
+        ],
+        ground_truth_settings(opts.max_occlusion_depth, opts.eth3d_splat_radius),
     )
     if scale != 1.0:
         logger.info("depth maps in metres: the reconstruction is scaled by %.6f", scale)
@@ -414,21 +453,23 @@ def metric_renderer(ctx: Context) -> tuple[GroundTruthRenderer, float]:
 
 
 def write_ground_truth(
-    ctx: Context,
+    layout: Layout,
     folder: str,
     jobs: list[FrameJob],
     renderer: GroundTruthRenderer,
     scale: float,
+    inspect: bool = False,
 ) -> list[Path]:
     """Depth and occlusion depth of `jobs` (poses in the reconstruction's units) into
-    `Raw_output/ground_truth_depth/<folder>/` and `occlusion_depth/<folder>/`."""
-    raw = ctx.layout.raw
+    `Raw_output/ground_truth_depth/<folder>/` and `occlusion_depth/<folder>/`; with
+    `inspect` (`--inspect_dataset`), their inspection images first."""
+    raw = layout.raw
     jobs = [replace(job, translation=job.translation * scale) for job in jobs]
     depth_dir = raw.video_depth(folder)
     occlusion_dir = raw.video_occlusion_depth(folder)
-    if ctx.options.inspect_dataset:
+    if inspect:
         from rdc.gt.inspection import inspect_video
 
-        inspect_video(ctx, folder, jobs, renderer)
+        inspect_video(layout, folder, jobs, renderer)
     create_ground_truth(jobs, renderer, depth_dir, occlusion_dir, description=folder)
     return [depth_dir, occlusion_dir]

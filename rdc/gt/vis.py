@@ -153,35 +153,3 @@ def transfer_visibility(
     tree = cKDTree(np.asarray(source_xyz, dtype=np.float64))
     distance, nearest = tree.query(np.asarray(target_xyz, dtype=np.float64), k=1, workers=-1)
     return source.take(nearest), distance
-
-
-def voxel_subsample(
-    xyz: np.ndarray, resolution_m: float, normals: np.ndarray | None = None
-) -> tuple[np.ndarray, np.ndarray | None]:
-    """One point per occupied voxel of side `resolution_m`: the mean of its points.
-
-    Returns (M, 3) float64 positions and, when `normals` (N, 3) are given, their
-    per-voxel mean re-normalised (float32; oriented normals average well).
-    As PCL's voxel grid filter that `CreateVisFile` used.
-    """
-    if not resolution_m > 0:
-        raise ValueError(f"{resolution_m=} but expected a positive voxel size.")
-    xyz = np.asarray(xyz)
-    if len(xyz) == 0:
-        return np.empty((0, 3)), None if normals is None else np.empty((0, 3), np.float32)
-    origin = xyz.min(axis=0).astype(np.float64)
-    cells = np.floor((xyz - origin) / resolution_m).astype(np.int64)
-    span = cells.max(axis=0) + 1
-    keys = (cells[:, 2] * span[1] + cells[:, 1]) * span[0] + cells[:, 0]
-    _, inverse, counts = np.unique(keys, return_inverse=True, return_counts=True)
-    m = len(counts)
-    mean = np.column_stack(
-        [np.bincount(inverse, weights=xyz[:, i], minlength=m) / counts for i in range(3)]
-    )
-    if normals is None:
-        return mean, None
-    summed = np.column_stack(
-        [np.bincount(inverse, weights=normals[:, i], minlength=m) for i in range(3)]
-    ).astype(np.float64)
-    length = np.linalg.norm(summed, axis=1, keepdims=True)
-    return mean, (summed / np.where(length > 0, length, 1.0)).astype(np.float32)

@@ -192,6 +192,22 @@ def voxel_subsample_indices(points: np.ndarray, voxel_size_m: float) -> np.ndarr
     return np.sort(_nearest_per_group(points, centroids, groups))
 
 
+def voxel_means(
+    points: np.ndarray, voxel_size_m: float, normals: np.ndarray | None = None
+) -> tuple[np.ndarray, np.ndarray | None, VoxelGroups]:
+    """One point per occupied voxel of side `voxel_size_m`, the mean of its points (float64),
+    as PCL's voxel grid filter; with (N, 3) `normals`, their per-voxel mean re-normalised
+    (float32: oriented normals average well); and the grouping."""
+    centroids, groups = voxel_centroids(points, voxel_size_m)
+    if normals is None:
+        return centroids, None, groups
+    if len(groups) == 0:
+        return centroids, np.zeros((0, 3), np.float32), groups
+    summed = np.add.reduceat(np.asarray(normals, np.float64)[groups.order], groups.starts, axis=0)
+    length = np.linalg.norm(summed, axis=1, keepdims=True)
+    return centroids, (summed / np.where(length > 0, length, 1.0)).astype(np.float32), groups
+
+
 def voxel_subsample(
     cloud: PointCloud, voxel_size_m: float, mode: VoxelMode = VoxelMode.NEAREST
 ) -> PointCloud:
@@ -203,15 +219,8 @@ def voxel_subsample(
     if mode == VoxelMode.NEAREST:
         kept = cloud.select(voxel_subsample_indices(cloud.xyz, voxel_size_m))
     else:
-        centroids, groups = voxel_centroids(cloud.xyz, voxel_size_m)
+        centroids, normals, groups = voxel_means(cloud.xyz, voxel_size_m, cloud.normals)
         representative = cloud.select(_nearest_per_group(cloud.xyz, centroids, groups))
-        normals = None
-        if cloud.normals is not None:
-            summed = np.add.reduceat(
-                cloud.normals[groups.order].astype(np.float64), groups.starts, axis=0
-            )
-            length = np.linalg.norm(summed, axis=1, keepdims=True)
-            normals = (summed / np.where(length > 0, length, 1.0)).astype(np.float32)
         kept = PointCloud(
             xyz=centroids.astype(cloud.xyz.dtype),
             colors=representative.colors,

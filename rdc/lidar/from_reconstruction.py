@@ -37,11 +37,11 @@ from rdc.lidar.meshlab import create_project
 
 if TYPE_CHECKING:
     from rdc.layout import Workspace
+    from rdc.step_options import ReconstructionCloudStepOptions
     from rdc.steps import Context
 
 logger = logging.getLogger(__name__)
 
-FILTERED_NAME = "georef_dense_filtered.ply"
 MIN_GPS_REFERENCES = 3
 """As the georegistration (`rdc.sfm.align.georegister`): fewer leave the model unscaled."""
 
@@ -104,7 +104,7 @@ def prepare_reconstruction_cloud(
             path=reconstruction_ply,
             fix="check the reconstruction (steps 4 to 7)",
         )
-    logger.warning(
+    logger.info(
         "reconstruction cloud as ground truth: %d of %d points kept (SOR k=%d std=%g removed %d)",
         len(cleaned.xyz),
         len(cloud.xyz),
@@ -203,12 +203,12 @@ def log_scale(check: ScaleCheck | None) -> None:
     )
 
 
-def run(ctx: Context) -> list[Path]:
+def run(ctx: Context[ReconstructionCloudStepOptions]) -> list[Path]:
     """Step 8 without lidar: clean the reconstruction's cloud, identity registration."""
     workspace = ctx.layout.workspace
     prepared = prepare_reconstruction_cloud(
         workspace.georef_dense_ply,
-        workspace.lidar / FILTERED_NAME,
+        workspace.reconstruction_cloud,
         workspace.aligned_mlp,
         workspace.matrix_thorough,
         ctx.options.SOR,

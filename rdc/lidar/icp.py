@@ -37,6 +37,7 @@ import numpy.typing as npt
 from scipy.spatial import cKDTree
 from scipy.spatial.transform import Rotation
 
+from rdc.frames import similarity_scale
 from rdc.lidar.filtering import voxel_centroids
 from rdc.lidar.neighbours import build_tree
 from rdc.lidar.normals import NormalsMethod, estimate_normals
@@ -346,7 +347,7 @@ def icp(
         raise ValueError("ICP: every level had too few points; give a smaller resolution_m.")
     if not levels[-1].pairs:
         logger.warning("ICP: no source point found a partner at the finest level")
-    scale = float(np.cbrt(np.linalg.det(transform[:3, :3])))
+    scale = similarity_scale(transform)
     final = levels[-1]
     return IcpResult(
         target_from_source=transform,

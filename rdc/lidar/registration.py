@@ -29,6 +29,7 @@ from pathlib import Path
 import numpy as np
 
 from rdc.errors import RdcError
+from rdc.frames import similarity_scale
 from rdc.fsutil import atomic_path
 from rdc.layout import Workspace
 from rdc.lidar.align_scans import align_scans
@@ -44,6 +45,7 @@ from rdc.lidar.meshlab import (
 )
 from rdc.lidar.project_cloud import load_project_cloud
 from rdc.options import RegistrationMethod
+from rdc.step_options import RegistrationStepOptions
 from rdc.steps import Context
 
 logger = logging.getLogger(__name__)
@@ -73,7 +75,7 @@ def check_similarity(matrix: np.ndarray, path: Path) -> float:
             path=path,
             fix="save the registration matrix itself",
         )
-    scale = float(np.cbrt(det))
+    scale = similarity_scale(matrix)
     rotation = linear / scale
     if not np.allclose(rotation.T @ rotation, np.eye(3), atol=SIMILARITY_TOLERANCE):
         raise RdcError(
@@ -84,8 +86,9 @@ def check_similarity(matrix: np.ndarray, path: Path) -> float:
     return scale
 
 
-def _write(ctx: Context, matrix: np.ndarray) -> list[Path]:
-    workspace = ctx.layout.workspace
+def write_registration(workspace: Workspace, matrix: np.ndarray) -> list[Path]:
+    """`matrix_thorough.txt` (reconstruction -> lidar) and `aligned.mlp` (the lidar project
+    taken into the reconstruction's frame)."""
     with atomic_path(workspace.matrix_thorough) as tmp:
         np.savetxt(tmp, matrix, fmt="%.17g")
     aligned = transform_project(read_project(workspace.lidar_mlp), matrix, inverse=True)
@@ -116,16 +119,20 @@ georegistered start first, then shifts of twice the GPS noise (its bias; vertica
 tried only while no start gives a plausible registration."""
 
 
-def register_simple(ctx: Context) -> np.ndarray:
-    workspace, options = ctx.layout.workspace, ctx.options
-    k, std = options.SOR
-    cleaned, sor = remove_statistical_outliers(
-        read_ply(workspace.georef_dense_ply), int(k), float(std)
-    )
+def register_simple(
+    reconstruction: Path, lidar_mlp: Path, sor: tuple[float, float] = (10, 6.0)
+) -> np.ndarray:
+    """ICP with scale of `reconstruction` (a PLY, outliers removed by `sor`) onto the lidar
+    clouds of `lidar_mlp`, from the georegistered start then shifted ones: the 4x4
+    reconstruction -> lidar similarity; `RdcError` when no start gives a plausible one."""
+    k, std = sor
+    cleaned, removed = remove_statistical_outliers(read_ply(reconstruction), int(k), float(std))
     logger.info(
-        "reconstruction cloud: %d points kept, %d outliers removed", len(cleaned.xyz), sor.removed
+        "reconstruction cloud: %d points kept, %d outliers removed",
+        len(cleaned.xyz),
+        removed.removed,
     )
-    lidar = load_project_cloud(workspace.lidar_mlp).xyz.astype(np.float64)
+    lidar = load_project_cloud(lidar_mlp).xyz.astype(np.float64)
     tried = []
     for offset in START_OFFSETS_M:
         start = np.eye(4)
@@ -137,7 +144,7 @@ def register_simple(ctx: Context) -> np.ndarray:
             options=IcpOptions(with_scale=True, max_normal_angle_deg=None),
         )
         if _plausible(result):
-            logger.warning("registration: %s", _describe(result))
+            logger.info("registration: %s", _describe(result))
             return result.target_from_source
         logger.info(
             "registration from the start shifted by %s m implausible (%s): another start",
@@ -149,8 +156,8 @@ def register_simple(ctx: Context) -> np.ndarray:
     raise RdcError(
         f"the registration is implausible from every start (best: {_describe(best)}; at least "
         f"{100 * MIN_INLIER_FRACTION:.0f} % inliers and a scale within "
-        f"{100 * MAX_SCALE_CHANGE:.0f} % of 1 expected); upstream, "
-        + georegistration_figures(workspace),
+        f"{100 * MAX_SCALE_CHANGE:.0f} % of 1 expected)",
+        path=reconstruction,
         fix="check the georegistration (GPS, --system) and the thorough model (steps 4, 5), or "
         "use --registration_method interactive with a matrix made by hand",
     )
@@ -173,18 +180,18 @@ def georegistration_figures(workspace: Workspace) -> str:
     return quality.describe() + verdict
 
 
-def register_eth3d(ctx: Context) -> np.ndarray:
-    """The reconstruction as the first (fixed) scan of a multi-scan alignment (rigid)."""
-    workspace = ctx.layout.workspace
+def register_eth3d(workspace: Workspace, eth3d: Path | None = None) -> np.ndarray:
+    """The reconstruction as the first (fixed) scan of a multi-scan alignment (rigid), by
+    ETH3D's ICPScanAligner in the `eth3d` build folder, else rdc's `align_scans`."""
     project = read_project(workspace.lidar_mlp)
     joint = add_meshes(project, [workspace.georef_dense_ply], start_index=0)
-    joint_path = workspace.root / "lidar_and_reconstruction.mlp"
+    joint_path = workspace.lidar_and_reconstruction_mlp
     write_project(joint, joint_path)
-    aligned_path = workspace.root / "lidar_and_reconstruction_aligned.mlp"
-    if ctx.options.eth3d is not None:  # ETH3D's ICPScanAligner (it may move the reconstruction)
+    aligned_path = workspace.lidar_and_reconstruction_aligned_mlp
+    if eth3d is not None:  # ETH3D's ICPScanAligner (it may move the reconstruction)
         from rdc.gt.eth3d import Eth3d
 
-        Eth3d.of(ctx.options).align_scans(joint_path, aligned_path)
+        Eth3d.of(eth3d).align_scans(joint_path, aligned_path)
     else:
         align_scans(joint_path, aligned_path)
     aligned = read_project(aligned_path)
@@ -194,8 +201,8 @@ def register_eth3d(ctx: Context) -> np.ndarray:
     return before @ np.linalg.inv(moved.project_from_mesh) @ fixed.project_from_mesh
 
 
-def register_interactive(ctx: Context) -> np.ndarray:
-    workspace = ctx.layout.workspace
+def register_interactive(workspace: Workspace) -> np.ndarray:
+    """The matrix the user saves as `matrix_thorough.txt` (asked for on a terminal)."""
     path = workspace.matrix_thorough
     while not path.is_file():
         message = (
@@ -210,26 +217,39 @@ def register_interactive(ctx: Context) -> np.ndarray:
             raise RdcError("no registration matrix", path=path, fix=message)
     matrix = read_transform(path)
     scale = check_similarity(matrix, path)
-    logger.warning("registration matrix from %s (scale %.5f)", path, scale)
+    logger.info("registration matrix from %s (scale %.5f)", path, scale)
     return matrix
 
 
-def run_registration(ctx: Context) -> list[Path]:
-    workspace = ctx.layout.workspace
+def run_registration(ctx: Context[RegistrationStepOptions]) -> list[Path]:
+    """Step 8; with `--inspect_dataset`, its inspection images."""
+    opts, layout = ctx.options, ctx.layout
+    outputs = register_reconstruction(layout.workspace, opts)
+    if opts.inspect_dataset:
+        from rdc.gt.inspection import inspect_registration
+        from rdc.gt.step import ground_truth_settings
+
+        settings = ground_truth_settings(opts.max_occlusion_depth, opts.eth3d_splat_radius)
+        inspect_registration(layout, settings)
+    return outputs
+
+
+def register_reconstruction(workspace: Workspace, options: RegistrationStepOptions) -> list[Path]:
+    """The workspace's reconstruction cloud registered onto its lidar by
+    `--registration_method`; writes `matrix_thorough.txt` and `aligned.mlp`."""
     for needed, step in ((workspace.lidar_mlp, 1), (workspace.georef_dense_ply, 7)):
         if not needed.is_file():
             raise RdcError("missing", path=needed, fix=f"run step {step} first")
-    method = ctx.options.registration_method
+    method = options.registration_method
     if method is RegistrationMethod.INTERACTIVE:
-        matrix = register_interactive(ctx)
+        matrix = register_interactive(workspace)
     elif method is RegistrationMethod.ETH3D:
-        matrix = register_eth3d(ctx)
+        matrix = register_eth3d(workspace, options.eth3d)
     else:
-        matrix = register_simple(ctx)
+        try:
+            matrix = register_simple(workspace.georef_dense_ply, workspace.lidar_mlp, options.SOR)
+        except RdcError as error:
+            upstream = georegistration_figures(workspace)
+            raise RdcError(f"{error.what}; upstream, {upstream}", fix=error.fix) from error
     check_similarity(matrix, workspace.matrix_thorough)
-    outputs = _write(ctx, matrix)
-    if ctx.options.inspect_dataset:
-        from rdc.gt.inspection import inspect_registration
-
-        inspect_registration(ctx)
-    return outputs
+    return write_registration(workspace, matrix)

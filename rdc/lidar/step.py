@@ -11,10 +11,11 @@ from typing import TYPE_CHECKING
 from rdc.lidar.prepare import PrepareOptions, find_lidar_inputs, prepare_lidar
 
 if TYPE_CHECKING:
+    from rdc.step_options import LidarStepOptions
     from rdc.steps import Context
 
 
-def run(context: Context) -> list[Path]:
+def run(context: Context[LidarStepOptions]) -> list[Path]:
     """Prepare every cloud of the input's `Lidar` folder; return the main paths written."""
     options = context.options
     layout = context.layout

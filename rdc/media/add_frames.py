@@ -15,9 +15,9 @@ from pathlib import Path
 
 import numpy as np
 
+from rdc.database import CameraRow, add_reserved_rows, check_database
 from rdc.errors import RdcError
 from rdc.fsutil import atomic_path
-from rdc.media.database import CameraSpec, add_reserved_rows, check_database
 from rdc.media.lists import read_list
 from rdc.media.metadata import POSITION_COLUMNS, read_video_metadata
 
@@ -52,7 +52,7 @@ def add_frames_to_database(database: Path, metadata: Path, frame_list: Path) -> 
     if info.is_file():
         prior_focal = json.loads(info.read_text()).get("kind") != "generic"
     cameras = {
-        int(r.camera_id): CameraSpec(
+        int(r.camera_id): CameraRow(
             str(r.camera_model), int(r.width), int(r.height), tuple(r.camera_params), prior_focal
         )
         for r in rows.drop_duplicates("camera_id").itertuples()

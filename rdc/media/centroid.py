@@ -46,7 +46,7 @@ def workspace_centroid(
         return None
     centroid = np.asarray(first_valid_position, dtype=np.float64).reshape(3)
     write_centroid(workspace.gps_centroid, centroid)
-    logger.warning(
+    logger.info(
         "no lidar centroid in %s: the first valid GPS position %s is the centroid (saved in %s)",
         workspace.lidar,
         np.array2string(centroid, precision=3),

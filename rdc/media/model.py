@@ -17,9 +17,9 @@ import numpy as np
 import numpy.typing as npt
 import pycolmap
 
+from rdc.database import CameraRow
 from rdc.frames import cam_from_world_from_ned_quat, matrix_to_quat_wxyz, translation_from_centre
 from rdc.fsutil import atomic_path
-from rdc.media.database import CameraSpec
 
 logger = logging.getLogger(__name__)
 
@@ -35,7 +35,7 @@ def cam_from_world_poses(
 
 
 def build_model(
-    cameras: dict[int, CameraSpec],
+    cameras: dict[int, CameraRow],
     image_ids: npt.ArrayLike,
     names: list[str],
     camera_ids: npt.ArrayLike,

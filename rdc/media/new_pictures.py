@@ -33,11 +33,11 @@ import numpy as np
 import pandas as pd
 import pycolmap
 
+from rdc.database import CameraRow, ImageRow, existing_images, max_ids, write_rows
 from rdc.errors import RdcError
 from rdc.fsutil import atomic_path
 from rdc.layout import INDIVIDUAL_PICTURES, Workspace
 from rdc.media.centroid import workspace_centroid
-from rdc.media.database import CameraSpec, ImageRow, existing_images, max_ids, write_rows
 from rdc.media.gps import check_system
 from rdc.media.lists import georef_lines, list_text
 from rdc.media.pictures import (
@@ -53,6 +53,7 @@ from rdc.media.sky import generate_sky_masks
 from rdc.options import default_of
 from rdc.sfm.backend import ExtractionOptions
 from rdc.sfm.thorough import backend_for
+from rdc.step_options import NewPicturesStepOptions
 from rdc.steps import PIPELINE_STEPS, Context, Marker, StepRunner, step_named
 
 logger = logging.getLogger(__name__)
@@ -82,12 +83,11 @@ def picture_folder_of(name: str) -> str:
     return parent.relative_to(INDIVIDUAL_PICTURES).as_posix()
 
 
-def workspace_folder_cameras(database: Path) -> dict[str, tuple[int, CameraSpec]]:
+def workspace_folder_cameras(database: Path) -> dict[str, tuple[int, CameraRow]]:
     """Picture folder -> (camera id, camera) of the individual pictures in `database`."""
-    db = pycolmap.Database.open(database)
-    try:
+    with pycolmap.Database.open(database) as db:
         cameras = {camera.camera_id: camera for camera in db.read_all_cameras()}
-        found: dict[str, tuple[int, CameraSpec]] = {}
+        found: dict[str, tuple[int, CameraRow]] = {}
         for image in db.read_all_images():
             if not image.name.startswith(f"{INDIVIDUAL_PICTURES}/"):
                 continue
@@ -96,7 +96,7 @@ def workspace_folder_cameras(database: Path) -> dict[str, tuple[int, CameraSpec]
                 picture_folder_of(image.name),
                 (
                     int(image.camera_id),
-                    CameraSpec(
+                    CameraRow(
                         camera.model_name,
                         int(camera.width),
                         int(camera.height),
@@ -106,18 +106,16 @@ def workspace_folder_cameras(database: Path) -> dict[str, tuple[int, CameraSpec]
                 ),
             )
         return found
-    finally:
-        db.close()
 
 
 def _cameras(
     pictures: list[Picture],
-    known: dict[str, tuple[int, CameraSpec]],
+    known: dict[str, tuple[int, CameraRow]],
     generic_model: str,
     first: int,
-) -> tuple[dict[str, CameraSpec], dict[str, int], dict[int, CameraSpec]]:
+) -> tuple[dict[str, CameraRow], dict[str, int], dict[int, CameraRow]]:
     """(camera by folder, camera id by folder, the new cameras by id) of the new pictures."""
-    cameras: dict[str, CameraSpec] = {}
+    cameras: dict[str, CameraRow] = {}
     camera_ids: dict[str, int] = {}
     for picture in pictures:
         if picture.folder in known:
@@ -133,7 +131,7 @@ def _cameras(
                 )
             cameras[picture.folder], camera_ids[picture.folder] = spec, camera_id
     fresh = [p for p in pictures if p.folder not in known]
-    new_cameras: dict[int, CameraSpec] = {}
+    new_cameras: dict[int, CameraRow] = {}
     if fresh:
         specs, _ = folder_cameras(fresh, generic_model)
         for n, folder in enumerate(sorted(specs)):
@@ -142,7 +140,7 @@ def _cameras(
     return cameras, camera_ids, new_cameras
 
 
-def run(ctx: Context) -> list[Path]:
+def run(ctx: Context[NewPicturesStepOptions]) -> list[Path]:
     """Step 1 of `picture_localization.py` (module docstring)."""
     options, workspace, source = ctx.options, ctx.layout.workspace, ctx.layout.input
     known = existing_images(workspace.thorough_db)
@@ -158,7 +156,7 @@ def run(ctx: Context) -> list[Path]:
         )
     system = workspace_system(workspace)
     check_system(system)
-    logger.warning("%d new pictures (%d in the workspace already)", len(new), len(names) - len(new))
+    logger.info("%d new pictures (%d in the workspace already)", len(new), len(names) - len(new))
     with ExitStack() as stack:
         # Entered first, renamed last: while the database lacks them, the pictures stay new.
         database = stack.enter_context(atomic_path(workspace.thorough_db))
@@ -200,7 +198,7 @@ def run(ctx: Context) -> list[Path]:
         write_rows(database, new_cameras, rows)
         staged = [staging / p.name for p in pictures]
         generate_sky_masks(staged, staging, workspace.masks, overwrite=True)
-        backend_for(options).extract_features(
+        backend_for(options.colmap).extract_features(
             database,
             staging,
             [p.name for p in pictures],
@@ -227,7 +225,7 @@ def run(ctx: Context) -> list[Path]:
             target = workspace.colmap_img_root / picture.name
             target.parent.mkdir(parents=True, exist_ok=True)
             os.replace(path, target)
-    logger.warning(
+    logger.info(
         "%d new pictures in %d folders (%d new cameras), %d georeferenced",
         len(pictures),
         len(camera_ids),

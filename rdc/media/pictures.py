@@ -29,11 +29,11 @@ import pandas as pd
 from PIL import Image
 from tqdm import tqdm
 
+from rdc.database import CameraRow
 from rdc.errors import RdcError
 from rdc.fsutil import write_text_atomic
 from rdc.layout import INDIVIDUAL_PICTURES
 from rdc.media.cameras import default_camera
-from rdc.media.database import CameraSpec
 from rdc.media.exif import ExifInfo, read_exif
 from rdc.media.gps import gps_to_system
 
@@ -305,14 +305,14 @@ def _warn_exif_problems(pictures: Sequence[Picture]) -> None:
 
 def folder_cameras(
     pictures: Sequence[Picture], generic_model: str
-) -> tuple[dict[str, CameraSpec], list[str]]:
+) -> tuple[dict[str, CameraRow], list[str]]:
     """One camera per leaf folder: `({folder: camera}, folder of each picture)`.
 
     Raises `RdcError` when the pictures of one folder differ in size (they must share
     one calibration).
     """
     folders = [p.folder for p in pictures]
-    cameras: dict[str, CameraSpec] = {}
+    cameras: dict[str, CameraRow] = {}
     for folder in sorted(set(folders)):
         members = [p for p in pictures if p.folder == folder]
         sizes = sorted({(p.exif.width, p.exif.height) for p in members})
@@ -327,7 +327,7 @@ def folder_cameras(
         focals = [f for f in (p.exif.focal_px() for p in members) if f is not None]
         focal = float(np.median(focals)) if focals else None
         camera = default_camera(generic_model, width, height, focal)
-        cameras[folder] = CameraSpec(
+        cameras[folder] = CameraRow(
             generic_model, width, height, tuple(float(v) for v in camera.params), bool(focals)
         )
         logger.info(
@@ -363,7 +363,7 @@ def gps_positions(pictures: Sequence[Picture], system: str) -> np.ndarray:
 
 def pictures_table(
     pictures: Sequence[Picture],
-    cameras: dict[str, CameraSpec],
+    cameras: dict[str, CameraRow],
     xyz_system: np.ndarray,
     centroid: np.ndarray | None,
     camera_ids: dict[str, int],

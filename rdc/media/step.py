@@ -9,9 +9,9 @@ from pathlib import Path
 
 import numpy as np
 
+from rdc.database import ImageRow, write_rows
 from rdc.fsutil import atomic_path
 from rdc.media.centroid import first_valid, workspace_centroid
-from rdc.media.database import ImageRow, write_rows
 from rdc.media.gps import check_system
 from rdc.media.lists import georef_lines, list_text
 from rdc.media.pictures import (
@@ -24,12 +24,13 @@ from rdc.media.pictures import (
 )
 from rdc.media.sky import generate_sky_masks
 from rdc.media.videos import VideoOptions, videos_to_colmap
+from rdc.step_options import PicturesStepOptions, VideosStepOptions
 from rdc.steps import Context
 
 logger = logging.getLogger(__name__)
 
 
-def run_pictures(ctx: Context) -> list[Path]:
+def run_pictures(ctx: Context[PicturesStepOptions]) -> list[Path]:
     """Step 2: pictures into the image root, their cameras and rows in a new
     `scan_thorough.db`, their GPS in `georef.txt` and `pictures_metadata.csv`, sky masks.
 
@@ -93,7 +94,7 @@ def _has_videos(folder: Path, vid_ext: Sequence[str]) -> bool:
     )
 
 
-def video_options_of(ctx: Context) -> VideoOptions:
+def video_options_of(ctx: Context[VideosStepOptions]) -> VideoOptions:
     """The step-3 options of a pipeline run."""
     o = ctx.options
     workspace = ctx.layout.workspace
@@ -113,12 +114,12 @@ def video_options_of(ctx: Context) -> VideoOptions:
         nw=o.nw,
         metadata_source=str(o.metadata_source),
         ffmpeg=o.ffmpeg,
-        full_metadata=ctx.full_metadata,
+        full_metadata=ctx.layout.workspace.full_metadata,
         mask_root=workspace.masks,
     )
 
 
-def run_videos(ctx: Context) -> list[Path]:
+def run_videos(ctx: Context[VideosStepOptions]) -> list[Path]:
     """Step 3: `videos_to_colmap` on `Input/Videos` into the workspace (with
     `--add_new_videos`, only the videos not there yet are added)."""
     workspace, source = ctx.layout.workspace, ctx.layout.input

@@ -1,7 +1,7 @@
 """One telemetry reader for the pipeline: every video's per-frame pose priors, from our
 CSV, a Parrot MP4's metadata track, a DJI SRT sidecar or PDrAW.
 
-For each video, step 3 (`rdc.media.videos.load_video`) asks `read_video_metadata` for its
+For each video, step 3 (`rdc.media.videos.load_video`) asks `read_telemetry` for its
 table (the columns of `rdc.media.metadata.read_metadata_csv`). The sources are tried in
 this order, the first one found wins (`--metadata_source auto`):
 
@@ -606,7 +606,7 @@ def telemetry_metadata(
 # --------------------------------------------------------------------------- the reader
 
 
-def read_video_metadata(
+def read_telemetry(
     video: VideoInfo,
     *,
     source: str = "auto",

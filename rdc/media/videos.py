@@ -50,17 +50,17 @@ import numpy as np
 import pandas as pd
 from tqdm import tqdm
 
-from rdc.errors import RdcError
-from rdc.fsutil import atomic_path
-from rdc.layout import VIDEOS, VideoFolder, frame_name, resolution_name
-from rdc.media.database import (
-    CameraSpec,
+from rdc.database import (
+    CameraRow,
     ImageRow,
     existing_images,
     max_ids,
     remove_images_under,
     write_rows,
 )
+from rdc.errors import RdcError
+from rdc.fsutil import atomic_path
+from rdc.layout import VIDEOS, VideoFolder, frame_name, resolution_name
 from rdc.media.extraction import extract_frames
 from rdc.media.gps import check_system
 from rdc.media.lists import georef_lines, list_text, read_list
@@ -82,8 +82,7 @@ from rdc.media.sampling import (
     separate_groups,
 )
 from rdc.media.sky import generate_sky_masks
-from rdc.media.telemetry import SOURCES, VideoTelemetry
-from rdc.media.telemetry import read_video_metadata as read_telemetry
+from rdc.media.telemetry import SOURCES, VideoTelemetry, read_telemetry
 
 logger = logging.getLogger(__name__)
 
@@ -275,10 +274,10 @@ def _centre(videos: Sequence[Video], provider: CentroidProvider) -> np.ndarray |
     return centroid
 
 
-def _assign_cameras(videos: Sequence[Video], first_id: int) -> dict[int, CameraSpec]:
+def _assign_cameras(videos: Sequence[Video], first_id: int) -> dict[int, CameraRow]:
     """Fill each table's `camera_id`; return the cameras by id."""
     keys: dict[tuple[object, ...], int] = {}
-    cameras: dict[int, CameraSpec] = {}
+    cameras: dict[int, CameraRow] = {}
     for index, video in enumerate(videos):
         group: tuple[object, ...]
         if video.kind == "generic" or not video.known_intrinsics:
@@ -296,7 +295,7 @@ def _assign_cameras(videos: Sequence[Video], first_id: int) -> dict[int, CameraS
             key = (*group, str(model), video.info.width, video.info.height, tuple(values))
             if key not in keys:
                 keys[key] = first_id + len(keys)
-                cameras[keys[key]] = CameraSpec(
+                cameras[keys[key]] = CameraRow(
                     str(model),
                     video.info.width,
                     video.info.height,
@@ -437,17 +436,18 @@ def _kept_videos(
     kept = []
     for metadata in sorted(videos_root.glob("*/*/metadata.csv")):
         folder = metadata.parent
+        files = VideoFolder(folder, folder.name)
         table = read_video_metadata(metadata, required=("image_path", "db_id", "camera_id"))
         found = [rows.get(str(n)) for n in table["image_path"]]
         wanted = [(int(i), int(c)) for i, c in zip(table["db_id"], table["camera_id"], strict=True)]
         if found == wanted:
-            info = folder / "video.json"
+            info = files.info
             described = json.loads(info.read_text()) if info.is_file() else {}
             generic = described.get("kind") == "generic" or not described.get(
                 "known_intrinsics", True
             )
             resolution = folder.parent.name
-            kept.append(KeptVideo(VideoFolder(folder, folder.name), resolution, table, generic))
+            kept.append(KeptVideo(files, resolution, table, generic))
             continue
         names = set(table["image_path"].astype(str))
         if any(f is not None for f in found) or names & thorough:
@@ -466,13 +466,13 @@ def _kept_videos(
     return kept
 
 
-def _kept_cameras(kept: Sequence[KeptVideo]) -> dict[int, CameraSpec]:
+def _kept_cameras(kept: Sequence[KeptVideo]) -> dict[int, CameraRow]:
     """The cameras of the kept videos, from their metadata."""
-    cameras: dict[int, CameraSpec] = {}
+    cameras: dict[int, CameraRow] = {}
     for video in kept:
         table = video.table
         for row in table.drop_duplicates("camera_id").itertuples():
-            cameras[int(row.camera_id)] = CameraSpec(
+            cameras[int(row.camera_id)] = CameraRow(
                 str(row.camera_model),
                 int(row.width),
                 int(row.height),
@@ -538,18 +538,19 @@ def _write_video_folder(
 ) -> None:
     """Fill `folder` (a temporary stand-in for the video folder) with frames and files."""
     folder.mkdir(parents=True)
+    files = VideoFolder(folder, video.info.stem)
     table = video.table
     names = table["image_path"].tolist()
-    write_metadata(table, folder / "metadata.csv")
+    write_metadata(table, files.metadata)
     lowfps = table["lowfps"].to_numpy()
-    (folder / "lowfps.txt").write_text(list_text(np.asarray(names)[lowfps]))
+    files.lowfps_list.write_text(list_text(np.asarray(names)[lowfps]))
     for n, (start, stop) in enumerate(ranges):
-        (folder / f"full_chunk_{n}.txt").write_text(list_text(names[start:stop]))
+        files.chunk_list(n).write_text(list_text(names[start:stop]))
     xyz = table[list(POSITION_COLUMNS)].to_numpy(dtype=np.float64)
     own = lowfps & georef_rows
     own_lines = georef_lines(np.asarray(names)[own].tolist(), xyz[own])
-    (folder / "georef.txt").write_text(list_text([*thorough_georef, *own_lines]))
-    (folder / "video.json").write_text(_video_info_json(video))
+    files.georef_list.write_text(list_text([*thorough_georef, *own_lines]))
+    files.info.write_text(_video_info_json(video))
     wanted = None
     if options.save_space:
         keep = table["sampled"].to_numpy() | lowfps
@@ -577,8 +578,40 @@ def videos_to_colmap(
     _check_nw(options.nw, options.metadata_source)
     if options.lowfps <= 0:
         raise RdcError(f"--lowfps {options.lowfps} must be positive", fix="e.g. --lowfps 1")
-    colmap_img_root = Path(colmap_img_root)
-    sources = find_videos(Path(video_folder), options.vid_ext, no_groundtruth)
+    found = _probe_videos(Path(video_folder), options, no_groundtruth)
+    root = _ImageRoot(Path(colmap_img_root))
+    if add_new:
+        return _add_new_videos(found, root, Path(thorough_db), options, centroid, video_folder)
+    return _all_videos(found, root, Path(thorough_db), options, centroid)
+
+
+@dataclass(frozen=True)
+class _ImageRoot:
+    """The files of the image root step 3 writes."""
+
+    root: Path
+
+    @property
+    def videos(self) -> Path:
+        return self.root / VIDEOS
+
+    @property
+    def thorough_list(self) -> Path:
+        return self.root / THOROUGH_LIST
+
+    @property
+    def georef(self) -> Path:
+        return self.root / GEOREF_LIST
+
+
+_Probed = list[tuple[VideoSource, VideoInfo]]
+
+
+def _probe_videos(
+    video_folder: Path, options: VideoOptions, no_groundtruth: Path | None
+) -> _Probed:
+    """The videos of `video_folder` and their probes; two of a size may not share a stem."""
+    sources = find_videos(video_folder, options.vid_ext, no_groundtruth)
     logger.info("%d videos under %s", len(sources), video_folder)
     infos = [probe_video(s.path) for s in tqdm(sources, desc="probing", disable=None)]
     by_folder: dict[tuple[str, str], Path] = {}
@@ -592,28 +625,16 @@ def videos_to_colmap(
                 fix="rename one of them (frames are named <stem>_<frame>.jpg)",
             )
         by_folder[key] = source.path
-    videos_root = colmap_img_root / VIDEOS
-    thorough_path = colmap_img_root / THOROUGH_LIST
-    root_georef = colmap_img_root / GEOREF_LIST
-    kept: list[KeptVideo] = []
-    if add_new:
-        kept = _kept_videos(videos_root, thorough_db, set(read_list(thorough_path)), set(by_folder))
-        there = {(k.resolution, k.folder.stem) for k in kept}
-        new = [
-            (s, i)
-            for s, i in zip(sources, infos, strict=True)
-            if (resolution_name(i.width, i.height), i.stem) not in there
-        ]
-        logger.warning(
-            "--add_new_videos: %d videos kept as they are, %d new%s",
-            len(kept),
-            len(new),
-            "".join(f"\n  {s.path}" for s, _ in new),
-        )
-        if not new:
-            logger.warning("--add_new_videos: no new video in %s", video_folder)
-        sources, infos = [s for s, _ in new], [i for _, i in new]
-    videos = [load_video(s, options, i) for s, i in zip(sources, infos, strict=True)]
+    return list(zip(sources, infos, strict=True))
+
+
+def _folder_key(info: VideoInfo) -> tuple[str, str]:
+    return resolution_name(info.width, info.height), info.stem
+
+
+def _load_videos(found: _Probed, options: VideoOptions, videos_root: Path) -> list[Video]:
+    """Each video's telemetry as its frame table, with its folder and image names."""
+    videos = [load_video(s, options, i) for s, i in found]
     for video in videos:
         video.folder = VideoFolder(
             videos_root / video.resolution / video.info.stem, video.info.stem
@@ -625,129 +646,113 @@ def videos_to_colmap(
         video.table["width"] = video.info.width
         video.table["height"] = video.info.height
         video.table["framerate"] = video.info.fps
-    used_centroid = _centre(videos, centroid)
+    return videos
 
-    if add_new:
-        _no_sampling(videos, options)
-    else:
-        pictures = _picture_names(colmap_img_root, options.pic_ext)
-        _sample(videos, options, len(pictures))
-    ranges = {video.info.stem + video.resolution: _chunks(video, options) for video in videos}
 
-    # Georeference rows: frames with an absolute position, or the fallback video's.
-    earlier_georef = read_list(root_georef)
-    picture_georef = [line for line in earlier_georef if not line.startswith(f"{VIDEOS}/")]
-    fallback = None
-    if not add_new and not picture_georef and not any(v.absolute for v in videos):
-        fallback = _georef_fallback(videos)
-        if fallback is not None:
-            logger.warning(
-                "no GPS at all: the relative positions of %s stand in for it in georef.txt "
-                "(scale only)",
-                fallback.source.path,
-            )
-    georef_rows = {}
-    thorough: list[str] = []
-    thorough_georef: list[str] = []
+@dataclass
+class _Georeference:
+    """Which frames of each video georeference the model, and the thorough scan's frames."""
+
+    rows: dict[int, np.ndarray]
+    """id(video) -> frames with a position in `georef.txt`."""
+    thorough: list[str]
+    thorough_lines: list[str]
+    """The `georef.txt` lines of the thorough frames."""
+
+
+def _georeference(videos: Sequence[Video], fallback: Video | None) -> _Georeference:
+    found = _Georeference({}, [], [])
     for video in videos:
         xyz = video.table[list(POSITION_COLUMNS)].to_numpy(dtype=np.float64)
         rows = video.table["location_valid"].to_numpy().copy()
         if video is fallback:
             rows = np.isfinite(xyz).all(axis=1)
-        georef_rows[id(video)] = rows
+        found.rows[id(video)] = rows
         sampled = video.table["sampled"].to_numpy()
         names = video.table["image_path"].to_numpy()
-        thorough.extend(names[sampled].tolist())
-        thorough_georef.extend(georef_lines(names[sampled & rows].tolist(), xyz[sampled & rows]))
-    if add_new:  # the thorough scan stays the one the model was made from
-        thorough = read_list(thorough_path)
-        thorough_georef = [line for line in earlier_georef if line.startswith(f"{VIDEOS}/")]
-    else:
-        logger.info(
-            "thorough scan: %d pictures and %d video frames (--total_frames %d)",
-            len(pictures),
-            len(thorough),
-            options.total_frames,
+        found.thorough.extend(names[sampled].tolist())
+        found.thorough_lines.extend(
+            georef_lines(names[sampled & rows].tolist(), xyz[sampled & rows])
         )
+    return found
 
+
+def _write_database(
+    db_tmp: Path, thorough_db: Path, videos: Sequence[Video], removed: Sequence[str]
+) -> dict[int, CameraRow]:
+    """`db_tmp`: a copy of `thorough_db` without the images under the folders `removed`,
+    with the rows (cameras, images, position priors) of `videos`; their cameras."""
+    if thorough_db.is_file():
+        shutil.copy2(thorough_db, db_tmp)
+    for prefix in removed:
+        remove_images_under(db_tmp, prefix)
+    ids = max_ids(db_tmp) if db_tmp.exists() else {"camera": 0, "image": 0, "rig": 0, "frame": 0}
+    cameras = _assign_cameras(videos, ids["camera"] + 1)
+    next_image = ids["image"] + 1
+    image_rows: list[ImageRow] = []
+    for video in videos:
+        n = len(video.table)
+        video.table["db_id"] = np.arange(next_image, next_image + n)
+        next_image += n
+        xyz = video.table[list(POSITION_COLUMNS)].to_numpy(dtype=np.float64)
+        prior = video.table["location_valid"].to_numpy() & np.isfinite(xyz).all(axis=1)
+        for name, image_id, camera_id, position, has in zip(
+            video.table["image_path"],
+            video.table["db_id"],
+            video.table["camera_id"],
+            xyz,
+            prior,
+            strict=True,
+        ):
+            image_rows.append(
+                ImageRow(int(image_id), str(name), int(camera_id), tuple(position) if has else None)
+            )
+    write_rows(db_tmp, cameras, image_rows)
+    return cameras
+
+
+def _write_video_folders(
+    stack: ExitStack,
+    videos: Sequence[Video],
+    options: VideoOptions,
+    georeference: _Georeference,
+) -> list[Path]:
+    """Every video's folder (frames, metadata, lists), each written atomically."""
+    outputs = []
+    for video in tqdm(videos, desc="videos", unit="video", disable=None):
+        tmp = stack.enter_context(atomic_path(video.folder.root))
+        _write_video_folder(
+            video,
+            tmp,
+            _chunks(video, options),
+            georeference.thorough_lines,
+            georeference.rows[id(video)],
+            options,
+        )
+        outputs.append(video.folder.metadata)
+    return outputs
+
+
+def _full_metadata_table(videos: Sequence[Video], videos_root: Path) -> pd.DataFrame:
+    return pd.concat(
+        [v.table.assign(video=str(v.folder.root.relative_to(videos_root))) for v in videos],
+        ignore_index=True,
+    )
+
+
+def _finish(
+    videos: Sequence[Video],
+    kept: Sequence[KeptVideo],
+    cameras: dict[int, CameraRow],
+    root: _ImageRoot,
+    options: VideoOptions,
+) -> list[Path]:
+    """The inspection model of every video's telemetry and the new frames' sky masks."""
     outputs: list[Path] = []
-    with ExitStack() as stack:
-        # The database: a copy of the current one, earlier rows of our videos removed, ours added.
-        db_tmp = stack.enter_context(atomic_path(thorough_db))
-        if Path(thorough_db).is_file():
-            shutil.copy2(thorough_db, db_tmp)
-        if add_new:
-            for video in videos:
-                remove_images_under(db_tmp, f"{VIDEOS}/{video.resolution}/{video.info.stem}/")
-        else:
-            remove_images_under(db_tmp, f"{VIDEOS}/")
-        if db_tmp.exists():
-            ids = max_ids(db_tmp)
-        else:
-            ids = {"camera": 0, "image": 0, "rig": 0, "frame": 0}
-        cameras = _assign_cameras(videos, ids["camera"] + 1)
-        next_image = ids["image"] + 1
-        image_rows: list[ImageRow] = []
-        for video in videos:
-            n = len(video.table)
-            video.table["db_id"] = np.arange(next_image, next_image + n)
-            next_image += n
-            xyz = video.table[list(POSITION_COLUMNS)].to_numpy(dtype=np.float64)
-            prior = video.table["location_valid"].to_numpy() & np.isfinite(xyz).all(axis=1)
-            for name, image_id, camera_id, position, has in zip(
-                video.table["image_path"],
-                video.table["db_id"],
-                video.table["camera_id"],
-                xyz,
-                prior,
-                strict=True,
-            ):
-                image_rows.append(
-                    ImageRow(
-                        int(image_id), str(name), int(camera_id), tuple(position) if has else None
-                    )
-                )
-        write_rows(db_tmp, cameras, image_rows)
-        outputs.append(Path(thorough_db))
-
-        for video in tqdm(videos, desc="videos", unit="video", disable=None):
-            tmp = stack.enter_context(atomic_path(video.folder.root))
-            _write_video_folder(
-                video,
-                tmp,
-                ranges[video.info.stem + video.resolution],
-                thorough_georef,
-                georef_rows[id(video)],
-                options,
-            )
-            outputs.append(video.folder.metadata)
-        outputs += [k.folder.metadata for k in kept]
-
-        if not add_new:
-            tmp = stack.enter_context(atomic_path(thorough_path))
-            tmp.write_text(list_text(thorough))
-            tmp = stack.enter_context(atomic_path(root_georef))
-            tmp.write_text(list_text([*picture_georef, *thorough_georef]))
-        outputs += [p for p in (thorough_path, root_georef) if not add_new or p.is_file()]
-
-        full_metadata = None if options.full_metadata is None else Path(options.full_metadata)
-        if full_metadata is not None and videos:
-            tmp = stack.enter_context(atomic_path(full_metadata))
-            full = pd.concat(
-                [v.table.assign(video=str(v.folder.root.relative_to(videos_root))) for v in videos],
-                ignore_index=True,
-            )
-            if add_new:
-                _extended_full_metadata(full_metadata, full).to_csv(tmp, index=False)
-            else:
-                write_metadata(full, tmp)
-        if full_metadata is not None and (videos or (add_new and full_metadata.is_file())):
-            outputs.append(full_metadata)
-
     if videos:
         tables = [k.table for k in kept] + [v.table for v in videos]
         outputs += _write_inspection_model(
-            tables, {**_kept_cameras(kept), **cameras}, videos_root, options.output_format
+            tables, {**_kept_cameras(kept), **cameras}, root.videos, options.output_format
         )
     if options.mask_root is not None:
         frames = [
@@ -756,14 +761,112 @@ def videos_to_colmap(
             for f in video.table["frame"]
             if (video.folder.root / frame_name(video.info.stem, int(f))).is_file()
         ]
-        generate_sky_masks(frames, colmap_img_root, options.mask_root, overwrite=True)
-    georef = read_list(root_georef) if add_new else [*picture_georef, *thorough_georef]
-    return VideosResult(videos, thorough, georef, used_centroid, outputs, kept)
+        generate_sky_masks(frames, root.root, options.mask_root, overwrite=True)
+    return outputs
+
+
+def _all_videos(
+    found: _Probed,
+    root: _ImageRoot,
+    thorough_db: Path,
+    options: VideoOptions,
+    centroid: CentroidProvider,
+) -> VideosResult:
+    """Step 3 on a workspace: every video (again), the thorough scan sampled anew."""
+    videos = _load_videos(found, options, root.videos)
+    used_centroid = _centre(videos, centroid)
+    pictures = _picture_names(root.root, options.pic_ext)
+    _sample(videos, options, len(pictures))
+    picture_georef = [line for line in read_list(root.georef) if not line.startswith(f"{VIDEOS}/")]
+    fallback = None
+    if not picture_georef and not any(v.absolute for v in videos):
+        fallback = _georef_fallback(videos)
+        if fallback is not None:
+            logger.warning(
+                "no GPS at all: the relative positions of %s stand in for it in georef.txt "
+                "(scale only)",
+                fallback.source.path,
+            )
+    georeference = _georeference(videos, fallback)
+    logger.info(
+        "thorough scan: %d pictures and %d video frames (--total_frames %d)",
+        len(pictures),
+        len(georeference.thorough),
+        options.total_frames,
+    )
+    georef = [*picture_georef, *georeference.thorough_lines]
+    with ExitStack() as stack:
+        db_tmp = stack.enter_context(atomic_path(thorough_db))
+        cameras = _write_database(db_tmp, thorough_db, videos, [f"{VIDEOS}/"])
+        outputs = [thorough_db, *_write_video_folders(stack, videos, options, georeference)]
+        stack.enter_context(atomic_path(root.thorough_list)).write_text(
+            list_text(georeference.thorough)
+        )
+        stack.enter_context(atomic_path(root.georef)).write_text(list_text(georef))
+        outputs += [root.thorough_list, root.georef]
+        full_metadata = options.full_metadata
+        if full_metadata is not None and videos:
+            write_metadata(
+                _full_metadata_table(videos, root.videos),
+                stack.enter_context(atomic_path(full_metadata)),
+            )
+            outputs.append(full_metadata)
+    outputs += _finish(videos, [], cameras, root, options)
+    return VideosResult(videos, georeference.thorough, georef, used_centroid, outputs, [])
+
+
+def _add_new_videos(
+    found: _Probed,
+    root: _ImageRoot,
+    thorough_db: Path,
+    options: VideoOptions,
+    centroid: CentroidProvider,
+    video_folder: Path,
+) -> VideosResult:
+    """`--add_new_videos`: the videos not in the workspace yet, all their frames at low fps
+    and none in the thorough scan (which stays the one the model was made from)."""
+    thorough = read_list(root.thorough_list)
+    in_input = {_folder_key(info) for _, info in found}
+    kept = _kept_videos(root.videos, thorough_db, set(thorough), in_input)
+    there = {(k.resolution, k.folder.stem) for k in kept}
+    new = [(s, i) for s, i in found if _folder_key(i) not in there]
+    logger.info(
+        "--add_new_videos: %d videos kept as they are, %d new%s",
+        len(kept),
+        len(new),
+        "".join(f"\n  {s.path}" for s, _ in new),
+    )
+    if not new:
+        logger.warning("--add_new_videos: no new video in %s", video_folder)
+    videos = _load_videos(new, options, root.videos)
+    used_centroid = _centre(videos, centroid)
+    _no_sampling(videos, options)
+    earlier_georef = read_list(root.georef)
+    georeference = _georeference(videos, None)
+    georeference.thorough = thorough
+    georeference.thorough_lines = [line for line in earlier_georef if line.startswith(f"{VIDEOS}/")]
+    with ExitStack() as stack:
+        db_tmp = stack.enter_context(atomic_path(thorough_db))
+        removed = [f"{VIDEOS}/{video.resolution}/{video.info.stem}/" for video in videos]
+        cameras = _write_database(db_tmp, thorough_db, videos, removed)
+        outputs = [thorough_db, *_write_video_folders(stack, videos, options, georeference)]
+        outputs += [k.folder.metadata for k in kept]
+        outputs += [p for p in (root.thorough_list, root.georef) if p.is_file()]
+        full_metadata = options.full_metadata
+        if full_metadata is not None and videos:
+            table = _extended_full_metadata(
+                full_metadata, _full_metadata_table(videos, root.videos)
+            )
+            table.to_csv(stack.enter_context(atomic_path(full_metadata)), index=False)
+        if full_metadata is not None and (videos or full_metadata.is_file()):
+            outputs.append(full_metadata)
+    outputs += _finish(videos, kept, cameras, root, options)
+    return VideosResult(videos, thorough, earlier_georef, used_centroid, outputs, kept)
 
 
 def _write_inspection_model(
     tables: Sequence[pd.DataFrame],
-    cameras: dict[int, CameraSpec],
+    cameras: dict[int, CameraRow],
     folder: Path,
     output_format: str,
 ) -> list[Path]:

@@ -43,7 +43,13 @@ def build_parser() -> argparse.ArgumentParser:
         "--truth", type=Path, default=None, metavar="DIR",
         help="a synthetic scene's truth (DIR/truth of python -m rdc.synthetic): score the dataset",
     )  # fmt: skip
-    parser.add_argument("-v", "--verbose", action="count", default=0, help="-v info, -vv debug")
+    parser.add_argument(
+        "-v",
+        "--verbose",
+        action="count",
+        default=0,
+        help="progress by default, -v details, -vv everything",
+    )
     return parser
 
 

@@ -115,7 +115,7 @@ def write_report_safely(
         )
         logger.debug("report", exc_info=True)
         return None
-    logger.warning("report: %s", path)
+    logger.info("report: %s", path)
     return path
 
 

@@ -13,6 +13,7 @@ import re
 import numpy as np
 from scipy.spatial import cKDTree
 
+from rdc.frames import similarity_scale
 from rdc.report.clouds import lidar_points, sample_ply, transformed
 from rdc.report.context import ReportContext
 from rdc.report.html import Markup, figure, join, missing, number, paragraph, percent, table
@@ -28,7 +29,7 @@ _ICP_LINE = re.compile(r"registration: (scale .*)$")
 def similarity(matrix: np.ndarray) -> tuple[float, float, np.ndarray]:
     """(scale, rotation angle in degrees, translation) of a 4 x 4 similarity."""
     linear = matrix[:3, :3]
-    scale = float(np.cbrt(np.linalg.det(linear)))
+    scale = similarity_scale(matrix)
     rotation = linear / scale if scale > 0 else linear
     cosine = np.clip((np.trace(rotation) - 1) / 2, -1.0, 1.0)
     return scale, float(np.degrees(np.arccos(cosine))), matrix[:3, 3].copy()
@@ -52,7 +53,7 @@ def residuals_m(ctx: ReportContext, matrix: np.ndarray) -> tuple[np.ndarray, str
     if not workspace.georef_dense_ply.is_file():
         return None
     reconstruction = sample_ply(workspace.georef_dense_ply, RECONSTRUCTION_POINTS)
-    scale = float(np.cbrt(np.linalg.det(matrix[:3, :3])))
+    scale = similarity_scale(matrix)
     if workspace.lidar_with_normals.is_file():
         lidar, normals = sample_ply(workspace.lidar_with_normals, LIDAR_POINTS, normals=True)
         if normals is not None:

@@ -208,16 +208,13 @@ def _import_model(folder: Path, output: Path) -> Path:
 
 def _database_cameras(database: Path, names: Sequence[str] = ()) -> set[int]:
     """Cameras of `names` (default: of every image with keypoints)."""
-    db = pycolmap.Database.open(database)
-    try:
+    with pycolmap.Database.open(database) as db:
         wanted = set(names)
         return {
             image.camera_id
             for image in db.read_all_images()
             if (image.name in wanted if wanted else db.num_keypoints_for_image(image.image_id))
         }
-    finally:
-        db.close()
 
 
 def restore_frame(rec: pycolmap.Reconstruction, reference: pycolmap.Reconstruction) -> float:
@@ -411,11 +408,8 @@ class ColmapBackend:
 
     def build_vocab_tree(self, database: Path, output: Path, *, num_words: int = 4096) -> Path:
         self._database(database)
-        db = pycolmap.Database.open(database)
-        try:
+        with pycolmap.Database.open(database) as db:
             num_descriptors = db.num_descriptors()
-        finally:
-            db.close()
         if num_descriptors < 4 * num_words:
             num_words = max(16, num_descriptors // 4)
         logger.info(

@@ -26,12 +26,13 @@ import pycolmap
 from rdc.errors import RdcError
 from rdc.fsutil import atomic_path
 from rdc.gt.vis import Visibility, write_vis
+from rdc.layout import Workspace
 from rdc.lidar.cloud import PointCloud
 from rdc.lidar.io import write_ply
-from rdc.options import PipelineOptions
 from rdc.sfm.colmap_backend import ColmapBackend, supports_patch_match
 from rdc.sfm.models import read_model
 from rdc.sfm.native_log import native_output_to_log
+from rdc.step_options import DensificationStepOptions
 from rdc.steps import Context
 
 logger = logging.getLogger(__name__)
@@ -62,28 +63,29 @@ def sparse_cloud(rec: pycolmap.Reconstruction) -> tuple[PointCloud, Visibility]:
     return cloud, Visibility(offsets, np.asarray(indices, dtype=np.uint32))
 
 
-def _dense_by_colmap(ctx: Context, executable: Path) -> None:
-    options, workspace = ctx.options, ctx.layout.workspace
-    logger.warning("densification: patch-match stereo on CUDA by %s", executable)
+def _dense_by_colmap(
+    workspace: Workspace, executable: Path, depth_range: tuple[float, float]
+) -> None:
+    logger.info("densification: patch-match stereo on CUDA by %s", executable)
     ColmapBackend(executable).dense_cloud(
         workspace.georef_full,
         workspace.colmap_img_root,
         workspace.dense,
         workspace.georef_dense_ply,
-        depth_min=options.stereo_min_depth,
-        depth_max=options.stereo_max_depth,
+        depth_min=depth_range[0],
+        depth_max=depth_range[1],
         max_image_size=MAX_IMAGE_SIZE,
     )
 
 
-def patch_match_options(options: PipelineOptions) -> pycolmap.PatchMatchOptions:
+def patch_match_options(min_depth: float, max_depth: float) -> pycolmap.PatchMatchOptions:
     """The original's `patch_match_stereo` settings: geometric consistency, depths from
     `--stereo_min_depth` to `--stereo_max_depth` (metres: the model is georeferenced), images
     at most `MAX_IMAGE_SIZE` pixels (the size they were undistorted to)."""
     stereo = pycolmap.PatchMatchOptions()
     stereo.geom_consistency = True
-    stereo.depth_min = options.stereo_min_depth
-    stereo.depth_max = options.stereo_max_depth
+    stereo.depth_min = min_depth
+    stereo.depth_max = max_depth
     stereo.max_image_size = MAX_IMAGE_SIZE
     return stereo
 
@@ -98,11 +100,10 @@ def _cuda_failed(what: str, error: Exception, dense: Path) -> RdcError:
     )
 
 
-def _dense(ctx: Context) -> None:
+def _dense(workspace: Workspace, depth_range: tuple[float, float]) -> None:
     """The original's densification by a CUDA pycolmap; `RdcError` when its patch-match
     stereo or fusion fails (no cloud or `.vis` is left half-written)."""
-    options, workspace = ctx.options, ctx.layout.workspace
-    logger.warning("densification: patch-match stereo on CUDA (pycolmap)")
+    logger.info("densification: patch-match stereo on CUDA (pycolmap)")
     with native_output_to_log():
         if workspace.dense.exists():
             shutil.rmtree(workspace.dense)
@@ -116,7 +117,10 @@ def _dense(ctx: Context) -> None:
             undistort_options=undistort,
         )
         try:
-            pycolmap.patch_match_stereo(workspace.dense, options=patch_match_options(options))
+            pycolmap.patch_match_stereo(
+                workspace.dense,
+                options=patch_match_options(*depth_range),
+            )
         except (ValueError, RuntimeError) as error:  # a CPU build: "requires CUDA"
             raise _cuda_failed("patch-match stereo", error, workspace.dense) from error
         with atomic_path(workspace.georef_dense_ply) as tmp:
@@ -131,16 +135,27 @@ def _dense(ctx: Context) -> None:
         vis.replace(Path(f"{workspace.georef_dense_ply}.vis"))
 
 
-def run_densification(ctx: Context) -> list[Path]:
-    workspace = ctx.layout.workspace
+def run_densification(ctx: Context[DensificationStepOptions]) -> list[Path]:
+    """Step 7 (module docstring)."""
+    options = ctx.options
+    return densify(
+        ctx.layout.workspace, options.colmap, (options.stereo_min_depth, options.stereo_max_depth)
+    )
+
+
+def densify(
+    workspace: Workspace, colmap: Path | None, depth_range: tuple[float, float]
+) -> list[Path]:
+    """The cloud of the workspace's `georef_full`: dense by the CUDA `colmap` executable
+    or a CUDA pycolmap (patch-match stereo between the depths of `depth_range`, metres),
+    else sparse (module docstring); the PLY and its `.vis`."""
     if not workspace.georef_full.is_dir():
         raise RdcError("no georef_full model", path=workspace.georef_full, fix="run step 6 first")
     vis_path = Path(f"{workspace.georef_dense_ply}.vis")
-    colmap = ctx.options.colmap
     if colmap is not None and supports_patch_match(colmap):
-        _dense_by_colmap(ctx, Path(colmap))
+        _dense_by_colmap(workspace, Path(colmap), depth_range)
     elif pycolmap.has_cuda:
-        _dense(ctx)
+        _dense(workspace, depth_range)
     else:
         if colmap is not None:
             logger.warning("%s has no CUDA: it cannot run patch_match_stereo", colmap)

@@ -26,12 +26,9 @@ def picture_pairs_by_inliers(database: Path, names: Sequence[str]) -> list[tuple
     """Image-id pairs of two pictures among `names` with a verified geometry of at least
     `MIN_INLIERS` inliers, the best connected first."""
     wanted = {n for n in names if n.startswith(f"{INDIVIDUAL_PICTURES}/")}
-    db = pycolmap.Database.open(database)
-    try:
+    with pycolmap.Database.open(database) as db:
         pictures = {i.image_id for i in db.read_all_images() if i.name in wanted}
         pair_ids, counts = db.read_two_view_geometry_num_inliers()
-    finally:
-        db.close()
     scored = []
     for pair_id, count in zip(pair_ids, counts, strict=True):
         first, second = pycolmap.pair_id_to_image_pair(pair_id)

@@ -11,7 +11,9 @@ c. the low-fps frames (`lowfps.txt`) added to a copy of `scan_thorough.db`,
    georeferenced frame; it is merged into `Thorough/georef_full`;
 d. each chunk (`full_chunk_<n>.txt`) added to its own copy of the low-fps
    database, matched the same way and registered into the low-fps model
-   without moving it;
+   without moving it; with `--triangulate`, its points triangulated again with the
+   new frames and a short bundle adjustment of the new frames (the original's
+   optional one), the low-fps model's images held;
 e. the chunks merged, then only this video's frames kept (`final`), optionally
    filtered (`--filter_models`, the interpolated frames listed);
 f. the video's models (without the databases) copied to `Raw_output/models`
@@ -34,17 +36,18 @@ import numpy as np
 import pandas as pd
 import pycolmap
 
+from rdc.database import keep_only_images
 from rdc.errors import RdcError
 from rdc.fsutil import atomic_path, write_text_atomic
-from rdc.layout import VideoFolder, VideoWorkspace
+from rdc.layout import RawOutput, VideoFolder, VideoWorkspace, Workspace
 from rdc.media.add_frames import add_frames_to_database
-from rdc.media.database import keep_only_images
 from rdc.media.extraction import extract_frames
 from rdc.media.lists import read_list
 from rdc.media.metadata import read_video_metadata
 from rdc.media.sky import generate_sky_masks
 from rdc.sfm.align import merge_models
 from rdc.sfm.backend import (
+    BundleOptions,
     ExtractionOptions,
     MappingOptions,
     MatchingOptions,
@@ -60,12 +63,16 @@ from rdc.sfm.thorough import (
     workspace_vocab_tree,
 )
 from rdc.sfm.video_model import extract_video, filter_video_model
-from rdc.steps import Context, step_named
+from rdc.step_options import LocalizationStepOptions
+from rdc.steps import Context, UnitTracker, step_named
 from rdc.video_status import write_not_localized
 
 logger = logging.getLogger(__name__)
 
 SEQUENTIAL_OVERLAP = 10
+CHUNK_BUNDLE_ITERATIONS = 10
+"""The original's optional `bundle_adjuster --BundleAdjustment.max_num_iterations 10` of a
+chunk model, run with `--triangulate`."""
 
 
 @dataclass(frozen=True)
@@ -103,17 +110,25 @@ def _copy_database(
 
 
 class VideoLocalizer:
-    def __init__(self, ctx: Context, backend: PhotogrammetryBackend):
-        self.ctx = ctx
-        self.options = ctx.options
-        self.workspace = ctx.layout.workspace
+    def __init__(
+        self,
+        workspace: Workspace,
+        raw: RawOutput,
+        options: LocalizationStepOptions,
+        backend: PhotogrammetryBackend,
+    ):
+        self.options = options
+        self.workspace = workspace
+        self.raw = raw
         self.backend = backend
         self._vocab_tree: Path | None = None
 
     def vocab_tree(self) -> Path:
         """The tree for loop detection: `--vocab_tree`, or one built from the thorough database."""
         if self._vocab_tree is None:
-            self._vocab_tree = workspace_vocab_tree(self.options, self.workspace, self.backend)
+            self._vocab_tree = workspace_vocab_tree(
+                self.options.vocab_tree, self.workspace, self.backend
+            )
         return self._vocab_tree
 
     def _extract_and_match(self, database: Path, names: list[str]) -> None:
@@ -145,7 +160,7 @@ class VideoLocalizer:
         metadata = read_video_metadata(folder.metadata)
 
         # a. every frame, b. their sky masks
-        logger.warning("%s: extracting all %d frames", stem, len(metadata))
+        logger.info("%s: extracting all %d frames", stem, len(metadata))
         extract_frames(
             video.source, folder.root, stem, None, ffmpeg=options.ffmpeg, skip_existing=True
         )
@@ -199,10 +214,14 @@ class VideoLocalizer:
                     video_ws.chunk_model(n),
                     names,
                 )
-                logger.warning(
+                logger.info(
                     "%s chunk %d: %d of %d frames registered",
                     stem, n, len(report.registered), len(names),
                 )  # fmt: skip
+                if options.triangulate:
+                    self._refine_chunk(
+                        video_ws.chunk_db(n), video_ws.chunk_model(n), constant, localized
+                    )
                 full = merge_models(full, read_model(video_ws.chunk_model(n)))
                 if options.save_space:
                     video_ws.chunk_db(n).unlink()
@@ -218,7 +237,7 @@ class VideoLocalizer:
         write_model(final, video_ws.final_model, "txt")
         write_text_atomic(video_ws.interpolated_frames, "".join(f"{n}\n" for n in interpolated))
         registered = final.num_reg_images() - len(interpolated)
-        logger.warning(
+        logger.info(
             "%s: %d of %d frames localized (%.1f %%), %d interpolated",
             stem, registered, len(metadata), 100 * registered / max(1, len(metadata)),
             len(interpolated),
@@ -226,11 +245,39 @@ class VideoLocalizer:
 
         return LocalizedVideo(video, final, registered, len(metadata), metadata)
 
+    def _refine_chunk(
+        self, database: Path, model: Path, constant_cameras: frozenset[int], held: set[str]
+    ) -> None:
+        """`--triangulate`: the chunk's points triangulated again with its new frames, then
+        the original's optional bundle adjustment (`CHUNK_BUNDLE_ITERATIONS` iterations),
+        the images of the low-fps model (`held`: thorough and low-fps frames) and the
+        cameras known from metadata held, so that the model keeps its georeferenced frame."""
+        root = self.workspace.colmap_img_root
+        before = read_model(model)
+        self.backend.triangulate(model, database, root, model)
+        rec = read_model(model)
+        held_ids = frozenset(i for i in rec.reg_image_ids() if rec.images[i].name in held)
+        self.backend.bundle_adjust(
+            model,
+            model,
+            BundleOptions(
+                max_num_iterations=CHUNK_BUNDLE_ITERATIONS,
+                constant_camera_ids=constant_cameras,
+                constant_image_ids=held_ids,
+            ),
+        )
+        logger.info(
+            "chunk re-triangulated (%d -> %d points) and adjusted, %d images held",
+            before.num_points3D(),
+            rec.num_points3D(),
+            len(held_ids),
+        )
+
     def publish(self, localized: LocalizedVideo) -> VideoWorkspace:
         """f. The video's models and frames into the raw output; the workspace freed."""
         video, stem = localized.video, localized.video.folder.stem
         video_ws = self.workspace.video_workspace(video.resolution, stem)
-        raw = self.ctx.layout.raw
+        raw = self.raw
         raw_models = raw.video_models(video.resolution, stem)
         with atomic_path(raw_models.root) as tmp:
             shutil.copytree(video_ws.root, tmp, ignore=shutil.ignore_patterns("*.db", ".*"))
@@ -247,7 +294,7 @@ class VideoLocalizer:
 
     def unpublish(self, video: VideoToLocalize) -> None:
         """Remove what an earlier run published of a video that is not localized now."""
-        raw = self.ctx.layout.raw
+        raw = self.raw
         for folder in (
             raw.video_models(video.resolution, video.folder.stem).root,
             raw.video_folder(video.resolution, video.folder.stem).root,
@@ -302,22 +349,34 @@ def video_positions(metadata: pd.DataFrame) -> dict[str, np.ndarray]:
     )
 
 
-def run_video_localization(ctx: Context) -> list[Path]:
-    workspace = ctx.layout.workspace
+def run_video_localization(ctx: Context[LocalizationStepOptions]) -> list[Path]:
+    """Step 6 (module docstring), a unit (resumable) per video."""
+    units = ctx.units(step_named("video_localization")) if ctx.runner is not None else None
+    return localize_videos(ctx.layout.workspace, ctx.layout.raw, ctx.options, units)
+
+
+def localize_videos(
+    workspace: Workspace,
+    raw: RawOutput,
+    options: LocalizationStepOptions,
+    units: UnitTracker | None = None,
+) -> list[Path]:
+    """Every video of the workspace localized in the georeferenced model, its final model
+    published in `raw`; a video that cannot be is listed in `videos_not_localized.json`
+    and skipped. `units` skips and records the videos done."""
     if not workspace.georef.is_dir():
         raise RdcError("no georeferenced model", path=workspace.georef, fix="run step 5 first")
     videos = videos_to_localize(workspace.videos)
     if not videos:
         logger.warning("no video to localize")
         return []
-    localizer = VideoLocalizer(ctx, backend_for(ctx.options))
-    units = ctx.units(step_named("video_localization"))
+    localizer = VideoLocalizer(workspace, raw, options, backend_for(options.colmap))
     outputs: list[Path] = []
     failed: dict[str, str] = {}
     for video in videos:
         key = f"{video.resolution}/{video.folder.stem}"
-        final = ctx.layout.raw.video_models(video.resolution, video.folder.stem).final_model
-        if units.is_done(key):
+        final = raw.video_models(video.resolution, video.folder.stem).final_model
+        if units is not None and units.is_done(key):
             outputs.append(final)
             continue
         started = time.time()
@@ -332,7 +391,8 @@ def run_video_localization(ctx: Context) -> list[Path]:
             failed[key] = "; ".join(found)
             continue
         localizer.publish(localized)
-        units.mark_done(key, outputs=[final], started=started)
+        if units is not None:
+            units.mark_done(key, outputs=[final], started=started)
         outputs.append(final)
     write_not_localized(workspace.videos_not_localized, failed)
     if not outputs:

@@ -32,7 +32,7 @@ from rdc.errors import RdcError
 from rdc.fsutil import atomic_path
 from rdc.layout import Workspace
 from rdc.media.lists import list_text, read_list
-from rdc.options import MatchMethod, PipelineOptions
+from rdc.options import MatchMethod
 from rdc.sfm.align import merge_models
 from rdc.sfm.backend import (
     BundleOptions,
@@ -47,6 +47,7 @@ from rdc.sfm.backend import (
 from rdc.sfm.models import images_by_name, model_format, read_model, write_model
 from rdc.sfm.pycolmap_backend import images_without_features
 from rdc.sfm.thorough import backend_for, workspace_vocab_tree
+from rdc.step_options import NewPicturesRegistrationStepOptions
 from rdc.steps import Context
 
 logger = logging.getLogger(__name__)
@@ -72,17 +73,14 @@ def base_model(workspace: Workspace) -> Path:
 
 
 def _images_with_features(database: Path) -> list[str]:
-    db = pycolmap.Database.open(database)
-    try:
+    with pycolmap.Database.open(database) as db:
         names = [image.name for image in db.read_all_images()]
-    finally:
-        db.close()
     without = set(images_without_features(database, names))
     return [name for name in names if name not in without]
 
 
 def _pairing(
-    options: PipelineOptions,
+    options: NewPicturesRegistrationStepOptions,
     workspace: Workspace,
     backend: PhotogrammetryBackend,
     new: list[str],
@@ -101,7 +99,7 @@ def _pairing(
     path = scratch / "new_pictures.txt"
     path.write_text(list_text(new))
     return VocabTreePairing(
-        vocab_tree=workspace_vocab_tree(options, workspace, backend),
+        vocab_tree=workspace_vocab_tree(options.vocab_tree, workspace, backend),
         num_images=min(100, max(5, len(candidates) - 1)),
         match_list=path,
     )
@@ -120,17 +118,17 @@ def _without(rec: pycolmap.Reconstruction, names: set[str]) -> int:
 def _reset_cameras(rec: pycolmap.Reconstruction, database: Path) -> None:
     """Give the cameras no registered image uses their parameters in `database` back."""
     used = {rec.images[i].camera_id for i in rec.reg_image_ids()}
-    db = pycolmap.Database.open(database)
-    try:
+    with pycolmap.Database.open(database) as db:
         for camera_id, camera in rec.cameras.items():
             if camera_id not in used and db.exists_camera(camera_id):
                 camera.params = db.read_camera(camera_id).params
-    finally:
-        db.close()
 
 
 def register_new_pictures(
-    options: PipelineOptions, workspace: Workspace, backend: PhotogrammetryBackend, new: list[str]
+    options: NewPicturesRegistrationStepOptions,
+    workspace: Workspace,
+    backend: PhotogrammetryBackend,
+    new: list[str],
 ) -> list[str]:
     """Steps 1 to 4 of the module docstring; the names of the pictures registered."""
     database, root = workspace.thorough_db, workspace.colmap_img_root
@@ -148,7 +146,7 @@ def register_new_pictures(
             source = write_model(base, Path(scratch) / "base")
         fixed_images = frozenset(base.reg_image_ids())
         fixed_cameras = frozenset(base.images[i].camera_id for i in fixed_images)
-        logger.warning(
+        logger.info(
             "registering %d new pictures into %s (%d images)", len(new), into, len(fixed_images)
         )
         with atomic_path(workspace.georef_extended) as extended:
@@ -200,14 +198,14 @@ def register_new_pictures(
     for camera_id in {rec.images[by_name[n]].camera_id for n in registered} - fixed_cameras:
         merged.cameras[camera_id].params = list(rec.cameras[camera_id].params)  # as refined now
     write_model(merged, workspace.georef_full)
-    logger.warning("%d of %d new pictures registered", len(registered), len(new))
+    logger.info("%d of %d new pictures registered", len(registered), len(new))
     return registered
 
 
-def run(ctx: Context) -> list[Path]:
+def run(ctx: Context[NewPicturesRegistrationStepOptions]) -> list[Path]:
     """Step 2 of `picture_localization.py` (module docstring)."""
     workspace = ctx.layout.workspace
     register_new_pictures(
-        ctx.options, workspace, backend_for(ctx.options), read_new_pictures(workspace)
+        ctx.options, workspace, backend_for(ctx.options.colmap), read_new_pictures(workspace)
     )
     return [workspace.georef_extended, workspace.georef_full]

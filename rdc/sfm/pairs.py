@@ -59,8 +59,7 @@ def database_priors(
     (name -> `cam_from_world` rotation) give the viewing directions."""
     rotations = rotations or {}
     wanted = set(names)
-    db = pycolmap.Database.open(database)
-    try:
+    with pycolmap.Database.open(database) as db:
         cameras = {c.camera_id: c for c in db.read_all_cameras()}
         images = {i.image_id: i for i in db.read_all_images() if i.name in wanted}
         positions = {
@@ -68,8 +67,6 @@ def database_priors(
             for p in db.read_all_pose_priors()
             if p.corr_data_id.sensor_id.type == pycolmap.SensorType.CAMERA
         }
-    finally:
-        db.close()
     priors = {}
     for image_id, image in images.items():
         position = positions.get(image_id)

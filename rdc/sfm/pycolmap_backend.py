@@ -13,7 +13,6 @@ from __future__ import annotations
 import contextlib
 import logging
 import shutil
-import sqlite3
 import tempfile
 from collections.abc import Iterator, Sequence
 from pathlib import Path
@@ -23,8 +22,8 @@ import numpy as np
 import pycolmap
 from PIL import Image
 
+from rdc.database import position_uncertainty, sqlite_connection
 from rdc.fsutil import atomic_path
-from rdc.media.database import position_uncertainty
 from rdc.sfm.backend import (
     BundleOptions,
     ExhaustivePairing,
@@ -63,8 +62,7 @@ def ensure_descriptors(database: Path) -> list[str]:
     Returns the names of those images. Vocabulary-tree matching and loop
     detection abort the whole process on an image without descriptors.
     """
-    db = pycolmap.Database.open(database)
-    try:
+    with pycolmap.Database.open(database) as db:
         empty = []
         for image in db.read_all_images():
             if not db.exists_keypoints(image.image_id):
@@ -73,8 +71,6 @@ def ensure_descriptors(database: Path) -> list[str]:
                 db.write_descriptors(image.image_id, _empty_descriptors())
                 empty.append(image.name)
         return empty
-    finally:
-        db.close()
 
 
 def forget_empty_features(database: Path, names: Sequence[str]) -> None:
@@ -82,27 +78,23 @@ def forget_empty_features(database: Path, names: Sequence[str]) -> None:
     COLMAP's extractor skips an image that already has them, empty or not."""
     if not Path(database).is_file():
         return
-    with contextlib.closing(sqlite3.connect(database)) as db:
+    with sqlite_connection(Path(database)) as db:
         db.execute("CREATE TEMP TABLE wanted (name TEXT PRIMARY KEY)")
         db.executemany("INSERT OR IGNORE INTO wanted VALUES (?)", [(n,) for n in names])
         ids = "SELECT image_id FROM images WHERE name IN (SELECT name FROM wanted)"
         for table in ("keypoints", "descriptors"):
             db.execute(f"DELETE FROM {table} WHERE rows = 0 AND image_id IN ({ids})")
-        db.commit()
 
 
 def images_without_features(database: Path, names: Sequence[str]) -> list[str]:
     """Those of `names` that have no row, or no keypoints, in `database`."""
-    db = pycolmap.Database.open(database)
-    try:
+    with pycolmap.Database.open(database) as db:
         without = []
         for name in names:
             image = db.read_image_with_name(name)
             if image is None or db.num_keypoints_for_image(image.image_id) == 0:
                 without.append(name)
         return without
-    finally:
-        db.close()
 
 
 class PycolmapBackend:
@@ -206,15 +198,12 @@ class PycolmapBackend:
                 raise TypeError(f"unknown pairing {pairing!r}")
 
     def build_vocab_tree(self, database: Path, output: Path, *, num_words: int = 4096) -> Path:
-        db = pycolmap.Database.open(database)
-        try:
+        with pycolmap.Database.open(database) as db:
             chunks = [
                 db.read_descriptors(image.image_id).data
                 for image in db.read_all_images()
                 if db.exists_descriptors(image.image_id)
             ]
-        finally:
-            db.close()
         descriptors = np.concatenate([c for c in chunks if len(c)], axis=0)
         available = len(descriptors)
         if available > TREE_DESCRIPTORS_PER_WORD * num_words:
@@ -302,14 +291,11 @@ class PycolmapBackend:
         min_num_matches: int = 15,
     ) -> RegistrationReport:
         rec = read_model(input_model)
-        db = pycolmap.Database.open(database)
-        try:
+        with pycolmap.Database.open(database) as db:
             cache_options = pycolmap.DatabaseCacheOptions()
             cache_options.min_num_matches = min_num_matches
             with native_output_to_log():
                 cache = pycolmap.DatabaseCache.create(db, cache_options)
-        finally:
-            db.close()
         mapper = pycolmap.IncrementalMapper(cache)
         mapper_options = pycolmap.IncrementalMapperOptions()
         triangulation = pycolmap.IncrementalTriangulatorOptions()

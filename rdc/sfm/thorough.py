@@ -29,7 +29,7 @@ from rdc.frames import cam_from_world_from_ned_quat
 from rdc.fsutil import atomic_path
 from rdc.layout import VIDEOS, Workspace
 from rdc.media.metadata import QUATERNION_COLUMNS, read_video_metadata
-from rdc.options import MatchMethod, PipelineOptions
+from rdc.options import MatchMethod
 from rdc.sfm.align import georegister, read_georef
 from rdc.sfm.backend import (
     BundleOptions,
@@ -48,6 +48,7 @@ from rdc.sfm.models import model_format, read_model, write_model
 from rdc.sfm.pairs import database_priors, prior_pairs, sequence_pairs, write_pairs
 from rdc.sfm.pycolmap_backend import PycolmapBackend
 from rdc.sfm.quality import GPS_NOISE_M, Gate, ModelQuality, model_quality, problems
+from rdc.step_options import GeoregistrationStepOptions, SfmStepOptions, ThoroughStepOptions
 from rdc.steps import Context
 
 logger = logging.getLogger(__name__)
@@ -62,13 +63,13 @@ the small demo scene's 100 images (4950 pairs) took 18 minutes on 2 busy cores."
 IMAGE_SUFFIXES = (".jpg", ".jpeg", ".png")
 
 
-def backend_for(options: PipelineOptions) -> PhotogrammetryBackend:
-    """The photogrammetry backend the options ask for: the `--colmap` executable (checked:
-    it must run `colmap help` and be COLMAP 3), else pycolmap."""
-    if options.colmap is not None:
+def backend_for(colmap: Path | None) -> PhotogrammetryBackend:
+    """The photogrammetry backend of `--colmap`: that executable (checked: it must run
+    `colmap help` and be COLMAP 3), else pycolmap."""
+    if colmap is not None:
         from rdc.sfm.colmap_backend import ColmapBackend
 
-        return ColmapBackend(options.colmap)
+        return ColmapBackend(colmap)
     return PycolmapBackend()
 
 
@@ -87,14 +88,11 @@ def thorough_images(workspace: Workspace) -> list[str]:
 
 def known_video_cameras(database: Path) -> frozenset[int]:
     """Cameras of video frames whose intrinsics come from metadata (a prior focal length)."""
-    db = pycolmap.Database.open(database)
-    try:
+    with pycolmap.Database.open(database) as db:
         known = {c.camera_id for c in db.read_all_cameras() if c.has_prior_focal_length}
         used = {
             image.camera_id for image in db.read_all_images() if image.name.startswith(f"{VIDEOS}/")
         }
-    finally:
-        db.close()
     return frozenset(known & used)
 
 
@@ -124,13 +122,13 @@ def _is_colmap3_tree(tree: Path) -> bool:
 
 
 def workspace_vocab_tree(
-    options: PipelineOptions, workspace: Workspace, backend: PhotogrammetryBackend
+    vocab_tree: Path | None, workspace: Workspace, backend: PhotogrammetryBackend
 ) -> Path:
     """`--vocab_tree`, else the workspace's `indexed_vocab_tree.bin`, built from the thorough
     database's descriptors when it is not there yet (or was built by a COLMAP 3 executable
     and the backend is pycolmap's)."""
-    if options.vocab_tree is not None:
-        return _checked_vocab_tree(options.vocab_tree, backend)
+    if vocab_tree is not None:
+        return _checked_vocab_tree(vocab_tree, backend)
     tree = workspace.indexed_vocab_tree
     if tree.is_file() and not (isinstance(backend, PycolmapBackend) and _is_colmap3_tree(tree)):
         return tree
@@ -138,14 +136,17 @@ def workspace_vocab_tree(
 
 
 def _pairing(
-    ctx: Context, backend: PhotogrammetryBackend, names: list[str], pairs_file: Path
+    workspace: Workspace,
+    options: SfmStepOptions,
+    backend: PhotogrammetryBackend,
+    names: list[str],
+    pairs_file: Path,
 ) -> Pairing:
-    options, workspace = ctx.options, ctx.layout.workspace
     n_images = len(names)
     if options.match_method is MatchMethod.EXHAUSTIVE:
         return ExhaustivePairing()
     if options.match_method is MatchMethod.SPATIAL:
-        orientations, _ = video_priors(ctx.full_metadata)
+        orientations, _ = video_priors(workspace.full_metadata)
         priors = database_priors(workspace.thorough_db, names, orientations)
         if len(priors) >= 2 and not any(" " in name for name in names):
             pairs = prior_pairs(priors)
@@ -175,9 +176,15 @@ def prior_positions(database: Path, names: list[str]) -> dict[str, np.ndarray]:
     return {name: prior.position for name, prior in database_priors(database, names).items()}
 
 
-def run_thorough(ctx: Context) -> list[Path]:
-    options, workspace = ctx.options, ctx.layout.workspace
-    backend = backend_for(options)
+def run_thorough(ctx: Context[ThoroughStepOptions]) -> list[Path]:
+    """Step 4 (module docstring)."""
+    return [thorough_photogrammetry(ctx.layout.workspace, ctx.options)]
+
+
+def thorough_photogrammetry(workspace: Workspace, options: ThoroughStepOptions) -> Path:
+    """Features, matches and the gated mapping of the workspace's thorough images
+    (`thorough_images`) into `Thorough/<n>`; the model kept."""
+    backend = backend_for(options.colmap)
     names = thorough_images(workspace)
     if len(names) < 2:
         raise RdcError(
@@ -187,7 +194,7 @@ def run_thorough(ctx: Context) -> list[Path]:
         )
     if not workspace.thorough_db.is_file():
         raise RdcError("no database", path=workspace.thorough_db, fix="run steps 2 and 3 first")
-    logger.warning("thorough photogrammetry on %d images", len(names))
+    logger.info("thorough photogrammetry on %d images", len(names))
     database = workspace.thorough_db
     backend.extract_features(
         database,
@@ -204,12 +211,14 @@ def run_thorough(ctx: Context) -> list[Path]:
     )
     with tempfile.TemporaryDirectory(prefix="rdc_pairs_") as scratch:
         backend.match(
-            database, _pairing(ctx, backend, names, Path(scratch) / "pairs.txt"), matching
+            database,
+            _pairing(workspace, options, backend, names, Path(scratch) / "pairs.txt"),
+            matching,
         )
-    mapping = ThoroughMapping(ctx, backend, names)
+    mapping = ThoroughMapping(workspace, options, backend, names)
     with atomic_path(workspace.thorough) as tmp:
         best = mapping.run(tmp, matching)
-    return [workspace.thorough / best.name]
+    return workspace.thorough / best.name
 
 
 class ThoroughMapping:
@@ -228,16 +237,17 @@ class ThoroughMapping:
 
     def __init__(
         self,
-        ctx: Context,
+        workspace: Workspace,
+        options: ThoroughStepOptions,
         backend: PhotogrammetryBackend,
         names: list[str],
         gate: Gate | None = None,
     ):
-        self.ctx = ctx
+        self.options = options
         self.gate = gate or Gate()
         self.backend = backend
         self.names = names
-        self.workspace = ctx.layout.workspace
+        self.workspace = workspace
         self.database = self.workspace.thorough_db
         self.positions = prior_positions(self.database, names)
         self.use_priors = len(self.positions) >= 3 and isinstance(backend, PycolmapBackend)
@@ -290,7 +300,7 @@ class ThoroughMapping:
                 self.workspace.colmap_img_root,
                 folder,
                 MappingOptions(
-                    multiple_models=self.ctx.options.multiple_models,
+                    multiple_models=self.options.multiple_models,
                     constant_camera_ids=self.constant,
                     image_names=tuple(self.names),
                     initial_pair=start,
@@ -302,7 +312,7 @@ class ThoroughMapping:
             logger.warning("mapping %d (%s): %s", number, how, error)
             return folder / "0", ["the mapper built no model"]
         best = models[0]
-        if not self.ctx.options.multiple_models:
+        if not self.options.multiple_models:
             for other in models[1:]:
                 shutil.rmtree(other)
         self._second_chance(best)
@@ -343,7 +353,7 @@ class ThoroughMapping:
         left_out = [n for n in self.names if n not in posed]
         if not left_out:
             return
-        tree = workspace_vocab_tree(self.ctx.options, self.workspace, self.backend)
+        tree = workspace_vocab_tree(self.options.vocab_tree, self.workspace, self.backend)
         with tempfile.TemporaryDirectory(prefix="rdc_left_out_") as scratch:
             listed = Path(scratch) / "left_out.txt"
             listed.write_text("".join(f"{n}\n" for n in left_out))
@@ -354,7 +364,7 @@ class ThoroughMapping:
                     num_images=min(50, max(5, len(self.names) - 1)),
                     match_list=listed,
                 ),
-                MatchingOptions(max_num_matches=self.ctx.options.max_num_matches),
+                MatchingOptions(max_num_matches=self.options.max_num_matches),
             )
         report = self.backend.register(
             self.database, self.workspace.colmap_img_root, model, model, left_out
@@ -411,11 +421,18 @@ def video_priors(
     return orientations, groups
 
 
-def run_georegistration(ctx: Context) -> list[Path]:
-    workspace = ctx.layout.workspace
+def run_georegistration(ctx: Context[GeoregistrationStepOptions]) -> list[Path]:
+    """Step 5 (module docstring)."""
+    return georegister_thorough(ctx.layout.workspace)
+
+
+def georegister_thorough(workspace: Workspace) -> list[Path]:
+    """The biggest thorough model aligned onto the GPS of `georef.txt`, with the video
+    orientations and per-video GPS bias of `full_metadata`, gated; written as
+    `Thorough/georef` and `Thorough/georef_full`."""
     rec = read_model(biggest_model(workspace.thorough))
     references = read_georef(workspace.georef_txt) if workspace.georef_txt.is_file() else {}
-    orientations, groups = video_priors(ctx.full_metadata)
+    orientations, groups = video_priors(workspace.full_metadata)
     names = [im.name for im in rec.images.values()]
     georegister(
         rec,

@@ -26,7 +26,7 @@ logger = logging.getLogger(__name__)
 REQUIRED_COLUMNS = ("image_path", "time")
 
 
-def read_video_metadata(path: Path) -> pd.DataFrame:
+def read_frames_in_time_order(path: Path) -> pd.DataFrame:
     """A video's metadata.csv (`rdc.media.metadata`), sorted by time, times checked unique."""
     metadata = media_metadata.read_video_metadata(path, required=REQUIRED_COLUMNS)
     if metadata["time"].duplicated().any():

@@ -54,7 +54,13 @@ def build_parser() -> argparse.ArgumentParser:
         "sidecar, positions only), mixed (Parrot, DJI 1 Hz SRT with gimbal angles, DJI "
         "per-frame SRT and CSV in turn)",
     )
-    parser.add_argument("-v", "--verbose", action="count", default=0, help="-v info, -vv debug")
+    parser.add_argument(
+        "-v",
+        "--verbose",
+        action="count",
+        default=0,
+        help="progress by default, -v details, -vv everything",
+    )
     parser.add_argument("--log", type=Path, default=None, help="also log everything to this file")
     return parser
 

@@ -14,7 +14,7 @@ SENSOR_WIDTH_MM = 6.17
 
 
 @dataclass(frozen=True)
-class CameraSpec:
+class SyntheticCamera:
     """A COLMAP camera: model name, image size (pixels) and parameters in COLMAP order."""
 
     model: str
@@ -51,12 +51,12 @@ class CameraSpec:
         points = np.ascontiguousarray(points_cam, dtype=np.float64)
         return np.asarray(self.colmap().img_from_cam(points))
 
-    def scaled(self, factor: int) -> CameraSpec:
+    def scaled(self, factor: int) -> SyntheticCamera:
         """The camera of images downscaled by an integer `factor` (focal and centre / factor)."""
         if self.model != "PINHOLE":
             raise ValueError(f"only PINHOLE cameras are scaled here, not {self.model}")
         fx, fy, cx, cy = self.params
-        return CameraSpec(
+        return SyntheticCamera(
             "PINHOLE",
             self.width // factor,
             self.height // factor,
@@ -73,7 +73,7 @@ class CameraSpec:
         }
 
     @classmethod
-    def from_json(cls, data: dict[str, Any]) -> CameraSpec:
+    def from_json(cls, data: dict[str, Any]) -> SyntheticCamera:
         """Inverse of `to_json`."""
         return cls(
             str(data["camera_model"]),
@@ -88,21 +88,23 @@ def focal_from_hfov(width: int, hfov_deg: float) -> float:
     return width / 2 / np.tan(np.radians(hfov_deg) / 2)
 
 
-def video_camera(size: tuple[int, int], hfov_deg: float, focal_scale: float = 1.0) -> CameraSpec:
+def video_camera(
+    size: tuple[int, int], hfov_deg: float, focal_scale: float = 1.0
+) -> SyntheticCamera:
     """PINHOLE video camera: square pixels, principal point slightly off the image centre."""
     w, h = size
     f = round(focal_from_hfov(w, hfov_deg) * focal_scale, 3)
-    return CameraSpec(
+    return SyntheticCamera(
         "PINHOLE", w, h, (f, f, round(w / 2 + 0.004 * w, 3), round(h / 2 - 0.003 * h, 3))
     )
 
 
-def picture_camera(size: tuple[int, int], hfov_deg: float, variant: int) -> CameraSpec:
+def picture_camera(size: tuple[int, int], hfov_deg: float, variant: int) -> SyntheticCamera:
     """OPENCV picture camera with a real radial and tangential distortion (k1, k2, p1, p2)."""
     w, h = size
     f = focal_from_hfov(w, hfov_deg) * (1.0, 1.12)[variant]
     k1, k2, p1, p2 = ((-0.06, 0.025, 0.0006, -0.0004), (-0.035, 0.012, -0.0003, 0.0005))[variant]
-    return CameraSpec(
+    return SyntheticCamera(
         "OPENCV",
         w,
         h,

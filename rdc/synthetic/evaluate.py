@@ -355,7 +355,13 @@ def build_parser() -> argparse.ArgumentParser:
         help="converted dataset folder (holding <WxH>/<stem>/)",
     )
     parser.add_argument("--output", type=Path, default=None, help="also write the JSON here")
-    parser.add_argument("-v", "--verbose", action="count", default=0, help="-v info, -vv debug")
+    parser.add_argument(
+        "-v",
+        "--verbose",
+        action="count",
+        default=0,
+        help="progress by default, -v details, -vv everything",
+    )
     return parser
 
 

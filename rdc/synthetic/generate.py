@@ -19,7 +19,7 @@ from rdc.errors import RdcError
 from rdc.frames import translation_from_centre
 from rdc.fsutil import atomic_path
 from rdc.synthetic import truth as truth_files
-from rdc.synthetic.cameras import CameraSpec, picture_camera, video_camera
+from rdc.synthetic.cameras import SyntheticCamera, picture_camera, video_camera
 from rdc.synthetic.lidar import LidarScan, ScanPlan, las_centroid, simulate_scan, write_las
 from rdc.synthetic.pictures import exif_bytes, system_to_wgs84
 from rdc.synthetic.presets import Preset, VideoSpec, get_preset
@@ -34,8 +34,13 @@ from rdc.synthetic.telemetry import (
 )
 from rdc.synthetic.texture import TextureBank
 from rdc.synthetic.trajectories import picture_poses, video_path
-from rdc.synthetic.videos import VideoWriter, count_decoded_frames, metadata_rows, write_metadata
-from rdc.synthetic.workers import FrameJob, WorkerPool
+from rdc.synthetic.videos import (
+    SceneVideoWriter,
+    count_decoded_frames,
+    metadata_rows,
+    write_metadata,
+)
+from rdc.synthetic.workers import RenderJob, WorkerPool
 
 logger = logging.getLogger(__name__)
 
@@ -302,7 +307,7 @@ def _write_pictures(
         lon, lat, alt = lon_lat_alt[k]
         exif = exif_bytes(camera, lon, lat, alt, PICTURE_TIME + datetime.timedelta(seconds=3 * k))
         jobs.append(
-            FrameJob(
+            RenderJob(
                 camera,
                 pose.cam_from_world,
                 pose.centre,
@@ -338,7 +343,9 @@ def _write_video(
 ) -> dict[str, Any]:
     started = time.perf_counter()
     rng = rng_for(seed, "video", spec.stem)
-    camera: CameraSpec = video_camera(preset.video_size, preset.video_hfov_deg, spec.focal_scale)
+    camera: SyntheticCamera = video_camera(
+        preset.video_size, preset.video_hfov_deg, spec.focal_scale
+    )
 
     def cast(origins: F64, directions: F64) -> NDArray[np.float32]:
         return pool.cast(origins, directions)
@@ -356,7 +363,7 @@ def _write_video(
     truth_dir.mkdir()
     with_depth = not spec.no_groundtruth
     jobs = [
-        FrameJob(
+        RenderJob(
             camera,
             flight.cam_from_world[i],
             flight.centres[i],
@@ -366,7 +373,7 @@ def _write_video(
         )
         for i in range(n)
     ]
-    writer = VideoWriter(video_file, camera.width, camera.height, preset.fps, preset.crf)
+    writer = SceneVideoWriter(video_file, camera.width, camera.height, preset.fps, preset.crf)
     try:
         with tqdm(total=n, desc=spec.stem, unit="frame", disable=None) as progress:
             for start in range(0, n, BATCH_FRAMES):
@@ -419,7 +426,7 @@ def _write_telemetry(
     relative: str,
     kind: str,
     rows: list[dict[str, Any]],
-    camera: CameraSpec,
+    camera: SyntheticCamera,
     true_centres_system: F64,
 ) -> str | None:
     """Write a video's telemetry of `kind` (`rdc.synthetic.telemetry`); the file beside the

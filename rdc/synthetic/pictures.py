@@ -16,7 +16,7 @@ from numpy.typing import NDArray
 from PIL import Image
 from PIL.TiffImagePlugin import IFDRational
 
-from rdc.synthetic.cameras import SENSOR_WIDTH_MM, CameraSpec
+from rdc.synthetic.cameras import SENSOR_WIDTH_MM, SyntheticCamera
 
 F64 = NDArray[np.float64]
 
@@ -54,7 +54,11 @@ def _dms(degrees: float) -> tuple[IFDRational, IFDRational, IFDRational]:
 
 
 def exif_bytes(
-    camera: CameraSpec, lon_deg: float, lat_deg: float, altitude_m: float, taken: datetime.datetime
+    camera: SyntheticCamera,
+    lon_deg: float,
+    lat_deg: float,
+    altitude_m: float,
+    taken: datetime.datetime,
 ) -> bytes:
     """The EXIF block of one picture."""
     exif = Image.Exif()

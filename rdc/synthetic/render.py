@@ -1,7 +1,7 @@
 """Ray casting with Embree: images and true z-depth of a camera view, lidar returns.
 
 Every pixel's ray goes through its centre (COLMAP convention, see
-`CameraSpec.pixel_rays`) with the exact camera model, distortion included, so
+`SyntheticCamera.pixel_rays`) with the exact camera model, distortion included, so
 the image, the depth map and the intrinsics agree. Rays are scaled so that
 their z in the camera frame is 1: Embree's hit distance is then the z-depth.
 """
@@ -16,7 +16,7 @@ from embreex import rtcore_scene as rtcs
 from embreex.mesh_construction import TriangleMesh
 from numpy.typing import NDArray
 
-from rdc.synthetic.cameras import CameraSpec
+from rdc.synthetic.cameras import SyntheticCamera
 from rdc.synthetic.mesh import Mesh
 from rdc.synthetic.texture import (
     SUN_DIRECTION,
@@ -177,9 +177,9 @@ class Renderer:
             if shadow_region is not None
             else None
         )
-        self._rays: dict[CameraSpec, tuple[F32, F32]] = {}
+        self._rays: dict[SyntheticCamera, tuple[F32, F32]] = {}
 
-    def camera_rays(self, camera: CameraSpec) -> tuple[F32, F32]:
+    def camera_rays(self, camera: SyntheticCamera) -> tuple[F32, F32]:
         """Cached `camera.pixel_rays()` (float32) and their lengths."""
         if camera not in self._rays:
             rays = camera.pixel_rays().astype(np.float32)
@@ -216,7 +216,7 @@ class Renderer:
             lambert[lit] *= self.shadows.light(points[lit], lambert[lit])
         return shade(albedo, lambert)
 
-    def render(self, camera: CameraSpec, cam_from_world: F64, centre: F64) -> View:
+    def render(self, camera: SyntheticCamera, cam_from_world: F64, centre: F64) -> View:
         """Render `camera` with rotation `cam_from_world` (3, 3) at `centre` (3,), mesh frame."""
         rays, norms = self.camera_rays(camera)
         r = np.asarray(cam_from_world, dtype=np.float32)

@@ -85,7 +85,7 @@ class Building:
 
 
 @dataclass
-class Layout:
+class SceneLayout:
     """Where things stand: used to plan flights that look at them and avoid them."""
 
     site_m: float
@@ -102,7 +102,7 @@ class Scene:
 
     mesh: Mesh
     terrain: Terrain
-    layout: Layout
+    layout: SceneLayout
 
     def shadow_region(
         self, margin_m: float = 5.0
@@ -208,7 +208,7 @@ def build_scene(preset: Preset, seed: int) -> Scene:
     half = preset.site_m / 2
     plaza = (0.28 * preset.site_m, 0.2 * preset.site_m)
     road_y = -0.33 * preset.site_m
-    layout = Layout(site_m=preset.site_m, plaza_size=plaza)
+    layout = SceneLayout(site_m=preset.site_m, plaza_size=plaza)
     placer = _Placer(rng, half - 2.0)
     placer.reserve(0.0, 0.0, float(np.hypot(*plaza) / 2) - 2.0)
 

@@ -28,7 +28,7 @@ from scipy.spatial.transform import Rotation
 from rdc.media.mp4_boxes import read_movie
 from rdc.media.mp4_writer import add_metadata_track
 from rdc.media.parrot_metadata import MIME_V3, encode_v3
-from rdc.synthetic.cameras import CameraSpec
+from rdc.synthetic.cameras import SyntheticCamera
 from rdc.synthetic.pictures import system_to_wgs84
 
 F64 = NDArray[np.float64]
@@ -40,7 +40,7 @@ MIXED_CYCLE = ("parrot", "srt_1hz", "srt", "csv")
 FULL_FRAME_DIAGONAL_MM = math.hypot(36.0, 24.0)
 
 
-def fields_of_view_deg(camera: CameraSpec) -> tuple[float, float]:
+def fields_of_view_deg(camera: SyntheticCamera) -> tuple[float, float]:
     """Horizontal and vertical fields of view of a PINHOLE camera, degrees."""
     fx, fy = camera.params[0], camera.params[1]
     return (
@@ -49,7 +49,7 @@ def fields_of_view_deg(camera: CameraSpec) -> tuple[float, float]:
     )
 
 
-def focal_35mm(camera: CameraSpec) -> float:
+def focal_35mm(camera: SyntheticCamera) -> float:
     """The 35 mm equivalent focal length (diagonal convention) of a camera, mm."""
     return camera.focal_px * FULL_FRAME_DIAGONAL_MM / math.hypot(camera.width, camera.height)
 
@@ -71,7 +71,7 @@ def _speed_ned(xyz_system: F64, times_s: F64) -> F64:
 
 def write_parrot_track(
     video: Path,
-    camera: CameraSpec,
+    camera: SyntheticCamera,
     xyz_system: F64,
     quats_wxyz: F64,
     true_xyz_system: F64,
@@ -123,7 +123,7 @@ def _timecode(seconds: float) -> str:
 
 
 def srt_per_frame(
-    camera: CameraSpec, xyz_system: F64, times_s: F64, take_off_altitude_m: float
+    camera: SyntheticCamera, xyz_system: F64, times_s: F64, take_off_altitude_m: float
 ) -> str:
     """A DJI per-frame SRT (the modern `[key: value]` form, without orientation)."""
     lon_lat_alt = system_to_wgs84(xyz_system)

@@ -13,7 +13,7 @@ from plyfile import PlyData, PlyElement
 
 from rdc.errors import RdcError
 from rdc.frames import matrix_to_quat_wxyz, quat_wxyz_to_matrix
-from rdc.synthetic.cameras import CameraSpec
+from rdc.synthetic.cameras import SyntheticCamera
 
 F64 = NDArray[np.float64]
 
@@ -84,7 +84,7 @@ class VideoTruth:
     stem: str
     folder: Path
     """`truth/<stem>`."""
-    camera: CameraSpec
+    camera: SyntheticCamera
     frames: list[int]
     cam_from_world_r: F64
     cam_from_world_t: F64
@@ -128,7 +128,7 @@ class SceneTruth:
         return VideoTruth(
             stem=stem,
             folder=folder,
-            camera=CameraSpec.from_json(info),
+            camera=SyntheticCamera.from_json(info),
             frames=[int(n) for n in names],
             cam_from_world_r=r,
             cam_from_world_t=t,
@@ -140,9 +140,9 @@ class SceneTruth:
         """Picture paths (relative to `Input/Pictures`) and their true `cam_from_world`."""
         return read_poses(self.root / PICTURES_TXT)
 
-    def picture_camera(self, folder: str) -> CameraSpec:
+    def picture_camera(self, folder: str) -> SyntheticCamera:
         """The camera of a picture leaf folder (relative to `Input/Pictures`)."""
-        return CameraSpec.from_json(self.scene["pictures"][folder])
+        return SyntheticCamera.from_json(self.scene["pictures"][folder])
 
 
 def load_truth(truth_dir: Path | str) -> SceneTruth:

@@ -19,7 +19,7 @@ from numpy.typing import NDArray
 from scipy.spatial.transform import Rotation
 
 from rdc.frames import ned_quat_from_cam_from_world
-from rdc.synthetic.cameras import CameraSpec
+from rdc.synthetic.cameras import SyntheticCamera
 from rdc.synthetic.trajectories import smooth_signal
 
 logger = logging.getLogger(__name__)
@@ -43,7 +43,7 @@ METADATA_COLUMNS = [
 ]
 
 
-class VideoWriter:
+class SceneVideoWriter:
     """Encode RGB frames to an H.264 mp4 (yuv420p, constant frame rate)."""
 
     def __init__(self, path: Path, width: int, height: int, fps: int, crf: int):
@@ -85,7 +85,7 @@ def count_decoded_frames(path: Path) -> int:
 
 
 def metadata_rows(
-    camera: CameraSpec,
+    camera: SyntheticCamera,
     cam_from_world: F64,
     centres_system: F64,
     fps: int,

@@ -20,7 +20,7 @@ import numpy as np
 from numpy.typing import NDArray
 from PIL import Image
 
-from rdc.synthetic.cameras import CameraSpec
+from rdc.synthetic.cameras import SyntheticCamera
 from rdc.synthetic.mesh import Mesh
 from rdc.synthetic.render import Renderer
 from rdc.synthetic.texture import TextureBank
@@ -36,10 +36,10 @@ _STATE: dict[str, Renderer] = {}
 
 
 @dataclass(frozen=True)
-class FrameJob:
+class RenderJob:
     """Render one view; optionally save its depth (`.npy`) and its image (JPEG with EXIF)."""
 
-    camera: CameraSpec
+    camera: SyntheticCamera
     cam_from_world: F64
     """(3, 3) rotation, scene frame."""
     centre: F64
@@ -60,7 +60,7 @@ def _renderer() -> Renderer:
     return _STATE["renderer"]
 
 
-def _run_frame(job: FrameJob) -> NDArray[np.uint8] | None:
+def _run_frame(job: RenderJob) -> NDArray[np.uint8] | None:
     view = _renderer().render(job.camera, job.cam_from_world, job.centre)
     if job.depth_path is not None:
         np.save(job.depth_path, view.depth_m)
@@ -140,7 +140,7 @@ class WorkerPool:
         _SHARED.clear()
         cv2.setNumThreads(self._cv2_threads)
 
-    def frames(self, jobs: Iterable[FrameJob]) -> Iterator[NDArray[np.uint8] | None]:
+    def frames(self, jobs: Iterable[RenderJob]) -> Iterator[NDArray[np.uint8] | None]:
         """Run the jobs; yield their images (or None) in the jobs' order."""
         if self._pool is None:
             yield from map(_run_frame, jobs)

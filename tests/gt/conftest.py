@@ -11,7 +11,7 @@ from rdc.gt.demo_scene import DemoScene, make_scene
 from rdc.gt.mesh_io import TriangleMesh
 from rdc.gt.occlusion_mesh import poisson_occlusion_mesh
 from rdc.gt.splats import create_splats
-from rdc.gt.vis import voxel_subsample
+from rdc.lidar.filtering import voxel_means
 from rdc.options import PipelineOptions
 
 DEFAULTS = PipelineOptions()
@@ -31,7 +31,7 @@ def demo() -> SceneWithOccluders:
     makes them."""
     scene = make_scene(noise_m=0.015)
     resolution = DEFAULTS.mesh_resolution
-    xyz, normals = voxel_subsample(scene.lidar_xyz, resolution, scene.lidar_normals)
+    xyz, normals, _ = voxel_means(scene.lidar_xyz, resolution, scene.lidar_normals)
     assert normals is not None
     mesh = poisson_occlusion_mesh(xyz, normals, resolution)
     splats = create_splats(

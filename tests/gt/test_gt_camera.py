@@ -7,7 +7,6 @@ import pycolmap
 import pytest
 
 from rdc.gt.camera import (
-    camera_model_names,
     camera_rays,
     pixel_centres,
     pixel_of,
@@ -15,6 +14,7 @@ from rdc.gt.camera import (
     project_points,
     rescaled_camera,
 )
+from rdc.media.cameras import camera_model_names
 
 WIDTH, HEIGHT = 64, 48
 

@@ -30,7 +30,6 @@ import pytest
 from rdc.depth_maps import read_depth_map
 from rdc.errors import RdcError
 from rdc.gt.eth3d import (
-    SCRATCH,
     Eth3d,
     eth3d_normals,
     find_program,
@@ -50,7 +49,7 @@ from rdc.lidar.meshlab import create_project
 from rdc.lidar.registration import run_registration
 from rdc.options import NormalsMethod, PipelineOptions, RegistrationMethod
 from rdc.runner import ExternalProgramError
-from rdc.steps import PIPELINE_STEPS, Context, StepRunner
+from rdc.steps import PIPELINE_STEPS, StepRunner, step_context
 
 # --------------------------------------------------------------------------- command lines
 # The original's guide (seed/000_dfaefe7d5e8ae706.txt), steps 11, 13 and 15, verbatim.
@@ -189,7 +188,7 @@ def test_step_10_with_an_empty_eth3d_folder_fails_before_any_work(tmp_path: Path
     (tmp_path / "empty").mkdir()
     _ground_truth_workspace(layout, scale=1.0)
     with pytest.raises(RdcError, match="GroundTruthCreator is not in the --eth3d folder"):
-        run_ground_truth(Context(options=options, layout=layout))
+        run_ground_truth(step_context("ground_truth", options, layout))
     assert not layout.raw.ground_truth_depth.exists()
 
 
@@ -508,7 +507,7 @@ def test_step_8_runs_icp_scan_aligner_and_keeps_its_result(tmp_path: Path) -> No
     create_project(workspace.lidar_mlp, [scan])
     write_ply(workspace.georef_dense_ply, PointCloud(xyz=_plane()[::7]))
 
-    run_registration(Context(options=options, layout=layout))
+    run_registration(step_context("lidar_registration", options, layout))
 
     (entry,) = calls(log, "ICPScanAligner")
     args = argv_of(entry)
@@ -532,9 +531,7 @@ def test_step_9_runs_normal_estimator_and_splat_creator(tmp_path: Path) -> None:
     xyz = _plane()
     write_ply(scan, PointCloud(xyz=xyz))
     create_project(workspace.aligned_mlp, [scan])
-    ctx = Context(options=options, layout=layout)
-
-    outputs = run_occlusion_mesh(ctx)
+    outputs = run_occlusion_mesh(step_context("occlusion_mesh", options, layout))
 
     (normals_call,) = calls(log, "NormalEstimator")
     args = argv_of(normals_call)
@@ -558,7 +555,14 @@ def test_step_9_runs_normal_estimator_and_splat_creator(tmp_path: Path) -> None:
     assert workspace.splats in outputs and workspace.lidar_with_normals in outputs
     assert len(read_mesh(workspace.occlusion_mesh)) > 0
     # for rdc's own uses, NormalEstimator's normals are oriented (here upwards), NaN filled
-    normals = eth3d_normals(ctx, xyz.astype(np.float64))
+    normals = eth3d_normals(
+        Eth3d(build),
+        workspace,
+        xyz.astype(np.float64),
+        method=options.normals_method,
+        radius_m=options.normals_radius,
+        neighbours=options.normals_neighbours,
+    )
     assert (normals[:, 2] == 1).all()
 
 
@@ -589,9 +593,7 @@ def test_step_10_runs_ground_truth_creator_per_video_and_resumes(tmp_path: Path)
     )
     raw, workspace = layout.raw, layout.workspace
     names = _ground_truth_workspace(layout, scale=2.0)
-    ctx = Context(
-        options=options, layout=layout, runner=StepRunner(PIPELINE_STEPS, workspace.state)
-    )
+    ctx = step_context("ground_truth", options, layout, StepRunner(PIPELINE_STEPS, workspace.state))
 
     run_ground_truth(ctx)
 
@@ -599,7 +601,7 @@ def test_step_10_runs_ground_truth_creator_per_video_and_resumes(tmp_path: Path)
     args = argv_of(entry)
     assert args["--scan_alignment_path"] == str(workspace.aligned_mlp)
     assert args["--image_base_path"] == str(raw.colmap_img_root)
-    assert Path(args["--state_path"]).is_relative_to(workspace.root / SCRATCH)
+    assert Path(args["--state_path"]).is_relative_to(workspace.eth3d_scratch)
     assert args["--occlusion_mesh_path"] == str(workspace.occlusion_mesh)
     # metres -> the model's units: divided by the registration's scale (2)
     assert args["--max_occlusion_depth"] == "125"
@@ -620,7 +622,7 @@ def test_step_10_runs_ground_truth_creator_per_video_and_resumes(tmp_path: Path)
         np.testing.assert_allclose(occlusion[1:], 2.0 * (tz + 1), rtol=1e-6)
     assert (raw.calibration / "cameras.txt").is_file()
     assert not (raw.video_depth("solo")).exists()
-    assert not (workspace.root / SCRATCH / "unit").exists()
+    assert not (workspace.eth3d_scratch / "unit").exists()
 
     run_ground_truth(ctx)  # resumed: both units are done
     assert len(calls(log, "GroundTruthCreator")) == 1
@@ -639,4 +641,4 @@ def test_step_10_reports_a_map_the_program_did_not_write(tmp_path: Path) -> None
     layout, options = _layout_and_options(tmp_path, eth3d=build)
     _ground_truth_workspace(layout, scale=1.0)
     with pytest.raises(RdcError, match="GroundTruthCreator wrote no ground_truth_depth map"):
-        run_ground_truth(Context(options=options, layout=layout))
+        run_ground_truth(step_context("ground_truth", options, layout))

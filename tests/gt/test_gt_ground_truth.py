@@ -14,7 +14,6 @@ from typing import Any
 import numpy as np
 import pycolmap
 import pytest
-from conftest import DEFAULTS, SceneWithOccluders
 
 from rdc.depth_maps import read_depth_map
 from rdc.gt.demo_scene import LABELS, render_truth
@@ -25,12 +24,11 @@ from rdc.gt.ground_truth import (
     create_ground_truth,
     frame_jobs,
 )
-from rdc.gt.step import ground_truth_options
-from rdc.layout import Layout
-from rdc.steps import Context
+from rdc.gt.step import ground_truth_settings
+from tests.gt.conftest import DEFAULTS, SceneWithOccluders
 
-_LAYOUT = Layout.from_folders(Path("in"), Path("ws"), Path("raw"), Path("converted"))
-OPTIONS = ground_truth_options(Context(DEFAULTS, _LAYOUT))  # tolerance and band 0.01 m
+# tolerance and band 0.01 m
+OPTIONS = ground_truth_settings(DEFAULTS.max_occlusion_depth, DEFAULTS.eth3d_splat_radius)
 THIN = [LABELS.index(name) for name in ("pole", "post", "overhang")]
 
 #: Per view, measured (2026-12-17): share of ground-truth pixels more than 5 % off,

@@ -31,7 +31,7 @@ from rdc.lidar.io import write_ply
 from rdc.lidar.meshlab import create_project
 from rdc.lidar.registration import run_registration
 from rdc.options import NormalsMethod, PipelineOptions, RegistrationMethod
-from rdc.steps import Context
+from rdc.steps import step_context
 
 W, H = 320, 240
 
@@ -165,7 +165,7 @@ def test_wide_images_are_drawn_at_max_width() -> None:
 # --------------------------------------------------------------------------- step hooks
 
 
-def _workspace(tmp_path: Path, inspect: bool) -> tuple[Context, DemoScene]:
+def _workspace(tmp_path: Path, inspect: bool) -> tuple[PipelineOptions, Layout, DemoScene]:
     """Steps 8-10's inputs from the demo scene: lidar, dense cloud, models, images."""
     scene = make_scene(density_per_m2=60.0)
     layout = Layout.from_folders(
@@ -209,22 +209,22 @@ def _workspace(tmp_path: Path, inspect: bool) -> tuple[Context, DemoScene]:
         eth3d_splat_radius=0.05,
         inspect_dataset=inspect,
     )
-    return Context(options=options, layout=layout), scene
+    return options, layout, scene
 
 
 @pytest.mark.parametrize("inspect", [False, True])
 def test_steps_write_inspection_images_only_when_asked(
     tmp_path: Path, inspect: bool, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    ctx, scene = _workspace(tmp_path, inspect)
+    options, layout, scene = _workspace(tmp_path, inspect)
     # the scene's true surface as the occlusion mesh: Poisson meshing takes seconds
     monkeypatch.setattr(gt_step, "poisson_occlusion_mesh", lambda *args: scene.mesh)
-    folder = ctx.layout.workspace.root / "inspection"
+    folder = layout.workspace.root / "inspection"
     started = time.monotonic()
-    run_registration(ctx)
+    run_registration(step_context("lidar_registration", options, layout))
     assert folder.exists() == inspect
-    run_occlusion_mesh(ctx)
-    run_ground_truth(ctx)
+    run_occlusion_mesh(step_context("occlusion_mesh", options, layout))
+    run_ground_truth(step_context("ground_truth", options, layout))
     if not inspect:
         assert not folder.exists()
         return

@@ -18,7 +18,7 @@ from rdc.lidar.cloud import PointCloud
 from rdc.lidar.io import write_ply
 from rdc.lidar.meshlab import create_project
 from rdc.options import NormalsMethod, PipelineOptions
-from rdc.steps import Context
+from rdc.steps import step_context
 
 SHIFT = np.array([5.0, -3.0, 1.0])
 
@@ -66,8 +66,7 @@ def test_occlusion_mesh_and_ground_truth_steps(tmp_path: Path) -> None:
         splat_threshold=0.05,
         eth3d_splat_radius=0.05,
     )
-    ctx = Context(options=options, layout=layout)
-    outputs = run_occlusion_mesh(ctx)
+    outputs = run_occlusion_mesh(step_context("occlusion_mesh", options, layout))
     for path in outputs:
         assert path.exists(), path
     fused = workspace.dense / "fused.ply"
@@ -77,7 +76,7 @@ def test_occlusion_mesh_and_ground_truth_steps(tmp_path: Path) -> None:
     # the "dense" cloud is the lidar's own points: nothing for reconstruction splats to add
     assert len(read_mesh(workspace.reconstruction_splats)) == 0
 
-    run_ground_truth(ctx)
+    run_ground_truth(step_context("ground_truth", options, layout))
     for i, (camera, pose) in enumerate(scene.cameras, start=1):
         name = f"demo_{i:05d}.jpg.gz"
         depth = read_depth_map(raw.video_depth("demo") / name, camera.width, camera.height)

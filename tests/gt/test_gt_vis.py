@@ -9,7 +9,8 @@ import numpy as np
 import pytest
 
 from rdc.errors import RdcError
-from rdc.gt.vis import Visibility, read_vis, transfer_visibility, voxel_subsample, write_vis
+from rdc.gt.vis import Visibility, read_vis, transfer_visibility, write_vis
+from rdc.lidar.filtering import voxel_means
 
 
 def _colmap_bytes(lists: list[list[int]]) -> bytes:
@@ -72,7 +73,7 @@ def test_transfer_takes_the_nearest_reconstructed_point() -> None:
 def test_voxel_subsample_averages_each_voxel() -> None:
     xyz = np.array([[0.01, 0.01, 0], [0.09, 0.05, 0], [0.32, 0.0, 0], [0.38, 0.0, 0.0]])
     normals = np.array([[0, 0, 1.0], [0, 1.0, 0], [1.0, 0, 0], [1.0, 0, 0]])
-    mean, mean_normals = voxel_subsample(xyz, 0.1, normals)
+    mean, mean_normals, _ = voxel_means(xyz, 0.1, normals)
     assert mean_normals is not None
     order = np.argsort(mean[:, 0])
     np.testing.assert_allclose(mean[order], [[0.05, 0.03, 0], [0.35, 0, 0]])

@@ -16,7 +16,6 @@ from rdc.errors import RdcError
 from rdc.layout import Layout
 from rdc.lidar.cloud import PointCloud
 from rdc.lidar.from_reconstruction import (
-    FILTERED_NAME,
     ScaleCheck,
     log_scale,
     prepare_reconstruction_cloud,
@@ -27,9 +26,12 @@ from rdc.lidar.meshlab import read_project, read_transform
 from rdc.lidar.project_cloud import load_project_cloud
 from rdc.options import PipelineOptions
 from rdc.pipeline import pipeline_steps
-from rdc.steps import NO_LIDAR_STEPS, PIPELINE_STEPS, Context, StepRunner
+from rdc.steps import NO_LIDAR_STEPS, PIPELINE_STEPS, StepRunner, step_context
 
 PROJECT_ROOT = Path(__file__).resolve().parents[2]
+
+
+_STEP_8 = next(s for s in NO_LIDAR_STEPS if s.number == 8)
 
 
 def _surface_with_outliers(n_outliers: int = 12) -> tuple[PointCloud, np.ndarray]:
@@ -97,8 +99,8 @@ def test_step_writes_where_steps_9_and_10_read(
     cloud, is_outlier = _surface_with_outliers()
     write_ply(workspace.georef_dense_ply, cloud)
     with caplog.at_level(logging.WARNING):
-        outputs = run(Context(PipelineOptions(SOR=(10.0, 3.0)), layout))
-    filtered = workspace.lidar / FILTERED_NAME
+        outputs = run(step_context(_STEP_8, PipelineOptions(SOR=(10.0, 3.0)), layout))
+    filtered = workspace.reconstruction_cloud
     assert outputs == [filtered, workspace.aligned_mlp, workspace.matrix_thorough]
     assert len(load_project_cloud(workspace.aligned_mlp).xyz) == int((~is_outlier).sum())
     # no georegistered model here: the log says the scale is not metric
@@ -139,7 +141,9 @@ def test_no_lidar_steps_replace_steps_1_and_8() -> None:
     assert steps is NO_LIDAR_STEPS
     assert [s.number for s in steps] == list(range(2, 12))
     by_number = {s.number: s for s in steps}
-    assert by_number[8].key == "reconstruction_cloud" and by_number[8].options == ("SOR",)
+    assert by_number[8].key == "reconstruction_cloud" and by_number[8].options.recorded_names() == {
+        "SOR"
+    }
     assert by_number[8].resolve() is run
     main = {s.number: s for s in PIPELINE_STEPS}
     for number in (2, 3, 4, 5, 6, 7, 9, 10, 11):

@@ -101,7 +101,7 @@ def test_pipeline_step_one(tmp_path: Path) -> None:
     from rdc.layout import Layout
     from rdc.lidar.step import run
     from rdc.options import PipelineOptions
-    from rdc.steps import Context
+    from rdc.steps import step_context
 
     scene, _ = textured_scene(5_000, seed=2)
     layout = Layout.from_folders(
@@ -109,7 +109,7 @@ def test_pipeline_step_one(tmp_path: Path) -> None:
     )
     layout.input.lidar.mkdir(parents=True)
     write_las(layout.input.lidar / "cloud.las", ORIGIN + scene, crs="EPSG:2154")
-    written = run(Context(options=PipelineOptions(), layout=layout))
+    written = run(step_context("lidar_preparation", PipelineOptions(), layout))
     assert layout.workspace.lidar_mlp in written
     assert all(p.exists() for p in written)
     assert (layout.workspace.lidar / "cloud_filtered.ply").is_file()

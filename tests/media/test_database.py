@@ -10,9 +10,8 @@ import numpy as np
 import pycolmap
 import pytest
 
-from rdc.errors import RdcError
-from rdc.media.database import (
-    CameraSpec,
+from rdc.database import (
+    CameraRow,
     ImageRow,
     add_reserved_rows,
     existing_images,
@@ -20,8 +19,9 @@ from rdc.media.database import (
     remove_images_under,
     write_rows,
 )
+from rdc.errors import RdcError
 
-CAMERA = CameraSpec("PINHOLE", 96, 72, (80.0, 81.0, 48.0, 36.0))
+CAMERA = CameraRow("PINHOLE", 96, 72, (80.0, 81.0, 48.0, 36.0))
 
 
 def _count(db: Path, table: str) -> int:
@@ -66,7 +66,7 @@ def test_feature_extraction_reuses_the_reserved_rows(tmp_path: Path) -> None:
 
 def test_rows_under_a_prefix_are_removed_with_what_hangs_on_them(tmp_path: Path) -> None:
     db = tmp_path / "scan.db"
-    picture = CameraSpec("OPENCV", 64, 48, (60.0, 60.0, 32.0, 24.0, 0, 0, 0, 0), False)
+    picture = CameraRow("OPENCV", 64, 48, (60.0, 60.0, 32.0, 24.0, 0, 0, 0, 0), False)
     write_rows(db, {1: picture}, [ImageRow(1, "Individual_pictures/a.jpg", 1, (0.0, 0.0, 0.0))])
     write_rows(
         db, {2: CAMERA}, [ImageRow(i, f"Videos/v_{i}.jpg", 2, (1.0, 2.0, 3.0)) for i in (2, 3)]
@@ -106,10 +106,10 @@ def test_keep_only_images(tmp_path: Path) -> None:
 
 
 def test_the_priors_have_a_covariance_only_within_the_block(tmp_path: Path) -> None:
-    from rdc.media.database import position_uncertainty
+    from rdc.database import position_uncertainty
 
     database = tmp_path / "priors.db"
-    camera = CameraSpec("PINHOLE", 64, 48, (50.0, 50.0, 32.0, 24.0))
+    camera = CameraRow("PINHOLE", 64, 48, (50.0, 50.0, 32.0, 24.0))
     write_rows(database, {1: camera}, [ImageRow(i, f"{i}.jpg", 1, (i, 0.0, 0.0)) for i in (1, 2)])
 
     def covariances() -> list[np.ndarray]:

@@ -9,14 +9,15 @@ import numpy as np
 import pandas as pd
 import pytest
 
+from rdc.database import existing_images
 from rdc.errors import RdcError
 from rdc.layout import Layout
 from rdc.lidar.centroid import write_centroid
 from rdc.media import new_pictures
-from rdc.media.database import existing_images
 from rdc.media.step import run_pictures
 from rdc.options import PipelineOptions
-from rdc.steps import PIPELINE_STEPS, Context, Marker, StepRunner, step_named
+from rdc.picture_localization import PICTURE_LOCALIZATION_STEPS
+from rdc.steps import PIPELINE_STEPS, Context, Marker, StepRunner, step_context, step_named
 from tests.media.helpers import write_jpeg
 
 CENTROID = np.array([651_000.0, 6_862_000.0, 30.0])
@@ -26,12 +27,12 @@ GPS = (48.8566, 2.3522, 60.0)
 def _workspace(tmp_path: Path) -> Context:
     """A workspace after step 2, with the pictures of `drone/grid` (one camera)."""
     layout = Layout.from_folders(tmp_path / "in", tmp_path / "ws", tmp_path / "r", tmp_path / "c")
-    ctx = Context(PipelineOptions(system="epsg:2154"), layout)
+    options = PipelineOptions(system="epsg:2154")
     write_centroid(layout.workspace.lidar / "scan_centroid.txt", CENTROID)
     for i in (1, 2):
         write_jpeg(layout.input.pictures / f"drone/grid/0{i}.jpg", (80, 60), gps=GPS, seed=i)
-    run_pictures(ctx)
-    return ctx
+    run_pictures(step_context("pictures", options, layout))
+    return step_context(PICTURE_LOCALIZATION_STEPS[0], options, layout)
 
 
 def _state(ctx: Context) -> dict[str, bytes]:

@@ -14,13 +14,13 @@ import pyproj
 import pytest
 from PIL import Image
 
+from rdc.database import existing_images
 from rdc.errors import RdcError
 from rdc.layout import Layout
 from rdc.lidar.centroid import write_centroid
-from rdc.media.database import existing_images
 from rdc.media.step import run_pictures
 from rdc.options import PipelineOptions
-from rdc.steps import Context
+from rdc.steps import Context, step_context
 from rdc.synthetic.dng import DngTags, write_dng
 from tests.media.helpers import scene_picture, write_jpeg
 
@@ -29,7 +29,8 @@ CENTROID = np.array([651_000.0, 6_862_000.0, 30.0])
 
 def _context(tmp_path: Path, **options: object) -> Context:
     layout = Layout.from_folders(tmp_path / "in", tmp_path / "ws", tmp_path / "r", tmp_path / "c")
-    return Context(PipelineOptions(system="epsg:2154", **options), layout)  # type: ignore[arg-type]
+    options = PipelineOptions(system="epsg:2154", **options)  # type: ignore[arg-type]
+    return step_context("pictures", options, layout)
 
 
 def _lambert(lat: float, lon: float) -> tuple[float, float]:

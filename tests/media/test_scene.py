@@ -13,14 +13,14 @@ import pycolmap
 import pytest
 from scipy.spatial import cKDTree
 
+from rdc.database import existing_images
 from rdc.frames import cam_from_world_from_ned_quat, camera_centre, rotation_angle_deg
 from rdc.layout import Layout
 from rdc.lidar.centroid import write_centroid
-from rdc.media.database import existing_images
 from rdc.media.sky import detect_sky_classical
 from rdc.media.step import run_pictures, run_videos
 from rdc.options import PipelineOptions
-from rdc.steps import Context
+from rdc.steps import step_context
 from rdc.synthetic.truth import load_truth
 
 TOTAL_FRAMES = 60
@@ -32,9 +32,9 @@ def ingested(tiny_scene: Path, tmp_path_factory: pytest.TempPathFactory) -> Layo
     layout = Layout.from_folders(tiny_scene / "Input", root / "W", root / "R", root / "C")
     truth = load_truth(tiny_scene / "truth")
     write_centroid(layout.workspace.lidar / "scan_01_centroid.txt", truth.centroid)
-    ctx = Context(PipelineOptions(system=truth.scene["system"], total_frames=TOTAL_FRAMES), layout)
-    run_pictures(ctx)
-    run_videos(ctx)
+    options = PipelineOptions(system=truth.scene["system"], total_frames=TOTAL_FRAMES)
+    run_pictures(step_context("pictures", options, layout))
+    run_videos(step_context("videos", options, layout))
     return layout
 
 

@@ -25,7 +25,7 @@ from rdc.media.telemetry import (
     Telemetry,
     frames_from_telemetry,
     gimbal_quaternions,
-    read_video_metadata,
+    read_telemetry,
 )
 from rdc.synthetic.telemetry import frame_times_s
 from tests.media.helpers import write_video
@@ -122,7 +122,7 @@ def _parrot_video(path: Path, n: int = 12, *, bad: tuple[int, ...] = (), lost: i
 def test_a_parrot_video_reads_to_positions_orientations_and_intrinsics(tmp_path: Path) -> None:
     video = _parrot_video(tmp_path / "anafi.mp4")
     info = probe_video(video)
-    found = read_video_metadata(info, system=SYSTEM)
+    found = read_telemetry(info, system=SYSTEM)
     assert found.kind == "parrot" and found.known_intrinsics
     assert found.frames_with_position == 12 and found.frames_with_orientation == 12
     table = found.table
@@ -139,7 +139,7 @@ def test_a_parrot_video_reads_to_positions_orientations_and_intrinsics(tmp_path:
 
 def test_parrot_records_without_fix_get_positions_from_their_speed(tmp_path: Path) -> None:
     video = _parrot_video(tmp_path / "lost.mp4", lost=5)
-    table = read_video_metadata(probe_video(video), system=SYSTEM).table
+    table = read_telemetry(probe_video(video), system=SYSTEM).table
     assert not table["location_valid"][5] and table["location_valid"].sum() == 11
     assert np.isfinite(table.loc[5, ["x", "y", "z"]].to_numpy(dtype=float)).all()
 
@@ -149,13 +149,13 @@ def test_few_bad_parrot_records_are_skipped_most_refuse_the_video(
 ) -> None:
     video = _parrot_video(tmp_path / "few.mp4", bad=(3, 7))
     with caplog.at_level(logging.WARNING):
-        found = read_video_metadata(probe_video(video), system=SYSTEM)
+        found = read_telemetry(probe_video(video), system=SYSTEM)
     assert "2 bad records skipped: record 4, 8" in caplog.text and "few.mp4" in caplog.text
     assert found.frames_with_position == 10
     assert not found.table["location_valid"][[3, 7]].any()
     most = _parrot_video(tmp_path / "most.mp4", bad=tuple(range(1, 12)))
     with pytest.raises(RdcError, match=r"most\.mp4: 11 of 12 records do not decode .*record 2"):
-        read_video_metadata(probe_video(most), system=SYSTEM)
+        read_telemetry(probe_video(most), system=SYSTEM)
 
 
 def _srt(path: Path, n: int, step: float = 0.1) -> Path:
@@ -179,21 +179,21 @@ def test_the_sources_order_and_a_forced_source(
     video = _parrot_video(tmp_path / "clip.mp4")
     info = probe_video(video)
     _srt(tmp_path / "clip.SRT", 12)
-    assert read_video_metadata(info, system=SYSTEM).kind == "parrot"
-    srt = read_video_metadata(info, source="srt", system=SYSTEM)
+    assert read_telemetry(info, system=SYSTEM).kind == "parrot"
+    srt = read_telemetry(info, source="srt", system=SYSTEM)
     assert srt.kind == "srt" and srt.frames_with_position == 12
     assert srt.frames_with_orientation == 0 and srt.known_intrinsics
     f = srt.table["camera_params"][0][0]
     assert f == pytest.approx(24.0 * np.hypot(64, 48) / np.hypot(36, 24))
     np.testing.assert_allclose(srt.table["z"], 300 + np.arange(12))
     csv = tmp_path / "clip_metadata.csv"
-    table = read_video_metadata(info, source="parrot", system=SYSTEM).table
+    table = read_telemetry(info, source="parrot", system=SYSTEM).table
     table.assign(camera_params=[str(p) for p in table["camera_params"]]).to_csv(csv, index=False)
-    assert read_video_metadata(info, system=SYSTEM).kind == "csv"
-    assert read_video_metadata(info, source="none").kind == "none"
+    assert read_telemetry(info, system=SYSTEM).kind == "csv"
+    assert read_telemetry(info, source="none").kind == "none"
     plain = probe_video(write_video(tmp_path / "plain.mp4", n_frames=5))
     with caplog.at_level(logging.WARNING):
-        forced = read_video_metadata(plain, source="parrot")
+        forced = read_telemetry(plain, source="parrot")
     assert forced.kind == "none" and not forced.known_intrinsics
     assert "--metadata_source parrot, but the video has no Parrot metadata track" in caplog.text
     assert forced.table["location_valid"].sum() == 0
@@ -204,12 +204,12 @@ def test_a_calibration_file_gives_the_camera(tmp_path: Path) -> None:
     info = probe_video(video)
     calibration = tmp_path / "cal_calibration.txt"
     calibration.write_text("# COLMAP\n1 OPENCV 64 48 50 51 32 24 0.01 0.0 0 0\n")
-    found = read_video_metadata(info, system=SYSTEM)
+    found = read_telemetry(info, system=SYSTEM)
     assert found.table["camera_model"][0] == "OPENCV"
     assert found.table["camera_params"][0] == (50, 51, 32, 24, 0.01, 0, 0, 0)
     calibration.write_text("PINHOLE 640 480 500 500 320 240\n")
     with pytest.raises(RdcError, match="calibration is for 640x480, the video is 64x48"):
-        read_video_metadata(info, system=SYSTEM)
+        read_telemetry(info, system=SYSTEM)
 
 
 def _command(*args: str | Path) -> subprocess.CompletedProcess[str]:

@@ -15,9 +15,9 @@ import pytest
 from rdc.cli import EXIT_USER_ERROR
 from rdc.cli import add_video_to_db as add_cli
 from rdc.cli import videos_to_colmap as vtc_cli
+from rdc.database import existing_images, max_ids, remove_images_under
 from rdc.errors import RdcError
 from rdc.frames import rotation_angle_deg
-from rdc.media.database import existing_images, max_ids, remove_images_under
 from rdc.media.videos import VideoOptions, VideosResult, videos_to_colmap
 from tests.media.helpers import metadata_frame, write_jpeg, write_video
 
@@ -177,9 +177,9 @@ def test_save_space_and_include_lowfps(tmp_path: Path) -> None:
 def test_rerun_replaces_the_video_rows_and_keeps_the_others(tmp_path: Path) -> None:
     _scene(tmp_path)
     db = tmp_path / "ws/scan_thorough.db"
-    from rdc.media.database import CameraSpec, ImageRow, write_rows
+    from rdc.database import CameraRow, ImageRow, write_rows
 
-    write_rows(db, {1: CameraSpec("PINHOLE", 64, 48, (50.0, 50.0, 32.0, 24.0))},
+    write_rows(db, {1: CameraRow("PINHOLE", 64, 48, (50.0, 50.0, 32.0, 24.0))},
                [ImageRow(1, "Individual_pictures/p.jpg", 1)])  # fmt: skip
     _run(tmp_path)
     first = existing_images(db)
@@ -366,7 +366,7 @@ def test_pipeline_steps_2_and_3(tmp_path: Path) -> None:
     from rdc.lidar.centroid import write_centroid
     from rdc.media.step import run_pictures, run_videos
     from rdc.options import PipelineOptions
-    from rdc.steps import Context
+    from rdc.steps import step_context
 
     truth = _scene(tmp_path)
     layout = Layout.from_folders(tmp_path / "Input", tmp_path / "W", tmp_path / "R", tmp_path / "C")
@@ -374,9 +374,8 @@ def test_pipeline_steps_2_and_3(tmp_path: Path) -> None:
     for i in range(3):
         write_jpeg(layout.input.pictures / "grid" / f"{i}.jpg", gps=(48.85, 2.35 + i * 1e-4, 80.0))
     options = PipelineOptions(total_frames=12, max_sequence_length=15, save_space=True)
-    ctx = Context(options, layout)
-    run_pictures(ctx)
-    outputs = run_videos(ctx)
+    run_pictures(step_context("pictures", options, layout))
+    outputs = run_videos(step_context("videos", options, layout))
     ws = layout.workspace
     assert all(p.exists() for p in outputs)
     thorough = ws.video_frames_for_thorough_scan.read_text().splitlines()

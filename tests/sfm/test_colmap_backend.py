@@ -16,8 +16,8 @@ import numpy as np
 import pycolmap
 import pytest
 
+from rdc.database import CameraRow, ImageRow, write_rows
 from rdc.errors import RdcError
-from rdc.media.database import CameraSpec, ImageRow, write_rows
 from rdc.sfm.backend import (
     BundleOptions,
     ExhaustivePairing,
@@ -130,7 +130,7 @@ def test_pre_created_rows_and_masks_are_used(tmp_path: Path) -> None:
 
     scene = render_scene(tmp_path / "images", grid=(3, 1), spacing_m=1.0)
     database = tmp_path / "db.db"
-    known = CameraSpec("PINHOLE", *scene.size, scene.pinhole_params)
+    known = CameraRow("PINHOLE", *scene.size, scene.pinhole_params)
     rows = [ImageRow(100 + i, n, 7, tuple(scene.centre(n))) for i, n in enumerate(scene.names)]
     write_rows(database, {7: known}, rows[:2])  # the third one is new to the database
     masks = tmp_path / "masks"
@@ -432,25 +432,23 @@ def _fake(tmp_path: Path, banner: str) -> Path:
 
 
 def test_backend_for_checks_the_executable(tmp_path: Path) -> None:
-    from rdc.options import PipelineOptions
     from rdc.sfm.thorough import backend_for
 
     with pytest.raises(RdcError, match="apt-get install colmap"):
-        backend_for(PipelineOptions(colmap=tmp_path / "nowhere" / "colmap"))
+        backend_for(tmp_path / "nowhere" / "colmap")
     with pytest.raises(RdcError, match="does not say it is COLMAP"):
-        backend_for(PipelineOptions(colmap=_fake(tmp_path / "a", "hello")))
+        backend_for(_fake(tmp_path / "a", "hello"))
     with pytest.raises(RdcError, match=r"COLMAP 4\.1: rdc drives the command line of COLMAP 3"):
-        backend_for(PipelineOptions(colmap=_fake(tmp_path / "b", "COLMAP 4.1 -- SfM")))
-    assert backend_for(PipelineOptions()).name == "pycolmap"
+        backend_for(_fake(tmp_path / "b", "COLMAP 4.1 -- SfM"))
+    assert backend_for(None).name == "pycolmap"
 
 
 @needs_colmap
 def test_backend_for_gives_the_colmap_backend() -> None:
-    from rdc.options import PipelineOptions
     from rdc.sfm.thorough import backend_for
 
     assert COLMAP is not None
-    backend = backend_for(PipelineOptions(colmap=Path(COLMAP)))
+    backend = backend_for(Path(COLMAP))
     assert backend.name == "colmap"
     assert isinstance(backend, ColmapBackend) and backend.version[0] == 3
 

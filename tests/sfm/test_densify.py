@@ -15,7 +15,7 @@ from rdc.errors import RdcError
 from rdc.gt.vis import read_vis
 from rdc.layout import Layout
 from rdc.lidar.io import read_ply
-from rdc.options import PipelineOptions
+from rdc.options import PipelineOptions, default_of
 from rdc.sfm.colmap_backend import supports_patch_match
 from rdc.sfm.densify import (
     MAX_IMAGE_SIZE,
@@ -135,11 +135,11 @@ def test_a_colmap_without_cuda_falls_back_to_the_sparse_cloud(
 
 
 def test_patch_match_options_are_the_originals() -> None:
-    stereo = patch_match_options(PipelineOptions(stereo_min_depth=2.0, stereo_max_depth=150.0))
+    stereo = patch_match_options(2.0, 150.0)
     assert stereo.geom_consistency is True
     assert (stereo.depth_min, stereo.depth_max) == (2.0, 150.0)
     assert stereo.max_image_size == MAX_IMAGE_SIZE == 1000
-    defaults = patch_match_options(PipelineOptions())
+    defaults = patch_match_options(default_of("stereo_min_depth"), default_of("stereo_max_depth"))
     assert (defaults.depth_min, defaults.depth_max) == pytest.approx((0.1, 100.0))
 
 

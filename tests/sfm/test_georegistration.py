@@ -131,7 +131,7 @@ def test_step_5_reads_the_full_metadata_where_full_metadata_puts_it(
     from rdc.options import PipelineOptions
     from rdc.sfm.models import read_model, write_model
     from rdc.sfm.thorough import run_georegistration
-    from rdc.steps import Context
+    from rdc.steps import step_context
 
     rng = np.random.default_rng(0)
     rec, centres = _scene(rng)
@@ -153,11 +153,16 @@ def test_step_5_reads_the_full_metadata_where_full_metadata_puts_it(
     pd.DataFrame(rows, columns=columns).to_csv(custom, index=False)
 
     caplog.set_level(logging.INFO, logger="rdc.sfm.align")
-    run_georegistration(Context(PipelineOptions(full_metadata=custom), layout))
+    custom_layout = Layout.from_folders(
+        tmp_path / "in", tmp_path / "ws", tmp_path / "r", tmp_path / "c", full_metadata=custom
+    )
+    run_georegistration(step_context("georegistration", PipelineOptions(), custom_layout))
     assert "rotation from 40 orientations" in caplog.text  # the custom file's priors
     with_priors = _errors(read_model(workspace.georef), centres)
     caplog.clear()
-    run_georegistration(Context(PipelineOptions(), layout))  # the default path: nothing there
+    run_georegistration(
+        step_context("georegistration", PipelineOptions(), layout)
+    )  # the default path: nothing there
     assert "orientations" not in caplog.text
     without = _errors(read_model(workspace.georef), centres)
     assert with_priors[1] < without[1]  # the orientations fix the rotation better

@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 import pycolmap
 
-from rdc.media.database import CameraSpec, ImageRow, write_rows
+from rdc.database import CameraRow, ImageRow, write_rows
 from rdc.sfm.initial_pair import picture_pairs_by_inliers
 
 
@@ -20,7 +20,7 @@ def _geometry(db: pycolmap.Database, first: int, second: int, inliers: int) -> N
 
 def test_pictures_with_the_most_inliers_first_frames_never(tmp_path: Path) -> None:
     database = tmp_path / "db.db"
-    camera = CameraSpec("PINHOLE", 320, 240, (160.0, 160.0, 160.0, 120.0))
+    camera = CameraRow("PINHOLE", 320, 240, (160.0, 160.0, 160.0, 120.0))
     names = [
         "Individual_pictures/a.jpg", "Individual_pictures/b.jpg", "Individual_pictures/c.jpg",
         "Videos/320x240/v/v_00001.jpg", "Videos/320x240/v/v_00002.jpg",

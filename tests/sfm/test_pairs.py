@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 import pycolmap
 
-from rdc.media.database import CameraSpec, ImageRow, write_rows
+from rdc.database import CameraRow, ImageRow, write_rows
 from rdc.sfm.pairs import ImagePrior, database_priors, prior_pairs, sequence_pairs, write_pairs
 
 HFOV = math.radians(70)
@@ -69,7 +69,7 @@ def test_cameras_looking_away_from_each_other_are_not_paired_by_view() -> None:
 
 def test_priors_are_read_from_the_database_for_the_scan_images_only(tmp_path: Path) -> None:
     database = tmp_path / "db.db"
-    camera = CameraSpec("PINHOLE", 320, 240, (160.0, 160.0, 160.0, 120.0))
+    camera = CameraRow("PINHOLE", 320, 240, (160.0, 160.0, 160.0, 120.0))
     rows = [
         ImageRow(1, "Individual_pictures/a.jpg", 1, (1.0, 2.0, 3.0)),
         ImageRow(2, "Videos/v/v_00001.jpg", 1, (4.0, 5.0, 6.0)),

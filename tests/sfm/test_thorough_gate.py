@@ -16,7 +16,7 @@ from rdc.sfm.models import read_model
 from rdc.sfm.pycolmap_backend import PycolmapBackend
 from rdc.sfm.quality import Gate
 from rdc.sfm.thorough import ThoroughMapping
-from rdc.steps import Context
+from rdc.step_options import ThoroughStepOptions
 
 
 def _mapping(tmp_path: Path, gate: Gate) -> tuple[ThoroughMapping, Path]:
@@ -31,7 +31,13 @@ def _mapping(tmp_path: Path, gate: Gate) -> tuple[ThoroughMapping, Path]:
     names = sorted(image.name for image in db.read_all_images())
     db.close()
     layout.workspace.colmap_img_root.mkdir(parents=True)
-    mapping = ThoroughMapping(Context(PipelineOptions(), layout), PycolmapBackend(), names, gate)
+    mapping = ThoroughMapping(
+        layout.workspace,
+        ThoroughStepOptions.of(PipelineOptions()),
+        PycolmapBackend(),
+        names,
+        gate,
+    )
     return mapping, tmp_path / "Thorough"
 
 

@@ -9,7 +9,6 @@ import pytest
 
 from rdc.errors import RdcError
 from rdc.layout import Workspace
-from rdc.options import PipelineOptions
 from rdc.sfm.pycolmap_backend import PycolmapBackend
 from rdc.sfm.thorough import workspace_vocab_tree
 
@@ -22,7 +21,6 @@ def _colmap3_tree(path: Path) -> Path:
 
 def test_a_colmap3_tree_given_is_refused(tmp_path: Path) -> None:
     tree = _colmap3_tree(tmp_path / "vocab_tree_flickr100K_words256K.bin")
-    options = PipelineOptions(vocab_tree=tree)
     with pytest.raises(RdcError) as caught:
-        workspace_vocab_tree(options, Workspace(tmp_path / "ws"), PycolmapBackend())
+        workspace_vocab_tree(tree, Workspace(tmp_path / "ws"), PycolmapBackend())
     assert caught.value.path == tree and "--vocab_tree" in (caught.value.fix or "")

@@ -12,8 +12,8 @@ from scipy.spatial.transform import Rotation
 
 from rdc.errors import RdcError
 from rdc.media.probe import probe_video
-from rdc.media.telemetry import read_video_metadata
-from rdc.synthetic.cameras import CameraSpec
+from rdc.media.telemetry import read_telemetry
+from rdc.synthetic.cameras import SyntheticCamera
 from rdc.synthetic.generate import _already_there, _telemetry_kinds
 from rdc.synthetic.presets import get_preset
 from rdc.synthetic.telemetry import (
@@ -27,7 +27,7 @@ from tests.media.helpers import write_video
 from tests.synthetic.synthetic_support import run_module
 
 SYSTEM = "EPSG:2154"
-CAMERA = CameraSpec("PINHOLE", 64, 48, (55.0, 55.0, 32.0, 24.0))
+CAMERA = SyntheticCamera("PINHOLE", 64, 48, (55.0, 55.0, 32.0, 24.0))
 ORIGIN = np.array([650_120.0, 6_860_340.0, 30.0])
 
 
@@ -50,7 +50,7 @@ def test_a_parrot_mp4_reads_back_within_the_v3_quantization(tmp_path: Path) -> N
     video = write_video(tmp_path / "flight.mp4", n_frames=15, fps=10)
     xyz, q = _flight(15, 10)
     write_parrot_track(video, CAMERA, xyz, q, xyz)
-    found = read_video_metadata(probe_video(video), system=SYSTEM)
+    found = read_telemetry(probe_video(video), system=SYSTEM)
     assert found.kind == "parrot" and found.frames_with_orientation == 15
     table = found.table
     error = np.abs(table[["x", "y", "z"]].to_numpy() - xyz)
@@ -68,7 +68,7 @@ def test_a_per_frame_srt_reads_back_within_six_decimals(tmp_path: Path) -> None:
     xyz, _ = _flight(15, 10)
     times = frame_times_s(video)
     (tmp_path / "flight.SRT").write_text(srt_per_frame(CAMERA, xyz, times - times[0], 30.0))
-    found = read_video_metadata(probe_video(video), system=SYSTEM)
+    found = read_telemetry(probe_video(video), system=SYSTEM)
     assert found.kind == "srt" and found.frames_with_position == 15
     assert found.frames_with_orientation == 0
     error = np.abs(found.table[["x", "y", "z"]].to_numpy() - xyz)
@@ -84,7 +84,7 @@ def test_a_one_hz_srt_with_gimbal_angles_interpolates_to_every_frame(tmp_path: P
     text = srt_one_hz(xyz, q, times - times[0], xyz[0], 10.0)
     assert text.count("-->") == 3 and "G.PRY (" in text
     (tmp_path / "flight.SRT").write_text(text, encoding="utf-8")
-    found = read_video_metadata(probe_video(video), system=SYSTEM)
+    found = read_telemetry(probe_video(video), system=SYSTEM)
     assert found.kind == "srt" and found.frames_with_position == 30
     assert found.frames_with_orientation == 30 and not found.known_intrinsics
     table = found.table
@@ -129,7 +129,7 @@ def test_the_tiny_scene_with_mixed_telemetry(tmp_path: Path) -> None:
     assert scene["telemetry"] == "mixed"
     for stem, video in scene["videos"].items():
         info = probe_video(out / "Input" / video["path"])
-        found = read_video_metadata(info, system=SYSTEM)
+        found = read_telemetry(info, system=SYSTEM)
         assert found.kind == {"parrot": "parrot", "srt_1hz": "srt"}[video["telemetry"]], stem
         assert found.frames_with_position == info.n_frames
         truth = np.loadtxt(out / "truth" / stem / "cam_from_world.txt")

@@ -1,14 +1,13 @@
 """COLMAP database rows reserved before feature extraction.
 
-COLMAP's feature extractor reuses an image row that already has the image's
-name, with its image id and camera id (measured on pycolmap 4.2.1, see
-`shared/notes/pycolmap-4.2.1.md`). So the pictures (step 2) and every frame of
-every video (step 3) get their rows now: one camera per camera group, one rig
-per camera (the camera is its reference sensor), one frame per image holding
-that image, and a CARTESIAN pose prior (world frame, metres) for the images
-with an absolute position. Later steps extract features on a subset and the
-ids stay those of the metadata files. Without the rig and frame rows, mapping
-fails ("Rig with ID ... does not exist").
+COLMAP's feature extractor reuses an image row that already has the image's name, with
+its image id and camera id (measured on pycolmap 4.2.1). So the pictures (step 2) and
+every frame of every video (step 3) get their rows now: one camera per camera group, one
+rig per camera (the camera is its reference sensor), one frame per image holding that
+image, and a CARTESIAN pose prior (world frame, metres) for the images with an absolute
+position. Later steps extract features on a subset and the ids stay those of the
+metadata files. Without the rig and frame rows, mapping fails ("Rig with ID ... does not
+exist").
 """
 
 from __future__ import annotations
@@ -34,7 +33,7 @@ MAX_IMAGE_ID = 2147483647
 
 
 @dataclass(frozen=True)
-class CameraSpec:
+class CameraRow:
     """A camera to write: COLMAP model name, size (pixels), parameters in COLMAP order,
     and whether the focal length is known (`prior_focal_length`)."""
 
@@ -138,7 +137,7 @@ def existing_cameras(path: Path) -> set[int]:
 
 def write_rows(
     path: Path,
-    cameras: dict[int, CameraSpec],
+    cameras: dict[int, CameraRow],
     images: Sequence[ImageRow],
 ) -> None:
     """Write `cameras` (with their ids, plus a rig each unless it has one) and `images`
@@ -150,8 +149,7 @@ def write_rows(
     rigs = rig_of_cameras(path)
     next_ids = max_ids(path)
     next_rig, next_frame = next_ids["rig"] + 1, next_ids["frame"] + 1
-    database = pycolmap.Database.open(str(path))
-    try:
+    with pycolmap.Database.open(str(path)) as database:
         with pycolmap.DatabaseTransaction(database):
             for camera_id, spec in sorted(cameras.items()):
                 camera = spec.to_pycolmap(camera_id)
@@ -182,8 +180,6 @@ def write_rows(
                         coordinate_system=pycolmap.PosePriorCoordinateSystem.CARTESIAN,
                     )
                     database.write_pose_prior(prior)
-    finally:
-        database.close()
 
 
 def _remove_images(db: sqlite3.Connection, ids: Sequence[int]) -> None:
@@ -264,7 +260,7 @@ def add_reserved_rows(
     names: Sequence[str],
     image_ids: npt.ArrayLike,
     camera_ids: npt.ArrayLike,
-    cameras: dict[int, CameraSpec],
+    cameras: dict[int, CameraRow],
     positions: npt.ArrayLike | None = None,
 ) -> list[int]:
     """Add images with the ids reserved for them (`add_video_to_db.py`).
@@ -326,13 +322,10 @@ def position_uncertainty(path: Path, horizontal_m: float, vertical_m: float) -> 
 
 
 def _set_prior_covariance(path: Path, covariance: npt.NDArray[np.float64]) -> int:
-    database = pycolmap.Database.open(str(path))
-    try:
+    with pycolmap.Database.open(str(path)) as database:
         priors = database.read_all_pose_priors()
         with pycolmap.DatabaseTransaction(database):
             for prior in priors:
                 prior.position_covariance = covariance
                 database.update_pose_prior(prior)
-    finally:
-        database.close()
     return len(priors)
