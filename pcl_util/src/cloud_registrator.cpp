@@ -15,13 +15,17 @@
 //   (pcl::KdTreeFLANN) within --max_distance * 2^s; the residual is the distance to that
 //   centroid's tangent plane, n . (T p - q);
 // - outliers are trimmed: pcl::registration::CorrespondenceRejectorMedianDistance keeps the
-//   pairs whose residual is within --trim_sigmas robust standard deviations (1.4826 times
-//   the median absolute residual) -- the pairs' squared residuals against the median
-//   squared residual times (--trim_sigmas * 1.4826)^2;
+//   pairs whose residual is within --trim_sigmas robust standard deviations (sigma: 1.4826
+//   times the median absolute residual) -- the pairs' squared residuals against the median
+//   squared residual times (--trim_sigmas * 1.4826)^2; the pairs kept are weighted by
+//   Tukey's biweight (1 - u^2)^2, u = |r| / (--trim_sigmas * sigma) (--weights tukey), or
+//   all alike (--weights uniform). The defaults, 4.685 sigmas and Tukey's weights, are
+//   rdc's robust loss (Tukey's biweight of 95 % efficiency, zero beyond 4.685 sigmas);
 // - the update (rotation vector, translation, and with --with_scale 1 the log of a uniform
-//   scale) minimises the kept pairs' squared point-to-plane residuals, linearised about
-//   their centroid (one Gauss-Newton step), and is composed on the left, T <- dT T; a level
-//   stops after --max_iterations or when an update is below 1e-7 rad, 1e-6 m and 1e-7.
+//   scale) minimises the weighted squared point-to-plane residuals, linearised about the
+//   pairs' weighted centroid (one Gauss-Newton step: iteratively reweighted least squares),
+//   and is composed on the left, T <- dT T; a level stops after --max_iterations or when
+//   an update is below 1e-7 rad, 1e-6 m and 1e-7.
 //
 // On the finest level it reports (stdout, the line starting with "result") the scale, the
 // RMS residual of the inliers (pairs within 3 robust sigmas) and the inlier fraction
@@ -60,6 +64,7 @@ struct Settings {
   int max_iterations;
   bool with_scale;
   double trim_sigmas;
+  bool tukey;  // Tukey's biweight on the kept pairs, else uniform weights
   std::size_t max_points;
   int normal_neighbours;
 };
@@ -210,32 +215,49 @@ std::vector<bool> trim(const Pairs& pairs, double trim_sigmas, double floor) {
   return keep;
 }
 
-// One Gauss-Newton step over the kept pairs: dT (4x4) and the parameters (rotation vector,
-// translation, log-scale).
-Eigen::Matrix4d update(const Pairs& pairs, const std::vector<bool>& keep, bool with_scale,
+// The weight of each pair: 0 for a trimmed one; for a kept one 1 (--weights uniform), or
+// Tukey's biweight (1 - u^2)^2 with u = |r| / (trim_sigmas * sigma) (--weights tukey, the
+// default: with --trim_sigmas 4.685, Tukey's constant of 95 % efficiency, this is rdc's
+// robust loss, whose weight is 0 beyond that many sigmas).
+std::vector<double> weights_of(const Pairs& pairs, const std::vector<bool>& keep, bool tukey,
+                               double trim_sigmas, double sigma) {
+  std::vector<double> weights(keep.size(), 0.0);
+  for (std::size_t i = 0; i < keep.size(); ++i) {
+    if (!keep[i]) continue;
+    if (!tukey) {
+      weights[i] = 1.0;
+      continue;
+    }
+    const double u = std::abs(pairs.residuals[i]) / (trim_sigmas * sigma);
+    weights[i] = u < 1.0 ? (1.0 - u * u) * (1.0 - u * u) : 0.0;
+  }
+  return weights;
+}
+
+// One Gauss-Newton step over the weighted pairs: dT (4x4) and the parameters (rotation
+// vector, translation, log-scale).
+Eigen::Matrix4d update(const Pairs& pairs, const std::vector<double>& weights, bool with_scale,
                        Eigen::Matrix<double, 7, 1>& step) {
   Eigen::Vector3d centre = Eigen::Vector3d::Zero();
-  double count = 0;
-  for (std::size_t i = 0; i < keep.size(); ++i) {
-    if (keep[i]) {
-      centre += pairs.moved[i];
-      count += 1;
-    }
+  double total = 0;
+  for (std::size_t i = 0; i < weights.size(); ++i) {
+    centre += weights[i] * pairs.moved[i];
+    total += weights[i];
   }
-  centre /= count;
+  centre /= total;
   const int dims = with_scale ? 7 : 6;
   Eigen::MatrixXd hessian = Eigen::MatrixXd::Zero(dims, dims);
   Eigen::VectorXd gradient = Eigen::VectorXd::Zero(dims);
   Eigen::VectorXd row(dims);
-  for (std::size_t i = 0; i < keep.size(); ++i) {
-    if (!keep[i]) continue;
+  for (std::size_t i = 0; i < weights.size(); ++i) {
+    if (weights[i] <= 0) continue;
     const Eigen::Vector3d local = pairs.moved[i] - centre;
     const Eigen::Vector3d& n = pairs.normals[i];
     row.head<3>() = local.cross(n);
     row.segment<3>(3) = n;
     if (with_scale) row[6] = n.dot(local);
-    hessian.noalias() += row * row.transpose();
-    gradient.noalias() += row * pairs.residuals[i];
+    hessian.noalias() += weights[i] * row * row.transpose();
+    gradient.noalias() += weights[i] * pairs.residuals[i] * row;
   }
   const double damping = 1e-12 * std::max(hessian.trace(), 1e-300);
   hessian += damping * Eigen::MatrixXd::Identity(dims, dims);
@@ -288,6 +310,11 @@ int registrator(const pcl_util::Arguments& args) {
   settings.max_iterations = static_cast<int>(args.count("max_iterations", 1));
   settings.with_scale = args.flag("with_scale");
   settings.trim_sigmas = args.positive("trim_sigmas");
+  const std::string weights = args.text("weights");
+  if (weights != "tukey" && weights != "uniform") {
+    throw pcl_util::UsageError("--weights " + weights + ": tukey or uniform");
+  }
+  settings.tukey = weights == "tukey";
   settings.max_points = static_cast<std::size_t>(args.count("max_points", 7));
   settings.normal_neighbours = static_cast<int>(args.count("normal_neighbours", 3));
   Eigen::Matrix4d transform = Eigen::Matrix4d::Identity();
@@ -324,8 +351,11 @@ int registrator(const pcl_util::Arguments& args) {
       const double floor = level.voxel * 1e-4;
       const std::vector<bool> keep = trim(pairs, settings.trim_sigmas, floor);
       if (std::count(keep.begin(), keep.end(), true) < 7) break;
+      const std::vector<double> weights =
+          weights_of(pairs, keep, settings.tukey, settings.trim_sigmas,
+                     robust_sigma(pairs.residuals, floor));
       Eigen::Matrix<double, 7, 1> step;
-      transform = update(pairs, keep, settings.with_scale, step) * transform;
+      transform = update(pairs, weights, settings.with_scale, step) * transform;
       if (step.head<3>().norm() < kRotationTolerance &&
           step.segment<3>(3).norm() < kTranslationTolerance &&
           (!settings.with_scale || std::abs(step[6]) < kScaleTolerance)) {
@@ -378,7 +408,10 @@ int main(int argc, char** argv) {
   args.optional("with_scale", "0|1", "estimate a uniform scale (1) or a rigid transform (0)",
                 "1");
   args.optional("trim_sigmas", "K",
-                "pairs whose residual exceeds K robust standard deviations are trimmed", "3");
+                "pairs whose residual exceeds K robust standard deviations are trimmed",
+                "4.685");
+  args.optional("weights", "tukey|uniform",
+                "weights of the pairs kept: Tukey's biweight (zero at K sigmas), or all 1", "tukey");
   args.optional("max_points", "N", "most reconstruction centroids per level", "200000");
   args.optional("normal_neighbours", "K", "neighbours of the lidar's PCA normals", "12");
   return pcl_util::run_main(args, argc, argv, registrator);
