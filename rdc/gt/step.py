@@ -8,7 +8,9 @@ Step 9, `run_occlusion_mesh`, as the seed's guide step 13:
    point), else upwards; written as `Workspace/Lidar/lidar_with_normals.ply`;
 2. the lidar voxel-subsampled at `--mesh_resolution`, with the visibility of
    its nearest reconstructed point (`CreateVisFile`), as
-   `Thorough/dense/fused.ply` + `fused.ply.vis` (what `delaunay_mesher` reads);
+   `Thorough/dense/fused.ply` + `fused.ply.vis` (what `delaunay_mesher` reads); with
+   `--pcl_util`, pcl_util's `CreateVisFile` writes them and the mesh is made from the
+   cloud it wrote (`rdc.lidar.pcl_util`);
 3. the occlusion mesh: with `--colmap`, COLMAP's `delaunay_mesher` on that
    folder; otherwise a Poisson mesh of the subsampled lidar, trimmed where it
    has no lidar support (`rdc.gt.occlusion_mesh`);
@@ -70,6 +72,7 @@ from rdc.layout import INDIVIDUAL_PICTURES
 from rdc.lidar.cloud import PointCloud
 from rdc.lidar.io import read_ply, write_ply
 from rdc.lidar.normals import estimate_normals
+from rdc.lidar.pcl_util import CREATE_VIS_FILE, check_programs, create_vis_file
 from rdc.lidar.project_cloud import load_project_cloud
 from rdc.sfm.colmap_backend import supports_delaunay_meshing
 from rdc.sfm.models import poses_only_model, write_model
@@ -142,10 +145,24 @@ def lidar_viewpoints(
     return views
 
 
+def pcl_util_lidar(ctx: Context, xyz: np.ndarray, normals: np.ndarray) -> Path:
+    """The lidar with the normals step 9 uses, as a file for pcl_util's CreateVisFile:
+    `lidar_with_normals.ply`, except with `--eth3d`, whose file keeps NormalEstimator's
+    orientation (then a copy oriented as rdc orients them, `lidar_for_vis.ply`)."""
+    workspace = ctx.layout.workspace
+    if ctx.options.eth3d is None:
+        return workspace.lidar_with_normals
+    path = workspace.lidar / "lidar_for_vis.ply"
+    write_ply(path, PointCloud(xyz=xyz, normals=normals))
+    return path
+
+
 def run_occlusion_mesh(ctx: Context) -> list[Path]:
     """Step 9: lidar normals, visibility transfer, occlusion mesh, splats (module docstring)."""
     opts = ctx.options
     workspace = ctx.layout.workspace
+    if opts.pcl_util is not None:
+        check_programs(opts.pcl_util, CREATE_VIS_FILE)  # before any work
     cloud = load_project_cloud(workspace.aligned_mlp)
     xyz = cloud.xyz
     dense_path = workspace.georef_dense_ply
@@ -185,7 +202,17 @@ def run_occlusion_mesh(ctx: Context) -> list[Path]:
     sub_xyz, sub_normals = voxel_subsample(xyz, opts.mesh_resolution, normals)
     assert sub_normals is not None
     fused = workspace.dense / FUSED
-    if dense_xyz is not None and dense_vis is not None:
+    if dense_xyz is not None and dense_vis is not None and opts.pcl_util is not None:
+        # pcl_util's CreateVisFile writes fused.ply + .vis; the mesh is made from what it wrote
+        sub_xyz, sub_normals = create_vis_file(
+            opts.pcl_util,
+            dense_path,
+            pcl_util_lidar(ctx, xyz, normals),
+            fused,
+            opts.mesh_resolution,
+        )
+        outputs += [fused, Path(f"{fused}.vis")]
+    elif dense_xyz is not None and dense_vis is not None:
         sub_vis, distance = transfer_visibility(dense_xyz, dense_vis, sub_xyz)
         logger.info(
             "visibility of %d lidar points (at %g m) from %d reconstructed points, "

@@ -28,6 +28,7 @@ from rdc.lidar.filtering import SorResult, remove_statistical_outliers, voxel_su
 from rdc.lidar.io import CLOUD_SUFFIXES, LAS_SUFFIXES, read_ply, write_ply
 from rdc.lidar.las2ply import Las2PlyResult, las_to_ply
 from rdc.lidar.meshlab import create_project
+from rdc.lidar.pcl_util import cloud_sor
 
 logger = logging.getLogger(__name__)
 
@@ -44,6 +45,8 @@ class PrepareOptions:
             None skips it.
         number_of_scales: ICP pyramid levels for multi-scan alignment.
         ignore_file_crs: take the files' coordinates as `system` whatever CRS they claim.
+        pcl_util: pcl_util's build folder (`--pcl_util`): its `CloudSOR` removes the
+            outliers (`rdc.lidar.pcl_util`); None: rdc's own SOR.
     """
 
     system: str | None = None
@@ -51,6 +54,7 @@ class PrepareOptions:
     pointcloud_resolution_m: float | None = None
     number_of_scales: int = 5
     ignore_file_crs: bool = False
+    pcl_util: Path | None = None
 
 
 @dataclass(frozen=True)
@@ -131,7 +135,12 @@ def prepare_lidar(
     cleaned: list[Path] = []
     for ply in converted.ply_paths:
         current = ply
-        if options.sor is not None:
+        if options.sor is not None and options.pcl_util is not None:  # pcl_util's CloudSOR
+            k, std = options.sor
+            current = cloud_sor(
+                options.pcl_util, ply, ply.with_name(f"{ply.stem}_filtered.ply"), k, std
+            )
+        elif options.sor is not None:
             current, _ = clean_cloud(
                 ply, ply.with_name(f"{ply.stem}_filtered.ply"), sor=options.sor
             )

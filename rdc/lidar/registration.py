@@ -7,7 +7,8 @@ seed registers, the reconstruction having fewer points), and `aligned.mlp`,
 
 - `simple`: robust point-to-plane ICP with scale (Sim3), coarse to fine, from
   the georegistered start (both clouds are already in the world frame), the
-  reconstruction's cloud (`Thorough/georef_dense.ply`) cleaned by `--SOR` first;
+  reconstruction's cloud (`Thorough/georef_dense.ply`) cleaned by `--SOR` first; with
+  `--pcl_util`, pcl_util's `CloudSOR` and `CloudRegistrator` do both (`rdc.lidar.pcl_util`);
 - `eth3d`: the reconstruction and the scans aligned together as one multi-scan
   rigid ICP (ETH3D's ICPScanAligner), the reconstruction fixed; with `--eth3d`,
   ETH3D's `ICPScanAligner` itself (`rdc.gt.eth3d`);
@@ -24,6 +25,7 @@ from __future__ import annotations
 
 import logging
 import sys
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -42,6 +44,7 @@ from rdc.lidar.meshlab import (
     transform_project,
     write_project,
 )
+from rdc.lidar.pcl_util import SimpleRegistration
 from rdc.lidar.project_cloud import load_project_cloud
 from rdc.options import RegistrationMethod
 from rdc.steps import Context
@@ -116,7 +119,9 @@ georegistered start first, then shifts of twice the GPS noise (its bias; vertica
 tried only while no start gives a plausible registration."""
 
 
-def register_simple(ctx: Context) -> np.ndarray:
+def rdc_registration(ctx: Context) -> Callable[[np.ndarray], IcpResult]:
+    """rdc's own registration from a start: the reconstruction's cloud cleaned by `--SOR`,
+    then robust point-to-plane ICP with scale onto the lidar clouds of `lidar.mlp`."""
     workspace, options = ctx.layout.workspace, ctx.options
     k, std = options.SOR
     cleaned, sor = remove_statistical_outliers(
@@ -126,16 +131,26 @@ def register_simple(ctx: Context) -> np.ndarray:
         "reconstruction cloud: %d points kept, %d outliers removed", len(cleaned.xyz), sor.removed
     )
     lidar = load_project_cloud(workspace.lidar_mlp).xyz.astype(np.float64)
+    source = cleaned.xyz.astype(np.float64)
+    options_ = IcpOptions(with_scale=True, max_normal_angle_deg=None)
+    return lambda start: icp(source, lidar, initial=start, options=options_)
+
+
+def register_simple(ctx: Context) -> np.ndarray:
+    workspace, options = ctx.layout.workspace, ctx.options
+    register: Callable[[np.ndarray], IcpResult]
+    if options.pcl_util is not None:  # pcl_util's CloudSOR and CloudRegistrator
+        k, std = options.SOR
+        register = SimpleRegistration(
+            options.pcl_util, workspace.georef_dense_ply, workspace.lidar_mlp, int(k), float(std)
+        )
+    else:
+        register = rdc_registration(ctx)
     tried = []
     for offset in START_OFFSETS_M:
         start = np.eye(4)
         start[:3, 3] = offset
-        result = icp(
-            cleaned.xyz.astype(np.float64),
-            lidar,
-            initial=start,
-            options=IcpOptions(with_scale=True, max_normal_angle_deg=None),
-        )
+        result = register(start)
         if _plausible(result):
             logger.warning("registration: %s", _describe(result))
             return result.target_from_source

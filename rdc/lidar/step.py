@@ -8,6 +8,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import TYPE_CHECKING
 
+from rdc.lidar.pcl_util import CLOUD_SOR, check_programs
 from rdc.lidar.prepare import PrepareOptions, find_lidar_inputs, prepare_lidar
 
 if TYPE_CHECKING:
@@ -18,6 +19,8 @@ def run(context: Context) -> list[Path]:
     """Prepare every cloud of the input's `Lidar` folder; return the main paths written."""
     options = context.options
     layout = context.layout
+    if options.pcl_util is not None and options.SOR is not None:
+        check_programs(options.pcl_util, CLOUD_SOR)  # before any work
     sor = None
     if options.SOR is not None:
         k, std = options.SOR
@@ -30,6 +33,7 @@ def run(context: Context) -> list[Path]:
             system=options.system,
             sor=sor,
             pointcloud_resolution_m=options.pointcloud_resolution,
+            pcl_util=options.pcl_util,
         ),
     )
     return [

@@ -1,0 +1,252 @@
+"""pcl_util's programs, run when `--pcl_util` points to their build folder.
+
+`pcl_util/` (C++17, PCL; `docs/pcl_util.md`) builds the original's three small PCL programs.
+Without `--pcl_util`, rdc's own code does their jobs; with it, the programs run where the
+original's guide runs them, with these command lines:
+
+- step 1, outlier removal of every scan: `CloudSOR --input Lidar/<scan>.ply --output
+  Lidar/<scan>_filtered.ply --knn K --std STD` (`--SOR K STD`), in place of
+  `rdc.lidar.filtering.remove_statistical_outliers`;
+- step 8 (`--registration_method simple`): the reconstruction's cloud cleaned by the same
+  `CloudSOR`, then `CloudRegistrator --georef <cleaned> --lidar <the lidar clouds of
+  lidar.mlp, placed and merged> --output_matrix <matrix> --init_matrix <start>
+  --with_scale 1 --resolution <the finest voxel of rdc's ICP>` from the same starts as
+  rdc's own ICP (`rdc.lidar.registration.START_OFFSETS_M`), its result judged by the same
+  plausibility test; the matrix is then written as `matrix_thorough.txt` (the format
+  CloudRegistrator writes too);
+- step 9: `CreateVisFile --georef_dense Thorough/georef_dense.ply --lidar
+  Lidar/lidar_with_normals.ply --output_cloud Thorough/dense/fused.ply --resolution
+  MESH_RESOLUTION`, which writes `fused.ply` and `fused.ply.vis`; the step reads them back
+  (the cloud, and the `.vis` checked against it) and makes the occlusion mesh from them.
+
+The programs are looked for at the top of the `--pcl_util` folder (where CMake puts them)
+and in its `bin/` subfolder. A missing or non-executable one stops the step with an
+`RdcError` naming it and how to build it.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import re
+import tempfile
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from rdc.errors import RdcError
+from rdc.fsutil import atomic_path
+from rdc.lidar.cloud import PointCloud
+from rdc.lidar.icp import IcpOptions, IcpResult, estimate_spacing
+from rdc.lidar.io import read_ply, write_ply
+from rdc.lidar.meshlab import read_project, read_transform
+from rdc.lidar.project_cloud import load_project_cloud
+from rdc.runner import run_program
+
+logger = logging.getLogger(__name__)
+
+CLOUD_SOR = "CloudSOR"
+CLOUD_REGISTRATOR = "CloudRegistrator"
+CREATE_VIS_FILE = "CreateVisFile"
+PROGRAMS = (CLOUD_SOR, CLOUD_REGISTRATOR, CREATE_VIS_FILE)
+SUBFOLDERS = (".", "bin")
+"""Where in the `--pcl_util` folder the programs are looked for, in order."""
+
+BUILD_FIX = (
+    "build pcl_util with ./install_dependencies.sh (or: cmake -S pcl_util -B pcl_util/build "
+    "&& cmake --build pcl_util/build) and give --pcl_util that build folder, or leave "
+    "--pcl_util out to use rdc's own code"
+)
+RUN_FIX = "see its output in the --log file, or leave --pcl_util out to use rdc's own code"
+
+_RESULT = re.compile(r"^result (.*)$")
+
+
+def find_program(build: Path | str, name: str) -> Path:
+    """The executable `name` in the pcl_util build folder `build` (top level, else `bin/`)."""
+    folder = Path(build)
+    if not folder.is_dir():
+        raise RdcError("--pcl_util: no such folder", path=folder, fix=BUILD_FIX)
+    for sub in SUBFOLDERS:
+        candidate = folder / sub / name
+        if candidate.is_file():
+            if not os.access(candidate, os.X_OK):
+                raise RdcError(
+                    f"pcl_util's {name} is not executable",
+                    path=candidate,
+                    fix=f"chmod +x {candidate}, or {BUILD_FIX}",
+                )
+            return candidate
+    raise RdcError(
+        f"pcl_util's {name} is not in the --pcl_util folder (looked for {name} and bin/{name})",
+        path=folder,
+        fix=BUILD_FIX,
+    )
+
+
+def check_programs(build: Path | str, *names: str) -> None:
+    """Stop now (an `RdcError`) unless every program `names` is in `build`."""
+    for name in names:
+        find_program(build, name)
+
+
+def _number(value: float) -> str:
+    return format(float(value), ".17g")
+
+
+def cloud_sor(build: Path | str, input_ply: Path, output_ply: Path, k: int, std: float) -> Path:
+    """`CloudSOR` of `input_ply` into `output_ply` (written atomically): PCL's statistical
+    outlier removal with `k` neighbours and `std` standard deviations."""
+    exe = find_program(build, CLOUD_SOR)
+    with atomic_path(output_ply) as tmp:
+        run_program(
+            [exe, "--input", input_ply, "--output", tmp, "--knn", str(int(k)), "--std",
+             _number(std)],
+            fix=RUN_FIX,
+        )  # fmt: skip
+        if not tmp.is_file():
+            raise RdcError(f"pcl_util's {CLOUD_SOR} succeeded but wrote nothing", path=output_ply)
+    return Path(output_ply)
+
+
+def parse_result(lines: tuple[str, ...] | list[str]) -> dict[str, float]:
+    """The `result key=value ...` line CloudRegistrator prints last, as numbers."""
+    for line in reversed(lines):
+        match = _RESULT.match(line.strip())
+        if match:
+            values = {}
+            for item in match.group(1).split():
+                key, _, value = item.partition("=")
+                values[key] = float(value)
+            return values
+    raise RdcError(f"pcl_util's {CLOUD_REGISTRATOR} printed no result line", fix="rebuild pcl_util")
+
+
+@dataclass
+class CloudRegistrator:
+    """`CloudRegistrator` of one reconstruction cloud onto one lidar cloud, from any start.
+
+    Attributes:
+        build: the pcl_util build folder.
+        georef_ply: the reconstruction's cloud (moved).
+        lidar_ply: the lidar cloud (fixed).
+        folder: where the start and result matrices are written.
+        with_scale: a similarity (True) or a rigid transform.
+        extra: further options, e.g. `{"max_distance": 0.5, "weights": "uniform"}`.
+    """
+
+    build: Path
+    georef_ply: Path
+    lidar_ply: Path
+    folder: Path
+    with_scale: bool = True
+    extra: dict[str, float | str] = field(default_factory=dict)
+
+    def __call__(self, initial: np.ndarray) -> IcpResult:
+        """Register from `initial` (4x4 target_from_source); the matrix and its figures."""
+        exe = find_program(self.build, CLOUD_REGISTRATOR)
+        start = self.folder / "start_matrix.txt"
+        matrix_path = self.folder / "matrix.txt"
+        np.savetxt(start, np.asarray(initial, dtype=np.float64), fmt="%.17g")
+        matrix_path.unlink(missing_ok=True)
+        args: list[str | os.PathLike[str]] = [
+            exe, "--georef", self.georef_ply, "--lidar", self.lidar_ply,
+            "--output_matrix", matrix_path, "--init_matrix", start,
+            "--with_scale", "1" if self.with_scale else "0",
+        ]  # fmt: skip
+        for name, value in self.extra.items():
+            args += [f"--{name}", value if isinstance(value, str) else _number(value)]
+        completed = run_program(args, fix=RUN_FIX)
+        figures = parse_result(completed.stdout_tail)
+        matrix = read_transform(matrix_path)
+        return IcpResult(
+            target_from_source=matrix,
+            scale=float(np.cbrt(np.linalg.det(matrix[:3, :3]))),
+            rms_residual_m=figures.get("rms_residual_m", float("nan")),
+            inlier_fraction=figures.get("inlier_fraction", 0.0),
+        )
+
+
+class SimpleRegistration:
+    """Step 8's inputs made for `CloudRegistrator`: the reconstruction's cloud cleaned by
+    `CloudSOR` (`--SOR`) and the lidar clouds of `lidar.mlp` as one PLY, in a temporary
+    folder of the workspace removed with this object (`close`, or when it is collected).
+    Calling it with a start registers from there (`CloudRegistrator.__call__`).
+
+    The finest voxel is given as rdc's own ICP chooses it (twice the lidar's median point
+    spacing on the same random sample, `rdc.lidar.icp.estimate_spacing`), so that both
+    build the same pyramid: the registration of a sparse cloud moves by centimetres when
+    that voxel changes by a fraction of a percent (measured on the tiny scene: 1.6 cm and
+    0.026 degrees for 0.3 %), far more than the two programs differ on the same pyramid."""
+
+    def __init__(
+        self,
+        build: Path,
+        reconstruction_ply: Path,
+        lidar_mlp: Path,
+        k: int,
+        std: float,
+        scratch: Path | None = None,
+    ) -> None:
+        """`scratch`: where the temporary folder is made (default: beside `lidar_mlp`)."""
+        check_programs(build, CLOUD_SOR, CLOUD_REGISTRATOR)
+        self._folder = tempfile.TemporaryDirectory(
+            prefix=".pcl_util_registration_", dir=scratch or lidar_mlp.parent
+        )
+        folder = Path(self._folder.name)
+        cleaned = cloud_sor(build, reconstruction_ply, folder / "reconstruction_sor.ply", k, std)
+        lidar = load_project_cloud(lidar_mlp).xyz.astype(np.float64)
+        resolution = 2.0 * estimate_spacing(lidar, seed=IcpOptions().seed)
+        self.registrator = CloudRegistrator(
+            build,
+            cleaned,
+            lidar_ply(lidar_mlp, folder, lidar),
+            folder,
+            extra={"resolution": resolution},
+        )
+
+    def __call__(self, initial: np.ndarray) -> IcpResult:
+        return self.registrator(initial)
+
+    def close(self) -> None:
+        self._folder.cleanup()
+
+
+def lidar_ply(lidar_mlp: Path, folder: Path, xyz: np.ndarray | None = None) -> Path:
+    """One PLY of the lidar clouds of `lidar_mlp` in its frame: the file itself when the
+    project holds one PLY cloud, unmoved; else the clouds placed and merged (x, y, z) in
+    `folder` (`xyz`: those points, when already loaded)."""
+    project = read_project(lidar_mlp)
+    if len(project.meshes) == 1:
+        only = project.meshes[0]
+        if only.path.suffix.lower() == ".ply" and np.allclose(only.project_from_mesh, np.eye(4)):
+            return only.path
+    merged = folder / "lidar.ply"
+    points = load_project_cloud(lidar_mlp).xyz if xyz is None else xyz
+    write_ply(merged, PointCloud(xyz=np.asarray(points, dtype=np.float32)))
+    return merged
+
+
+def create_vis_file(
+    build: Path | str,
+    georef_dense: Path,
+    lidar_with_normals: Path,
+    output_cloud: Path,
+    resolution_m: float,
+) -> tuple[np.ndarray, np.ndarray]:
+    """`CreateVisFile`: `output_cloud` (fused.ply) and its `.vis`; returns the cloud it wrote
+    ((M, 3) float64 positions, (M, 3) float32 normals), its `.vis` read and checked."""
+    from rdc.gt.vis import read_vis
+
+    exe = find_program(build, CREATE_VIS_FILE)
+    run_program(
+        [exe, "--georef_dense", georef_dense, "--lidar", lidar_with_normals,
+         "--output_cloud", output_cloud, "--resolution", _number(resolution_m)],
+        fix=RUN_FIX,
+    )  # fmt: skip
+    cloud = read_ply(output_cloud)
+    if cloud.normals is None:
+        raise RdcError(f"pcl_util's {CREATE_VIS_FILE} wrote no normals", path=output_cloud)
+    read_vis(Path(f"{output_cloud}.vis"), expected_points=len(cloud))
+    return cloud.xyz.astype(np.float64), cloud.normals
