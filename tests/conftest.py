@@ -206,3 +206,52 @@ def tiny_partial_workspace(
     if result.returncode != 0:
         pytest.fail(f"the tiny scene's pipeline failed:\n{result.stderr[-3000:]}")
     return PartialWorkspace(root, time.monotonic() - started)
+
+
+# --- pcl_util's programs (CloudSOR, CloudRegistrator, CreateVisFile) --------------------------
+
+PCL_UTIL_SOURCE = PROJECT_ROOT / "pcl_util"
+PCL_UTIL_PROGRAMS = ("CloudSOR", "CloudRegistrator", "CreateVisFile")
+
+
+def _pcl_util_is_current(build: Path) -> bool:
+    """Whether `build` holds every pcl_util program, each newer than every source file."""
+    sources = [PCL_UTIL_SOURCE / "CMakeLists.txt", *sorted((PCL_UTIL_SOURCE / "src").iterdir())]
+    newest = max(path.stat().st_mtime for path in sources)
+    programs = [build / name for name in PCL_UTIL_PROGRAMS]
+    return all(p.is_file() and p.stat().st_mtime >= newest for p in programs)
+
+
+@pytest.fixture(scope="session")
+def pcl_util_build(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """pcl_util's build folder: `pcl_util/build` when it is current (as
+    `install_dependencies.sh` leaves it), else a build made for the session. Skipped when
+    there is no cmake or no PCL (`apt-get install cmake libpcl-dev`); a build that fails
+    with PCL there is a test failure."""
+    import subprocess
+
+    installed = PCL_UTIL_SOURCE / "build"
+    if _pcl_util_is_current(installed):
+        return installed
+    cmake = shutil.which("cmake")
+    if cmake is None:
+        pytest.skip("no cmake to build pcl_util (apt-get install cmake libpcl-dev)")
+    build = tmp_path_factory.mktemp("pcl_util_build")
+    configure = subprocess.run(
+        [cmake, "-S", str(PCL_UTIL_SOURCE), "-B", str(build), "-DCMAKE_BUILD_TYPE=Release"],
+        capture_output=True,
+        text=True,
+    )
+    if configure.returncode != 0:
+        output = configure.stdout + configure.stderr
+        if "PCL" in output and ("Could not find" in output or "PCLConfig" in output):
+            pytest.skip(
+                "PCL is not installed, pcl_util cannot be built (apt-get install libpcl-dev)"
+            )
+        pytest.fail(f"cmake could not configure pcl_util:\n{output[-3000:]}")
+    compiled = subprocess.run(
+        [cmake, "--build", str(build), "-j", "2"], capture_output=True, text=True
+    )
+    if compiled.returncode != 0:
+        pytest.fail(f"pcl_util does not build:\n{(compiled.stdout + compiled.stderr)[-3000:]}")
+    return build
