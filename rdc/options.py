@@ -230,7 +230,9 @@ class PipelineOptions:
     pcl_util: Path | None = _opt(
         None,
         EXECUTABLES,
-        "pcl_util build folder. Without it, rdc's own code does its jobs.",
+        "pcl_util build folder (pcl_util/build, made by install_dependencies.sh): its "
+        "CloudSOR, CloudRegistrator and CreateVisFile run in steps 1, 8 and 9. Without it, "
+        "rdc's own code does their jobs.",
         metavar="DIR",
         type=Path,
     )

@@ -100,10 +100,6 @@ bool Arguments::parse(int argc, char** argv) {
   return true;
 }
 
-bool Arguments::given(const std::string& name) const {
-  return values_.count(name) > 0 || !options_.at(name).fallback.empty();
-}
-
 std::string Arguments::text(const std::string& name) const {
   auto found = values_.find(name);
   if (found != values_.end()) {

@@ -39,7 +39,6 @@ class Arguments {
   // Parses argv. Returns false when --help was asked for (the help is then printed).
   bool parse(int argc, char** argv);
 
-  bool given(const std::string& name) const;
   std::string text(const std::string& name) const;
   double number(const std::string& name) const;         // any finite number
   double positive(const std::string& name) const;       // > 0
