@@ -178,6 +178,12 @@ class Workspace:
         return self.lidar / "lidar_with_normals.ply"
 
     @property
+    def lidar_for_vis(self) -> Path:
+        """With `--eth3d` and `--pcl_util`: the lidar with rdc's oriented normals, for
+        pcl_util's CreateVisFile (ETH3D's `lidar_with_normals.ply` keeps its own)."""
+        return self.lidar / "lidar_for_vis.ply"
+
+    @property
     def occlusion_mesh(self) -> Path:
         return self.lidar / "occlusion_mesh.ply"
 

@@ -1,8 +1,8 @@
 """The one way rdc runs an external program (COLMAP, ffmpeg, ETH3D, PDrAW, pcl_util).
 
-Arguments are a list (never a shell string); the command line is logged; the
-program's stdout and stderr are streamed line by line to the `rdc.external`
-logger at debug level, which `--log FILE` receives. A non-zero exit raises
+Arguments are a list (never a shell string). The command line, then the program's
+stdout and stderr line by line, go to the `rdc.external` logger at debug level: into the
+`--log FILE`, and on the terminal with `-v`. A non-zero exit raises
 `ExternalProgramError` carrying the last lines the program wrote on stderr.
 """
 
@@ -62,7 +62,7 @@ def run_program(
     if not argv:
         raise ValueError("run_program needs a program to run")
     name = Path(argv[0]).name
-    logger.info("running: %s", shlex.join(argv))
+    logger.debug("running: %s", shlex.join(argv))
     full_env = {**os.environ, **env} if env is not None else None
     try:
         process = subprocess.Popen(

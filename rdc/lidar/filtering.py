@@ -132,7 +132,8 @@ class VoxelGroups:
 
 
 def voxel_groups(points: np.ndarray, voxel_size_m: float) -> VoxelGroups:
-    """Group (N, 3) points by the cube of side `voxel_size_m` they fall in (one sort)."""
+    """Group (N, 3) points by the cube of side `voxel_size_m` they fall in (one sort), the
+    voxels ordered by z, then y, then x cell (as PCL's voxel grid and step 9 number them)."""
     if not voxel_size_m > 0:
         raise ValueError(f"{voxel_size_m=} but expected a positive size.")
     points = np.asarray(points)
@@ -143,14 +144,14 @@ def voxel_groups(points: np.ndarray, voxel_size_m: float) -> VoxelGroups:
     cells = np.floor((points - lower) / voxel_size_m).astype(np.int64)
     dims = cells.max(axis=0) + 1
     if float(dims[0]) * float(dims[1]) * float(dims[2]) < 2.0**62:
-        keys = (cells[:, 0] * dims[1] + cells[:, 1]) * dims[2] + cells[:, 2]
+        keys = (cells[:, 2] * dims[1] + cells[:, 1]) * dims[0] + cells[:, 0]  # z, y, x
         order = np.argsort(keys, kind="stable")
         sorted_keys = keys[order]
         new_group = np.empty(len(points), dtype=bool)
         new_group[0] = True
         np.not_equal(sorted_keys[1:], sorted_keys[:-1], out=new_group[1:])
     else:  # too many cells for one int64 key: sort on the three columns
-        order = np.lexsort((cells[:, 2], cells[:, 1], cells[:, 0]))
+        order = np.lexsort((cells[:, 0], cells[:, 1], cells[:, 2]))
         sorted_cells = cells[order]
         new_group = np.empty(len(points), dtype=bool)
         new_group[0] = True

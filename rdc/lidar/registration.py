@@ -7,7 +7,8 @@ original registers, the reconstruction having fewer points), and `aligned.mlp`,
 
 - `simple`: robust point-to-plane ICP with scale (Sim3), coarse to fine, from
   the georegistered start (both clouds are already in the world frame), the
-  reconstruction's cloud (`Thorough/georef_dense.ply`) cleaned by `--SOR` first;
+  reconstruction's cloud (`Thorough/georef_dense.ply`) cleaned by `--SOR` first; with
+  `--pcl_util`, pcl_util's `CloudSOR` and `CloudRegistrator` do both (`rdc.lidar.pcl_util`);
 - `eth3d`: the reconstruction and the scans aligned together as one multi-scan
   rigid ICP (ETH3D's ICPScanAligner), the reconstruction fixed; with `--eth3d`,
   ETH3D's `ICPScanAligner` itself (`rdc.gt.eth3d`);
@@ -24,6 +25,7 @@ from __future__ import annotations
 
 import logging
 import sys
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -43,6 +45,7 @@ from rdc.lidar.meshlab import (
     transform_project,
     write_project,
 )
+from rdc.lidar.pcl_util import SimpleRegistration
 from rdc.lidar.project_cloud import load_project_cloud
 from rdc.options import RegistrationMethod
 from rdc.step_options import RegistrationStepOptions
@@ -119,12 +122,11 @@ georegistered start first, then shifts of twice the GPS noise (its bias; vertica
 tried only while no start gives a plausible registration."""
 
 
-def register_simple(
-    reconstruction: Path, lidar_mlp: Path, sor: tuple[float, float] = (10, 6.0)
-) -> np.ndarray:
-    """ICP with scale of `reconstruction` (a PLY, outliers removed by `sor`) onto the lidar
-    clouds of `lidar_mlp`, from the georegistered start then shifted ones: the 4x4
-    reconstruction -> lidar similarity; `RdcError` when no start gives a plausible one."""
+def rdc_registration(
+    reconstruction: Path, lidar_mlp: Path, sor: tuple[float, float]
+) -> Callable[[np.ndarray], IcpResult]:
+    """rdc's own registration from a start: `reconstruction` (a PLY) cleaned by `sor`, then
+    robust point-to-plane ICP with scale onto the lidar clouds of `lidar_mlp`."""
     k, std = sor
     cleaned, removed = remove_statistical_outliers(read_ply(reconstruction), int(k), float(std))
     logger.info(
@@ -133,16 +135,32 @@ def register_simple(
         removed.removed,
     )
     lidar = load_project_cloud(lidar_mlp).xyz.astype(np.float64)
+    source = cleaned.xyz.astype(np.float64)
+    options = IcpOptions(with_scale=True, max_normal_angle_deg=None)
+    return lambda start: icp(source, lidar, initial=start, options=options)
+
+
+def register_simple(
+    reconstruction: Path,
+    lidar_mlp: Path,
+    sor: tuple[float, float] = (10, 6.0),
+    pcl_util: Path | None = None,
+) -> np.ndarray:
+    """ICP with scale of `reconstruction` (outliers removed by `sor`) onto the lidar clouds
+    of `lidar_mlp` -- by pcl_util's CloudSOR and CloudRegistrator in the `pcl_util` build
+    folder when given, else rdc's own -- from the georegistered start then shifted ones: the
+    4x4 reconstruction -> lidar similarity; `RdcError` when no start gives a plausible one."""
+    register: Callable[[np.ndarray], IcpResult]
+    if pcl_util is not None:
+        k, std = sor
+        register = SimpleRegistration(pcl_util, reconstruction, lidar_mlp, int(k), float(std))
+    else:
+        register = rdc_registration(reconstruction, lidar_mlp, sor)
     tried = []
     for offset in START_OFFSETS_M:
         start = np.eye(4)
         start[:3, 3] = offset
-        result = icp(
-            cleaned.xyz.astype(np.float64),
-            lidar,
-            initial=start,
-            options=IcpOptions(with_scale=True, max_normal_angle_deg=None),
-        )
+        result = register(start)
         if _plausible(result):
             logger.info("registration: %s", _describe(result))
             return result.target_from_source
@@ -247,7 +265,9 @@ def register_reconstruction(workspace: Workspace, options: RegistrationStepOptio
         matrix = register_eth3d(workspace, options.eth3d)
     else:
         try:
-            matrix = register_simple(workspace.georef_dense_ply, workspace.lidar_mlp, options.SOR)
+            matrix = register_simple(
+                workspace.georef_dense_ply, workspace.lidar_mlp, options.SOR, options.pcl_util
+            )
         except RdcError as error:
             upstream = georegistration_figures(workspace)
             raise RdcError(f"{error.what}; upstream, {upstream}", fix=error.fix) from error
