@@ -62,15 +62,19 @@ class Context(Generic[OptionsT]):
     options: OptionsT
     layout: Layout
     runner: StepRunner | None = None
+    step: Step | None = None
+    """The step this context is for (set by `step_context`)."""
     resume: bool = False
     """`--resume_work`: the units (videos) done before are skipped."""
     keep_done: bool = False
     """`--add_new_videos`: the units done before are kept although an earlier step changed."""
 
-    def units(self, step: Step) -> UnitTracker:
-        """Per-unit (per video) resume bookkeeping for `step`."""
-        if self.runner is None:
-            raise RuntimeError("units() needs a context created by a StepRunner")
+    def units(self, step: Step | None = None) -> UnitTracker | None:
+        """Per-unit (per video) resume bookkeeping of `step` (by default this context's);
+        None outside a `StepRunner` (a step called on its own redoes every unit)."""
+        step = step or self.step
+        if self.runner is None or step is None:
+            return None
         return self.runner.unit_tracker(step, self)
 
 
@@ -552,6 +556,7 @@ def step_context(
         options=step.options.of(options),
         layout=layout,
         runner=runner,
+        step=step,
         resume=options.resume_work,
         keep_done=options.add_new_videos,
     )

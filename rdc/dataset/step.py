@@ -38,7 +38,7 @@ from rdc.dataset.evaluation_list import EvaluationListOptions, construct_evaluat
 from rdc.errors import RdcError
 from rdc.layout import INDIVIDUAL_PICTURES, Layout
 from rdc.step_options import ConversionStepOptions
-from rdc.steps import PIPELINE_STEPS, Context, Step
+from rdc.steps import Context
 from rdc.video_status import read_not_localized
 
 logger = logging.getLogger(__name__)
@@ -185,10 +185,6 @@ def convert_unit(unit: ConversionUnit, threads: int | None = None) -> None:
     )
 
 
-def _conversion_step() -> Step:
-    return next(s for s in PIPELINE_STEPS if s.key == "conversion")
-
-
 def run(ctx: Context[ConversionStepOptions]) -> list[Path]:
     """Step 11: convert every unit (resumable per video), then the evaluation list."""
     layout = ctx.layout
@@ -199,7 +195,7 @@ def run(ctx: Context[ConversionStepOptions]) -> list[Path]:
             path=layout.raw.ground_truth_depth,
             fix="create the ground truth first (step 10)",
         )
-    tracker = ctx.units(_conversion_step()) if ctx.runner is not None else None
+    tracker = ctx.units()
     extra = {"downscale": DOWNSCALE}
     threads = os.cpu_count() or 1
     outputs: list[Path] = []

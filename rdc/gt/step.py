@@ -405,10 +405,7 @@ def _picture_jobs(
 
 def run_ground_truth(ctx: Context[GroundTruthStepOptions]) -> list[Path]:
     """Step 10 (module docstring), a unit (resumable) per video and picture folder."""
-    from rdc.steps import step_named
-
-    units = ctx.units(step_named("ground_truth")) if ctx.runner is not None else None
-    return ground_truth(ctx.layout, ctx.options, units)
+    return ground_truth(ctx.layout, ctx.options, ctx.units())
 
 
 def ground_truth(

@@ -64,7 +64,7 @@ from rdc.sfm.thorough import (
 )
 from rdc.sfm.video_model import extract_video, filter_video_model
 from rdc.step_options import LocalizationStepOptions
-from rdc.steps import Context, UnitTracker, step_named
+from rdc.steps import Context, UnitTracker
 from rdc.video_status import write_not_localized
 
 logger = logging.getLogger(__name__)
@@ -351,8 +351,7 @@ def video_positions(metadata: pd.DataFrame) -> dict[str, np.ndarray]:
 
 def run_video_localization(ctx: Context[LocalizationStepOptions]) -> list[Path]:
     """Step 6 (module docstring), a unit (resumable) per video."""
-    units = ctx.units(step_named("video_localization")) if ctx.runner is not None else None
-    return localize_videos(ctx.layout.workspace, ctx.layout.raw, ctx.options, units)
+    return localize_videos(ctx.layout.workspace, ctx.layout.raw, ctx.options, ctx.units())
 
 
 def localize_videos(
