@@ -20,6 +20,10 @@ Prints one JSON object; per backend (`pycolmap`, `colmap`):
 - `georef`: the georegistered thorough model against the truth, no alignment
   (`rdc.synthetic.model_errors`): median / max camera centre error (m),
   median rotation error (deg); targets 0.5 m and 0.5 deg;
+- `profiles`: for steps 4 and 6, the time (wall and CPU) in feature extraction,
+  matching (with the pairs matched and how many gave a verified geometry), the
+  vocabulary tree, mapping, registration, bundle adjustment and triangulation, and the
+  share of the pairs matched for nothing (`rdc.sfm.profile`);
 - per video: frames in the truth, frames registered in its final model (and
   the share), and the final model's camera errors in the world frame (they
   include the georegistration's error: the lidar registration, step 8,
@@ -68,6 +72,7 @@ from rdc.sfm.backend import (  # noqa: E402
     PhotogrammetryBackend,
 )
 from rdc.sfm.colmap_backend import ColmapBackend  # noqa: E402
+from rdc.sfm.profile import SfmProfile  # noqa: E402
 from rdc.sfm.pycolmap_backend import PycolmapBackend  # noqa: E402
 from rdc.synthetic.generate import generate  # noqa: E402
 from rdc.synthetic.model_errors import model_errors  # noqa: E402
@@ -151,8 +156,19 @@ def run_backend(folders: DemoFolders, root: Path, colmap: str | None) -> dict[st
         "registered_share": round(registered / in_truth, 4) if in_truth else None,
         "georef": model_errors(folders.truth, layout.workspace.georef),
         "videos": videos,
+        "profiles": {key: profile_of(layout, key) for key in PROFILED_STEPS},
         "timeline": timeline.report(pipeline_s),
     }
+
+
+PROFILED_STEPS = ("thorough_photogrammetry", "video_localization")
+
+
+def profile_of(layout: Layout, step_key: str) -> dict[str, Any] | None:
+    """Where a step's photogrammetry time went (`rdc.sfm.profile`): per phase its wall and
+    CPU seconds, the images, the pairs matched and verified; the wasted pairs' share."""
+    path = layout.workspace.sfm_profile(step_key)
+    return SfmProfile.read(path).to_json() if path.is_file() else None
 
 
 def _median_s(action: Callable[[int], None], repeats: int) -> dict[str, Any]:

@@ -328,6 +328,10 @@ class Workspace:
         """Step markers of the runner (`rdc.steps`)."""
         return self.root / ".rdc"
 
+    def sfm_profile(self, step_key: str) -> Path:
+        """Where the photogrammetry's time went in a step (`rdc.sfm.profile`, JSON)."""
+        return self.state / "profiles" / f"{step_key}.json"
+
     @property
     def picture_localization_state(self) -> Path:
         """Step markers of `picture_localization.py`'s own steps."""

@@ -55,6 +55,7 @@ from rdc.sfm.backend import (
     SequentialPairing,
 )
 from rdc.sfm.models import images_by_name, read_model, write_model
+from rdc.sfm.profile import ProfiledBackend
 from rdc.sfm.quality import Gate, model_quality, problems
 from rdc.sfm.thorough import (
     backend_for,
@@ -369,7 +370,8 @@ def localize_videos(
     if not videos:
         logger.warning("no video to localize")
         return []
-    localizer = VideoLocalizer(workspace, raw, options, backend_for(options.colmap))
+    backend = ProfiledBackend(backend_for(options.colmap))
+    localizer = VideoLocalizer(workspace, raw, options, backend)
     outputs: list[Path] = []
     failed: dict[str, str] = {}
     for video in videos:
@@ -394,6 +396,8 @@ def localize_videos(
             units.mark_done(key, outputs=[final], started=started)
         outputs.append(final)
     write_not_localized(workspace.videos_not_localized, failed)
+    logger.info("video localization: %s", backend.profile.describe())
+    backend.profile.write(workspace.sfm_profile("video_localization"))
     if not outputs:
         raise RdcError(
             "no video could be localized: "

@@ -46,6 +46,7 @@ from rdc.sfm.backend import (
 from rdc.sfm.initial_pair import picture_pairs_by_inliers
 from rdc.sfm.models import model_format, read_model, write_model
 from rdc.sfm.pairs import database_priors, prior_pairs, sequence_pairs, write_pairs
+from rdc.sfm.profile import ProfiledBackend
 from rdc.sfm.pycolmap_backend import PycolmapBackend
 from rdc.sfm.quality import GPS_NOISE_M, Gate, ModelQuality, model_quality, problems
 from rdc.step_options import GeoregistrationStepOptions, SfmStepOptions, ThoroughStepOptions
@@ -103,7 +104,7 @@ def _checked_vocab_tree(tree: Path, backend: PhotogrammetryBackend) -> Path:
             path=tree,
             fix="give the right --vocab_tree, or leave it out to build one from the images",
         )
-    if isinstance(backend, PycolmapBackend) and _is_colmap3_tree(tree):
+    if backend.name == PycolmapBackend.name and _is_colmap3_tree(tree):
         # pycolmap 4 aborts the whole process (SIGABRT) on a tree in COLMAP 3's format
         raise RdcError(
             "a vocabulary tree in COLMAP 3's format (e.g. the downloadable ones), which "
@@ -130,7 +131,7 @@ def workspace_vocab_tree(
     if vocab_tree is not None:
         return _checked_vocab_tree(vocab_tree, backend)
     tree = workspace.indexed_vocab_tree
-    if tree.is_file() and not (isinstance(backend, PycolmapBackend) and _is_colmap3_tree(tree)):
+    if tree.is_file() and not (backend.name == PycolmapBackend.name and _is_colmap3_tree(tree)):
         return tree
     return backend.build_vocab_tree(workspace.thorough_db, tree)
 
@@ -184,7 +185,7 @@ def run_thorough(ctx: Context[ThoroughStepOptions]) -> list[Path]:
 def thorough_photogrammetry(workspace: Workspace, options: ThoroughStepOptions) -> Path:
     """Features, matches and the gated mapping of the workspace's thorough images
     (`thorough_images`) into `Thorough/<n>`; the model kept."""
-    backend = backend_for(options.colmap)
+    backend = ProfiledBackend(backend_for(options.colmap))
     names = thorough_images(workspace)
     if len(names) < 2:
         raise RdcError(
@@ -218,6 +219,8 @@ def thorough_photogrammetry(workspace: Workspace, options: ThoroughStepOptions) 
     mapping = ThoroughMapping(workspace, options, backend, names)
     with atomic_path(workspace.thorough) as tmp:
         best = mapping.run(tmp, matching)
+    logger.info("thorough photogrammetry: %s", backend.profile.describe())
+    backend.profile.write(workspace.sfm_profile("thorough_photogrammetry"))
     return workspace.thorough / best.name
 
 
@@ -250,7 +253,7 @@ class ThoroughMapping:
         self.workspace = workspace
         self.database = self.workspace.thorough_db
         self.positions = prior_positions(self.database, names)
-        self.use_priors = len(self.positions) >= 3 and isinstance(backend, PycolmapBackend)
+        self.use_priors = len(self.positions) >= 3 and backend.name == PycolmapBackend.name
         self.constant = known_video_cameras(self.database)
 
     def run(self, folder: Path, matching: MatchingOptions) -> Path:
