@@ -48,5 +48,5 @@ def not_built(script: str, stage: str) -> NotBuiltError:
     """The error a script raises while its stage is not implemented."""
     return NotBuiltError(
         f"{script}: {stage} is not built yet in this version of rdc",
-        fix="see the README's list of scripts for what works today",
+        fix="see docs/pipeline.md (what works today) for the stages built",
     )

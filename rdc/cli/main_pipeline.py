@@ -30,8 +30,8 @@ def build_parser() -> argparse.ArgumentParser:
         "--demo_preset",
         choices=("tiny", "small"),
         default="small",
-        help="Scene of the demo: small (3 videos, about 15 minutes on 2 cores) or tiny (a "
-        "3-5 minute check).",
+        help="Scene of the demo: small (5 videos; about 40 minutes with its generation on 2 "
+        "busy cores) or tiny (2 videos; about 6 minutes).",
     )
     demo.add_argument(
         "--demo_seed",
