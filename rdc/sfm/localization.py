@@ -55,7 +55,7 @@ from rdc.sfm.backend import (
     SequentialPairing,
 )
 from rdc.sfm.models import images_by_name, read_model, write_model
-from rdc.sfm.profile import ProfiledBackend
+from rdc.sfm.profile import ProfiledBackend, SfmProfile
 from rdc.sfm.quality import Gate, model_quality, problems
 from rdc.sfm.thorough import (
     backend_for,
@@ -117,7 +117,9 @@ class VideoLocalizer:
         raw: RawOutput,
         options: LocalizationStepOptions,
         backend: PhotogrammetryBackend,
+        profile: SfmProfile | None = None,
     ):
+        self.profile = profile or SfmProfile()
         self.options = options
         self.workspace = workspace
         self.raw = raw
@@ -162,18 +164,25 @@ class VideoLocalizer:
 
         # a. every frame, b. their sky masks
         logger.info("%s: extracting all %d frames", stem, len(metadata))
-        extract_frames(
-            video.source, folder.root, stem, None, ffmpeg=options.ffmpeg, skip_existing=True
-        )
-        frames = [root / name for name in metadata["image_path"]]
-        generate_sky_masks(frames, root, workspace.masks)
+        with self.profile.timing("frames") as phase:
+            extract_frames(
+                video.source, folder.root, stem, None, ffmpeg=options.ffmpeg, skip_existing=True
+            )
+            frames = [root / name for name in metadata["image_path"]]
+            generate_sky_masks(frames, root, workspace.masks)
+            phase.images += len(frames)
 
         # c. low-fps mapping from the georeferenced model
         thorough = thorough_images(workspace)
         lowfps = read_list(folder.lowfps_list)
-        _copy_database(
-            workspace.thorough_db, video_ws.lowfps_db, thorough, folder.lowfps_list, folder.metadata
-        )
+        with self.profile.timing("databases"):
+            _copy_database(
+                workspace.thorough_db,
+                video_ws.lowfps_db,
+                thorough,
+                folder.lowfps_list,
+                folder.metadata,
+            )
         self._extract_and_match(video_ws.lowfps_db, lowfps)
         georef = read_model(workspace.georef)
         constant = frozenset(georef.cameras) | known_video_cameras(video_ws.lowfps_db)
@@ -203,10 +212,11 @@ class VideoLocalizer:
         while folder.chunk_list(n).is_file():
             names = [name for name in read_list(folder.chunk_list(n)) if name not in localized]
             if names:
-                _copy_database(
-                    video_ws.lowfps_db, video_ws.chunk_db(n), thorough + lowfps,
-                    folder.chunk_list(n), folder.metadata,
-                )  # fmt: skip
+                with self.profile.timing("databases"):
+                    _copy_database(
+                        video_ws.lowfps_db, video_ws.chunk_db(n), thorough + lowfps,
+                        folder.chunk_list(n), folder.metadata,
+                    )  # fmt: skip
                 self._extract_and_match(video_ws.chunk_db(n), names)
                 report = self.backend.register(
                     video_ws.chunk_db(n),
@@ -371,7 +381,7 @@ def localize_videos(
         logger.warning("no video to localize")
         return []
     backend = ProfiledBackend(backend_for(options.colmap))
-    localizer = VideoLocalizer(workspace, raw, options, backend)
+    localizer = VideoLocalizer(workspace, raw, options, backend, backend.profile)
     outputs: list[Path] = []
     failed: dict[str, str] = {}
     for video in videos:

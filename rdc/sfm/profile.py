@@ -1,7 +1,9 @@
 """Where the photogrammetry's time goes: a backend that times each of its calls.
 
-`ProfiledBackend(backend)` does what `backend` does and adds, per phase (extraction,
-matching, vocabulary tree, mapping, registration, bundle adjustment, triangulation), the
+`ProfiledBackend(backend)` does what `backend` does and adds, per phase (feature
+extraction, matching, vocabulary tree, mapping, registration, bundle adjustment,
+triangulation; step 6 adds its frames' decoding with their sky masks, and its database
+copies), the
 wall and CPU seconds, the calls, and what was worked on: images extracted, image pairs
 matched and how many of them gave a verified two-view geometry (the others were wasted:
 a pair whose views do not overlap runs RANSAC to its last trial), images registered.
@@ -36,6 +38,8 @@ from rdc.sfm.backend import (
 logger = logging.getLogger(__name__)
 
 PHASES = (
+    "frames",
+    "databases",
     "extraction",
     "matching",
     "vocab_tree",
