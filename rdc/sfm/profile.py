@@ -134,11 +134,16 @@ def _cpu_seconds() -> float:
 
 
 def _pair_counts(database: Path) -> tuple[int, int]:
-    """(matched pairs, verified pairs) in `database` (0, 0 when there is none yet)."""
+    """(pairs matched, pairs with a verified geometry) in `database` (0, 0 when there is
+    none yet). pycolmap's `num_verified_image_pairs` counts every pair geometric
+    verification looked at, degenerate ones with no inlier included: the pairs with
+    inliers are those `read_two_view_geometries` returns (measured, pycolmap 4.2.1)."""
     if not Path(database).is_file():
         return 0, 0
     with pycolmap.Database.open(database) as db:
-        return db.num_matched_image_pairs(), db.num_verified_image_pairs()
+        _, geometries = db.read_two_view_geometries()
+        verified = sum(1 for geometry in geometries if len(geometry.inlier_matches) > 0)
+        return db.num_matched_image_pairs(), verified
 
 
 class ProfiledBackend:

@@ -29,7 +29,9 @@ def test_each_phase_is_timed_with_what_it_worked_on(tmp_path: Path) -> None:
     # exhaustive matching tries every pair; those whose views overlap are verified
     assert matching.pairs == n * (n - 1) // 2
     with pycolmap.Database.open(database) as db:
-        assert matching.verified_pairs == db.num_verified_image_pairs() > 0
+        _, geometries = db.read_two_view_geometries()
+        with_inliers = sum(1 for g in geometries if len(g.inlier_matches) > 0)
+    assert matching.verified_pairs == with_inliers > 0
     assert 0.0 <= profile.wasted_pairs < 1.0
     assert profile.phases["mapping"].calls == 1 and models
     for phase in (extraction, matching, profile.phases["mapping"]):
