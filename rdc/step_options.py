@@ -11,9 +11,10 @@ Fields are named as `PipelineOptions`' and typed the same. A field declared with
 `unrecorded()` is read by the step but changes how it runs, not what it makes (opening
 a viewer, adding to what is there): it is left out of the marker.
 
-The classes build on each other where steps share code (`SfmStepOptions` for everything that
-runs the photogrammetry backend, `OcclusionStepOptions` for what steps 9 and the picture
-localization's rebuild share).
+The classes build on each other where steps share code: `SfmStepOptions` for whatever
+runs the photogrammetry backend, `InspectingStepOptions` for the steps that draw
+inspection images, `OcclusionStepOptions` for step 9 and the picture localization's
+rebuild of it.
 """
 
 from __future__ import annotations
