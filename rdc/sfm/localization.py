@@ -277,11 +277,17 @@ class VideoLocalizer:
                 constant_image_ids=held_ids,
             ),
         )
+        after = read_model(model)
         logger.info(
-            "chunk re-triangulated (%d -> %d points) and adjusted, %d images held",
+            "chunk re-triangulated and adjusted, %d images held: %d -> %d points, mean track "
+            "length %.2f -> %.2f; mean reprojection error %.3f px, %.3f px after the adjustment",
+            len(held_ids),
             before.num_points3D(),
             rec.num_points3D(),
-            len(held_ids),
+            before.compute_mean_track_length(),
+            rec.compute_mean_track_length(),
+            rec.compute_mean_reprojection_error(),
+            after.compute_mean_reprojection_error(),
         )
 
     def publish(self, localized: LocalizedVideo) -> VideoWorkspace:

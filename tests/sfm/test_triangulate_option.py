@@ -4,6 +4,7 @@ then a short bundle adjustment of its new frames (the low-fps model's images hel
 from __future__ import annotations
 
 import os
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -31,7 +32,6 @@ def test_triangulate_adds_the_new_frames_points_and_keeps_them_in_place(
     raw = RawOutput(run.raw)
     final = raw.video_models(*VIDEO).final_model
     before = model_errors(tiny_scene / "truth", final)
-    points_before = _chunk_points(raw)
 
     command = [
         sys.executable, str(PROJECT_ROOT / "main_pipeline.py"), *run.folder_args(),
@@ -43,11 +43,19 @@ def test_triangulate_adds_the_new_frames_points_and_keeps_them_in_place(
     assert result.returncode == 0, result.stderr[-3000:]
     log = (tmp_path / "log.txt").read_text()
     assert "options changed (triangulate: False -> True)" in log
-    assert "chunk re-triangulated" in log
+    found = re.search(
+        r"chunk re-triangulated and adjusted, \d+ images held: \d+ -> (\d+) points, mean track "
+        r"length ([\d.]+) -> ([\d.]+); mean reprojection error ([\d.]+) px, ([\d.]+) px after",
+        log,
+    )
+    assert found is not None, log[-3000:]
+    points, track_before, track_after, error_before, error_after = map(float, found.groups())
+    # the new frames' tracks merged and completed, then the adjustment lowered their error
+    assert points == _chunk_points(raw)
+    assert track_after > track_before
+    assert error_after < error_before
 
     after = model_errors(tiny_scene / "truth", final)
-    # the chunk's frames now triangulate points of their own (a registration adds none)
-    assert _chunk_points(raw) > points_before
     # and the adjustment held the model's frame: the frames are where they were
     assert after["images"] >= before["images"] - 2
     assert after["centre_error_median_m"] <= before["centre_error_median_m"] + 0.02
