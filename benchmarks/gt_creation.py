@@ -80,7 +80,7 @@ from rdc.gt.ground_truth import (  # noqa: E402
 from rdc.gt.mesh_io import TriangleMesh, read_mesh, write_mesh  # noqa: E402
 from rdc.gt.occlusion_mesh import poisson_occlusion_mesh  # noqa: E402
 from rdc.gt.splats import create_splats  # noqa: E402
-from rdc.gt.vis import voxel_subsample  # noqa: E402
+from rdc.lidar.filtering import voxel_means  # noqa: E402
 from rdc.lidar.io import read_las  # noqa: E402
 from rdc.lidar.normals import estimate_normals  # noqa: E402
 from rdc.options import default_of  # noqa: E402
@@ -178,7 +178,7 @@ def build_occluders(
     )
     timings["normals_s"] = time.perf_counter() - start
     start = time.perf_counter()
-    sub_xyz, sub_normals = voxel_subsample(xyz, resolution_m, normals)
+    sub_xyz, sub_normals, _ = voxel_means(xyz, resolution_m, normals)
     assert sub_normals is not None
     meshes = [poisson_occlusion_mesh(sub_xyz, sub_normals, resolution_m)]
     timings["poisson_s"] = time.perf_counter() - start

@@ -280,7 +280,7 @@ class VideoLocalizer:
         after = read_model(model)
         logger.info(
             "chunk re-triangulated and adjusted, %d images held: %d -> %d points, mean track "
-            "length %.2f -> %.2f; mean reprojection error %.3f px, %.3f px after the adjustment",
+            "length %.3f -> %.3f; mean reprojection error %.5f px, %.5f px after the adjustment",
             len(held_ids),
             before.num_points3D(),
             rec.num_points3D(),
