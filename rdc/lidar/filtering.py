@@ -131,9 +131,10 @@ class VoxelGroups:
         return out
 
 
-def voxel_groups(points: np.ndarray, voxel_size_m: float) -> VoxelGroups:
+def voxel_groups(points: np.ndarray, voxel_size_m: float, *, z_major: bool = False) -> VoxelGroups:
     """Group (N, 3) points by the cube of side `voxel_size_m` they fall in (one sort), the
-    voxels ordered by z, then y, then x cell (as PCL's voxel grid and step 9 number them)."""
+    voxels ordered by x, then y, then z cell; with `z_major`, by z, then y, then x (as PCL's
+    voxel grid numbers them, and step 9's `fused.ply` lists them)."""
     if not voxel_size_m > 0:
         raise ValueError(f"{voxel_size_m=} but expected a positive size.")
     points = np.asarray(points)
@@ -144,14 +145,18 @@ def voxel_groups(points: np.ndarray, voxel_size_m: float) -> VoxelGroups:
     cells = np.floor((points - lower) / voxel_size_m).astype(np.int64)
     dims = cells.max(axis=0) + 1
     if float(dims[0]) * float(dims[1]) * float(dims[2]) < 2.0**62:
-        keys = (cells[:, 2] * dims[1] + cells[:, 1]) * dims[0] + cells[:, 0]  # z, y, x
+        if z_major:
+            keys = (cells[:, 2] * dims[1] + cells[:, 1]) * dims[0] + cells[:, 0]
+        else:
+            keys = (cells[:, 0] * dims[1] + cells[:, 1]) * dims[2] + cells[:, 2]
         order = np.argsort(keys, kind="stable")
         sorted_keys = keys[order]
         new_group = np.empty(len(points), dtype=bool)
         new_group[0] = True
         np.not_equal(sorted_keys[1:], sorted_keys[:-1], out=new_group[1:])
     else:  # too many cells for one int64 key: sort on the three columns
-        order = np.lexsort((cells[:, 0], cells[:, 1], cells[:, 2]))
+        columns = (cells[:, 0], cells[:, 1], cells[:, 2])
+        order = np.lexsort(columns if z_major else columns[::-1])
         sorted_cells = cells[order]
         new_group = np.empty(len(points), dtype=bool)
         new_group[0] = True
@@ -161,9 +166,12 @@ def voxel_groups(points: np.ndarray, voxel_size_m: float) -> VoxelGroups:
     return VoxelGroups(order=order, starts=starts, counts=counts)
 
 
-def voxel_centroids(points: np.ndarray, voxel_size_m: float) -> tuple[np.ndarray, VoxelGroups]:
-    """(M, 3) float64 centroid of the points of each occupied voxel, and the grouping."""
-    groups = voxel_groups(points, voxel_size_m)
+def voxel_centroids(
+    points: np.ndarray, voxel_size_m: float, *, z_major: bool = False
+) -> tuple[np.ndarray, VoxelGroups]:
+    """(M, 3) float64 centroid of the points of each occupied voxel, and the grouping (in
+    `voxel_groups`' order)."""
+    groups = voxel_groups(points, voxel_size_m, z_major=z_major)
     if len(groups) == 0:
         return np.zeros((0, 3)), groups
     sorted_points = np.asarray(points, dtype=np.float64)[groups.order]
@@ -198,8 +206,9 @@ def voxel_means(
 ) -> tuple[np.ndarray, np.ndarray | None, VoxelGroups]:
     """One point per occupied voxel of side `voxel_size_m`, the mean of its points (float64),
     as PCL's voxel grid filter; with (N, 3) `normals`, their per-voxel mean re-normalised
-    (float32: oriented normals average well); and the grouping."""
-    centroids, groups = voxel_centroids(points, voxel_size_m)
+    (float32: oriented normals average well); and the grouping. The voxels are ordered by
+    z, then y, then x cell, as PCL's voxel grid numbers them."""
+    centroids, groups = voxel_centroids(points, voxel_size_m, z_major=True)
     if normals is None:
         return centroids, None, groups
     if len(groups) == 0:

@@ -73,7 +73,5 @@ def test_the_second_scans_offset_is_recovered(small_lidar_scene: Path, tmp_path:
     corners = np.array([[x, y, z] for x in (-80, 80) for y in (-80, 80) for z in (-10, 30)], float)
     displacement = np.abs(corners @ error[:3, :3].T + error[:3, 3] - corners).max()
     print(f"second scan: {angle_deg:.5f} deg, {1000 * displacement:.2f} mm over the site")
-    # Measured 2026-12-13: 0.00016 deg and 0.8 mm over a 120 m site (deterministic: seeded);
-    # 2026-12-17, the voxels ordered z, y, x (as PCL's) and so another random sample of
-    # points for the spacing estimate: 0.00096 deg
-    assert angle_deg < 0.002 and displacement < 0.002
+    # Measured 2026-12-13: 0.00016 deg and 0.8 mm over a 120 m site (deterministic: seeded).
+    assert angle_deg < 0.0005 and displacement < 0.002
