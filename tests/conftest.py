@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import shutil
+from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -10,6 +11,16 @@ import pytest
 
 PROJECT_ROOT = Path(__file__).resolve().parents[1]
 REAL_DATA = PROJECT_ROOT.parent / "shared" / "data" / "real"
+
+
+@pytest.fixture(autouse=True)
+def _no_logging_handler_left() -> Iterator[None]:
+    """A script run in the test's process (its `main()`) installs terminal handlers on the
+    test's captured stderr: removed after the test, so that no later test writes there."""
+    yield
+    from rdc.logs import reset_logging
+
+    reset_logging()
 
 
 @pytest.fixture(scope="session")

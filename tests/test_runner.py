@@ -5,7 +5,7 @@ from pathlib import Path
 
 import pytest
 
-from rdc.logs import setup_logging
+from rdc.logs import reset_logging, setup_logging
 from rdc.runner import ExternalProgramError, run_program
 
 
@@ -16,7 +16,7 @@ def test_output_is_streamed_to_the_log_file(tmp_path: Path) -> None:
         code = "import sys; print('to stdout'); print('to stderr', file=sys.stderr)"
         done = run_program([sys.executable, "-c", code])
     finally:
-        setup_logging(0, None)
+        reset_logging()  # no handler left on this test's (captured, then closed) stderr
     assert done.returncode == 0
     assert done.stdout_tail == ("to stdout",)
     text = log.read_text()
