@@ -103,3 +103,39 @@ def run_program(
             fix=fix or "see the full output in the --log file",
         )
     return Completed(argv, returncode, tuple(out_tail), tuple(err_tail))
+
+
+BUILD_SUBFOLDERS = (".", "bin")
+"""Where a build folder (`--eth3d`, `--pcl_util`) holds its programs, in order."""
+
+
+def find_built_program(
+    build: os.PathLike[str] | str,
+    name: str,
+    *,
+    owner: str,
+    option: str,
+    folder_fix: str,
+    build_fix: str,
+) -> Path:
+    """The executable `name` in the build folder `build` given to `option` (top level, else
+    `bin/`); an `RdcError` naming the folder or the program, and how to mend it, when it is
+    not there or cannot run. `owner` names the project in messages ("ETH3D's")."""
+    folder = Path(build)
+    if not folder.is_dir():
+        raise RdcError(f"{option}: no such folder", path=folder, fix=folder_fix)
+    for sub in BUILD_SUBFOLDERS:
+        candidate = folder / sub / name
+        if candidate.is_file():
+            if not os.access(candidate, os.X_OK):
+                raise RdcError(
+                    f"{owner} {name} is not executable",
+                    path=candidate,
+                    fix=f"chmod +x {candidate}, or {build_fix}",
+                )
+            return candidate
+    raise RdcError(
+        f"{owner} {name} is not in the {option} folder (looked for {name} and bin/{name})",
+        path=folder,
+        fix=build_fix,
+    )

@@ -85,7 +85,7 @@ from rdc.gt.mesh_io import TriangleMesh, read_mesh, write_mesh
 from rdc.lidar.io import read_ply
 from rdc.lidar.normals import orient_normals
 from rdc.options import NormalsMethod
-from rdc.runner import run_program
+from rdc.runner import find_built_program, run_program
 
 if TYPE_CHECKING:
     from rdc.layout import Layout, Workspace
@@ -103,9 +103,6 @@ PROGRAMS = (
     SPLAT_CREATOR,
     GROUND_TRUTH_CREATOR,
 )
-SUBFOLDERS = (".", "bin")
-"""Where in the `--eth3d` folder the programs are looked for, in order."""
-"""The workspace folder where GroundTruthCreator's inputs and outputs of a unit are kept."""
 NUMBER_OF_SCALES = 5
 """ICPScanAligner's `--number_of_scales` in the original's guide."""
 MIN_IMAGES = 2
@@ -130,29 +127,15 @@ def _flag(value: bool) -> str:
 
 def find_program(build: PathLike, name: str) -> Path:
     """The executable `name` in the ETH3D build folder `build` (top level, else `bin/`)."""
-    folder = Path(build)
     leave_out = "or leave --eth3d out to use rdc's own code"
-    if not folder.is_dir():
-        raise RdcError(
-            "--eth3d: no such folder",
-            path=folder,
-            fix="give --eth3d the build folder of ETH3D's dataset-pipeline (e.g. "
-            f"../dataset-pipeline/build/), {leave_out}",
-        )
-    for sub in SUBFOLDERS:
-        candidate = folder / sub / name
-        if candidate.is_file():
-            if not os.access(candidate, os.X_OK):
-                raise RdcError(
-                    f"ETH3D's {name} is not executable",
-                    path=candidate,
-                    fix=f"chmod +x {candidate}, or rebuild ETH3D's dataset-pipeline",
-                )
-            return candidate
-    raise RdcError(
-        f"ETH3D's {name} is not in the --eth3d folder (looked for {name} and bin/{name})",
-        path=folder,
-        fix=f"build it (in dataset-pipeline/build: cmake .. && make {name}) and give "
+    return find_built_program(
+        build,
+        name,
+        owner="ETH3D's",
+        option="--eth3d",
+        folder_fix="give --eth3d the build folder of ETH3D's dataset-pipeline (e.g. "
+        f"../dataset-pipeline/build/), {leave_out}",
+        build_fix=f"build it (in dataset-pipeline/build: cmake .. && make {name}) and give "
         f"--eth3d that build folder, {leave_out}",
     )
 

@@ -42,7 +42,7 @@ from rdc.lidar.icp import IcpOptions, IcpResult, estimate_spacing
 from rdc.lidar.io import read_ply, write_ply
 from rdc.lidar.meshlab import read_project, read_transform
 from rdc.lidar.project_cloud import load_project_cloud
-from rdc.runner import run_program
+from rdc.runner import find_built_program, run_program
 
 logger = logging.getLogger(__name__)
 
@@ -50,8 +50,6 @@ CLOUD_SOR = "CloudSOR"
 CLOUD_REGISTRATOR = "CloudRegistrator"
 CREATE_VIS_FILE = "CreateVisFile"
 PROGRAMS = (CLOUD_SOR, CLOUD_REGISTRATOR, CREATE_VIS_FILE)
-SUBFOLDERS = (".", "bin")
-"""Where in the `--pcl_util` folder the programs are looked for, in order."""
 
 BUILD_FIX = (
     "build pcl_util with ./install_dependencies.sh (or: cmake -S pcl_util -B pcl_util/build "
@@ -65,23 +63,13 @@ _RESULT = re.compile(r"^result (.*)$")
 
 def find_program(build: Path | str, name: str) -> Path:
     """The executable `name` in the pcl_util build folder `build` (top level, else `bin/`)."""
-    folder = Path(build)
-    if not folder.is_dir():
-        raise RdcError("--pcl_util: no such folder", path=folder, fix=BUILD_FIX)
-    for sub in SUBFOLDERS:
-        candidate = folder / sub / name
-        if candidate.is_file():
-            if not os.access(candidate, os.X_OK):
-                raise RdcError(
-                    f"pcl_util's {name} is not executable",
-                    path=candidate,
-                    fix=f"chmod +x {candidate}, or {BUILD_FIX}",
-                )
-            return candidate
-    raise RdcError(
-        f"pcl_util's {name} is not in the --pcl_util folder (looked for {name} and bin/{name})",
-        path=folder,
-        fix=BUILD_FIX,
+    return find_built_program(
+        build,
+        name,
+        owner="pcl_util's",
+        option="--pcl_util",
+        folder_fix=BUILD_FIX,
+        build_fix=BUILD_FIX,
     )
 
 
