@@ -22,8 +22,7 @@ from contextlib import contextmanager
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
-import pycolmap
-
+from rdc.database import sqlite_connection
 from rdc.fsutil import write_text_atomic
 from rdc.sfm.backend import (
     BundleOptions,
@@ -136,14 +135,16 @@ def _cpu_seconds() -> float:
 def _pair_counts(database: Path) -> tuple[int, int]:
     """(pairs matched, pairs with a verified geometry) in `database` (0, 0 when there is
     none yet). pycolmap's `num_verified_image_pairs` counts every pair geometric
-    verification looked at, degenerate ones with no inlier included: the pairs with
-    inliers are those `read_two_view_geometries` returns (measured, pycolmap 4.2.1)."""
+    verification looked at, degenerate ones with no inlier included: the pairs with inliers
+    are the geometries with rows (measured, pycolmap 4.2.1)."""
     if not Path(database).is_file():
         return 0, 0
-    with pycolmap.Database.open(database) as db:
-        _, geometries = db.read_two_view_geometries()
-        verified = sum(1 for geometry in geometries if len(geometry.inlier_matches) > 0)
-        return db.num_matched_image_pairs(), verified
+    with sqlite_connection(Path(database)) as db:  # counts, without reading the matches
+        (matched,) = db.execute("SELECT COUNT(*) FROM matches").fetchone()
+        (verified,) = db.execute(
+            "SELECT COUNT(*) FROM two_view_geometries WHERE rows > 0"
+        ).fetchone()
+    return int(matched), int(verified)
 
 
 class ProfiledBackend:
