@@ -166,7 +166,8 @@ class PhotogrammetryBackend(Protocol):
         *,
         min_num_matches: int = 15,
     ) -> RegistrationReport:
-        """Register `image_names` into the model without changing it otherwise."""
+        """Register `image_names` into the model: its images keep their poses and cameras
+        (its points may be refined by bundle adjustments around the new images)."""
 
     def bundle_adjust(self, model: Path, output: Path, options: BundleOptions) -> Path:
         """Bundle adjustment of `model`, written to `output`."""

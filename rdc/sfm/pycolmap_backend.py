@@ -47,6 +47,18 @@ logger = logging.getLogger(__name__)
 TREE_DESCRIPTORS_PER_WORD = 50
 """Training descriptors per visual word when a vocabulary tree is built from a database."""
 
+REFINE_EVERY = 5
+"""`register` adjusts the bundle around every fifth image it registers (the model's own
+images held): without it, a run of video frames registered each against the points the
+frames before it triangulated can drift (1.1 m over 15 frames on the small scene, seed 1,
+between two low-fps frames placed to 0.3 m). Around every image it cost 10 times the
+registration's time; every fifth image, 1.3 times, and the drift was gone (0.31 m at
+most); every tenth left 0.40 m."""
+LOCAL_REFINEMENTS = 2
+"""Local bundle adjustments at most in one refinement (COLMAP's mapper: 2)."""
+LOCAL_REFINEMENT_CHANGE = 0.0005
+"""A refinement stops once fewer than this share of the observations changed (COLMAP's)."""
+
 _EMPTY_KEYPOINTS = np.zeros((0, 6), dtype=np.float32)
 
 
@@ -298,7 +310,9 @@ class PycolmapBackend:
                 cache = pycolmap.DatabaseCache.create(db, cache_options)
         mapper = pycolmap.IncrementalMapper(cache)
         mapper_options = pycolmap.IncrementalMapperOptions()
+        mapper_options.fix_existing_frames = True  # the model's own images never move
         triangulation = pycolmap.IncrementalTriangulatorOptions()
+        adjustment = _registration_adjustment()
         wanted = list(dict.fromkeys(image_names))
         with native_output_to_log():
             mapper.begin_reconstruction(rec)
@@ -308,13 +322,24 @@ class PycolmapBackend:
             ]
             # Passes in sequence order until nothing more registers: a frame far from the
             # map may register once its neighbours have added points.
+            count = 0
             while pending:
                 still = []
                 for image_id in pending:
-                    if mapper.register_next_image(mapper_options, image_id):
-                        mapper.triangulate_image(triangulation, image_id)
-                    else:
+                    if not mapper.register_next_image(mapper_options, image_id):
                         still.append(image_id)
+                        continue
+                    mapper.triangulate_image(triangulation, image_id)
+                    count += 1
+                    if count % REFINE_EVERY == 0:
+                        mapper.iterative_local_refinement(
+                            LOCAL_REFINEMENTS,
+                            LOCAL_REFINEMENT_CHANGE,
+                            mapper_options,
+                            adjustment,
+                            triangulation,
+                            image_id,
+                        )
                 if len(still) == len(pending):
                     break
                 pending = still
@@ -401,3 +426,13 @@ class _scratch:
 
     def __exit__(self, *exc: object) -> None:
         shutil.rmtree(self.path, ignore_errors=True)
+
+
+def _registration_adjustment() -> pycolmap.BundleAdjustmentOptions:
+    """`register`'s local bundle adjustments: poses and points, the cameras as they are."""
+    adjustment = pycolmap.BundleAdjustmentOptions()
+    adjustment.refine_focal_length = False
+    adjustment.refine_principal_point = False
+    adjustment.refine_extra_params = False
+    adjustment.print_summary = False
+    return adjustment
