@@ -303,7 +303,10 @@ def test_the_mapper_starts_from_the_pair_it_is_given(
     database = _copy(database, tmp_path)
     names = tuple(scene.names[:9])
     db = pycolmap.Database.open(database)
-    ids = [db.read_image_with_name(n).image_id for n in names[3:5]]
+    # A pair with a baseline: from names[3] and names[4] COLMAP 3.8's first bundle adjustment
+    # drifted in 1 run of 5 (a 2 m residual, or no third image); from these, none of 24.
+    pair = (names[2], names[5])
+    ids = [db.read_image_with_name(n).image_id for n in pair]
     db.close()
     with caplog.at_level(logging.DEBUG):
         models = _backend().map(
@@ -316,11 +319,10 @@ def test_the_mapper_starts_from_the_pair_it_is_given(
     assert "maps without the position priors" in caplog.text  # COLMAP 3 has none
     mapped = read_model(models[0])
     # The model grows from the pair given. How far COLMAP 3.8's multi-threaded mapper takes
-    # it varies from run to run: all 9 images, or only the pair and a third (seen in CI);
-    # its accuracy over what it registered is what is checked here.
+    # it may vary from run to run; its accuracy over what it registered is checked here.
     by_name = images_by_name(mapped)
     registered = [n for n in names if n in by_name and mapped.images[by_name[n]].has_pose]
-    assert {names[3], names[4]} <= set(registered) and len(registered) >= 3, registered
+    assert set(pair) <= set(registered) and len(registered) >= 3, registered
     residual = _sim3_residual(_centres(mapped, registered), _true_centres(scene, registered))
     assert residual < CENTRE_TOLERANCE_M
 
