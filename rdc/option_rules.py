@@ -186,6 +186,19 @@ class Needs:
 
 
 @dataclass(frozen=True)
+class SchedulerAddress:
+    """A Dask scheduler's address, `tcp://HOST:PORT` (or `tls://`, `ws://`, ...)."""
+
+    def problem(self, value: Any, args: argparse.Namespace) -> str | None:
+        text = str(value)
+        scheme, sep, rest = text.partition("://")
+        host, colon, port = rest.rpartition(":")
+        if not sep or not scheme or not colon or not host or not port.isdigit():
+            return f"must be a scheduler address such as tcp://HOST:PORT, got {text}"
+        return None
+
+
+@dataclass(frozen=True)
 class ExistingFile:
     """A file that exists."""
 

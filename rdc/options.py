@@ -40,6 +40,7 @@ from rdc.option_rules import (
     Needs,
     Program,
     Rule,
+    SchedulerAddress,
     count,
     non_negative,
     output_file,
@@ -84,6 +85,7 @@ OCCLUSION = "Occlusion mesh"
 GROUND_TRUTH = "Ground truth creation"
 NO_LIDAR = "Main pipeline no lidar specific options"
 NEW_IMAGES = "Add new pictures specific options"
+CLUSTER = "Cluster (Dask)"
 
 
 def _opt(default: Any, group: str, help: str, **argparse_kwargs: Any) -> Any:
@@ -470,6 +472,25 @@ class PipelineOptions:
         "Rebuild the dense cloud and occlusion mesh (when new pictures see new parts).",
     )
 
+    # ---- Cluster
+    workers: int | None = _opt(
+        None,
+        CLUSTER,
+        "Run the per-video and per-frame work (steps 6, 10 and 11) on a local Dask cluster "
+        "of N worker processes. Default: in this process.",
+        metavar="N",
+        type=int,
+        exclusive="cluster",
+    )
+    scheduler: str | None = _opt(
+        None,
+        CLUSTER,
+        "Run that work on the workers of an existing Dask scheduler (tcp://HOST:PORT); "
+        "they must see the input, workspace and output folders at the same paths.",
+        metavar="ADDRESS",
+        exclusive="cluster",
+    )
+
     @property
     def effective_max_splat_size(self) -> float:
         """`max_splat_size`, or 2.5 * `splat_threshold` when unset (the original's rule)."""
@@ -529,6 +550,9 @@ RULES: dict[str, Rule] = {
     "output_width": count(1),
     # picture_localization.py
     "bundle_adjuster_steps": count(1),
+    # Cluster
+    "workers": count(1),
+    "scheduler": SchedulerAddress(),
 }
 """`{option: rule}` of the pipeline scripts' options; the other scripts take theirs from
 here for the options they share (e.g. `--SOR`, `--total_frames`)."""
@@ -605,7 +629,8 @@ def full_parser() -> CheckedParser:
         "video frame."
     )
     add_option_groups(
-        parser, [MAIN, LIDAR, VIDEO, EXECUTABLES, PHOTOGRAMMETRY, OCCLUSION, GROUND_TRUTH]
+        parser,
+        [MAIN, LIDAR, VIDEO, EXECUTABLES, PHOTOGRAMMETRY, OCCLUSION, GROUND_TRUTH, CLUSTER],
     )
     return parser
 
@@ -616,7 +641,9 @@ def no_lidar_parser() -> CheckedParser:
         "Main pipeline without lidar: the ground truth comes from the reconstruction's own "
         "(dense, or without CUDA sparse) point cloud."
     )
-    add_option_groups(parser, [MAIN, VIDEO, EXECUTABLES, PHOTOGRAMMETRY, OCCLUSION, GROUND_TRUTH])
+    add_option_groups(
+        parser, [MAIN, VIDEO, EXECUTABLES, PHOTOGRAMMETRY, OCCLUSION, GROUND_TRUTH, CLUSTER]
+    )
     group = parser.add_argument_group(NO_LIDAR)
     group.add_argument(
         "--SOR",

@@ -62,15 +62,19 @@ def open_run(options: PipelineOptions, steps: Sequence[Step], *, lidar: bool) ->
 def run_steps(runner: StepRunner, options: PipelineOptions, layout: Layout) -> list[StepReport]:
     """Run the selected steps (option errors first), print the summary, write the report
     (`rdc.report`: also when a step fails; it never fails the run)."""
+    from rdc.cluster import check_available, close_executors
     from rdc.report import write_run_report
 
     runner.selected(options)  # option errors before any work
+    check_available(options.workers, options.scheduler)
     started = time.time()
     try:
         reports = runner.run(options, layout)
     except Exception as error:
         write_run_report(layout, runner, options.log, error)
         raise
+    finally:
+        close_executors()  # a local cluster's processes
     print(summary(reports, time.time() - started, layout))
     write_run_report(layout, runner, options.log)
     return reports

@@ -35,9 +35,9 @@ from rdc.options import (
 _UNRECORDED = "unrecorded"
 
 
-def unrecorded() -> Any:
+def unrecorded(default: Any = dataclasses.MISSING) -> Any:
     """A field the step reads that is not recorded in its marker (see the module)."""
-    return field(metadata={_UNRECORDED: True})
+    return field(default=default, metadata={_UNRECORDED: True})
 
 
 def jsonable(value: Any) -> Any:
@@ -82,6 +82,15 @@ class StepOptions:
 def effective_max_splat_size(max_splat_size: float | None, splat_threshold: float) -> float:
     """`--max_splat_size`, or 2.5 * `--splat_threshold` when unset (the original's rule)."""
     return max_splat_size if max_splat_size is not None else 2.5 * splat_threshold
+
+
+@dataclass(frozen=True, kw_only=True, slots=True)
+class ClusterStepOptions(StepOptions):
+    """What a step with units of work (steps 6, 10, 11) runs them on (`rdc.cluster`): how
+    it runs, not what it makes, so not recorded (a unit gives the same outputs anywhere)."""
+
+    workers: int | None = unrecorded(None)
+    scheduler: str | None = unrecorded(None)
 
 
 # --------------------------------------------------------------------------- steps 1 to 3
@@ -172,6 +181,9 @@ class LocalizationStepOptions(SfmStepOptions):
     triangulate: bool
     save_space: bool
     ffmpeg: Path | None
+    workers: int | None = unrecorded(None)
+    """As `ClusterStepOptions` (slots allow one base with fields)."""
+    scheduler: str | None = unrecorded(None)
 
 
 @dataclass(frozen=True, kw_only=True, slots=True)
@@ -235,7 +247,7 @@ class OcclusionStepOptions(InspectingStepOptions):
 
 
 @dataclass(frozen=True, kw_only=True, slots=True)
-class GroundTruthStepOptions(StepOptions):
+class GroundTruthStepOptions(ClusterStepOptions):
     """Step 10, the ground-truth depth and occlusion depth."""
 
     eth3d: Path | None
@@ -250,7 +262,7 @@ class GroundTruthStepOptions(StepOptions):
 
 
 @dataclass(frozen=True, kw_only=True, slots=True)
-class ConversionStepOptions(StepOptions):
+class ConversionStepOptions(ClusterStepOptions):
     """Step 11, the dataset, its visualization and the evaluation list."""
 
     gt_images: bool

@@ -8,7 +8,7 @@ b. sky masks of the frames;
 c. the low-fps frames (`lowfps.txt`) added to a copy of `scan_thorough.db`,
    matched sequentially with loop detection, and mapped from `Thorough/georef`
    with the existing frames and cameras fixed: the result is already in the
-   georeferenced frame; it is merged into `Thorough/georef_full`;
+   georeferenced frame;
 d. each chunk (`full_chunk_<n>.txt`) added to its own copy of the low-fps
    database, matched the same way and registered into the low-fps model
    without moving it; with `--triangulate`, its points triangulated again with the
@@ -21,6 +21,21 @@ f. the video's models (without the databases) copied to `Raw_output/models`
    frames needed by no later mapping are removed from the workspace.
 
 A video that cannot be localized is reported and skipped; the others go on.
+
+Each video is a unit of work (`localize_video_unit`, `rdc.cluster`): it reads only
+`Thorough/georef`, the thorough database and its own frames, and writes only its own
+folders (its frames and masks, `Video_reconstructions/<WxH>/<stem>`, its published models
+and frames), so that videos run in any order, in this process or on a Dask cluster
+(`--workers`, `--scheduler`). Once every video is done, the low-fps models of the videos
+localized are merged into `Thorough/georef_full` in a fixed order, the videos' (`<WxH>/<stem>`)
+sorted, skipping those merged by an earlier run (`merge_lowfps_models`): the full model
+does not depend on which video finished first. A video that is not localized is not
+merged (its model is not trusted).
+
+Memory of a unit: the low-fps mapping holds the thorough model and the video's low-fps
+frames; each chunk, its `--max_sequence_length` frames' features and matches (about 500
+frames per GB, the chunks one after the other): a unit needs about
+`max(thorough + low-fps frames, max_sequence_length) / 500` GB.
 """
 
 from __future__ import annotations
@@ -28,7 +43,6 @@ from __future__ import annotations
 import json
 import logging
 import shutil
-import time
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -55,7 +69,7 @@ from rdc.sfm.backend import (
     SequentialPairing,
 )
 from rdc.sfm.models import images_by_name, read_model, write_model
-from rdc.sfm.profile import ProfiledBackend
+from rdc.sfm.profile import ProfiledBackend, SfmProfile
 from rdc.sfm.quality import Gate, model_quality, problems
 from rdc.sfm.thorough import (
     backend_for,
@@ -188,9 +202,6 @@ class VideoLocalizer:
             ),
         )
         lowfps_model = read_model(video_ws.lowfps_model)
-        write_model(
-            merge_models(read_model(workspace.georef_full), lowfps_model), workspace.georef_full
-        )
 
         # d. every chunk registered into the low-fps model
         full = lowfps_model
@@ -295,13 +306,17 @@ class VideoLocalizer:
 
     def unpublish(self, video: VideoToLocalize) -> None:
         """Remove what an earlier run published of a video that is not localized now."""
-        raw = self.raw
-        for folder in (
-            raw.video_models(video.resolution, video.folder.stem).root,
-            raw.video_folder(video.resolution, video.folder.stem).root,
-        ):
-            if folder.is_dir():
-                shutil.rmtree(folder)
+        unpublish_video(self.raw, video)
+
+
+def unpublish_video(raw: RawOutput, video: VideoToLocalize) -> None:
+    """Remove what an earlier run published of a video that is not localized now."""
+    for folder in (
+        raw.video_models(video.resolution, video.folder.stem).root,
+        raw.video_folder(video.resolution, video.folder.stem).root,
+    ):
+        if folder.is_dir():
+            shutil.rmtree(folder)
 
 
 @dataclass(frozen=True)
@@ -355,6 +370,76 @@ def run_video_localization(ctx: Context[LocalizationStepOptions]) -> list[Path]:
     return localize_videos(ctx.layout.workspace, ctx.layout.raw, ctx.options, ctx.units())
 
 
+@dataclass(frozen=True)
+class VideoUnit:
+    """One video to localize: what a worker is sent (paths and options)."""
+
+    workspace: Workspace
+    raw: RawOutput
+    options: LocalizationStepOptions
+    video: VideoToLocalize
+
+
+@dataclass(frozen=True)
+class VideoUnitResult:
+    """What localizing a video gave: the problems that keep it out (none: published)."""
+
+    problems: tuple[str, ...]
+    localized: int
+    frames: int
+    profile: SfmProfile
+
+
+def localize_video_unit(unit: VideoUnit) -> VideoUnitResult:
+    """Localize one video in `Thorough/georef` and publish it, or unpublish it when it
+    cannot be (a unit of work: see the module docstring)."""
+    backend = ProfiledBackend(backend_for(unit.options.colmap))
+    localizer = VideoLocalizer(unit.workspace, unit.raw, unit.options, backend)
+    localized: LocalizedVideo | None = None
+    try:
+        localized = localizer.localize(unit.video)
+        found = localization_problems(localized)
+    except RdcError as error:
+        found = [str(error)]
+    if found or localized is None:
+        localizer.unpublish(unit.video)
+        return VideoUnitResult(tuple(found), 0, 0, backend.profile)
+    localizer.publish(localized)
+    return VideoUnitResult((), localized.localized, localized.frames, backend.profile)
+
+
+def video_key(video: VideoToLocalize) -> str:
+    """`<WxH>/<stem>`: the video's unit name."""
+    return f"{video.resolution}/{video.folder.stem}"
+
+
+def merge_lowfps_models(workspace: Workspace, raw: RawOutput, videos: list[VideoToLocalize]) -> int:
+    """The low-fps models of `videos` merged into `Thorough/georef_full` in the order given,
+    those whose frames are all in it already (merged by an earlier run) skipped; written
+    once, atomically. The number of videos merged."""
+    base = workspace.georef_full if workspace.georef_full.is_dir() else workspace.georef
+    full = read_model(base)
+    merged = 0
+    for video in videos:
+        model_path = workspace.video_workspace(video.resolution, video.folder.stem).lowfps_model
+        if not model_path.is_dir():
+            model_path = raw.video_models(video.resolution, video.folder.stem).lowfps_model
+        if not model_path.is_dir():
+            logger.warning("%s: no low-fps model, not merged into georef_full", video_key(video))
+            continue
+        lowfps = read_model(model_path)
+        present = {image.name for image in full.images.values() if image.has_pose}
+        posed = [im.name for im in lowfps.images.values() if im.has_pose]
+        if all(name in present for name in posed):
+            continue
+        full = merge_models(full, lowfps)
+        merged += 1
+    if merged or base != workspace.georef_full:
+        write_model(full, workspace.georef_full)
+    logger.info("%d low-fps models merged into %s", merged, workspace.georef_full)
+    return merged
+
+
 def localize_videos(
     workspace: Workspace,
     raw: RawOutput,
@@ -363,45 +448,54 @@ def localize_videos(
 ) -> list[Path]:
     """Every video of the workspace localized in the georeferenced model, its final model
     published in `raw`; a video that cannot be is listed in `videos_not_localized.json`
-    and skipped. `units` skips and records the videos done."""
+    and skipped. `units` skips and records the videos done. The videos run on
+    `--workers`/`--scheduler`'s cluster, or in this process; then their low-fps models are
+    merged into `georef_full` (module docstring)."""
+    from rdc.cluster import executor_for
+
     if not workspace.georef.is_dir():
         raise RdcError("no georeferenced model", path=workspace.georef, fix="run step 5 first")
     videos = videos_to_localize(workspace.videos)
     if not videos:
         logger.warning("no video to localize")
         return []
-    backend = ProfiledBackend(backend_for(options.colmap))
-    localizer = VideoLocalizer(workspace, raw, options, backend)
-    outputs: list[Path] = []
+    profile = SfmProfile()
+    outputs: dict[str, Path] = {}
     failed: dict[str, str] = {}
+    todo: list[tuple[str, VideoUnit]] = []
     for video in videos:
-        key = f"{video.resolution}/{video.folder.stem}"
+        key = video_key(video)
         final = raw.video_models(video.resolution, video.folder.stem).final_model
         if units is not None and units.is_done(key):
-            outputs.append(final)
+            outputs[key] = final
             continue
-        started = time.time()
-        try:
-            localized = localizer.localize(video)
-            found = localization_problems(localized)
-        except RdcError as error:
-            found = [str(error)]
+        todo.append((key, VideoUnit(workspace, raw, options, video)))
+    executor = executor_for(options.workers, options.scheduler)
+    outcomes = executor.map(localize_video_unit, todo, desc="localizing videos", unit="video")
+    for (key, unit), outcome in zip(todo, outcomes, strict=True):
+        result = outcome.value
+        if result is None:  # failed unexpectedly, or its worker was lost too often
+            found = [outcome.describe_failure()]
+            unpublish_video(raw, unit.video)
+        else:
+            found = list(result.problems)
+            profile.add(result.profile)
         if found:
             logger.error("%s is not localized, later steps skip it: %s", key, "; ".join(found))
-            localizer.unpublish(video)
             failed[key] = "; ".join(found)
             continue
-        localizer.publish(localized)
+        final = raw.video_models(unit.video.resolution, unit.video.folder.stem).final_model
         if units is not None:
-            units.mark_done(key, outputs=[final], started=started)
-        outputs.append(final)
+            units.mark_done(key, outputs=[final], started=outcome.started)
+        outputs[key] = final
     write_not_localized(workspace.videos_not_localized, failed)
-    logger.info("video localization: %s", backend.profile.describe())
-    backend.profile.write(workspace.sfm_profile("video_localization"))
+    merge_lowfps_models(workspace, raw, [v for v in videos if video_key(v) in outputs])
+    logger.info("video localization: %s", profile.describe())
+    profile.write(workspace.sfm_profile("video_localization"))
     if not outputs:
         raise RdcError(
             "no video could be localized: "
             + " | ".join(f"{key}: {why}" for key, why in failed.items()),
             fix="see the log; check the videos overlap the thorough reconstruction",
         )
-    return outputs
+    return [outputs[video_key(v)] for v in videos if video_key(v) in outputs]

@@ -78,6 +78,13 @@ class SfmProfile:
             entry.cpu_s += _cpu_seconds() - cpu
             entry.calls += 1
 
+    def add(self, other: SfmProfile) -> None:
+        """Add `other`'s figures to this profile's (units of work run elsewhere)."""
+        for name, theirs in other.phases.items():
+            mine = self.phases.setdefault(name, Phase())
+            for attribute in ("wall_s", "cpu_s", "calls", "images", "pairs", "verified_pairs"):
+                setattr(mine, attribute, getattr(mine, attribute) + getattr(theirs, attribute))
+
     @property
     def wall_s(self) -> float:
         return sum(p.wall_s for p in self.phases.values())
