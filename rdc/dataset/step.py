@@ -26,12 +26,9 @@ from __future__ import annotations
 
 import logging
 import os
-import time
 from collections.abc import Collection
 from dataclasses import dataclass
 from pathlib import Path
-
-from tqdm import tqdm
 
 from rdc.dataset.convert import ConversionOptions, VideoSources, convert_video
 from rdc.dataset.evaluation_list import EvaluationListOptions, construct_evaluation_metadata
@@ -185,8 +182,20 @@ def convert_unit(unit: ConversionUnit, threads: int | None = None) -> None:
     )
 
 
+def convert_unit_task(argument: tuple[ConversionUnit, int | None]) -> None:
+    """`convert_unit` as a unit of work (`rdc.cluster`): one video's dataset folder and
+    visualization, each written atomically. Memory: one frame's image and depth map at a
+    time per thread (and the video's poses)."""
+    unit, threads = argument
+    convert_unit(unit, threads)
+
+
 def run(ctx: Context[ConversionStepOptions]) -> list[Path]:
-    """Step 11: convert every unit (resumable per video), then the evaluation list."""
+    """Step 11: convert every unit (resumable per video), on `--workers`/`--scheduler`'s
+    cluster or in this process, then the evaluation list. A video that fails leaves the
+    others converted and the step fails naming it (and its worker)."""
+    from rdc.cluster import executor_for, unit_threads
+
     layout = ctx.layout
     units = find_conversion_units(layout, pictures=ctx.options.gt_images)
     if not units:
@@ -197,16 +206,36 @@ def run(ctx: Context[ConversionStepOptions]) -> list[Path]:
         )
     tracker = ctx.units()
     extra = {"downscale": DOWNSCALE}
-    threads = os.cpu_count() or 1
+    executor = executor_for(ctx.options.workers, ctx.options.scheduler)
+    threads = unit_threads(executor)
     outputs: list[Path] = []
-    for unit in tqdm(units, desc="converting videos", unit="video"):
-        unit_outputs = [unit.dataset_folder, unit.visualization]
-        outputs += unit_outputs
+    todo: list[ConversionUnit] = []
+    for unit in units:
+        outputs += [unit.dataset_folder, unit.visualization]
         if tracker is not None and tracker.is_done(unit.key, extra_options=extra):
             continue
-        started = time.time()
-        convert_unit(unit, threads)
-        if tracker is not None:
-            tracker.mark_done(unit.key, outputs=unit_outputs, extra_options=extra, started=started)
+        todo.append(unit)
+    outcomes = executor.map(
+        convert_unit_task,
+        [(unit.key, (unit, threads)) for unit in todo],
+        desc="converting videos",
+        unit="video",
+    )
+    failed = []
+    for unit, outcome in zip(todo, outcomes, strict=True):
+        if not outcome.ok:
+            failed.append(outcome.describe_failure())
+        elif tracker is not None:
+            tracker.mark_done(
+                unit.key,
+                outputs=[unit.dataset_folder, unit.visualization],
+                extra_options=extra,
+                started=outcome.started,
+            )
+    if failed:
+        raise RdcError(
+            "conversion failed: " + "; ".join(failed),
+            fix="see the log; --resume_work redoes only the videos that failed",
+        )
     outputs += construct_evaluation_metadata(layout.converted.dataset, EvaluationListOptions())
     return outputs

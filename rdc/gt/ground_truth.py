@@ -371,6 +371,7 @@ def create_ground_truth(
     occlusion_dir: Path | None = None,
     workers: int | None = None,
     description: str = "ground truth",
+    progress: bool = True,
 ) -> list[Path]:
     """Write every job's depth map (and occlusion depth to `occlusion_dir`); return the depth files.
 
@@ -393,7 +394,8 @@ def create_ground_truth(
     _WORKER.update(renderer=renderer, depth_dir=depth_dir, occlusion_dir=occlusion_dir)
     empty = 0
     try:
-        for _, valid in tqdm(_iterate(jobs, workers), total=len(jobs), desc=description):
+        frames = _iterate(jobs, workers)
+        for _, valid in tqdm(frames, total=len(jobs), desc=description, disable=not progress):
             empty += valid == 0
     finally:
         _WORKER.clear()

@@ -39,9 +39,7 @@ from __future__ import annotations
 
 import logging
 from collections import defaultdict
-from collections.abc import Callable
-from dataclasses import replace
-from functools import partial
+from dataclasses import dataclass, replace
 from pathlib import Path, PurePosixPath
 from typing import TYPE_CHECKING
 
@@ -408,11 +406,133 @@ def run_ground_truth(ctx: Context[GroundTruthStepOptions]) -> list[Path]:
     return ground_truth(ctx.layout, ctx.options, ctx.units())
 
 
+FRAMES_PER_UNIT = 25
+"""Frames in one unit of work on a cluster (`--workers`, `--scheduler`): enough that the
+per-task overhead (milliseconds) is small against a frame's rendering (about 0.1 to 1 s)."""
+
+
+@dataclass(frozen=True)
+class FramesUnit:
+    """Some frames of one video (or picture folder) to make ground truth for: what a
+    worker is sent (paths, options and the frames' cameras and poses)."""
+
+    layout: Layout
+    options: GroundTruthStepOptions
+    folder: str
+    """The output folder's name (`<stem>`, or a picture folder's)."""
+    jobs: tuple[FrameJob, ...]
+    processes: int | None
+    """Forked processes rendering the frames: None, one per CPU (in this process); 1 on a
+    cluster, whose workers are the parallelism."""
+    inspect_jobs: tuple[FrameJob, ...] = ()
+    """`--inspect_dataset`: the video's frames to draw inspection images of (in the first
+    unit of each video)."""
+
+
+_RENDERERS: dict[tuple[object, ...], tuple[GroundTruthRenderer, float]] = {}
+"""The renderer of the last workspace and settings, kept by a worker between its units."""
+
+
+def _stamp(path: Path) -> tuple[str, int, int]:
+    try:
+        stat = path.stat()
+    except OSError:
+        return (str(path), -1, -1)
+    return (str(path), stat.st_size, stat.st_mtime_ns)
+
+
+def cached_metric_renderer(
+    workspace: Workspace, opts: GroundTruthStepOptions
+) -> tuple[GroundTruthRenderer, float]:
+    """`metric_renderer`, built once per process for the same workspace files and
+    settings: a worker builds it for its first unit and reuses it for the next ones."""
+    files = (
+        workspace.aligned_mlp,
+        workspace.matrix_thorough,
+        workspace.occlusion_mesh,
+        workspace.splats,
+        workspace.reconstruction_splats,
+    )
+    key = (
+        *(_stamp(path) for path in files),
+        opts.splats,
+        opts.reconstruction_splats,
+        opts.max_occlusion_depth,
+        opts.eth3d_splat_radius,
+    )
+    if key not in _RENDERERS:
+        _RENDERERS.clear()  # one renderer (the lidar's index) per process at a time
+        _RENDERERS[key] = metric_renderer(workspace, opts)
+    return _RENDERERS[key]
+
+
+def ground_truth_unit(unit: FramesUnit) -> list[Path]:
+    """Depth and occlusion depth of a unit's frames (a unit of work, `rdc.cluster`): each
+    frame's files written atomically, the same wherever and however often it runs.
+
+    Memory: the renderer (the lidar's point index and the occluders' ray-tracing scene,
+    built once per process), plus one frame's buffers at a time per rendering process."""
+    renderer, scale = cached_metric_renderer(unit.layout.workspace, unit.options)
+    if unit.inspect_jobs:
+        from rdc.gt.inspection import inspect_video
+
+        metric = [replace(job, translation=job.translation * scale) for job in unit.inspect_jobs]
+        inspect_video(unit.layout, unit.folder, metric, renderer)
+    return write_ground_truth(
+        unit.layout,
+        unit.folder,
+        list(unit.jobs),
+        renderer=renderer,
+        scale=scale,
+        workers=unit.processes,
+        progress=unit.processes != 1,
+    )
+
+
+def frame_units(
+    layout: Layout,
+    opts: GroundTruthStepOptions,
+    folder: str,
+    jobs: list[FrameJob],
+    *,
+    distributed: bool,
+) -> list[FramesUnit]:
+    """A video's frames as units: the whole video rendered by one process per CPU in this
+    process; `FRAMES_PER_UNIT` frames a unit, each rendered by one process, on a cluster."""
+    inspect = tuple(jobs) if opts.inspect_dataset else ()
+    if not distributed:
+        return [FramesUnit(layout, opts, folder, tuple(jobs), None, inspect)]
+    return [
+        FramesUnit(
+            layout,
+            opts,
+            folder,
+            tuple(jobs[start : start + FRAMES_PER_UNIT]),
+            1,
+            inspect if start == 0 else (),
+        )
+        for start in range(0, max(1, len(jobs)), FRAMES_PER_UNIT)
+    ]
+
+
+def _frames_key(unit: FramesUnit) -> str:
+    """A unit's name: its folder and first and last frames."""
+    if not unit.jobs:
+        return unit.folder
+    first, last = Path(unit.jobs[0].name).name, Path(unit.jobs[-1].name).name
+    return f"{unit.folder} frames {first} to {last} ({len(unit.jobs)})"
+
+
 def ground_truth(
     layout: Layout, opts: GroundTruthStepOptions, units: UnitTracker | None = None
 ) -> list[Path]:
     """Ground-truth and occlusion depth of every video frame (and, with `--gt_images`,
-    picture) of `layout`'s models; `units` skips and records the videos done."""
+    picture) of `layout`'s models; `units` skips and records the videos done. The frames
+    run on `--workers`/`--scheduler`'s cluster, or in this process; a unit that fails
+    leaves its video unrecorded (redone on `--resume_work`) and the others go on; the step
+    then fails naming the frames and the worker."""
+    from rdc.cluster import executor_for
+
     raw = layout.raw
     work: list[tuple[str, list[FrameJob]]] = []
     for stem, final in _video_models(raw):
@@ -430,22 +550,45 @@ def ground_truth(
     if not work:
         logger.info("no video (or picture folder) needs ground truth")
         return [raw.ground_truth_depth]
-    write: Callable[[str, list[FrameJob]], list[Path]]
-    if opts.eth3d is not None:  # ETH3D's GroundTruthCreator, per unit
+    if opts.eth3d is not None:  # ETH3D's GroundTruthCreator, per unit, in this process
+        if opts.workers is not None or opts.scheduler is not None:
+            logger.warning("--eth3d: the ground truth is made in this process, not on Dask")
         write = Eth3dGroundTruth.of(layout, Eth3d.of(opts.eth3d), opts)
-    else:
-        renderer, scale = metric_renderer(layout.workspace, opts)
-        write = partial(
-            write_ground_truth,
-            layout,
-            renderer=renderer,
-            scale=scale,
-            inspect=opts.inspect_dataset,
-        )
+        for unit, jobs in work:
+            outputs = write(unit.removeprefix("pictures/"), jobs)
+            if units is not None:
+                units.mark_done(unit, outputs=outputs)
+        return [raw.ground_truth_depth]
+    executor = executor_for(opts.workers, opts.scheduler)
+    planned: list[tuple[str, FramesUnit]] = []
     for unit, jobs in work:
-        outputs = write(unit.removeprefix("pictures/"), jobs)
-        if units is not None:
-            units.mark_done(unit, outputs=outputs)
+        folder = unit.removeprefix("pictures/")
+        for frames in frame_units(layout, opts, folder, jobs, distributed=executor.distributed):
+            planned.append((unit, frames))
+    try:
+        outcomes = executor.map(
+            ground_truth_unit,
+            [(_frames_key(frames), frames) for _, frames in planned],
+            desc="ground truth",
+        )
+    finally:
+        _RENDERERS.clear()  # the lidar's index, in this process
+    failures: dict[str, list[str]] = {}
+    outputs_of: dict[str, list[Path]] = {}
+    for (unit, _), outcome in zip(planned, outcomes, strict=True):
+        if outcome.ok and outcome.value is not None:
+            outputs_of.setdefault(unit, outcome.value[-2:])  # the depth and occlusion folders
+        else:
+            failures.setdefault(unit, []).append(outcome.describe_failure())
+    for unit, _ in work:
+        if unit not in failures and units is not None:
+            units.mark_done(unit, outputs=outputs_of.get(unit, []))
+    if failures:
+        raise RdcError(
+            "ground truth failed for "
+            + "; ".join(f"{unit}: {' | '.join(why)}" for unit, why in failures.items()),
+            fix="see the log; --resume_work redoes only the videos that failed",
+        )
     return [raw.ground_truth_depth]
 
 
@@ -483,10 +626,13 @@ def write_ground_truth(
     renderer: GroundTruthRenderer,
     scale: float,
     inspect: bool = False,
+    workers: int | None = None,
+    progress: bool = True,
 ) -> list[Path]:
     """Depth and occlusion depth of `jobs` (poses in the reconstruction's units) into
     `Raw_output/ground_truth_depth/<folder>/` and `occlusion_depth/<folder>/`; with
-    `inspect` (`--inspect_dataset`), their inspection images first."""
+    `inspect` (`--inspect_dataset`), their inspection images first. `workers` forked
+    processes render (default one per CPU); `progress`: a bar of the frames."""
     raw = layout.raw
     jobs = [replace(job, translation=job.translation * scale) for job in jobs]
     depth_dir = raw.video_depth(folder)
@@ -495,5 +641,13 @@ def write_ground_truth(
         from rdc.gt.inspection import inspect_video
 
         inspect_video(layout, folder, jobs, renderer)
-    create_ground_truth(jobs, renderer, depth_dir, occlusion_dir, description=folder)
+    create_ground_truth(
+        jobs,
+        renderer,
+        depth_dir,
+        occlusion_dir,
+        workers=workers,
+        description=folder,
+        progress=progress,
+    )
     return [depth_dir, occlusion_dir]
