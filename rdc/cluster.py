@@ -39,6 +39,8 @@ logger = logging.getLogger(__name__)
 T = TypeVar("T")
 R = TypeVar("R")
 
+CONNECT_TIMEOUT_S = 30
+"""How long to wait for `--scheduler` to answer."""
 INSTALL_FIX = 'install the cluster extra: pip install ".[cluster]" (dask[distributed])'
 
 
@@ -217,7 +219,7 @@ def open_executor(workers: int | None = None, scheduler: str | None = None) -> E
     distributed = _distributed()
     if scheduler is not None:
         try:
-            client = distributed.Client(scheduler, timeout=30)
+            client = distributed.Client(scheduler, timeout=CONNECT_TIMEOUT_S)
         except OSError as error:
             raise RdcError(
                 f"no Dask scheduler answers at {scheduler}: {error}",
