@@ -143,7 +143,13 @@ class Executor:
 
 def _log(outcome: Outcome[Any]) -> None:
     if outcome.ok:
-        logger.info("%s done on %s in %.1f s", outcome.key, outcome.worker, outcome.seconds)
+        logger.info(
+            "%s done on %s in %.1f s (process peak %.0f MiB)",
+            outcome.key,
+            outcome.worker,
+            outcome.seconds,
+            outcome.max_rss_mb,
+        )
     else:
         logger.error("%s", outcome.describe_failure())
 
