@@ -85,6 +85,7 @@ from rdc.video_status import write_not_localized
 logger = logging.getLogger(__name__)
 
 SEQUENTIAL_OVERLAP = 10
+SQLITE_SIDECARS = ("-journal", "-wal", "-shm")
 CHUNK_BUNDLE_ITERATIONS = 10
 """The original's optional `bundle_adjuster --BundleAdjustment.max_num_iterations 10` of a
 chunk model, run with `--triangulate`."""
@@ -117,7 +118,13 @@ def videos_to_localize(videos_root: Path) -> list[VideoToLocalize]:
 def _copy_database(
     source: Path, destination: Path, keep: list[str], frame_list: Path, metadata: Path
 ) -> None:
-    """`destination`: `source` with only the `keep` images, plus the frames of `frame_list`."""
+    """`destination`: `source` with only the `keep` images, plus the frames of `frame_list`.
+
+    The SQLite journals a killed earlier attempt left beside `destination` are removed
+    first: SQLite would otherwise roll them back into the new file (a unit of step 6 run
+    again after its worker was lost)."""
+    for suffix in SQLITE_SIDECARS:
+        Path(f"{destination}{suffix}").unlink(missing_ok=True)
     with atomic_path(destination) as tmp:
         shutil.copyfile(source, tmp)
         keep_only_images(tmp, keep)
