@@ -81,7 +81,8 @@ SEED_DEFAULTS = {
 }
 OUR_DEFAULTS = {"nw": None, "colmap": None, "eth3d": None, "ffmpeg": None, "pcl_util": None,
                 "vocab_tree": None, "reconstruction_splats": True,
-                "guided_matching": False, "metadata_source": "auto", "quiet": False}  # fmt: skip
+                "guided_matching": False, "metadata_source": "auto", "quiet": False,
+                "workers": None, "scheduler": None}  # fmt: skip
 
 
 def test_every_option_has_a_known_default() -> None:
