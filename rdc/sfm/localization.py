@@ -138,7 +138,9 @@ class VideoLocalizer:
         raw: RawOutput,
         options: LocalizationStepOptions,
         backend: PhotogrammetryBackend,
+        profile: SfmProfile | None = None,
     ):
+        self.profile = profile or SfmProfile()
         self.options = options
         self.workspace = workspace
         self.raw = raw
@@ -183,18 +185,25 @@ class VideoLocalizer:
 
         # a. every frame, b. their sky masks
         logger.info("%s: extracting all %d frames", stem, len(metadata))
-        extract_frames(
-            video.source, folder.root, stem, None, ffmpeg=options.ffmpeg, skip_existing=True
-        )
-        frames = [root / name for name in metadata["image_path"]]
-        generate_sky_masks(frames, root, workspace.masks)
+        with self.profile.timing("frames") as phase:
+            extract_frames(
+                video.source, folder.root, stem, None, ffmpeg=options.ffmpeg, skip_existing=True
+            )
+            frames = [root / name for name in metadata["image_path"]]
+            generate_sky_masks(frames, root, workspace.masks)
+            phase.images += len(frames)
 
         # c. low-fps mapping from the georeferenced model
         thorough = thorough_images(workspace)
         lowfps = read_list(folder.lowfps_list)
-        _copy_database(
-            workspace.thorough_db, video_ws.lowfps_db, thorough, folder.lowfps_list, folder.metadata
-        )
+        with self.profile.timing("databases"):
+            _copy_database(
+                workspace.thorough_db,
+                video_ws.lowfps_db,
+                thorough,
+                folder.lowfps_list,
+                folder.metadata,
+            )
         self._extract_and_match(video_ws.lowfps_db, lowfps)
         georef = read_model(workspace.georef)
         constant = frozenset(georef.cameras) | known_video_cameras(video_ws.lowfps_db)
@@ -221,10 +230,11 @@ class VideoLocalizer:
         while folder.chunk_list(n).is_file():
             names = [name for name in read_list(folder.chunk_list(n)) if name not in localized]
             if names:
-                _copy_database(
-                    video_ws.lowfps_db, video_ws.chunk_db(n), thorough + lowfps,
-                    folder.chunk_list(n), folder.metadata,
-                )  # fmt: skip
+                with self.profile.timing("databases"):
+                    _copy_database(
+                        video_ws.lowfps_db, video_ws.chunk_db(n), thorough + lowfps,
+                        folder.chunk_list(n), folder.metadata,
+                    )  # fmt: skip
                 self._extract_and_match(video_ws.chunk_db(n), names)
                 report = self.backend.register(
                     video_ws.chunk_db(n),
@@ -401,7 +411,7 @@ def localize_video_unit(unit: VideoUnit) -> VideoUnitResult:
     """Localize one video in `Thorough/georef` and publish it, or unpublish it when it
     cannot be (a unit of work: see the module docstring)."""
     backend = ProfiledBackend(backend_for(unit.options.colmap))
-    localizer = VideoLocalizer(unit.workspace, unit.raw, unit.options, backend)
+    localizer = VideoLocalizer(unit.workspace, unit.raw, unit.options, backend, backend.profile)
     localized: LocalizedVideo | None = None
     try:
         localized = localizer.localize(unit.video)

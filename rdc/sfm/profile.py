@@ -1,7 +1,9 @@
 """Where the photogrammetry's time goes: a backend that times each of its calls.
 
-`ProfiledBackend(backend)` does what `backend` does and adds, per phase (extraction,
-matching, vocabulary tree, mapping, registration, bundle adjustment, triangulation), the
+`ProfiledBackend(backend)` does what `backend` does and adds, per phase (feature
+extraction, matching, vocabulary tree, mapping, registration, bundle adjustment,
+triangulation; step 6 adds its frames' decoding with their sky masks, and its database
+copies), the
 wall and CPU seconds, the calls, and what was worked on: images extracted, image pairs
 matched and how many of them gave a verified two-view geometry (the others were wasted:
 a pair whose views do not overlap runs RANSAC to its last trial), images registered.
@@ -36,6 +38,8 @@ from rdc.sfm.backend import (
 logger = logging.getLogger(__name__)
 
 PHASES = (
+    "frames",
+    "databases",
     "extraction",
     "matching",
     "vocab_tree",
@@ -137,11 +141,16 @@ def _cpu_seconds() -> float:
 
 
 def _pair_counts(database: Path) -> tuple[int, int]:
-    """(matched pairs, verified pairs) in `database` (0, 0 when there is none yet)."""
+    """(pairs matched, pairs with a verified geometry) in `database` (0, 0 when there is
+    none yet). pycolmap's `num_verified_image_pairs` counts every pair geometric
+    verification looked at, degenerate ones with no inlier included: the pairs with
+    inliers are those `read_two_view_geometries` returns (measured, pycolmap 4.2.1)."""
     if not Path(database).is_file():
         return 0, 0
     with pycolmap.Database.open(database) as db:
-        return db.num_matched_image_pairs(), db.num_verified_image_pairs()
+        _, geometries = db.read_two_view_geometries()
+        verified = sum(1 for geometry in geometries if len(geometry.inlier_matches) > 0)
+        return db.num_matched_image_pairs(), verified
 
 
 class ProfiledBackend:
