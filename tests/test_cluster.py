@@ -243,10 +243,23 @@ def _check_against_in_process(
     tiny_scene: Path, reference: PartialWorkspace, run: PartialWorkspace
 ) -> dict[str, Any]:
     """The run's dataset has the in-process run's files and, within noise, its scores."""
+    from rdc.layout import Layout
+    from rdc.sfm.localization import merge_lowfps_models, videos_to_localize
+    from rdc.sfm.models import read_model
     from rdc.synthetic.evaluate import evaluate
 
     dataset, expected = run.converted / "dataset", reference.converted / "dataset"
     assert _dataset_files(dataset) == _dataset_files(expected)
+    # georef_full: the same images as the in-process run's, each video merged once
+    full, theirs_full = (
+        read_model(p.workspace / "Thorough" / "georef_full") for p in (run, reference)
+    )
+    names = sorted(im.name for im in full.images.values() if im.has_pose)
+    assert names == sorted(im.name for im in theirs_full.images.values() if im.has_pose)
+    assert any(name.startswith(f"Videos/{VIDEO}/") for name in names)
+    layout = Layout.from_folders(run.input, run.workspace, run.raw, run.converted)
+    videos = videos_to_localize(layout.workspace.videos)
+    assert merge_lowfps_models(layout.workspace, layout.raw, videos) == 0  # merged already
     mine = evaluate(tiny_scene / "truth", dataset)["videos"][VIDEO]
     theirs = evaluate(tiny_scene / "truth", expected)["videos"][VIDEO]
     print({k: (mine[k], theirs[k]) for k in ("frames_localized", "frames_with_depth",
