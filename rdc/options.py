@@ -476,7 +476,7 @@ class PipelineOptions:
     workers: int | None = _opt(
         None,
         CLUSTER,
-        "Run the per-video and per-frame work (steps 6, 10 and 11) on a local Dask cluster "
+        "Run the per-video and per-frame work (steps 3, 6, 10 and 11) on a local Dask cluster "
         "of N worker processes. Default: in this process.",
         metavar="N",
         type=int,

@@ -119,7 +119,7 @@ class PicturesStepOptions(StepOptions):
 
 
 @dataclass(frozen=True, kw_only=True, slots=True)
-class VideosStepOptions(StepOptions):
+class VideosStepOptions(ClusterStepOptions):
     """Step 3, videos and the frames of the thorough scan."""
 
     system: str

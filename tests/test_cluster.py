@@ -5,6 +5,7 @@ against the in-process run of the session's fixture."""
 from __future__ import annotations
 
 import contextlib
+import logging
 import os
 import signal
 import socket
@@ -18,7 +19,7 @@ from typing import Any
 
 import pytest
 
-from rdc.cluster import Executor, executor_for, open_executor
+from rdc.cluster import Executor, close_executors, executor_for, open_executor
 from rdc.errors import RdcError
 from rdc.options import full_parser, options_from_args
 from rdc.sfm.profile import Phase, SfmProfile
@@ -68,11 +69,17 @@ def test_cluster_options_parse_and_are_not_recorded() -> None:
         ConversionStepOptions,
         GroundTruthStepOptions,
         LocalizationStepOptions,
+        VideosStepOptions,
     )
 
     options = options_from_args(full_parser().parse_args(["--scheduler", "tcp://10.0.0.1:8786"]))
     assert options.scheduler == "tcp://10.0.0.1:8786" and options.workers is None
-    for cls in (LocalizationStepOptions, GroundTruthStepOptions, ConversionStepOptions):
+    for cls in (
+        VideosStepOptions,
+        LocalizationStepOptions,
+        GroundTruthStepOptions,
+        ConversionStepOptions,
+    ):
         assert {"workers", "scheduler"} <= cls.names()
         assert not {"workers", "scheduler"} & cls.recorded_names()
     for argv in (["--workers", "0"], ["--scheduler", "localhost"], ["--workers", "2",
@@ -329,3 +336,49 @@ def test_tiny_scene_on_a_local_cluster_of_two_workers(
     assert len(frame_units) == 4
     assert len({line.split(" done on worker ")[1].split()[0] for line in frame_units}) == 2
     _check_against_in_process(tiny_scene, tiny_partial_workspace, run)
+
+
+def _tree(root: Path, run: Path) -> dict[str, bytes]:
+    """Every file under `root`, with `run`'s folder (the copies' differ) named `RUN`."""
+    return {
+        str(path.relative_to(root)): path.read_bytes().replace(str(run).encode(), b"RUN")
+        for path in sorted(p for p in root.rglob("*") if p.is_file())
+    }
+
+
+def _run_step_3(partial: PartialWorkspace, *extra: str) -> None:
+    """Step 3 on its own, on the copy's input and workspace."""
+    from rdc.layout import Layout
+    from rdc.media.step import run_videos
+    from rdc.steps import step_context
+
+    args = full_parser().parse_args([*partial.folder_args(), *TINY_PIPELINE_FLAGS, *extra])
+    options = options_from_args(args)
+    layout = Layout.from_folders(partial.input, partial.workspace, partial.raw, partial.converted)
+    try:
+        run_videos(step_context("videos", options, layout))
+    finally:
+        close_executors()
+
+
+@pytest.mark.slow
+def test_step_3_on_a_scheduler_gives_the_same_frames_and_masks(
+    tiny_partial_workspace: PartialWorkspace,
+    dask_cluster: DaskCluster,
+    tmp_path: Path,
+    caplog: pytest.LogCaptureFixture,
+) -> None:
+    from rdc.layout import Workspace
+
+    here = tiny_partial_workspace.copy(tmp_path / "here")
+    there = tiny_partial_workspace.copy(tmp_path / "there")
+    _run_step_3(here)
+    with caplog.at_level(logging.INFO, logger="rdc.cluster"):
+        _run_step_3(there, "--scheduler", dask_cluster.address)
+    assert f"{VIDEO} done on worker w" in caplog.text
+    mine, theirs = Workspace(there.workspace), Workspace(here.workspace)
+    videos = _tree(mine.videos, there.root)
+    assert videos == _tree(theirs.videos, here.root)
+    assert sum(name.endswith(".jpg") for name in videos) >= 90
+    masks = _tree(mine.masks / "Videos", there.root)
+    assert len(masks) >= 90 and masks == _tree(theirs.masks / "Videos", here.root)

@@ -121,7 +121,11 @@ def video_options_of(ctx: Context[VideosStepOptions]) -> VideoOptions:
 
 def run_videos(ctx: Context[VideosStepOptions]) -> list[Path]:
     """Step 3: `videos_to_colmap` on `Input/Videos` into the workspace (with
-    `--add_new_videos`, only the videos not there yet are added)."""
+    `--add_new_videos`, only the videos not there yet are added); each video's frames
+    and sky masks a unit of work on `--workers`/`--scheduler`'s cluster, or in this
+    process."""
+    from rdc.cluster import executor_for
+
     workspace, source = ctx.layout.workspace, ctx.layout.input
     result = videos_to_colmap(
         source.videos,
@@ -131,5 +135,6 @@ def run_videos(ctx: Context[VideosStepOptions]) -> list[Path]:
         lambda first: workspace_centroid(workspace, first),
         no_groundtruth=source.no_groundtruth,
         add_new=ctx.options.add_new_videos,
+        executor=executor_for(ctx.options.workers, ctx.options.scheduler),
     )
     return result.outputs

@@ -22,7 +22,10 @@ For every video under the video folder (the original's `videos_to_colmap.py`):
 then `video_frames_for_thorough_scan.txt` and `georef.txt` at the image root,
 the rows in the database and the inspection model at `COLMAP_img_root/Videos`.
 Everything is checked before anything is written, and every output is written
-through a temporary sibling renamed into place at the end (`atomic_path`).
+through a temporary sibling renamed into place at the end (`atomic_path`). Item 5, a video's
+folder with its frames, and the frames' sky masks are one unit of work per video
+(`extract_video_unit`), run in this process or on a Dask cluster (`rdc.cluster`); the
+folders are renamed into place only once every video's unit has succeeded.
 
 With `add_new=True` (`--add_new_videos`) the videos already in the workspace (a folder
 `Videos/<WxH>/<stem>/` with its `metadata.csv`, whose frames are in the database with
@@ -50,6 +53,7 @@ import numpy as np
 import pandas as pd
 from tqdm import tqdm
 
+from rdc.cluster import Executor, unit_threads
 from rdc.database import (
     CameraRow,
     ImageRow,
@@ -568,9 +572,12 @@ def videos_to_colmap(
     *,
     no_groundtruth: Path | None = None,
     add_new: bool = False,
+    executor: Executor | None = None,
 ) -> VideosResult:
     """Run step 3 (module docstring). `centroid` gives the centroid (see `CentroidProvider`).
     With `add_new`, only the videos not yet in the workspace are added (module docstring).
+    Each video's frames are extracted as a unit of work on `executor` (`rdc.cluster`; by
+    default in this process).
 
     Raises `RdcError` for unreadable videos or metadata before writing anything.
     """
@@ -581,8 +588,10 @@ def videos_to_colmap(
     found = _probe_videos(Path(video_folder), options, no_groundtruth)
     root = _ImageRoot(Path(colmap_img_root))
     if add_new:
-        return _add_new_videos(found, root, Path(thorough_db), options, centroid, video_folder)
-    return _all_videos(found, root, Path(thorough_db), options, centroid)
+        return _add_new_videos(
+            found, root, Path(thorough_db), options, centroid, video_folder, executor
+        )
+    return _all_videos(found, root, Path(thorough_db), options, centroid, executor)
 
 
 @dataclass(frozen=True)
@@ -711,26 +720,86 @@ def _write_database(
     return cameras
 
 
+@dataclass(frozen=True)
+class ExtractionUnit:
+    """One video's folder to fill (a unit of work, `rdc.cluster`): what a worker is sent."""
+
+    video: Video
+    folder: Path
+    """The temporary stand-in for the video folder (renamed into place by the step)."""
+    ranges: tuple[tuple[int, int], ...]
+    thorough_georef: tuple[str, ...]
+    georef_rows: np.ndarray
+    options: VideoOptions
+    mask_folder: Path | None
+    """Where the frames' sky masks go (`<mask_root>/Videos/<WxH>/<stem>`), or None."""
+    threads: int | None = None
+
+
+def extract_video_unit(unit: ExtractionUnit) -> Path:
+    """Fill one video's folder (frames, metadata, lists) and write its frames' sky masks.
+
+    Run again (a lost worker), it starts from an empty folder: the result is the same."""
+    if unit.folder.exists():
+        shutil.rmtree(unit.folder)
+    _write_video_folder(
+        unit.video,
+        unit.folder,
+        unit.ranges,
+        unit.thorough_georef,
+        unit.georef_rows,
+        unit.options,
+    )
+    if unit.mask_folder is not None:
+        stem = unit.video.info.stem
+        named = (unit.folder / frame_name(stem, int(f)) for f in unit.video.table["frame"])
+        frames = [frame for frame in named if frame.is_file()]
+        generate_sky_masks(
+            frames, unit.folder, unit.mask_folder, overwrite=True, workers=unit.threads
+        )
+    return unit.folder
+
+
 def _write_video_folders(
     stack: ExitStack,
     videos: Sequence[Video],
     options: VideoOptions,
     georeference: _Georeference,
+    executor: Executor | None,
 ) -> list[Path]:
-    """Every video's folder (frames, metadata, lists), each written atomically."""
-    outputs = []
-    for video in tqdm(videos, desc="videos", unit="video", disable=None):
-        tmp = stack.enter_context(atomic_path(video.folder.root))
-        _write_video_folder(
-            video,
-            tmp,
-            _chunks(video, options),
-            georeference.thorough_lines,
-            georeference.rows[id(video)],
-            options,
+    """Every video's folder (frames, metadata, lists) and its frames' sky masks, each
+    video a unit of work on `executor` (by default in this process); the folders are
+    temporary siblings renamed into place when the step's block succeeds."""
+    executor = executor or Executor()
+    threads = unit_threads(executor)
+    units = []
+    for video in videos:
+        mask_folder = None
+        if options.mask_root is not None:
+            mask_folder = options.mask_root / VIDEOS / video.resolution / video.info.stem
+        units.append(
+            (
+                f"{video.resolution}/{video.info.stem}",
+                ExtractionUnit(
+                    video,
+                    stack.enter_context(atomic_path(video.folder.root)),
+                    tuple(_chunks(video, options)),
+                    tuple(georeference.thorough_lines),
+                    georeference.rows[id(video)],
+                    options,
+                    mask_folder,
+                    threads,
+                ),
+            )
         )
-        outputs.append(video.folder.metadata)
-    return outputs
+    outcomes = executor.map(extract_video_unit, units, desc="extracting videos", unit="video")
+    failed = [o.describe_failure() for o in outcomes if not o.ok]
+    if failed:
+        raise RdcError(
+            "frame extraction failed: " + "; ".join(failed),
+            fix="see the log (is the video readable by ffmpeg or PyAV?)",
+        )
+    return [video.folder.metadata for video in videos]
 
 
 def _full_metadata_table(videos: Sequence[Video], videos_root: Path) -> pd.DataFrame:
@@ -747,21 +816,14 @@ def _finish(
     root: _ImageRoot,
     options: VideoOptions,
 ) -> list[Path]:
-    """The inspection model of every video's telemetry and the new frames' sky masks."""
+    """The inspection model of every video's telemetry (the frames' sky masks are made
+    with their folders, `extract_video_unit`)."""
     outputs: list[Path] = []
     if videos:
         tables = [k.table for k in kept] + [v.table for v in videos]
         outputs += _write_inspection_model(
             tables, {**_kept_cameras(kept), **cameras}, root.videos, options.output_format
         )
-    if options.mask_root is not None:
-        frames = [
-            video.folder.root / frame_name(video.info.stem, int(f))
-            for video in videos
-            for f in video.table["frame"]
-            if (video.folder.root / frame_name(video.info.stem, int(f))).is_file()
-        ]
-        generate_sky_masks(frames, root.root, options.mask_root, overwrite=True)
     return outputs
 
 
@@ -771,6 +833,7 @@ def _all_videos(
     thorough_db: Path,
     options: VideoOptions,
     centroid: CentroidProvider,
+    executor: Executor | None,
 ) -> VideosResult:
     """Step 3 on a workspace: every video (again), the thorough scan sampled anew."""
     videos = _load_videos(found, options, root.videos)
@@ -798,7 +861,8 @@ def _all_videos(
     with ExitStack() as stack:
         db_tmp = stack.enter_context(atomic_path(thorough_db))
         cameras = _write_database(db_tmp, thorough_db, videos, [f"{VIDEOS}/"])
-        outputs = [thorough_db, *_write_video_folders(stack, videos, options, georeference)]
+        folders = _write_video_folders(stack, videos, options, georeference, executor)
+        outputs = [thorough_db, *folders]
         stack.enter_context(atomic_path(root.thorough_list)).write_text(
             list_text(georeference.thorough)
         )
@@ -822,6 +886,7 @@ def _add_new_videos(
     options: VideoOptions,
     centroid: CentroidProvider,
     video_folder: Path,
+    executor: Executor | None,
 ) -> VideosResult:
     """`--add_new_videos`: the videos not in the workspace yet, all their frames at low fps
     and none in the thorough scan (which stays the one the model was made from)."""
@@ -849,7 +914,8 @@ def _add_new_videos(
         db_tmp = stack.enter_context(atomic_path(thorough_db))
         removed = [f"{VIDEOS}/{video.resolution}/{video.info.stem}/" for video in videos]
         cameras = _write_database(db_tmp, thorough_db, videos, removed)
-        outputs = [thorough_db, *_write_video_folders(stack, videos, options, georeference)]
+        folders = _write_video_folders(stack, videos, options, georeference, executor)
+        outputs = [thorough_db, *folders]
         outputs += [k.folder.metadata for k in kept]
         outputs += [p for p in (root.thorough_list, root.georef) if p.is_file()]
         full_metadata = options.full_metadata
