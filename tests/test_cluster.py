@@ -213,12 +213,13 @@ def test_no_scheduler_there_is_a_clear_error(monkeypatch: pytest.MonkeyPatch) ->
 # --------------------------------------------------------------------------- the tiny scene
 
 
-def _rerun_steps_6_to_11(
-    partial: PartialWorkspace, tmp_path: Path, *extra: str
+def _rerun_steps(
+    partial: PartialWorkspace, tmp_path: Path, first: int, *extra: str
 ) -> subprocess.Popen[str]:
+    """Steps `first` to 11 of the copy `partial` (see `_fresh_copy`)."""
     command = [
         sys.executable, str(PROJECT_ROOT / "main_pipeline.py"), *partial.folder_args(),
-        *TINY_PIPELINE_FLAGS, "--resume_work", "--begin_step", "6",
+        *TINY_PIPELINE_FLAGS, "--resume_work", "--begin_step", str(first),
         "--log", str(tmp_path / "run.log"), *extra,
     ]  # fmt: skip
     env = {**os.environ, "PYTHONPATH": str(PROJECT_ROOT)}
@@ -227,14 +228,19 @@ def _rerun_steps_6_to_11(
     )
 
 
-def _fresh_copy(partial: PartialWorkspace, tmp_path: Path) -> PartialWorkspace:
-    """A copy of the fixture whose steps 6 to 11 will run again: their outputs removed."""
+def _fresh_copy(partial: PartialWorkspace, tmp_path: Path, first: int) -> PartialWorkspace:
+    """A copy of the fixture whose steps `first` (6 or 10) to 11 will run again: their
+    outputs removed."""
     import shutil
 
     copy = partial.copy(tmp_path / "run")
     steps = copy.workspace / ".rdc" / "steps"  # they name the fixture's outputs
-    redone = [p for p in steps.iterdir() if p.name[:2].isdigit() and int(p.name[:2]) >= 6]
-    for path in [copy.raw, copy.converted, copy.workspace / "Video_reconstructions", *redone]:
+    redone = [p for p in steps.iterdir() if p.name[:2].isdigit() and int(p.name[:2]) >= first]
+    outputs = {
+        6: [copy.raw, copy.workspace / "Video_reconstructions"],
+        10: [copy.raw / "ground_truth_depth", copy.raw / "occlusion_depth"],
+    }[first]
+    for path in [*outputs, copy.converted, *redone]:
         if path.is_dir():
             shutil.rmtree(path)
         else:
@@ -287,8 +293,8 @@ def test_tiny_scene_on_a_scheduler_with_a_worker_killed_in_step_6(
     dask_cluster: DaskCluster,
     tmp_path: Path,
 ) -> None:
-    run = _fresh_copy(tiny_partial_workspace, tmp_path)
-    process = _rerun_steps_6_to_11(run, tmp_path, "--scheduler", dask_cluster.address)
+    run = _fresh_copy(tiny_partial_workspace, tmp_path, 6)
+    process = _rerun_steps(run, tmp_path, 6, "--scheduler", dask_cluster.address)
     killed = ""
     try:
         with dask_cluster.client() as client:
@@ -324,9 +330,11 @@ def test_tiny_scene_on_a_scheduler_with_a_worker_killed_in_step_6(
 def test_tiny_scene_on_a_local_cluster_of_two_workers(
     tiny_scene: Path, tiny_partial_workspace: PartialWorkspace, tmp_path: Path
 ) -> None:
+    """Steps 10 and 11 (step 6's units on Dask are the test above's): the local cluster
+    started and stopped, step 10's frames shared by its two workers, the same dataset."""
     pytest.importorskip("distributed")
-    run = _fresh_copy(tiny_partial_workspace, tmp_path)
-    process = _rerun_steps_6_to_11(run, tmp_path, "--workers", "2")
+    run = _fresh_copy(tiny_partial_workspace, tmp_path, 10)
+    process = _rerun_steps(run, tmp_path, 10, "--workers", "2")
     _, stderr = process.communicate(timeout=900)
     assert process.returncode == 0, stderr[-3000:]
     log = (tmp_path / "run.log").read_text()
