@@ -493,6 +493,10 @@ def localize_videos(
             outputs[key] = final
             continue
         todo.append((key, VideoUnit(workspace, raw, options, video)))
+    if todo:  # the loop detection's tree, built once here rather than by units at once
+        backend = ProfiledBackend(backend_for(options.colmap))
+        workspace_vocab_tree(options.vocab_tree, workspace, backend)
+        profile.add(backend.profile)
     executor = executor_for(options.workers, options.scheduler)
     outcomes = executor.map(localize_video_unit, todo, desc="localizing videos", unit="video")
     for (key, unit), outcome in zip(todo, outcomes, strict=True):
