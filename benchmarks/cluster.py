@@ -13,7 +13,11 @@ in this process, 25 frames on a cluster) the mean seconds and the peak resident 
 the process that ran it (from the `rdc.cluster` log lines). A local cluster's start (a few
 seconds) counts in its step 6. Prints one JSON object.
 
-Usage: `python benchmarks/cluster.py [--prepared DIR | --preset small] --work DIR`.
+Usage: `python benchmarks/cluster.py [--prepared DIR | --preset small] --work DIR
+[--flags "..."]`: `--flags` are the pipeline options the prepared run was made with (by
+default the tests' `--total_frames 40 --filter_models --splats`; a demo's run, e.g. one of
+`benchmarks/robustness.py`, was made with `--total_frames 100 --match_method spatial
+--filter_models --splats`, and its folders linked as `in`, `ws`, `raw`, `conv`).
 """
 
 from __future__ import annotations
@@ -22,6 +26,7 @@ import argparse
 import json
 import os
 import re
+import shlex
 import shutil
 import statistics
 import subprocess
@@ -51,9 +56,11 @@ def folder_args(root: Path) -> list[str]:
     ]  # fmt: skip
 
 
-def pipeline(root: Path, *extra: str) -> subprocess.CompletedProcess[str]:
+def pipeline(
+    root: Path, *extra: str, flags: tuple[str, ...] = FLAGS
+) -> subprocess.CompletedProcess[str]:
     env = {**os.environ, "PYTHONPATH": str(PROJECT_ROOT)}
-    command = [sys.executable, str(PROJECT_ROOT / "main_pipeline.py"), *folder_args(root), *FLAGS]
+    command = [sys.executable, str(PROJECT_ROOT / "main_pipeline.py"), *folder_args(root), *flags]
     result = subprocess.run([*command, *extra], env=env, capture_output=True, text=True)
     if result.returncode != 0:
         sys.exit(f"the pipeline failed in {root}:\n{result.stderr[-3000:]}")
@@ -117,10 +124,14 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--preset", default="small", help="scene to prepare without --prepared")
     parser.add_argument("--work", type=Path, required=True, help="scratch folder")
     parser.add_argument("--modes", nargs="+", default=list(MODES), choices=list(MODES))
+    parser.add_argument(
+        "--flags", default=" ".join(FLAGS), help="the options the prepared run was made with"
+    )
     args = parser.parse_args(argv)
+    flags = tuple(shlex.split(args.flags))
     args.work.mkdir(parents=True, exist_ok=True)
     prepared = args.prepared or prepare(args.preset, args.work)
-    results: dict[str, Any] = {"prepared": str(prepared), "cpus": os.cpu_count()}
+    results: dict[str, Any] = {"prepared": str(prepared), "flags": flags, "cpus": os.cpu_count()}
     results["load_before"] = os.getloadavg()[0]
     for mode in args.modes:
         root = fresh_copy(prepared, args.work / mode)
@@ -128,7 +139,7 @@ def main(argv: list[str] | None = None) -> int:
         started = time.monotonic()
         run = pipeline(
             root, "--resume_work", "--begin_step", "6", "--skip_step", "7", "8", "9", "11",
-            "--log", str(log), *MODES[mode],
+            "--log", str(log), *MODES[mode], flags=flags,
         )  # fmt: skip
         steps = {int(m["n"]): float(m["s"]) for m in STEP_LINE.finditer(run.stdout)}
         results[mode] = {
