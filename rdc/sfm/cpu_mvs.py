@@ -1,0 +1,662 @@
+"""Multi-view stereo on a CPU: step 7's dense cloud where patch-match stereo (CUDA) cannot run.
+
+Three passes over the registered images of a model, one reference image at a time:
+
+1. **Neighbours** (`choose_neighbours`): for each image, the `neighbours` images
+   sharing the most triangulated points with it whose median triangulation angle
+   over those points is between `min_angle_deg` and `max_angle_deg`, and whose
+   baseline lies well off both optical axes (so that rectification keeps the
+   images whole).
+2. **Depth** (`image_depth`): the image and each neighbour, resized to at most
+   `max_image_size` pixels, are rectified onto one virtual pinhole camera pair
+   (straight from their own distorted pixels, so no undistorted copy is written)
+   and matched by OpenCV's semi-global matching over the disparities of the
+   image's sparse points (with a margin); each pair's disparity becomes depth
+   along the reference image's rays, and the image's depth map is the median of
+   its pairs'. Sky-masked pixels (`Masks/`) and depths outside
+   `[min_depth, max_depth]` get none. Each map is written to disk (float32);
+   nothing but the images of the pair in hand is held in memory.
+3. **Geometric consistency and fusion** (`fuse`), as COLMAP's: a pixel's depth
+   is kept when, projected into at least `min_consistent` of its neighbours, the
+   neighbour's depth there agrees within `max_depth_error` (relative) and the
+   neighbour's point projects back within `max_reproj_error` pixels. The kept
+   pixel and the neighbours' pixels that agreed become one point, their mean,
+   seen by those images (its `.vis` entry), coloured by their mean colour, with
+   the normal of the reference depth map's surface; the neighbours' pixels so used
+   are not fused again from their own image (COLMAP's fused-pixel masks).
+
+Image indices are positions among the model's registered images sorted by image id,
+as in `.vis` files (`rdc.gt.vis`).
+"""
+
+from __future__ import annotations
+
+import copy
+import logging
+import time
+import warnings
+from collections import OrderedDict
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Generic, TypeVar
+
+import cv2
+import numpy as np
+import pycolmap
+from numpy.typing import NDArray
+
+from rdc.errors import RdcError
+from rdc.gt.vis import Visibility
+from rdc.lidar.cloud import PointCloud
+
+logger = logging.getLogger(__name__)
+
+F32 = NDArray[np.float32]
+F64 = NDArray[np.float64]
+T = TypeVar("T")
+
+MAX_DISPARITIES = 256
+"""Most disparities semi-global matching searches (its time grows with them)."""
+MAP_STEP = 8
+"""Pixels between the exact evaluations of a smooth pixel map (`smooth_map`)."""
+FAR = -1e5
+"""A pixel coordinate outside any image."""
+
+
+@dataclass(frozen=True)
+class MvsSettings:
+    """What `--dense_*` and `--stereo_*_depth` set (docs/scripts.md gives their cost)."""
+
+    max_image_size: int = 1000
+    neighbours: int = 4
+    min_consistent: int = 2
+    max_depth_error: float = 0.01
+    max_reproj_error: float = 2.0
+    min_depth: float = 0.1
+    max_depth: float = 100.0
+    min_angle_deg: float = 3.0
+    max_angle_deg: float = 40.0
+    block_size: int = 5
+
+
+@dataclass(frozen=True)
+class View:
+    """A registered image at the size it is matched at."""
+
+    index: int
+    """Its position among the registered images sorted by image id (its `.vis` index)."""
+    image_id: int
+    name: str
+    camera: pycolmap.Camera
+    """The image's camera rescaled to `size`."""
+    rotation: F64
+    """cam_from_world rotation."""
+    translation: F64
+    centre: F64
+
+    @property
+    def size(self) -> tuple[int, int]:
+        return int(self.camera.width), int(self.camera.height)
+
+    @property
+    def axis(self) -> F64:
+        """The optical axis in the world."""
+        return np.asarray(self.rotation[2])
+
+    def to_camera(self, world: F64) -> F64:
+        return np.asarray(world @ self.rotation.T + self.translation)
+
+    def to_world(self, cam: F64) -> F64:
+        return np.asarray((cam - self.translation) @ self.rotation)
+
+
+@dataclass
+class Pixels:
+    """An image as read for matching: grey, colour, where depth is allowed, and rays."""
+
+    grey: NDArray[np.uint8]
+    colour: NDArray[np.uint8]
+    """RGB."""
+    valid: NDArray[np.bool_]
+    """False on the sky mask."""
+    rays: F32
+    """(H, W, 2) normalized camera coordinates of the pixel centres."""
+
+
+def make_views(rec: pycolmap.Reconstruction, max_image_size: int) -> list[View]:
+    """The registered images of `rec` sorted by id, their cameras at most `max_image_size`."""
+    views = []
+    for index, image_id in enumerate(sorted(rec.reg_image_ids())):
+        image = rec.images[image_id]
+        camera = copy.copy(rec.cameras[image.camera_id])
+        scale = min(1.0, max_image_size / max(camera.width, camera.height))
+        if scale < 1.0:
+            camera.rescale(round(camera.width * scale), round(camera.height * scale))
+        pose = image.cam_from_world()
+        rotation = np.asarray(pose.rotation.matrix(), dtype=np.float64)
+        translation = np.asarray(pose.translation, dtype=np.float64)
+        views.append(
+            View(
+                index,
+                image_id,
+                image.name,
+                camera,
+                rotation,
+                translation,
+                -rotation.T @ translation,
+            )
+        )
+    return views
+
+
+# --------------------------------------------------------------------------- neighbours
+
+
+def _angle_deg(a: F64, b: F64) -> F64:
+    cos = np.sum(a * b, axis=-1) / np.maximum(
+        np.linalg.norm(a, axis=-1) * np.linalg.norm(b, axis=-1), 1e-12
+    )
+    return np.asarray(np.degrees(np.arccos(np.clip(cos, -1.0, 1.0))))
+
+
+def choose_neighbours(
+    rec: pycolmap.Reconstruction, views: list[View], settings: MvsSettings
+) -> list[list[int]]:
+    """For each view, the indices of its neighbours, best first (module docstring)."""
+    index_of = {v.image_id: v.index for v in views}
+    shared: dict[tuple[int, int], list[int]] = {}
+    xyz = []
+    for n, point in enumerate(rec.points3D.values()):
+        xyz.append(point.xyz)
+        seen = sorted(
+            {index_of[e.image_id] for e in point.track.elements if e.image_id in index_of}
+        )
+        for a_pos, a in enumerate(seen):
+            for b in seen[a_pos + 1 :]:
+                shared.setdefault((a, b), []).append(n)
+    points = np.asarray(xyz, dtype=np.float64).reshape(-1, 3)
+    candidates: list[list[tuple[bool, int, int]]] = [[] for _ in views]
+    for (a, b), ids in shared.items():
+        va, vb = views[a], views[b]
+        on_points = points[ids]
+        angle = float(np.median(_angle_deg(on_points - va.centre, on_points - vb.centre)))
+        if not settings.min_angle_deg <= angle <= settings.max_angle_deg:
+            continue
+        baseline = vb.centre - va.centre
+        # the baseline at least 50 degrees off each optical axis: the epipoles far outside
+        off_axis = [_angle_deg(baseline, v.axis) for v in (va, vb)]
+        if any(abs(90.0 - float(x)) > 40.0 for x in off_axis):
+            continue
+        if float(_angle_deg(va.axis, vb.axis)) > settings.max_angle_deg + 20.0:
+            continue
+        for ref, src, cands in ((va, b, candidates[a]), (vb, a, candidates[b])):
+            # the disparities to search, as `pair_depth` finds them, within MAX_DISPARITIES
+            depth = ref.to_camera(on_points)[:, 2]
+            depth = depth[depth > 0]
+            if len(depth) < 3:
+                continue
+            near, far = np.percentile(depth, [1, 99])
+            f_b = float(ref.camera.mean_focal_length()) * float(np.linalg.norm(baseline))
+            fits = f_b * (1.25 / near - 0.8 / far) <= MAX_DISPARITIES
+            cands.append((fits, len(ids), src))  # those that fit first
+    return [[j for *_, j in sorted(c, reverse=True)[: settings.neighbours]] for c in candidates]
+
+
+def sparse_points(rec: pycolmap.Reconstruction, view: View) -> F64:
+    """(N, 3) the 3D points `view`'s image observes."""
+    image = rec.images[view.image_id]
+    xyz = [rec.points3D[p.point3D_id].xyz for p in image.points2D if p.has_point3D()]
+    return np.asarray(xyz, dtype=np.float64).reshape(-1, 3)
+
+
+# --------------------------------------------------------------------------- images
+
+
+def read_pixels(view: View, image_root: Path, mask_of: Callable[[str], Path]) -> Pixels:
+    """The view's image resized to its camera, its sky mask, and its pixel rays."""
+    path = image_root / view.name
+    bgr = cv2.imread(str(path), cv2.IMREAD_COLOR)
+    if bgr is None:
+        raise RdcError(
+            f"cannot read the image {view.name} of the model", path=path, fix="redo steps 2 to 6"
+        )
+    width, height = view.size
+    if bgr.shape[:2] != (height, width):
+        bgr = cv2.resize(bgr, (width, height), interpolation=cv2.INTER_AREA)
+    valid = np.ones((height, width), dtype=bool)
+    mask_path = mask_of(view.name)
+    if mask_path.is_file():
+        mask = cv2.imread(str(mask_path), cv2.IMREAD_GRAYSCALE)
+        if mask is not None:
+            if mask.shape != (height, width):
+                mask = cv2.resize(mask, (width, height), interpolation=cv2.INTER_NEAREST)
+            valid = mask > 0
+
+    def rays_of(pixel: F64) -> F64:
+        return np.asarray(view.camera.cam_from_img(pixel + 0.5), dtype=np.float64)
+
+    rays = smooth_map(rays_of, width, height)
+    return Pixels(
+        grey=np.asarray(cv2.cvtColor(bgr, cv2.COLOR_BGR2GRAY), dtype=np.uint8),
+        colour=np.asarray(cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB), dtype=np.uint8),
+        valid=valid,
+        rays=rays,
+    )
+
+
+class _Cache(Generic[T]):
+    """The last few items made by `make`, by key (memory bounded by `size` items)."""
+
+    def __init__(self, make: Callable[[int], T], size: int) -> None:
+        self.make, self.size = make, size
+        self.items: OrderedDict[int, T] = OrderedDict()
+
+    def get(self, key: int) -> T:
+        if key in self.items:
+            self.items.move_to_end(key)
+        else:
+            self.items[key] = self.make(key)
+            while len(self.items) > self.size:
+                self.items.popitem(last=False)
+        return self.items[key]
+
+
+# --------------------------------------------------------------------------- depth
+
+
+def _with_z(rays: F32) -> F64:
+    return np.concatenate([rays.reshape(-1, 2), np.ones((rays[..., 0].size, 1))], axis=1)
+
+
+def smooth_map(
+    function: Callable[[F64], F64], width: int, height: int, step: int = MAP_STEP
+) -> F32:
+    """(H, W, 2) `function` of every pixel `(column, row)` of a `width` x `height` grid,
+    evaluated every `step` pixels and interpolated bilinearly between (the maps here are
+    smooth: a lens distortion, a rotation). Non-finite values become far outside any image."""
+    columns = np.arange(0, width - 1 + step, step, dtype=np.float64)
+    rows = np.arange(0, height - 1 + step, step, dtype=np.float64)
+    u, v = np.meshgrid(columns, rows)
+    nodes = np.asarray(function(np.column_stack([u.ravel(), v.ravel()])), dtype=np.float64)
+    nodes[~np.isfinite(nodes).all(axis=1)] = FAR
+    coarse = nodes.astype(np.float32).reshape(len(rows), len(columns), 2)
+    x = np.broadcast_to(np.arange(width, dtype=np.float32) / step, (height, width))
+    y = np.broadcast_to((np.arange(height, dtype=np.float32) / step)[:, None], (height, width))
+    return np.asarray(
+        cv2.remap(coarse, np.ascontiguousarray(x), np.ascontiguousarray(y), cv2.INTER_LINEAR),
+        dtype=np.float32,
+    )
+
+
+def _source_map(view: View, rect_from_world: F64, k: F64, size: tuple[int, int]) -> F32:
+    """(H, W, 2) where each pixel of the rectified image lies in `view`'s image (cv2 pixel
+    coordinates; far outside where behind the camera)."""
+    rotation = view.rotation @ rect_from_world.T
+
+    def image_of(pixel: F64) -> F64:
+        rect = np.column_stack(
+            [
+                (pixel[:, 0] - k[0, 2]) / k[0, 0],
+                (pixel[:, 1] - k[1, 2]) / k[1, 1],
+                np.ones(len(pixel)),
+            ]
+        )
+        cam = rect @ rotation.T
+        behind = cam[:, 2] <= 1e-9
+        cam[behind, 2] = 1.0
+        xy = np.asarray(view.camera.img_from_cam(cam, check_cheirality=False), np.float64) - 0.5
+        xy[behind] = np.nan
+        return xy
+
+    return smooth_map(image_of, *size)
+
+
+def _matcher(min_disparity: int, disparities: int, block: int) -> cv2.StereoSGBM:
+    return cv2.StereoSGBM.create(
+        minDisparity=min_disparity,
+        numDisparities=disparities,
+        blockSize=block,
+        P1=8 * block * block,
+        P2=32 * block * block,
+        disp12MaxDiff=1,
+        uniquenessRatio=10,
+        speckleWindowSize=100,
+        speckleRange=2,
+        mode=cv2.STEREO_SGBM_MODE_SGBM_3WAY,
+    )
+
+
+def pair_depth(
+    ref: View,
+    ref_pixels: Pixels,
+    src: View,
+    src_pixels: Pixels,
+    sparse_xyz: F64,
+    block: int,
+) -> F32 | None:
+    """The depth of `ref`'s pixels matched in `src` (NaN where none) over the disparities of
+    the sparse points `sparse_xyz` (with a margin), or None when the pair cannot be
+    rectified."""
+    baseline_vector = src.centre - ref.centre
+    baseline = float(np.linalg.norm(baseline_vector))
+    if baseline <= 0:
+        return None
+    x = baseline_vector / baseline
+    z = ref.axis + src.axis
+    z = z - np.dot(z, x) * x
+    if np.linalg.norm(z) < 1e-6:
+        return None
+    z /= np.linalg.norm(z)
+    rect_from_world = np.stack([x, np.cross(z, x), z])
+    focal = float(ref.camera.mean_focal_length())
+    # the reference rays in the rectified frame, and where they land on its image plane
+    rays = _with_z(ref_pixels.rays) @ (rect_from_world @ ref.rotation.T).T
+    if np.any(rays[:, 2] <= 1e-6):
+        return None
+    plane = rays[:, :2] / rays[:, 2:]
+    lo, hi = plane.min(axis=0), plane.max(axis=0)
+    # disparities f b / z of the sparse points, 0.8 times the nearest to 1.25 the farthest
+    z_rect = ((sparse_xyz - ref.centre) @ rect_from_world.T)[:, 2]
+    z_rect = z_rect[z_rect > 0]
+    if len(z_rect) < 3:
+        return None
+    d_low, d_high = focal * baseline / np.percentile(z_rect, [99, 1])
+    shift = int(np.floor(d_low / 1.25)) - 1  # the source moved right by it: d = shift + d'
+    disparities = int(np.ceil((d_high / 0.8 - shift + 1) / 16.0)) * 16
+    if disparities > MAX_DISPARITIES:
+        logger.debug(
+            "%s/%s: %d disparities needed, %d searched", ref.name, src.name, disparities,
+            MAX_DISPARITIES,
+        )  # fmt: skip
+        disparities = MAX_DISPARITIES
+    width = int(np.ceil((hi[0] - lo[0]) * focal)) + disparities + 2
+    height = int(np.ceil((hi[1] - lo[1]) * focal)) + 2
+    if width * height > 4 * ref.size[0] * ref.size[1]:
+        return None  # too oblique a pair: the rectified images would be huge
+    k = np.array(
+        [[focal, 0, disparities - lo[0] * focal], [0, focal, 1 - lo[1] * focal], [0, 0, 1]]
+    )
+    rectified = []
+    for view, pixels, offset in ((ref, ref_pixels, 0), (src, src_pixels, shift)):
+        shifted = k.copy()
+        shifted[0, 2] += offset
+        xy = _source_map(view, rect_from_world, shifted, (width, height))
+        grey = cv2.remap(pixels.grey, xy[..., 0], xy[..., 1], cv2.INTER_LINEAR)
+        valid = cv2.remap(pixels.valid.astype(np.uint8), xy[..., 0], xy[..., 1], cv2.INTER_NEAREST)
+        rectified.append((grey, valid > 0))
+    (ref_grey, ref_valid), (src_grey, src_valid) = rectified
+    # only the rows both images cover, and the columns the source's pixels can match
+    rows = np.nonzero(ref_valid.any(axis=1) & src_valid.any(axis=1))[0]
+    columns = np.nonzero(src_valid.any(axis=0))[0]
+    if len(rows) < block or len(columns) < block:
+        return None
+    r0, r1 = int(rows[0]), int(rows[-1]) + 1
+    c0, c1 = max(0, int(columns[0]) - disparities), min(width, int(columns[-1]) + disparities + 1)
+    logger.debug(
+        "%s/%s: rectified %dx%d, disparities %d+%d", ref.name, src.name, c1 - c0, r1 - r0,
+        shift, disparities,
+    )  # fmt: skip
+    raw = _matcher(0, disparities, block).compute(ref_grey[r0:r1, c0:c1], src_grey[r0:r1, c0:c1])
+    disparity = np.full((height, width), np.nan, dtype=np.float32)
+    disparity[r0:r1, c0:c1] = np.where(raw < 0, np.nan, raw.astype(np.float32) / 16.0)
+    # matched where the source image has pixels (not its border or its sky)
+    cols = np.arange(width, dtype=np.float32)[None, :] - np.nan_to_num(disparity, nan=1e6)
+    rows_ = np.broadcast_to(np.arange(height, dtype=np.float32)[:, None], cols.shape)
+    seen = cv2.remap(
+        src_valid.astype(np.uint8), cols.astype(np.float32), np.ascontiguousarray(rows_),
+        cv2.INTER_NEAREST, borderValue=0,
+    )  # fmt: skip
+    disparity[seen == 0] = np.nan
+    # back on the reference's pixels: depth = f b / d along the rectified z, then the ray's
+    u = (k[0, 0] * plane[:, 0] + k[0, 2]).astype(np.float32).reshape(ref.size[::-1])
+    v = (k[1, 1] * plane[:, 1] + k[1, 2]).astype(np.float32).reshape(ref.size[::-1])
+    d = cv2.remap(disparity, u, v, cv2.INTER_NEAREST, borderValue=np.nan) + shift
+    with np.errstate(divide="ignore", invalid="ignore"):
+        depth = (focal * baseline / d) / rays[:, 2].reshape(d.shape)
+    depth[~(d > 0)] = np.nan
+    return depth.astype(np.float32)
+
+
+def image_depth(
+    ref: View,
+    neighbours: list[View],
+    pixels: Callable[[int], Pixels],
+    sparse_xyz: F64,
+    settings: MvsSettings,
+) -> F32 | None:
+    """The depth map of `ref` from its pairs (module docstring); None without any."""
+    depth_of_sparse = ref.to_camera(sparse_xyz)[:, 2]
+    in_range = (depth_of_sparse >= settings.min_depth) & (depth_of_sparse <= settings.max_depth)
+    sparse_xyz = sparse_xyz[in_range]
+    if len(sparse_xyz) < 3:
+        return None
+    ref_pixels = pixels(ref.index)
+    depths = []
+    for src in neighbours:
+        depth = pair_depth(ref, ref_pixels, src, pixels(src.index), sparse_xyz, settings.block_size)
+        if depth is not None:
+            depths.append(depth)
+    if not depths:
+        return None
+    if len(depths) == 1:
+        depth = depths[0]
+    else:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)  # all-NaN pixels
+            depth = np.nanmedian(np.stack(depths), axis=0).astype(np.float32)
+    depth[~ref_pixels.valid] = np.nan
+    depth[(depth < settings.min_depth) | (depth > settings.max_depth)] = np.nan
+    return depth
+
+
+# --------------------------------------------------------------------------- fusion
+
+
+def _normals(view: View, rays: F32, depth: F32) -> F32:
+    """(H, W, 3) world normals of the depth map's surface, towards the camera (NaN where a
+    neighbouring pixel has no depth)."""
+    cam = _with_z(rays).reshape(*depth.shape, 3) * depth[..., None]
+    du = np.full_like(cam, np.nan)
+    dv = np.full_like(cam, np.nan)
+    du[:, 1:-1] = cam[:, 2:] - cam[:, :-2]
+    dv[1:-1] = cam[2:] - cam[:-2]
+    normal = np.cross(du, dv)
+    towards = np.sum(normal * cam, axis=-1) > 0
+    normal[towards] *= -1
+    with np.errstate(invalid="ignore", divide="ignore"):
+        normal /= np.linalg.norm(normal, axis=-1, keepdims=True)
+    return np.asarray(normal @ view.rotation, dtype=np.float32)
+
+
+@dataclass
+class _Fused:
+    xyz: F32
+    colours: NDArray[np.uint8]
+    normals: F32
+    counts: NDArray[np.int64]
+    indices: NDArray[np.uint32]
+
+
+def fuse_image(
+    view: View,
+    depth: F32,
+    pixels: Pixels,
+    others: list[tuple[View, F32, Pixels]],
+    used: dict[int, NDArray[np.bool_]],
+    settings: MvsSettings,
+) -> _Fused:
+    """The points of one reference image whose depth its neighbours `others` confirm
+    (module docstring); marks the neighbours' pixels that joined them in `used`."""
+    free = np.isfinite(depth)
+    if view.index in used:
+        free &= ~used.pop(view.index)
+    rows, cols = np.nonzero(free)
+    d = depth[rows, cols].astype(np.float64)
+    cam = np.column_stack([pixels.rays[rows, cols] * d[:, None], d])
+    world = view.to_world(cam)
+    here = np.column_stack([cols + 0.5, rows + 0.5])
+    n, k = len(d), len(others)
+    agree = np.zeros((n, k), dtype=bool)
+    their_xyz = np.zeros((k, n, 3))
+    their_rgb = np.zeros((k, n, 3))
+    their_pixel = np.zeros((k, n, 2), dtype=np.int64)
+    for m, (other, other_depth, other_pixels) in enumerate(others):
+        height, width = other_depth.shape
+        there = other.to_camera(world)
+        ahead = there[:, 2] > 1e-9
+        xy = np.asarray(
+            other.camera.img_from_cam(np.where(ahead[:, None], there, 1.0), check_cheirality=False),
+            dtype=np.float64,
+        )
+        ok = ahead & np.isfinite(xy).all(axis=1)
+        xy = np.clip(np.where(ok[:, None], xy, -1.0), -1.0, 1e7)
+        qc = np.floor(xy[:, 0]).astype(np.int64)
+        qr = np.floor(xy[:, 1]).astype(np.int64)
+        ok &= (qc >= 0) & (qc < width) & (qr >= 0) & (qr < height)
+        sel = np.nonzero(ok)[0]
+        dq = other_depth[qr[sel], qc[sel]].astype(np.float64)
+        with np.errstate(invalid="ignore"):
+            good = np.abs(dq - there[sel, 2]) <= settings.max_depth_error * there[sel, 2]
+        sel, dq = sel[good], dq[good]
+        ray = other_pixels.rays[qr[sel], qc[sel]]
+        back = other.to_world(np.column_stack([ray * dq[:, None], dq]))
+        again = view.camera.img_from_cam(view.to_camera(back), check_cheirality=False)
+        with np.errstate(invalid="ignore"):
+            close = np.linalg.norm(again - here[sel], axis=1) <= settings.max_reproj_error
+        sel = sel[close]
+        agree[sel, m] = True
+        their_xyz[m, sel] = back[close]
+        their_rgb[m, sel] = other_pixels.colour[qr[sel], qc[sel]]
+        their_pixel[m, sel] = np.column_stack([qr[sel], qc[sel]])
+    count = agree.sum(axis=1)
+    keep = count >= settings.min_consistent
+    agree = agree[keep]
+    total_xyz = world[keep] + np.einsum("kn,knc->nc", agree.T, their_xyz[:, keep])
+    colour = pixels.colour[rows[keep], cols[keep]].astype(np.float64)
+    total_rgb = colour + np.einsum("kn,knc->nc", agree.T, their_rgb[:, keep])
+    joined = 1 + count[keep]
+    for m, (other, other_depth, _) in enumerate(others):
+        mark = their_pixel[m, keep][agree[:, m]]
+        if other.index > view.index:  # not yet fused from its own image
+            mask = used.setdefault(other.index, np.zeros(other_depth.shape, dtype=bool))
+            mask[mark[:, 0], mark[:, 1]] = True
+    # visibility: the reference and the neighbours that agreed, ascending
+    table = np.full((len(joined), 1 + k), np.iinfo(np.int64).max, dtype=np.int64)
+    table[:, 0] = view.index
+    table[:, 1:] = np.where(agree, [o[0].index for o in others], table[:, 1:])
+    table.sort(axis=1)
+    normals = _normals(view, pixels.rays, depth)[rows[keep], cols[keep]]
+    return _Fused(
+        xyz=(total_xyz / joined[:, None]).astype(np.float32),
+        colours=np.clip(np.rint(total_rgb / joined[:, None]), 0, 255).astype(np.uint8),
+        normals=normals,
+        counts=joined.astype(np.int64),
+        indices=table[table != np.iinfo(np.int64).max].astype(np.uint32),
+    )
+
+
+def _towards_cameras(xyz: F32, normals: F32, fused: _Fused, views: list[View]) -> F32:
+    """`normals`, the unknown ones replaced by the direction to the mean camera seeing them."""
+    unknown = ~np.isfinite(normals).all(axis=1)
+    if not unknown.any():
+        return normals
+    centres = np.array([v.centre for v in views])
+    row = np.repeat(np.arange(len(fused.counts)), fused.counts)
+    mean = (
+        np.column_stack(
+            [np.bincount(row, centres[fused.indices, c], len(fused.counts)) for c in range(3)]
+        )
+        / fused.counts[:, None]
+    )
+    towards = mean[unknown] - xyz[unknown]
+    normals[unknown] = towards / np.maximum(np.linalg.norm(towards, axis=1, keepdims=True), 1e-12)
+    return normals
+
+
+# --------------------------------------------------------------------------- all together
+
+
+def dense_cloud(
+    rec: pycolmap.Reconstruction,
+    image_root: Path,
+    mask_of: Callable[[str], Path],
+    work_dir: Path,
+    settings: MvsSettings,
+) -> tuple[PointCloud, Visibility]:
+    """The fused cloud of `rec`'s registered images (module docstring) and its visibility;
+    the depth maps are written to `work_dir` (one `.npy` per image, by `.vis` index)."""
+    views = make_views(rec, settings.max_image_size)
+    neighbours = choose_neighbours(rec, views, settings)
+    cache = 2 * settings.neighbours + 2
+    pixels = _Cache(lambda i: read_pixels(views[i], image_root, mask_of), cache)
+    work_dir.mkdir(parents=True, exist_ok=True)
+    start = time.perf_counter()
+    for view in views:
+        began = time.perf_counter()
+        path = work_dir / f"{view.index}.npy"
+        path.unlink(missing_ok=True)
+        depth = image_depth(
+            view,
+            [views[j] for j in neighbours[view.index]],
+            pixels.get,
+            sparse_points(rec, view),
+            settings,
+        )
+        share = 0.0 if depth is None else float(np.isfinite(depth).mean())
+        if depth is not None:
+            np.save(path, depth)
+        logger.info(
+            "dense depth %d/%d, %s: %d neighbours, %.0f %% of its pixels, %.1f s",
+            view.index + 1, len(views), view.name, len(neighbours[view.index]), 100 * share,
+            time.perf_counter() - began,
+        )  # fmt: skip
+
+    def load(i: int) -> F32 | None:
+        path = work_dir / f"{i}.npy"
+        return np.load(path) if path.is_file() else None
+
+    depths = _Cache(load, cache)
+    used: dict[int, NDArray[np.bool_]] = {}
+    parts = []
+    for view in views:
+        depth = depths.get(view.index)
+        if depth is None:
+            continue
+        others = []
+        for j in neighbours[view.index]:
+            other = depths.get(j)
+            if other is not None:
+                others.append((views[j], other, pixels.get(j)))
+        fused = fuse_image(
+            view,
+            depth,
+            pixels.get(view.index),
+            others,
+            used,
+            settings,
+        )
+        parts.append(fused)
+        logger.info(
+            "fusion %d/%d, %s: %d points", view.index + 1, len(views), view.name, len(fused.counts)
+        )
+    if not parts:
+        empty = np.zeros((0, 3), dtype=np.float32)
+        return PointCloud(empty, colors=np.zeros((0, 3), np.uint8), normals=empty), Visibility(
+            np.zeros(1, np.int64), np.zeros(0, np.uint32)
+        )
+    fused = _Fused(
+        xyz=np.concatenate([p.xyz for p in parts]),
+        colours=np.concatenate([p.colours for p in parts]),
+        normals=np.concatenate([p.normals for p in parts]),
+        counts=np.concatenate([p.counts for p in parts]),
+        indices=np.concatenate([p.indices for p in parts]),
+    )
+    normals = _towards_cameras(fused.xyz, fused.normals, fused, views)
+    logger.info(
+        "CPU multi-view stereo: %d points from %d images in %.0f s",
+        len(fused.counts), len(views), time.perf_counter() - start,
+    )  # fmt: skip
+    offsets = np.concatenate([[0], np.cumsum(fused.counts)])
+    cloud = PointCloud(fused.xyz, colors=fused.colours, normals=normals.astype(np.float32))
+    return cloud, Visibility(offsets, fused.indices)
