@@ -144,16 +144,21 @@ class Both:
 
 @dataclass(frozen=True)
 class Below:
-    """Less than another option's value (`dest`, shown as `flag`)."""
+    """Less than another option's value (`dest`, shown as `flag`), or as much with
+    `or_equal`."""
 
     dest: str
     flag: str
+    or_equal: bool = False
 
     def problem(self, value: Any, args: argparse.Namespace) -> str | None:
         other = getattr(args, self.dest, None)
         if other is None or float(value) < float(other):
             return None
-        return f"must be < {self.flag} ({_show(other)}), got {_show(value)}"
+        if self.or_equal and float(value) == float(other):
+            return None
+        relation = "<=" if self.or_equal else "<"
+        return f"must be {relation} {self.flag} ({_show(other)}), got {_show(value)}"
 
 
 @dataclass(frozen=True)

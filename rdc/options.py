@@ -69,6 +69,12 @@ class MetadataSource(StrEnum):
     NONE = "none"
 
 
+class DenseMethod(StrEnum):
+    AUTO = "auto"
+    CPU = "cpu"
+    SPARSE = "sparse"
+
+
 class NormalsMethod(StrEnum):
     RADIUS = "radius"
     NEIGHBOURS = "neighbours"
@@ -386,6 +392,47 @@ class PipelineOptions:
     stereo_max_depth: float = _opt(
         100.0, PHOTOGRAMMETRY, "Maximum depth for patch-match stereo (metres).", type=float
     )
+    dense_method: DenseMethod = _opt(
+        DenseMethod.AUTO,
+        PHOTOGRAMMETRY,
+        "Step 7's cloud: auto (CUDA patch-match stereo by a --colmap built with CUDA or a CUDA "
+        "pycolmap, else multi-view stereo on the CPU), cpu (the CPU multi-view stereo even "
+        "with CUDA), or sparse (the model's triangulated points only, in seconds).",
+        type=DenseMethod,
+        choices=list(DenseMethod),
+    )
+    dense_max_image_size: int = _opt(
+        1000,
+        PHOTOGRAMMETRY,
+        "CPU multi-view stereo: the largest image side matched (pixels); time and memory grow "
+        "with its square (1000: about 1.5 s per 1080p image on 2 cores).",
+        type=int,
+    )
+    dense_neighbours: int = _opt(
+        4,
+        PHOTOGRAMMETRY,
+        "CPU multi-view stereo: the images each image is matched with; time grows with it.",
+        type=int,
+    )
+    dense_min_consistent: int = _opt(
+        2,
+        PHOTOGRAMMETRY,
+        "CPU multi-view stereo: the neighbours whose depth must agree for a depth to be kept "
+        "(more: fewer, surer points).",
+        type=int,
+    )
+    dense_max_depth_error: float = _opt(
+        0.01,
+        PHOTOGRAMMETRY,
+        "CPU multi-view stereo: the largest relative depth difference of consistent depths.",
+        type=float,
+    )
+    dense_max_reproj_error: float = _opt(
+        2.0,
+        PHOTOGRAMMETRY,
+        "CPU multi-view stereo: the largest reprojection error of consistent depths (pixels).",
+        type=float,
+    )
 
     # ---- Occlusion mesh
     normals_method: NormalsMethod = _opt(
@@ -516,6 +563,11 @@ RULES: dict[str, Rule] = {
     "vocab_tree": ExistingFile(),
     "stereo_min_depth": Both(positive(), Below("stereo_max_depth", "--stereo_max_depth")),
     "stereo_max_depth": Both(positive(), Above("stereo_min_depth", "--stereo_min_depth")),
+    "dense_max_image_size": count(16),
+    "dense_neighbours": count(1),
+    "dense_min_consistent": Both(count(1), Below("dense_neighbours", "--dense_neighbours", True)),
+    "dense_max_depth_error": positive(),
+    "dense_max_reproj_error": positive(),
     # Occlusion mesh
     "normals_radius": positive(),
     "normals_neighbours": count(3),

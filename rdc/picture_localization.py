@@ -132,14 +132,21 @@ def check_finished_workspace(layout: Layout, options: PipelineOptions) -> None:
 def run_rebuild(ctx: Context[RebuildStepOptions]) -> list[Path]:
     """Step 3: the main pipeline's steps 7 and 9 on the extended `georef_full`."""
     from rdc.gt.step import occlusion_mesh
-    from rdc.sfm.densify import densify
+    from rdc.sfm.densify import densify, mvs_settings
 
     options, workspace = ctx.options, ctx.layout.workspace
     if not options.rebuild_occlusion_mesh:
         logger.info("occlusion mesh kept as it is (no --rebuild_occlusion_mesh)")
         return []
     depth_range = (options.stereo_min_depth, options.stereo_max_depth)
-    return [*densify(workspace, options.colmap, depth_range), *occlusion_mesh(workspace, options)]
+    cloud = densify(
+        workspace,
+        options.colmap,
+        depth_range,
+        method=options.dense_method,
+        mvs=mvs_settings(options),
+    )
+    return [*cloud, *occlusion_mesh(workspace, options)]
 
 
 # --------------------------------------------------------------------------- step 4

@@ -26,6 +26,7 @@ from pathlib import Path
 from typing import Any, Self
 
 from rdc.options import (
+    DenseMethod,
     MatchMethod,
     MetadataSource,
     NormalsMethod,
@@ -177,11 +178,17 @@ class LocalizationStepOptions(SfmStepOptions):
 
 @dataclass(frozen=True, kw_only=True, slots=True)
 class DensificationStepOptions(StepOptions):
-    """Step 7, the dense (CUDA) or sparse cloud of the full model."""
+    """Step 7, the dense (CUDA, or CPU multi-view stereo) or sparse cloud of the full model."""
 
     colmap: Path | None
     stereo_min_depth: float
     stereo_max_depth: float
+    dense_method: DenseMethod
+    dense_max_image_size: int
+    dense_neighbours: int
+    dense_min_consistent: int
+    dense_max_depth_error: float
+    dense_max_reproj_error: float
 
 
 # --------------------------------------------------------------------------- steps 8 to 11
@@ -287,6 +294,12 @@ class RebuildStepOptions(OcclusionStepOptions):
     rebuild_occlusion_mesh: bool
     stereo_min_depth: float
     stereo_max_depth: float
+    dense_method: DenseMethod
+    dense_max_image_size: int
+    dense_neighbours: int
+    dense_min_consistent: int
+    dense_max_depth_error: float
+    dense_max_reproj_error: float
 
 
 @dataclass(frozen=True, kw_only=True, slots=True)

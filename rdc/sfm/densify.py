@@ -1,17 +1,21 @@
 """Step 7: the reconstruction's point cloud, `Thorough/georef_dense.ply` and its `.vis`.
 
-With CUDA (a `--colmap` executable built with CUDA, or a CUDA build of
-pycolmap) this is the original's densification: images undistorted into
-`Thorough/dense`, patch-match stereo with geometric consistency
-(`--stereo_min_depth`, `--stereo_max_depth`), and stereo fusion.
-Without CUDA, as on a plain CPU machine, patch-match stereo cannot run: the
-cloud is then every triangulated point of `Thorough/georef_full` (the thorough
-points plus those each video's low-fps mapping added), with normals pointing
-to the mean of the cameras that see it, in the same PLY + VIS form. The log
-says which was used.
+`--dense_method auto` (the default): with CUDA (a `--colmap` executable built with
+CUDA, or a CUDA build of pycolmap) this is the original's densification: images
+undistorted into `Thorough/dense`, patch-match stereo with geometric consistency
+(`--stereo_min_depth`, `--stereo_max_depth`), and stereo fusion. Without CUDA, as on
+a plain CPU machine, it is rdc's multi-view stereo on the CPU (`rdc.sfm.cpu_mvs`:
+semi-global matching of each image with its `--dense_neighbours`, a geometric
+consistency filter, and fusion as COLMAP's; `--dense_max_image_size`,
+`--dense_min_consistent`, `--dense_max_depth_error`, `--dense_max_reproj_error`), its
+depth maps kept in `Thorough/dense/cpu_mvs` while it runs. `--dense_method cpu` runs
+that even with CUDA. `--dense_method sparse`, or CPU stereo that fused no point, gives
+every triangulated point of `Thorough/georef_full` (the thorough points plus those each
+video's low-fps mapping added), with normals pointing to the mean of the cameras that
+see it. Each is written in the same PLY + VIS form; the log says which was used.
 
-`.vis` image indices are positions among the registered images of
-`georef_full` sorted by image id (as in a COLMAP dense workspace built from it).
+`.vis` image indices are positions among the registered images of `georef_full` sorted by
+image id (as in a COLMAP dense workspace built from it).
 """
 
 from __future__ import annotations
@@ -29,10 +33,12 @@ from rdc.gt.vis import Visibility, write_vis
 from rdc.layout import Workspace
 from rdc.lidar.cloud import PointCloud
 from rdc.lidar.io import write_ply
+from rdc.options import DenseMethod
 from rdc.sfm.colmap_backend import ColmapBackend, supports_patch_match
+from rdc.sfm.cpu_mvs import MvsSettings, dense_cloud
 from rdc.sfm.models import read_model
 from rdc.sfm.native_log import native_output_to_log
-from rdc.step_options import DensificationStepOptions
+from rdc.step_options import DensificationStepOptions, RebuildStepOptions
 from rdc.steps import Context
 
 logger = logging.getLogger(__name__)
@@ -135,41 +141,94 @@ def _dense(workspace: Workspace, depth_range: tuple[float, float]) -> None:
         vis.replace(Path(f"{workspace.georef_dense_ply}.vis"))
 
 
+def mvs_settings(options: DensificationStepOptions | RebuildStepOptions) -> MvsSettings:
+    """The CPU multi-view stereo's settings from a step's options."""
+    return MvsSettings(
+        max_image_size=options.dense_max_image_size,
+        neighbours=options.dense_neighbours,
+        min_consistent=options.dense_min_consistent,
+        max_depth_error=options.dense_max_depth_error,
+        max_reproj_error=options.dense_max_reproj_error,
+        min_depth=options.stereo_min_depth,
+        max_depth=options.stereo_max_depth,
+    )
+
+
 def run_densification(ctx: Context[DensificationStepOptions]) -> list[Path]:
     """Step 7 (module docstring)."""
     options = ctx.options
     return densify(
-        ctx.layout.workspace, options.colmap, (options.stereo_min_depth, options.stereo_max_depth)
+        ctx.layout.workspace,
+        options.colmap,
+        (options.stereo_min_depth, options.stereo_max_depth),
+        method=options.dense_method,
+        mvs=mvs_settings(options),
     )
 
 
+def _cpu_cloud(
+    workspace: Workspace, rec: pycolmap.Reconstruction, settings: MvsSettings
+) -> tuple[PointCloud, Visibility]:
+    logger.info(
+        "densification: multi-view stereo on the CPU, %d registered images at most %d pixels, "
+        "%d neighbours each",
+        rec.num_reg_images(), settings.max_image_size, settings.neighbours,
+    )  # fmt: skip
+    work = workspace.dense / "cpu_mvs"
+    try:
+        return dense_cloud(rec, workspace.colmap_img_root, workspace.mask_of, work, settings)
+    finally:
+        shutil.rmtree(work, ignore_errors=True)
+
+
 def densify(
-    workspace: Workspace, colmap: Path | None, depth_range: tuple[float, float]
+    workspace: Workspace,
+    colmap: Path | None,
+    depth_range: tuple[float, float],
+    *,
+    method: DenseMethod = DenseMethod.AUTO,
+    mvs: MvsSettings | None = None,
 ) -> list[Path]:
-    """The cloud of the workspace's `georef_full`: dense by the CUDA `colmap` executable
-    or a CUDA pycolmap (patch-match stereo between the depths of `depth_range`, metres),
-    else sparse (module docstring); the PLY and its `.vis`."""
+    """The cloud of the workspace's `georef_full` by `method` (module docstring): with
+    `auto`, dense by the CUDA `colmap` executable or a CUDA pycolmap (patch-match stereo
+    between the depths of `depth_range`, metres), else by the CPU multi-view stereo
+    (`mvs`, defaults with `depth_range` when None); the PLY and its `.vis`."""
     if not workspace.georef_full.is_dir():
         raise RdcError("no georef_full model", path=workspace.georef_full, fix="run step 6 first")
     vis_path = Path(f"{workspace.georef_dense_ply}.vis")
-    if colmap is not None and supports_patch_match(colmap):
+    if method is DenseMethod.AUTO and colmap is not None and supports_patch_match(colmap):
         _dense_by_colmap(workspace, Path(colmap), depth_range)
-    elif pycolmap.has_cuda:
+        return [workspace.georef_dense_ply, vis_path]
+    if method is DenseMethod.AUTO and pycolmap.has_cuda:
         _dense(workspace, depth_range)
-    else:
-        if colmap is not None:
-            logger.warning("%s has no CUDA: it cannot run patch_match_stereo", colmap)
-        rec = read_model(workspace.georef_full)
-        cloud, visibility = sparse_cloud(rec)
-        if len(cloud.xyz) == 0:
-            raise RdcError(
-                "georef_full has no 3D points", path=workspace.georef_full, fix="redo steps 4 to 6"
-            )
-        logger.warning(
-            "densification: no CUDA, so no patch-match stereo; the cloud is the %d sparse points "
-            "of georef_full",
-            len(cloud.xyz),
+        return [workspace.georef_dense_ply, vis_path]
+    if method is DenseMethod.AUTO and colmap is not None:
+        logger.warning("%s has no CUDA: it cannot run patch_match_stereo", colmap)
+    rec = read_model(workspace.georef_full)
+    if rec.num_points3D() == 0:
+        raise RdcError(
+            "georef_full has no 3D points", path=workspace.georef_full, fix="redo steps 4 to 6"
         )
-        write_vis(vis_path, visibility)
-        write_ply(workspace.georef_dense_ply, cloud, comments=["rdc sparse cloud of georef_full"])
+    cloud = visibility = None
+    if method is not DenseMethod.SPARSE:
+        settings = mvs or MvsSettings(min_depth=depth_range[0], max_depth=depth_range[1])
+        cloud, visibility = _cpu_cloud(workspace, rec, settings)
+        if len(cloud.xyz) == 0:
+            logger.warning("CPU multi-view stereo fused no point: the sparse cloud instead")
+            cloud = visibility = None
+        else:
+            comment = "rdc CPU multi-view stereo of georef_full"
+    if cloud is None or visibility is None:
+        cloud, visibility = sparse_cloud(rec)
+        comment = "rdc sparse cloud of georef_full"
+        if method is DenseMethod.SPARSE:
+            logger.info("densification: the %d sparse points of georef_full", len(cloud.xyz))
+        else:
+            logger.warning(
+                "densification: no CUDA, so no patch-match stereo; the cloud is the %d sparse "
+                "points of georef_full",
+                len(cloud.xyz),
+            )
+    write_vis(vis_path, visibility)
+    write_ply(workspace.georef_dense_ply, cloud, comments=[comment])
     return [workspace.georef_dense_ply, vis_path]
