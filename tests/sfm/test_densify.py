@@ -12,10 +12,12 @@ import pycolmap
 import pytest
 
 from rdc.errors import RdcError
-from rdc.gt.vis import read_vis
+from rdc.gt.vis import Visibility, read_vis
 from rdc.layout import Layout
+from rdc.lidar.cloud import PointCloud
 from rdc.lidar.io import read_ply
-from rdc.options import PipelineOptions, default_of
+from rdc.options import DenseMethod, PipelineOptions, default_of
+from rdc.sfm import densify
 from rdc.sfm.colmap_backend import supports_patch_match
 from rdc.sfm.densify import (
     MAX_IMAGE_SIZE,
@@ -33,7 +35,8 @@ def test_sparse_cloud_with_visibility_and_normals_towards_the_cameras(tmp_path: 
     )
     layout = Layout.from_folders(tmp_path / "in", tmp_path / "ws", tmp_path / "r", tmp_path / "c")
     write_model(rec, layout.workspace.georef_full)
-    outputs = run_densification(Context(PipelineOptions(), layout))
+    options = PipelineOptions(dense_method=DenseMethod.SPARSE)
+    outputs = run_densification(Context(options, layout))
     cloud = read_ply(outputs[0])
     visibility = read_vis(outputs[1], expected_points=len(cloud.xyz))
     assert len(cloud.xyz) == rec.num_points3D()
@@ -120,16 +123,27 @@ def test_a_colmap_with_cuda_densifies_as_the_original(tmp_path: Path) -> None:
 
 
 @pytest.mark.skipif(COLMAP is None, reason="no colmap executable on PATH")
-def test_a_colmap_without_cuda_falls_back_to_the_sparse_cloud(
-    tmp_path: Path, caplog: pytest.LogCaptureFixture
+def test_a_colmap_without_cuda_leaves_the_cpu_stereo_then_the_sparse_cloud(
+    tmp_path: Path, caplog: pytest.LogCaptureFixture, monkeypatch: pytest.MonkeyPatch
 ) -> None:
+    """The CPU multi-view stereo runs in its place; where it fuses no point (here made to),
+    the sparse cloud is written."""
     assert COLMAP is not None
     if supports_patch_match(COLMAP):
         pytest.skip("this colmap has CUDA")
     layout = _layout_with_model(tmp_path)
+    ran = []
+
+    def no_point(*args: object) -> tuple[PointCloud, Visibility]:
+        ran.append(args)
+        return PointCloud(np.zeros((0, 3), np.float32)), Visibility(np.zeros(1), np.zeros(0))
+
+    monkeypatch.setattr(densify, "dense_cloud", no_point)
     with caplog.at_level(logging.WARNING):
         ply, _ = run_densification(Context(PipelineOptions(colmap=Path(COLMAP)), layout))
+    assert len(ran) == 1
     assert "cannot run patch_match_stereo" in caplog.text
+    assert "CPU multi-view stereo fused no point" in caplog.text
     assert "no CUDA, so no patch-match stereo" in caplog.text
     assert len(read_ply(ply).xyz) == 50
 
