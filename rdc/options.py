@@ -405,7 +405,7 @@ class PipelineOptions:
         1000,
         PHOTOGRAMMETRY,
         "CPU multi-view stereo: the largest image side matched (pixels); time and memory grow "
-        "with its square (1000: about 1.5 s per 1080p image on 2 cores).",
+        "with its square (1000: about 4 CPU s per 1080p image).",
         type=int,
     )
     dense_neighbours: int = _opt(
