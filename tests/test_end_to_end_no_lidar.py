@@ -54,12 +54,13 @@ def test_no_lidar_pipeline_on_the_tiny_scene(tiny_scene: Path, tmp_path: Path) -
     )
     assert overall["frames_localized"] == overall["frames_in_truth"]
     assert overall["frames_with_depth"] >= 0.8 * overall["frames_in_truth"]
-    # Figures on tiny, CPU (the sparse cloud), 2026-12-17: 165 of 180 frames with depth,
-    # density 12.6 %, median |rel| 1.54 % (the scale's 0.96 %: without a lidar the metres
-    # are the GPS's), outliers 2.8 %, ATE 1.0 cm, scale 0.9904. Bounds about twice those.
-    assert overall["density"] > 0.06
-    assert overall["abs_rel_median"] < 0.03
-    assert overall["outlier_rate"] < 0.06
+    # Figures on tiny, CPU (step 7's CPU multi-view stereo), 2026-12-17: 165 of 180 frames
+    # with depth, density 72.2 %, median |rel| 0.67 % (the GPS's metres: scale 0.9904),
+    # outliers 1.14 %, ATE 1.0 cm (the sparse cloud gave 12.6 %, 1.54 %, 2.8 %). Bounds
+    # about twice those, the density's about half.
+    assert overall["density"] > 0.4
+    assert overall["abs_rel_median"] < 0.015
+    assert overall["outlier_rate"] < 0.025
     assert overall["ate_rmse_m"] < 0.02
     assert abs(overall["scale"] - 1) < 0.02
 
