@@ -15,8 +15,10 @@ Step 9, `run_occlusion_mesh`, as the original's guide step 13:
    folder; otherwise a Poisson mesh of the subsampled lidar, trimmed where it
    has no lidar support (`rdc.gt.occlusion_mesh`);
 4. with `--splats`, ETH3D's splats (`rdc.gt.splats`, with its corner test);
-5. unless `--no_reconstruction_splats`, splats of the reconstructed points (seen
-   by `RECONSTRUCTION_MIN_VIEWS` images or more) that no lidar point and no
+5. unless `--no_reconstruction_splats`, splats of the reconstruction's triangulated
+   points (`georef_full`'s, bundle-adjusted, seen by `RECONSTRUCTION_MIN_VIEWS` images
+   or more; not the dense cloud's, whose stray points in front of a surface would hide
+   its lidar points) that no lidar point and no
    part of the mesh is within 2 x `--splat_threshold` of: the surfaces the
    airborne scan missed (under an arch, a pole's side) still occlude what is
    behind them (`Workspace/Lidar/reconstruction_splats.ply`).
@@ -76,7 +78,8 @@ from rdc.lidar.normals import estimate_normals
 from rdc.lidar.pcl_util import CREATE_VIS_FILE, check_programs, create_vis_file
 from rdc.lidar.project_cloud import load_project_cloud
 from rdc.sfm.colmap_backend import supports_delaunay_meshing
-from rdc.sfm.models import poses_only_model, write_model
+from rdc.sfm.densify import sparse_cloud
+from rdc.sfm.models import poses_only_model, read_model, write_model
 
 if TYPE_CHECKING:
     from rdc.step_options import GroundTruthStepOptions, OcclusionStepOptions
@@ -283,13 +286,14 @@ def occlusion_mesh(workspace: Workspace, opts: OcclusionStepOptions) -> list[Pat
 
     workspace.reconstruction_splats.unlink(missing_ok=True)
     if opts.reconstruction_splats:
-        if dense_xyz is None or dense_vis is None or views is None:
-            logger.warning("no reconstructed cloud with visibility: no reconstruction splats")
+        if not model.exists():
+            logger.warning("no reconstruction %s: no reconstruction splats", model)
         else:
-            trusted = dense_vis.counts >= RECONSTRUCTION_MIN_VIEWS
+            points, visibility = sparse_cloud(read_model(model))
+            trusted = visibility.counts >= RECONSTRUCTION_MIN_VIEWS
             extra = reconstruction_splats(
-                dense_xyz[trusted],
-                views[trusted],
+                points.xyz[trusted].astype(np.float64),
+                mean_viewpoints(visibility, camera_centres(model))[trusted],
                 xyz,
                 mesh,
                 2 * opts.splat_threshold,
