@@ -471,7 +471,7 @@ class PipelineOptions:
     reconstruction_splats: bool = _opt(
         True,
         OCCLUSION,
-        "Occlude with splats of the reconstructed points that the lidar missed (under "
+        "Occlude with splats of the triangulated points (georef_full's) that the lidar missed (under "
         "overhangs, poles), farther than 2 * splat_threshold from any lidar point and the "
         "mesh. The flag turns this off (occlusion from the lidar alone, as ETH3D).",
         flags=("--no_reconstruction_splats",),
