@@ -471,9 +471,9 @@ class PipelineOptions:
     reconstruction_splats: bool = _opt(
         True,
         OCCLUSION,
-        "Occlude with splats of the triangulated points (georef_full's) that the lidar missed (under "
-        "overhangs, poles), farther than 2 * splat_threshold from any lidar point and the "
-        "mesh. The flag turns this off (occlusion from the lidar alone, as ETH3D).",
+        "Occlude with splats of the triangulated points (georef_full's) that the lidar "
+        "missed (under overhangs, poles), farther than 2 * splat_threshold from any lidar "
+        "point and the mesh. The flag turns this off (occlusion from the lidar alone, as ETH3D).",
         flags=("--no_reconstruction_splats",),
         action="store_false",
     )
