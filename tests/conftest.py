@@ -134,14 +134,14 @@ TINY_HELD_BACK_PICTURES = {
     "survey/orbit": ("orbit_0002.jpg", "orbit_0006.jpg"),
 }
 # The pipeline's default matching (vocabulary tree); a thorough scan of 40 images (not the
-# default 500, more than the scene's frames) keeps the fixture to about two minutes. Step 7
-# keeps the sparse cloud: the tests of this workspace are about other steps, and each of its
-# runs would spend about 2 minutes in the CPU multi-view stereo and in steps 8 and 9 on its
-# millions of points. What users get by default, the dense cloud, is tested by the demo
-# (`test_end_to_end.py`), the no-lidar pipeline's test and `tests/sfm/test_cpu_mvs.py`.
-TINY_PIPELINE_FLAGS = (
-    "--total_frames", "40", "--filter_models", "--splats", "--dense_method", "sparse",
-)  # fmt: skip
+# default 500, more than the scene's frames) keeps a tiny run to a few minutes.
+TINY_FLAGS = ("--total_frames", "40", "--filter_models", "--splats")
+# The finished workspace's runs also keep step 7's sparse cloud: the tests of that workspace
+# are about other steps, and each of its runs would spend about 2 minutes in the CPU
+# multi-view stereo and in steps 8 and 9 on its millions of points. What users get by
+# default, the dense cloud, is tested by the demo (`test_end_to_end.py`), the no-lidar
+# pipeline's test (`TINY_FLAGS`) and `tests/sfm/test_cpu_mvs.py`.
+TINY_PIPELINE_FLAGS = (*TINY_FLAGS, "--dense_method", "sparse")
 
 
 @dataclass(frozen=True)

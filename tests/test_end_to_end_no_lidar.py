@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from rdc.synthetic.evaluate import evaluate
-from tests.conftest import TINY_PIPELINE_FLAGS
+from tests.conftest import TINY_FLAGS
 
 PROJECT_ROOT = Path(__file__).resolve().parents[1]
 
@@ -29,7 +29,7 @@ def test_no_lidar_pipeline_on_the_tiny_scene(tiny_scene: Path, tmp_path: Path) -
     ]  # fmt: skip
     command = [
         sys.executable, str(PROJECT_ROOT / "main_pipeline_no_lidar.py"), *folders,
-        *TINY_PIPELINE_FLAGS, "--log", str(tmp_path / "run.log"),
+        *TINY_FLAGS, "--log", str(tmp_path / "run.log"),
     ]  # fmt: skip
     env = {**os.environ, "PYTHONPATH": str(PROJECT_ROOT)}
     result = subprocess.run(command, env=env, capture_output=True, text=True, timeout=1500)
