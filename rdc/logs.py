@@ -13,6 +13,8 @@ import sys
 from pathlib import Path
 from typing import TextIO
 
+from rdc.sfm.native_log import keep_native_logs_off_disk
+
 _FORMAT = "%(asctime)s %(levelname)-7s %(name)s: %(message)s"
 _installed: list[logging.Handler] = []
 _terminal_streams: dict[int, TextIO] = {}
@@ -79,6 +81,7 @@ def setup_logging(verbosity: int = 0, log_file: Path | None = None) -> None:
         _installed.append(to_file)
     for handler in _installed:
         root.addHandler(handler)
+    keep_native_logs_off_disk()
     # Libraries that chatter at debug level.
     for noisy in ("matplotlib", "PIL", "numba", "urllib3"):
         logging.getLogger(noisy).setLevel(logging.WARNING)

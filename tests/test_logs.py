@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -62,3 +63,25 @@ def test_scripts_take_q_and_refuse_it_with_v() -> None:
     assert p.parse_args([]).verbose == 0
     with pytest.raises(SystemExit):
         p.parse_args(["-q", "-v"])
+
+
+GLOG_SNIPPET = """
+import sys
+import pycolmap
+if sys.argv[1] == "rdc":
+    from rdc.logs import setup_logging
+    setup_logging(0)
+pycolmap.logging.info("a line COLMAP logs")
+pycolmap.logging.warning("a warning COLMAP logs")
+"""
+
+
+@pytest.mark.parametrize("setup", ["rdc", "none"])
+def test_colmap_logs_leave_no_files_in_the_temporary_folder(tmp_path: Path, setup: str) -> None:
+    env = {**os.environ, "TMPDIR": str(tmp_path)}
+    argv = [sys.executable, "-c", GLOG_SNIPPET, setup]
+    done = subprocess.run(argv, capture_output=True, text=True, check=True, env=env)
+    assert "a warning COLMAP logs" in done.stderr
+    written = list(tmp_path.iterdir())
+    # Without rdc's logging, glog writes its files there (the control: the check can fail).
+    assert (written == []) == (setup == "rdc"), written
