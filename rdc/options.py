@@ -70,6 +70,11 @@ class MetadataSource(StrEnum):
     NONE = "none"
 
 
+class VideoMatching(StrEnum):
+    NEARBY = "nearby"
+    SEQUENTIAL = "sequential"
+
+
 class DenseMethod(StrEnum):
     AUTO = "auto"
     CPU = "cpu"
@@ -360,6 +365,16 @@ class PipelineOptions:
         "Vocabulary tree file. Without it, one is built from the database's own descriptors.",
         metavar="FILE",
         type=Path,
+    )
+    video_matching: VideoMatching = _opt(
+        VideoMatching.NEARBY,
+        PHOTOGRAMMETRY,
+        "Step 6's pairs of video frames: nearby (each new frame with the next frames and the "
+        "registered frames nearest in time, the low-fps ones also with converging views of "
+        "the scan; frames left out retried by retrieval: 3.6 times faster), or sequential "
+        "(the original's sequential matching, overlap 10, with loop detection).",
+        type=VideoMatching,
+        choices=list(VideoMatching),
     )
     triangulate: bool = _opt(
         False,

@@ -32,6 +32,7 @@ from rdc.options import (
     NormalsMethod,
     PipelineOptions,
     RegistrationMethod,
+    VideoMatching,
 )
 
 _UNRECORDED = "unrecorded"
@@ -176,6 +177,7 @@ class LocalizationStepOptions(SfmStepOptions):
 
     generic_model: str
     more_sift_features: bool
+    video_matching: VideoMatching
     lowfps: int
     max_sequence_length: int
     num_neighbours: int

@@ -6,19 +6,26 @@ ones), as the original's guide, step 10, with memory bounded by chunks:
 a. all frames extracted (with `--save_space` only a subset was);
 b. sky masks of the frames;
 c. the low-fps frames (`lowfps.txt`) added to a copy of `scan_thorough.db`,
-   matched sequentially with loop detection, and mapped from `Thorough/georef`
-   with the existing frames and cameras fixed: the result is already in the
-   georeferenced frame;
+   matched, and mapped from `Thorough/georef` with the existing frames and cameras
+   fixed: the result is already in the georeferenced frame;
 d. each chunk (`full_chunk_<n>.txt`) added to its own copy of the low-fps
-   database, matched the same way and registered into the low-fps model
-   without moving it; with `--triangulate`, its points triangulated again with the
-   new frames and a short bundle adjustment of the new frames (the original's
-   optional one), the low-fps model's images held;
+   database, matched and registered into the low-fps model without moving it; with
+   `--triangulate`, its points triangulated again with the new frames and a short
+   bundle adjustment of the new frames (the original's optional one), the low-fps
+   model's images held;
 e. the chunks merged, then only this video's frames kept (`final`), optionally
    filtered (`--filter_models`, the interpolated frames listed);
 f. the video's models (without the databases) copied to `Raw_output/models`
    and its frames to `Raw_output/COLMAP_img_root`; with `--save_space` the
    frames needed by no later mapping are removed from the workspace.
+
+The matching of c and d (`--video_matching`): by default each new frame with the frames
+next to it in time and the registered frames of its video nearest in time, the low-fps
+frames also with the scan's images whose views converge with theirs
+(`rdc.sfm.video_pairs`), and the frames the mapping or the registration leaves out
+matched again with more neighbours and the images the vocabulary tree retrieves for
+them, then mapped or registered again; with `sequential`, the original's sequential
+matching (overlap 10) with loop detection.
 
 A video that cannot be localized is reported and skipped; the others go on.
 
@@ -43,6 +50,7 @@ from __future__ import annotations
 import json
 import logging
 import shutil
+import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -59,25 +67,37 @@ from rdc.media.extraction import extract_frames
 from rdc.media.lists import read_list
 from rdc.media.metadata import read_video_metadata
 from rdc.media.sky import generate_sky_masks
+from rdc.options import VideoMatching
 from rdc.sfm.align import merge_models
 from rdc.sfm.backend import (
     BundleOptions,
     ExtractionOptions,
+    ImportedPairs,
     MappingOptions,
     MatchingOptions,
     PhotogrammetryBackend,
     SequentialPairing,
+    VocabTreePairing,
 )
-from rdc.sfm.models import images_by_name, read_model, write_model
+from rdc.sfm.models import read_model, write_model
+from rdc.sfm.pairs import database_priors, write_pairs
 from rdc.sfm.profile import ProfiledBackend, SfmProfile
 from rdc.sfm.quality import Gate, model_quality, problems
 from rdc.sfm.thorough import (
     backend_for,
+    frame_orientations,
     known_video_cameras,
     thorough_images,
     workspace_vocab_tree,
 )
 from rdc.sfm.video_model import extract_video, filter_video_model
+from rdc.sfm.video_pairs import (
+    CHUNK_PAIRING,
+    LOWFPS_PAIRING,
+    FramePairing,
+    frame_pairs,
+    registered_views,
+)
 from rdc.step_options import LocalizationStepOptions
 from rdc.steps import Context, UnitTracker
 from rdc.video_status import write_not_localized
@@ -85,6 +105,11 @@ from rdc.video_status import write_not_localized
 logger = logging.getLogger(__name__)
 
 SEQUENTIAL_OVERLAP = 10
+"""`--video_matching sequential`: the original's sequential matching's overlap."""
+SECOND_CHANCE_PAIRING = FramePairing(sequential=10, around=5, nearest=20, views=20)
+"""The pairs of the frames a mapping or a registration left out, besides retrieval."""
+RETRIEVED_IMAGES = 50
+"""Images the vocabulary tree retrieves for each frame left out (the loop detection's 50)."""
 SQLITE_SIDECARS = ("-journal", "-wal", "-shm")
 CHUNK_BUNDLE_ITERATIONS = 10
 """The original's optional `bundle_adjuster --BundleAdjustment.max_num_iterations 10` of a
@@ -155,7 +180,16 @@ class VideoLocalizer:
             )
         return self._vocab_tree
 
-    def _extract_and_match(self, database: Path, names: list[str]) -> None:
+    def _extract_and_match(
+        self,
+        database: Path,
+        names: list[str],
+        registered: pycolmap.Reconstruction,
+        pairing: FramePairing,
+        orientations: dict[str, np.ndarray],
+    ) -> None:
+        """Features of the frames `names`, then their pairs (`--video_matching`): nearby
+        (`rdc.sfm.video_pairs`, with the images of `registered`) or sequential."""
         root = self.workspace.colmap_img_root
         self.backend.extract_features(
             database,
@@ -167,13 +201,67 @@ class VideoLocalizer:
                 more_features=self.options.more_sift_features,
             ),
         )
+        if self.options.video_matching is VideoMatching.NEARBY:
+            pairs = frame_pairs(
+                names,
+                registered_views(registered),
+                database_priors(database, names, orientations),
+                pairing,
+            )
+            logger.info("%d pairs for %d frames", len(pairs), len(names))
+            if self._match_pairs(database, pairs):
+                return
         self.backend.match(
             database,
             SequentialPairing(
                 overlap=SEQUENTIAL_OVERLAP, loop_detection=True, vocab_tree=self.vocab_tree()
             ),
-            MatchingOptions(max_num_matches=self.options.max_num_matches),
+            self._matching(),
         )
+
+    def _matching(self) -> MatchingOptions:
+        return MatchingOptions(max_num_matches=self.options.max_num_matches)
+
+    def _match_pairs(self, database: Path, pairs: list[tuple[str, str]]) -> bool:
+        """Match `pairs`; False where an image name holds a space, which COLMAP's list of
+        pairs cannot give (the sequential matching then)."""
+        if any(" " in a or " " in b for a, b in pairs):
+            logger.warning("image names with spaces: the frames are matched sequentially")
+            return False
+        with tempfile.TemporaryDirectory(prefix="rdc_frame_pairs_") as scratch:
+            pairs_file = write_pairs(Path(scratch) / "pairs.txt", pairs)
+            self.backend.match(database, ImportedPairs(pairs_file=pairs_file), self._matching())
+        return True
+
+    def _second_chance(
+        self,
+        database: Path,
+        left_out: list[str],
+        registered: pycolmap.Reconstruction,
+        orientations: dict[str, np.ndarray],
+    ) -> bool:
+        """With `--video_matching nearby`, the frames `left_out` by a mapping or registration
+        matched with more of their neighbours (`SECOND_CHANCE_PAIRING`) and the images the
+        vocabulary tree retrieves for them; False when there is nothing to retry."""
+        if not left_out or self.options.video_matching is not VideoMatching.NEARBY:
+            return False
+        logger.info("%d frames left out: matched again with more images", len(left_out))
+        pairs = frame_pairs(
+            left_out,
+            registered_views(registered),
+            database_priors(database, left_out, orientations),
+            SECOND_CHANCE_PAIRING,
+        )
+        if not self._match_pairs(database, pairs):
+            return False
+        with tempfile.TemporaryDirectory(prefix="rdc_left_out_") as scratch:
+            query = Path(scratch) / "left_out.txt"
+            query.write_text("".join(f"{name}\n" for name in left_out))
+            retrieval = VocabTreePairing(
+                vocab_tree=self.vocab_tree(), num_images=RETRIEVED_IMAGES, match_list=query
+            )
+            self.backend.match(database, retrieval, self._matching())
+        return True
 
     def localize(self, video: VideoToLocalize) -> LocalizedVideo:
         options, workspace = self.options, self.workspace
@@ -204,56 +292,50 @@ class VideoLocalizer:
                 folder.lowfps_list,
                 folder.metadata,
             )
-        self._extract_and_match(video_ws.lowfps_db, lowfps)
         georef = read_model(workspace.georef)
+        orientations = frame_orientations(metadata)
+        self._extract_and_match(video_ws.lowfps_db, lowfps, georef, LOWFPS_PAIRING, orientations)
         constant = frozenset(georef.cameras) | known_video_cameras(video_ws.lowfps_db)
-        self.backend.map(
-            video_ws.lowfps_db,
-            root,
-            video_ws.lowfps_model,
-            MappingOptions(
-                input_model=workspace.georef,
-                fix_existing_images=True,
-                constant_camera_ids=constant,
-            ),
+        mapping = MappingOptions(
+            input_model=workspace.georef, fix_existing_images=True, constant_camera_ids=constant
         )
+        self.backend.map(video_ws.lowfps_db, root, video_ws.lowfps_model, mapping)
         lowfps_model = read_model(video_ws.lowfps_model)
+        left_out = sorted(set(lowfps) - _posed(lowfps_model))
+        if self._second_chance(video_ws.lowfps_db, left_out, georef, orientations):
+            self.backend.map(video_ws.lowfps_db, root, video_ws.lowfps_model, mapping)
+            lowfps_model = read_model(video_ws.lowfps_model)
 
         # d. every chunk registered into the low-fps model
         full = lowfps_model
-        localized = {
-            name
-            for name, image_id in images_by_name(lowfps_model).items()
-            if lowfps_model.images[image_id].has_pose
-        }
+        localized = _posed(lowfps_model)
         n = 0
         while folder.chunk_list(n).is_file():
             names = [name for name in read_list(folder.chunk_list(n)) if name not in localized]
             if names:
+                database, model = video_ws.chunk_db(n), video_ws.chunk_model(n)
                 with self.profile.timing("databases"):
                     _copy_database(
-                        video_ws.lowfps_db, video_ws.chunk_db(n), thorough + lowfps,
+                        video_ws.lowfps_db, database, thorough + lowfps,
                         folder.chunk_list(n), folder.metadata,
                     )  # fmt: skip
-                self._extract_and_match(video_ws.chunk_db(n), names)
-                report = self.backend.register(
-                    video_ws.chunk_db(n),
-                    root,
-                    video_ws.lowfps_model,
-                    video_ws.chunk_model(n),
-                    names,
-                )
-                logger.info(
-                    "%s chunk %d: %d of %d frames registered",
-                    stem, n, len(report.registered), len(names),
-                )  # fmt: skip
-                if options.triangulate:
-                    self._refine_chunk(
-                        video_ws.chunk_db(n), video_ws.chunk_model(n), constant, localized
+                self._extract_and_match(database, names, lowfps_model, CHUNK_PAIRING, orientations)
+                report = self.backend.register(database, root, video_ws.lowfps_model, model, names)
+                registered = len(report.registered)
+                if self._second_chance(database, report.failed, read_model(model), orientations):
+                    registered += len(
+                        self.backend.register(
+                            database, root, model, model, report.failed
+                        ).registered
                     )
-                full = merge_models(full, read_model(video_ws.chunk_model(n)))
+                logger.info(
+                    "%s chunk %d: %d of %d frames registered", stem, n, registered, len(names)
+                )
+                if options.triangulate:
+                    self._refine_chunk(database, model, constant, localized)
+                full = merge_models(full, read_model(model))
                 if options.save_space:
-                    video_ws.chunk_db(n).unlink()
+                    database.unlink()
             n += 1
         write_model(full, video_ws.full_model)
 
@@ -356,6 +438,11 @@ class LocalizedVideo:
 
 MIN_LOCALIZED_SHARE = 0.5
 """Share of a video's frames that must be localized (not interpolated) for its dataset."""
+
+
+def _posed(rec: pycolmap.Reconstruction) -> set[str]:
+    """The names of the images of `rec` that have a pose."""
+    return {image.name for image in rec.images.values() if image.has_pose}
 
 
 def localization_problems(localized: LocalizedVideo) -> list[str]:
@@ -493,7 +580,9 @@ def localize_videos(
             outputs[key] = final
             continue
         todo.append((key, VideoUnit(workspace, raw, options, video)))
-    if todo:  # the loop detection's tree, built once here rather than by units at once
+    if todo and options.video_matching is VideoMatching.SEQUENTIAL:
+        # the loop detection's tree, built once here rather than by units at once (with
+        # nearby pairs only frames left out need it: step 4 has built it, or a unit builds it)
         backend = ProfiledBackend(backend_for(options.colmap))
         workspace_vocab_tree(options.vocab_tree, workspace, backend)
         profile.add(backend.profile)

@@ -80,7 +80,7 @@ def database_priors(
     return priors
 
 
-def _converging(
+def converging(
     centres: np.ndarray, directions: np.ndarray, hfov: np.ndarray, i: int, max_range_m: float
 ) -> tuple[np.ndarray, np.ndarray]:
     """Images whose optical axis meets image `i`'s (see the module docstring), with a
@@ -139,7 +139,7 @@ def prior_pairs(
         distance[i] = np.inf
         add(i, np.argsort(distance, kind="stable")[: min(neighbours, len(names) - 1)])
         if is_oriented[i]:
-            candidates, score = _converging(centres, directions, hfov, i, max_range_m)
+            candidates, score = converging(centres, directions, hfov, i, max_range_m)
             candidates, score = candidates[is_oriented[candidates]], score[is_oriented[candidates]]
             add(i, candidates[np.argsort(score, kind="stable")[:view_neighbours]])
     return sorted(pairs)

@@ -22,6 +22,7 @@ from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
+import pandas as pd
 import pycolmap
 
 from rdc.errors import RdcError
@@ -413,6 +414,12 @@ def video_priors(
         return {}, {}
     table = read_video_metadata(full_metadata, required=("image_path", "video"))
     groups = dict(zip(table["image_path"], table["video"].astype(str), strict=True))
+    return frame_orientations(table), groups
+
+
+def frame_orientations(table: pd.DataFrame) -> dict[str, np.ndarray]:
+    """image name -> measured `cam_from_world` rotation of the frames of a metadata table
+    that have a valid orientation."""
     orientations: dict[str, np.ndarray] = {}
     if all(c in table for c in QUATERNION_COLUMNS):
         quaternions = table[list(QUATERNION_COLUMNS)].to_numpy(dtype=np.float64)
@@ -421,7 +428,7 @@ def video_priors(
             valid &= table["location_valid"].to_numpy(dtype=bool)
         for name, q in zip(table["image_path"][valid], quaternions[valid], strict=True):
             orientations[name] = cam_from_world_from_ned_quat(q)
-    return orientations, groups
+    return orientations
 
 
 def run_georegistration(ctx: Context[GeoregistrationStepOptions]) -> list[Path]:
