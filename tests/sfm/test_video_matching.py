@@ -18,7 +18,7 @@ from rdc.media.lists import read_list, write_list
 from rdc.options import PipelineOptions, VideoMatching
 from rdc.sfm import localization
 from rdc.sfm.localization import VideoLocalizer, videos_to_localize
-from rdc.sfm.thorough import backend_for
+from rdc.sfm.thorough import backend_for, thorough_images
 from rdc.sfm.video_pairs import FramePairing
 from rdc.step_options import LocalizationStepOptions
 from rdc.synthetic.model_errors import model_errors
@@ -53,7 +53,7 @@ def test_sequential_matching_localizes_as_the_nearby_pairs_with_more_pairs(
     result = subprocess.run(command, env=env, capture_output=True, text=True, timeout=1200)
     assert result.returncode == 0, result.stderr[-3000:]
     assert (
-        "options changed (video_matching: nearby -> sequential)"
+        "options changed (video_matching: 'nearby' -> 'sequential')"
         in (tmp_path / "log.txt").read_text()
     )
     sequential, sequential_frames = _matching(run.workspace), _frames(tiny_scene, run.raw)
@@ -77,9 +77,9 @@ def test_frames_left_out_are_matched_again_and_registered(
     run = tiny_partial_workspace.copy(tmp_path / "run")
     workspace, raw = Workspace(run.workspace), RawOutput(run.raw)
     video = next(v for v in videos_to_localize(workspace.videos) if v.folder.stem == "flight_01")
-    # a chunk of 8 frames that are not the low-fps ones, matched with nothing at first
-    lowfps = set(read_list(video.folder.lowfps_list))
-    chunk = [n for n in read_list(video.folder.chunk_list(0)) if n not in lowfps][10:18]
+    # a chunk of 8 frames in neither the low-fps model nor the scan, matched with nothing
+    registered = set(read_list(video.folder.lowfps_list)) | set(thorough_images(workspace))
+    chunk = [n for n in read_list(video.folder.chunk_list(0)) if n not in registered][10:18]
     write_list(video.folder.chunk_list(0), chunk)
     for later in range(1, 100):
         video.folder.chunk_list(later).unlink(missing_ok=True)
