@@ -69,7 +69,7 @@ from rdc.gt.occlusion_mesh import (
 from rdc.gt.splats import create_splats, reconstruction_splats
 from rdc.gt.vis import Visibility, read_vis, transfer_visibility, write_vis
 from rdc.layout import INDIVIDUAL_PICTURES, Layout, RawOutput, Workspace
-from rdc.lidar.cloud import PointCloud
+from rdc.lidar.cloud import PointCloud, sample_rows
 from rdc.lidar.filtering import voxel_means
 from rdc.lidar.io import read_ply, write_ply
 from rdc.lidar.normals import estimate_normals
@@ -86,6 +86,11 @@ if TYPE_CHECKING:
 logger = logging.getLogger(__name__)
 
 FUSED = "fused.ply"
+MAX_VISIBILITY_POINTS = 4_000_000
+"""The reconstructed points the lidar's viewpoints and visibility come from at most, a random
+sample (the CPU multi-view stereo's cloud of the small scene holds 16 million, 2.4 cm apart
+in the median: their trees took about a minute, for a visibility transferred at
+`--mesh_resolution`, 0.2 m)."""
 RECONSTRUCTION_MIN_VIEWS = 3
 """Reconstructed points seen by fewer images are not trusted to occlude."""
 
@@ -178,8 +183,17 @@ def occlusion_mesh(workspace: Workspace, opts: OcclusionStepOptions) -> list[Pat
     dense_xyz: np.ndarray | None = None
     dense_vis: Visibility | None = None
     if dense_path.exists() and dense_vis_path.exists():
-        dense_xyz = read_ply(dense_path).xyz.astype(np.float64)
+        dense_xyz = read_ply(dense_path).xyz
         dense_vis = read_vis(dense_vis_path, expected_points=len(dense_xyz))
+        rows = sample_rows(len(dense_xyz), MAX_VISIBILITY_POINTS)
+        if len(rows) < len(dense_xyz):
+            logger.info(
+                "%d of the %d reconstructed points give the lidar its viewpoints and visibility",
+                len(rows),
+                len(dense_xyz),
+            )
+            dense_xyz, dense_vis = dense_xyz[rows], dense_vis.take(rows)
+        dense_xyz = dense_xyz.astype(np.float64)
     else:
         logger.warning(
             "no %s (+ .vis): normals oriented upwards, no visibility transfer", dense_path

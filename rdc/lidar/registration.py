@@ -35,6 +35,7 @@ from rdc.frames import similarity_scale
 from rdc.fsutil import atomic_path
 from rdc.layout import Workspace
 from rdc.lidar.align_scans import align_scans
+from rdc.lidar.cloud import sample_rows
 from rdc.lidar.filtering import remove_statistical_outliers
 from rdc.lidar.icp import IcpOptions, IcpResult, icp
 from rdc.lidar.io import read_ply
@@ -53,6 +54,10 @@ from rdc.steps import Context
 
 logger = logging.getLogger(__name__)
 
+MAX_REGISTRATION_POINTS = 2_000_000
+"""The reconstruction's points the ICP uses at most, a random sample of them (the CPU
+multi-view stereo's cloud of the small scene holds 16 million: its outlier removal and ICP
+took 85 s, for a similarity that 2 million give as well)."""
 MIN_INLIER_FRACTION = 0.3
 """Below, the clouds are not the same scene, or the start is too far off."""
 MAX_SCALE_CHANGE = 0.2
@@ -128,9 +133,13 @@ def rdc_registration(
     """rdc's own registration from a start: `reconstruction` (a PLY) cleaned by `sor`, then
     robust point-to-plane ICP with scale onto the lidar clouds of `lidar_mlp`."""
     k, std = sor
-    cleaned, removed = remove_statistical_outliers(read_ply(reconstruction), int(k), float(std))
+    cloud = read_ply(reconstruction)
+    sample = cloud.select(sample_rows(len(cloud), MAX_REGISTRATION_POINTS))
+    cleaned, removed = remove_statistical_outliers(sample, int(k), float(std))
     logger.info(
-        "reconstruction cloud: %d points kept, %d outliers removed",
+        "reconstruction cloud: %d of its %d points used, %d kept, %d outliers removed",
+        len(sample),
+        len(cloud),
         len(cleaned.xyz),
         removed.removed,
     )

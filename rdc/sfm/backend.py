@@ -133,6 +133,20 @@ class RegistrationReport:
     failed: list[str]
 
 
+TREE_WORDS_PER_IMAGE = 10
+TREE_WORDS = (256, 4096)
+"""The fewest and the most words of a vocabulary tree built from a database."""
+
+
+def tree_words(images: int) -> int:
+    """The words of a tree built from `images` images' descriptors: 10 an image, from 256 to
+    4096. Its training costs the square of its words (50 descriptors a word, each compared
+    with every word): 4096 words took 51 s for the small scene's 100 images, where retrieval
+    among a few hundred images needs far fewer (`docs/sfm_profile.md`)."""
+    low, high = TREE_WORDS
+    return int(min(high, max(low, TREE_WORDS_PER_IMAGE * images)))
+
+
 class PhotogrammetryBackend(Protocol):
     name: str
 
@@ -148,8 +162,11 @@ class PhotogrammetryBackend(Protocol):
     def match(self, database: Path, pairing: Pairing, options: MatchingOptions) -> None:
         """Match and verify the image pairs that `pairing` proposes."""
 
-    def build_vocab_tree(self, database: Path, output: Path, *, num_words: int = 4096) -> Path:
-        """A vocabulary tree built from the database's own descriptors."""
+    def build_vocab_tree(
+        self, database: Path, output: Path, *, num_words: int | None = None
+    ) -> Path:
+        """A vocabulary tree built from the database's own descriptors, of `num_words`
+        words (default: `tree_words` of the images with descriptors)."""
 
     def map(
         self, database: Path, image_root: Path, output: Path, options: MappingOptions

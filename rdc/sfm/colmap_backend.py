@@ -65,6 +65,7 @@ from rdc.sfm.backend import (
     SpatialPairing,
     VocabTreePairing,
     images_to_extract,
+    tree_words,
     write_mapped_models,
 )
 from rdc.sfm.colmap_database import (
@@ -406,10 +407,17 @@ class ColmapBackend:
         else:  # pragma: no cover - the union is closed
             raise TypeError(f"unknown pairing {pairing!r}")
 
-    def build_vocab_tree(self, database: Path, output: Path, *, num_words: int = 4096) -> Path:
+    def build_vocab_tree(
+        self, database: Path, output: Path, *, num_words: int | None = None
+    ) -> Path:
         self._database(database)
         with pycolmap.Database.open(database) as db:
             num_descriptors = db.num_descriptors()
+            if num_words is None:
+                described = sum(
+                    db.exists_descriptors(image.image_id) for image in db.read_all_images()
+                )
+                num_words = tree_words(described)
         if num_descriptors < 4 * num_words:
             num_words = max(16, num_descriptors // 4)
         logger.info(

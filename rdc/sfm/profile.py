@@ -181,7 +181,9 @@ class ProfiledBackend:
         phase.pairs += matched_after - matched
         phase.verified_pairs += verified_after - verified
 
-    def build_vocab_tree(self, database: Path, output: Path, *, num_words: int = 4096) -> Path:
+    def build_vocab_tree(
+        self, database: Path, output: Path, *, num_words: int | None = None
+    ) -> Path:
         with self.profile.timing("vocab_tree"):
             return self.backend.build_vocab_tree(database, output, num_words=num_words)
 

@@ -37,6 +37,7 @@ from rdc.sfm.backend import (
     SpatialPairing,
     VocabTreePairing,
     images_to_extract,
+    tree_words,
     write_mapped_models,
 )
 from rdc.sfm.models import read_model, write_model
@@ -209,14 +210,19 @@ class PycolmapBackend:
             else:  # pragma: no cover - the union is closed
                 raise TypeError(f"unknown pairing {pairing!r}")
 
-    def build_vocab_tree(self, database: Path, output: Path, *, num_words: int = 4096) -> Path:
+    def build_vocab_tree(
+        self, database: Path, output: Path, *, num_words: int | None = None
+    ) -> Path:
         with pycolmap.Database.open(database) as db:
             chunks = [
                 db.read_descriptors(image.image_id).data
                 for image in db.read_all_images()
                 if db.exists_descriptors(image.image_id)
             ]
-        descriptors = np.concatenate([c for c in chunks if len(c)], axis=0)
+        chunks = [c for c in chunks if len(c)]
+        if num_words is None:
+            num_words = tree_words(len(chunks))
+        descriptors = np.concatenate(chunks, axis=0)
         available = len(descriptors)
         if available > TREE_DESCRIPTORS_PER_WORD * num_words:
             # k-means costs descriptors x words x iterations: a fixed random sample of 50 per

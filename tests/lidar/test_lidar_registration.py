@@ -70,6 +70,32 @@ def test_simple_recovers_a_similarity(tmp_path: Path) -> None:
     np.testing.assert_allclose(aligned @ found, np.eye(4), atol=1e-9)
 
 
+def test_a_cloud_larger_than_the_icp_takes_is_registered_from_a_sample(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, caplog: pytest.LogCaptureFixture
+) -> None:
+    import rdc.lidar.registration as registration
+
+    truth = _similarity(1.01, 0.6, (0.4, -0.3, 0.2))
+    layout = _scene(tmp_path, truth)
+    monkeypatch.setattr(registration, "MAX_REGISTRATION_POINTS", 5_000)
+    with caplog.at_level(logging.INFO, logger="rdc.lidar.registration"):
+        run_registration(Context(PipelineOptions(SOR=(10, 3)), layout))
+    assert "5000 of its 20200 points used" in caplog.text
+    displacement, rotation_deg, scale_error = _errors(
+        np.loadtxt(layout.workspace.matrix_thorough), truth
+    )
+    assert displacement < 0.03 and rotation_deg < 0.1 and scale_error < 1e-3
+
+
+def test_sample_rows_are_all_or_a_fixed_sorted_choice() -> None:
+    from rdc.lidar.cloud import sample_rows
+
+    np.testing.assert_array_equal(sample_rows(5, 10), np.arange(5))
+    rows = sample_rows(1000, 100)
+    assert len(rows) == len(set(rows.tolist())) == 100 and np.all(np.diff(rows) > 0)
+    np.testing.assert_array_equal(rows, sample_rows(1000, 100))
+
+
 def test_eth3d_recovers_a_rigid_offset(tmp_path: Path) -> None:
     truth = _similarity(1.0, 0.3, (0.2, 0.1, -0.1))
     layout = _scene(tmp_path, truth)

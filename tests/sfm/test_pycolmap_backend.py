@@ -368,3 +368,10 @@ def test_bundle_adjustment_keeps_constant_images_in_place(tmp_path: Path) -> Non
             truth.images[image_id].projection_center(),
             atol=1e-3,
         )
+
+
+def test_a_tree_built_from_a_database_has_words_for_its_images() -> None:
+    from rdc.sfm.backend import tree_words
+
+    # 10 words an image, from 256 (a few images) to 4096 (COLMAP's small tree)
+    assert [tree_words(n) for n in (0, 5, 100, 300, 10_000)] == [256, 256, 1000, 3000, 4096]
