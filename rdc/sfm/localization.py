@@ -24,8 +24,10 @@ next to it in time and the registered frames of its video nearest in time, the l
 frames also with the scan's images whose views converge with theirs
 (`rdc.sfm.video_pairs`), and the frames the mapping or the registration leaves out
 matched again with more neighbours and the images the vocabulary tree retrieves for
-them, then mapped or registered again; with `sequential`, the original's sequential
-matching (overlap 10) with loop detection.
+them, then mapped or registered again; a video that still leaves more than
+`MAX_MISSING_SHARE` of its frames unlocalized is localized again with the sequential
+matching. With `sequential`, the original's sequential matching (overlap 10) with loop
+detection.
 
 A video that cannot be localized is reported and skipped; the others go on.
 
@@ -51,7 +53,7 @@ import json
 import logging
 import shutil
 import tempfile
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -108,6 +110,12 @@ SEQUENTIAL_OVERLAP = 10
 """`--video_matching sequential`: the original's sequential matching's overlap."""
 SECOND_CHANCE_PAIRING = FramePairing(sequential=10, around=5, nearest=20, views=20)
 """The pairs of the frames a mapping or a registration left out, besides retrieval."""
+MAX_MISSING_SHARE = 0.15
+"""With nearby pairs, the share of a video's frames that may be left unlocalized (not
+registered, or rejected by the trajectory filter) before the video is localized again with
+the sequential matching (the small scene's videos leave 1 to 4 %: a poorer thorough model
+can make frames registered against different anchors disagree by more than the filter's
+centimetre)."""
 RETRIEVED_IMAGES = 50
 """Images the vocabulary tree retrieves for each frame left out (the loop detection's 50)."""
 SQLITE_SIDECARS = ("-journal", "-wal", "-shm")
@@ -354,6 +362,18 @@ class VideoLocalizer:
             len(interpolated),
         )  # fmt: skip
 
+        missing = len(metadata) - registered
+        if options.video_matching is VideoMatching.NEARBY and missing > MAX_MISSING_SHARE * len(
+            metadata
+        ):
+            logger.warning(
+                "%s: %d of %d frames not localized from the nearby pairs: localized again with "
+                "the sequential matching",
+                stem, missing, len(metadata),
+            )  # fmt: skip
+            sequential = replace(options, video_matching=VideoMatching.SEQUENTIAL)
+            again = VideoLocalizer(workspace, self.raw, sequential, self.backend, self.profile)
+            return again.localize(video)
         return LocalizedVideo(video, final, registered, len(metadata), metadata)
 
     def _refine_chunk(

@@ -9,6 +9,7 @@ import os
 import subprocess
 import sys
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -66,6 +67,19 @@ def test_sequential_matching_localizes_as_the_nearby_pairs_with_more_pairs(
         assert ours["centre_error_median_m"] <= theirs["centre_error_median_m"] + 0.02, video
 
 
+def _eight_frame_chunk(run: PartialWorkspace) -> tuple[Workspace, RawOutput, Any, list[str]]:
+    """flight_01 of a copy of the workspace with one chunk of 8 frames, in neither the
+    low-fps model nor the scan."""
+    workspace, raw = Workspace(run.workspace), RawOutput(run.raw)
+    video = next(v for v in videos_to_localize(workspace.videos) if v.folder.stem == "flight_01")
+    registered = set(read_list(video.folder.lowfps_list)) | set(thorough_images(workspace))
+    chunk = [n for n in read_list(video.folder.chunk_list(0)) if n not in registered][10:18]
+    write_list(video.folder.chunk_list(0), chunk)
+    for later in range(1, 100):
+        video.folder.chunk_list(later).unlink(missing_ok=True)
+    return workspace, raw, video, chunk
+
+
 @pytest.mark.slow
 def test_frames_left_out_are_matched_again_and_registered(
     tiny_scene: Path,
@@ -74,16 +88,11 @@ def test_frames_left_out_are_matched_again_and_registered(
     monkeypatch: pytest.MonkeyPatch,
     caplog: pytest.LogCaptureFixture,
 ) -> None:
-    run = tiny_partial_workspace.copy(tmp_path / "run")
-    workspace, raw = Workspace(run.workspace), RawOutput(run.raw)
-    video = next(v for v in videos_to_localize(workspace.videos) if v.folder.stem == "flight_01")
-    # a chunk of 8 frames in neither the low-fps model nor the scan, matched with nothing
-    registered = set(read_list(video.folder.lowfps_list)) | set(thorough_images(workspace))
-    chunk = [n for n in read_list(video.folder.chunk_list(0)) if n not in registered][10:18]
-    write_list(video.folder.chunk_list(0), chunk)
-    for later in range(1, 100):
-        video.folder.chunk_list(later).unlink(missing_ok=True)
+    workspace, raw, video, chunk = _eight_frame_chunk(tiny_partial_workspace.copy(tmp_path / "r"))
+    # the chunk's frames matched with nothing at first; the video's other frames are in no
+    # chunk, so that it is not localized again with the sequential matching
     monkeypatch.setattr(localization, "CHUNK_PAIRING", FramePairing(sequential=0, around=0))
+    monkeypatch.setattr(localization, "MAX_MISSING_SHARE", 1.0)
     options = LocalizationStepOptions.of(PipelineOptions(video_matching=VideoMatching.NEARBY))
     localizer = VideoLocalizer(workspace, raw, options, backend_for(None))
     with caplog.at_level(logging.INFO, logger="rdc.sfm.localization"):
@@ -97,3 +106,26 @@ def test_frames_left_out_are_matched_again_and_registered(
     posed = {image.name for image in localized.final.images.values() if image.has_pose}
     assert set(chunk) <= posed
     assert np.isfinite(errors["centre_error_median_m"])
+
+
+@pytest.mark.slow
+def test_a_video_the_nearby_pairs_leave_unlocalized_is_matched_sequentially(
+    tiny_partial_workspace: PartialWorkspace,
+    tmp_path: Path,
+    monkeypatch: pytest.MonkeyPatch,
+    caplog: pytest.LogCaptureFixture,
+) -> None:
+    workspace, raw, video, chunk = _eight_frame_chunk(tiny_partial_workspace.copy(tmp_path / "r"))
+    # no pair and no second chance: the chunk's frames stay out, and with the frames in no
+    # chunk the video misses more than MAX_MISSING_SHARE of its frames
+    monkeypatch.setattr(localization, "CHUNK_PAIRING", FramePairing(sequential=0, around=0))
+    monkeypatch.setattr(VideoLocalizer, "_second_chance", lambda self, *args: False)
+    options = LocalizationStepOptions.of(PipelineOptions(video_matching=VideoMatching.NEARBY))
+    localizer = VideoLocalizer(workspace, raw, options, backend_for(None))
+    with caplog.at_level(logging.INFO, logger="rdc.sfm.localization"):
+        localized = localizer.localize(video)
+    assert "flight_01 chunk 0: 0 of 8 frames registered" in caplog.text
+    assert "localized again with the sequential matching" in caplog.text
+    assert "flight_01 chunk 0: 8 of 8 frames registered" in caplog.text
+    posed = {image.name for image in localized.final.images.values() if image.has_pose}
+    assert set(chunk) <= posed
