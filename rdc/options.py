@@ -371,7 +371,7 @@ class PipelineOptions:
         PHOTOGRAMMETRY,
         "Step 6's pairs of video frames: nearby (each new frame with the next frames and the "
         "registered frames nearest in time, the low-fps ones also with converging views of "
-        "the scan; frames left out retried by retrieval, a video left over 15 percent unlocalized "
+        "the scan; frames left out retried by retrieval, a video left over 40 percent unlocalized "
         "matched sequentially: step 6 twice as fast on the small scene), or sequential (the "
         "original's sequential matching, overlap 10, with loop detection).",
         type=VideoMatching,

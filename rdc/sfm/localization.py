@@ -110,12 +110,13 @@ SEQUENTIAL_OVERLAP = 10
 """`--video_matching sequential`: the original's sequential matching's overlap."""
 SECOND_CHANCE_PAIRING = FramePairing(sequential=10, around=5, nearest=20, views=20)
 """The pairs of the frames a mapping or a registration left out, besides retrieval."""
-MAX_MISSING_SHARE = 0.15
+MAX_MISSING_SHARE = 0.4
 """With nearby pairs, the share of a video's frames that may be left unlocalized (not
 registered, or rejected by the trajectory filter) before the video is localized again with
-the sequential matching (the small scene's videos leave 1 to 4 %: a poorer thorough model
-can make frames registered against different anchors disagree by more than the filter's
-centimetre)."""
+the sequential matching. The small scene's videos leave 0 to 3 % (either matching), the
+tiny scenes' 3-second videos 4 to 30 % (the filter's centimetre); a CI run's poorer
+thorough model left 58 %, below the gate's 50 % localized, where frames registered against
+different anchors disagreed."""
 RETRIEVED_IMAGES = 50
 """Images the vocabulary tree retrieves for each frame left out (the loop detection's 50)."""
 SQLITE_SIDECARS = ("-journal", "-wal", "-shm")
