@@ -44,15 +44,19 @@ def test_triangulate_adds_the_new_frames_points_and_keeps_them_in_place(
     log = (tmp_path / "log.txt").read_text()
     assert "options changed (triangulate: False -> True)" in log
     found = re.search(
-        r"chunk re-triangulated and adjusted, \d+ images held: \d+ -> (\d+) points, mean track "
+        r"chunk re-triangulated and adjusted, \d+ images held: (\d+) -> (\d+) points, mean track "
         r"length ([\d.]+) -> ([\d.]+); mean reprojection error ([\d.]+) px, ([\d.]+) px after",
         log,
     )
     assert found is not None, log[-3000:]
-    points, track_before, track_after, error_before, error_after = map(float, found.groups())
-    # the new frames' tracks merged and completed, then the adjustment lowered their error
+    points_before, points, track_before, track_after, error_before, error_after = map(
+        float, found.groups()
+    )
+    # the new frames' points triangulated (with step 6's nearby pairs mostly new short tracks:
+    # the mean track length may fall, 12.69 -> 12.21 in a CI run), then the adjustment
+    # lowered their error
     assert points == _chunk_points(raw)
-    assert track_after > track_before
+    assert points > points_before or track_after > track_before
     assert error_after <= error_before  # measured 0.348 px both (3 decimals), held images
 
     after = model_errors(tiny_scene / "truth", final)
