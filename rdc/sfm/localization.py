@@ -235,7 +235,7 @@ class VideoLocalizer:
         """Match `pairs`; False where an image name holds a space, which COLMAP's list of
         pairs cannot give (the sequential matching then)."""
         if any(" " in a or " " in b for a, b in pairs):
-            logger.warning("image names with spaces: the frames are matched sequentially")
+            logger.info("image names with spaces: the frames are matched sequentially")
             return False
         with tempfile.TemporaryDirectory(prefix="rdc_frame_pairs_") as scratch:
             pairs_file = write_pairs(Path(scratch) / "pairs.txt", pairs)
@@ -367,7 +367,7 @@ class VideoLocalizer:
         if options.video_matching is VideoMatching.NEARBY and missing > MAX_MISSING_SHARE * len(
             metadata
         ):
-            logger.warning(
+            logger.info(
                 "%s: %d of %d frames not localized from the nearby pairs: localized again with "
                 "the sequential matching",
                 stem, missing, len(metadata),

@@ -80,6 +80,16 @@ def _eight_frame_chunk(run: PartialWorkspace) -> tuple[Workspace, RawOutput, Any
     return workspace, raw, video, chunk
 
 
+def _localize_nearby(
+    workspace: Workspace, raw: RawOutput, video: Any, caplog: pytest.LogCaptureFixture
+) -> Any:
+    """The video localized in this process with the nearby pairs, the log captured."""
+    options = LocalizationStepOptions.of(PipelineOptions(video_matching=VideoMatching.NEARBY))
+    localizer = VideoLocalizer(workspace, raw, options, backend_for(None))
+    with caplog.at_level(logging.INFO, logger="rdc.sfm.localization"):
+        return localizer.localize(video)
+
+
 @pytest.mark.slow
 def test_frames_left_out_are_matched_again_and_registered(
     tiny_scene: Path,
@@ -93,10 +103,7 @@ def test_frames_left_out_are_matched_again_and_registered(
     # chunk, so that it is not localized again with the sequential matching
     monkeypatch.setattr(localization, "CHUNK_PAIRING", FramePairing(sequential=0, around=0))
     monkeypatch.setattr(localization, "MAX_MISSING_SHARE", 1.0)
-    options = LocalizationStepOptions.of(PipelineOptions(video_matching=VideoMatching.NEARBY))
-    localizer = VideoLocalizer(workspace, raw, options, backend_for(None))
-    with caplog.at_level(logging.INFO, logger="rdc.sfm.localization"):
-        localized = localizer.localize(video)
+    localized = _localize_nearby(workspace, raw, video, caplog)
     assert "0 pairs for 8 frames" in caplog.text
     assert "8 frames left out: matched again with more images" in caplog.text
     assert "flight_01 chunk 0: 8 of 8 frames registered" in caplog.text
@@ -120,10 +127,7 @@ def test_a_video_the_nearby_pairs_leave_unlocalized_is_matched_sequentially(
     # chunk the video misses more than MAX_MISSING_SHARE of its frames
     monkeypatch.setattr(localization, "CHUNK_PAIRING", FramePairing(sequential=0, around=0))
     monkeypatch.setattr(VideoLocalizer, "_second_chance", lambda self, *args: False)
-    options = LocalizationStepOptions.of(PipelineOptions(video_matching=VideoMatching.NEARBY))
-    localizer = VideoLocalizer(workspace, raw, options, backend_for(None))
-    with caplog.at_level(logging.INFO, logger="rdc.sfm.localization"):
-        localized = localizer.localize(video)
+    localized = _localize_nearby(workspace, raw, video, caplog)
     assert "flight_01 chunk 0: 0 of 8 frames registered" in caplog.text
     assert "localized again with the sequential matching" in caplog.text
     assert "flight_01 chunk 0: 8 of 8 frames registered" in caplog.text
