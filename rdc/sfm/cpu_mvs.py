@@ -32,9 +32,9 @@ as in `.vis` files (`rdc.gt.vis`).
 from __future__ import annotations
 
 import copy
+import functools
 import logging
 import time
-import warnings
 from collections import OrderedDict
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -105,10 +105,20 @@ class View:
         return np.asarray(self.rotation[2])
 
     def to_camera(self, world: F64) -> F64:
-        return np.asarray(world @ self.rotation.T + self.translation)
+        return affine(world, self.rotation, self.translation)
 
     def to_world(self, cam: F64) -> F64:
-        return np.asarray((cam - self.translation) @ self.rotation)
+        return affine(cam, self.rotation.T, self.centre)
+
+
+def affine(points: F64, matrix: F64, offset: F64) -> F64:
+    """(N, 3) `points @ matrix.T + offset`, column by column (twice as fast as a matrix
+    product with three columns)."""
+    out = np.empty((len(points), 3), dtype=np.float64)
+    x, y, z = points[:, 0], points[:, 1], points[:, 2]
+    for c in range(3):
+        out[:, c] = x * matrix[c, 0] + y * matrix[c, 1] + z * matrix[c, 2] + offset[c]
+    return out
 
 
 @dataclass
@@ -265,8 +275,13 @@ class _Cache(Generic[T]):
 # --------------------------------------------------------------------------- depth
 
 
-def _with_z(rays: F32) -> F64:
-    return np.concatenate([rays.reshape(-1, 2), np.ones((rays[..., 0].size, 1))], axis=1)
+def _turned(rays: F32, rotation: F64) -> tuple[F32, F32, F32]:
+    """The three coordinates of the rays `(x, y, 1)` of an (H, W, 2) ray map turned by
+    `rotation`, each (H, W) float32."""
+    m = rotation.astype(np.float32)
+    x, y = rays[..., 0], rays[..., 1]
+    turned = [m[c, 0] * x + m[c, 1] * y + m[c, 2] for c in range(3)]
+    return turned[0], turned[1], turned[2]
 
 
 def smooth_map(
@@ -281,12 +296,20 @@ def smooth_map(
     nodes = np.asarray(function(np.column_stack([u.ravel(), v.ravel()])), dtype=np.float64)
     nodes[~np.isfinite(nodes).all(axis=1)] = FAR
     coarse = nodes.astype(np.float32).reshape(len(rows), len(columns), 2)
-    x = np.broadcast_to(np.arange(width, dtype=np.float32) / step, (height, width))
-    y = np.broadcast_to((np.arange(height, dtype=np.float32) / step)[:, None], (height, width))
-    return np.asarray(
-        cv2.remap(coarse, np.ascontiguousarray(x), np.ascontiguousarray(y), cv2.INTER_LINEAR),
-        dtype=np.float32,
-    )
+    x, y = _node_coordinates(width, height, step)
+    return np.asarray(cv2.remap(coarse, x, y, cv2.INTER_LINEAR), dtype=np.float32)
+
+
+@functools.lru_cache(maxsize=4)
+def _node_coordinates(width: int, height: int, step: int) -> tuple[F32, F32]:
+    """Where each pixel of a `width` x `height` grid lies among nodes `step` pixels apart."""
+    columns = np.arange(width, dtype=np.float32) / step
+    rows = np.arange(height, dtype=np.float32)[:, None] / step
+    x = np.ascontiguousarray(np.broadcast_to(columns, (height, width)), dtype=np.float32)
+    y = np.ascontiguousarray(np.broadcast_to(rows, (height, width)), dtype=np.float32)
+    x.setflags(write=False)  # shared by the calls
+    y.setflags(write=False)
+    return x, y
 
 
 def _source_map(view: View, rect_from_world: F64, k: F64, size: tuple[int, int]) -> F32:
@@ -327,6 +350,23 @@ def _matcher(min_disparity: int, disparities: int, block: int) -> cv2.StereoSGBM
     )
 
 
+def _bounds(plane: F64) -> tuple[F64, F64]:
+    """The smallest and largest coordinates of an (H, W, 2) map of the image's pixels onto a
+    plane. The map is continuous and one-to-one, so they lie on the image's border."""
+    border = np.concatenate([plane[0], plane[-1], plane[:, 0], plane[:, -1]])
+    return border.min(axis=0), border.max(axis=0)
+
+
+def median_of_maps(maps: list[F32]) -> F32:
+    """The per-pixel median of the finite values of the depth maps `maps` (NaN where none
+    is); `np.nanmedian`, without its cost on many small stacks."""
+    stack = np.sort(np.stack(maps), axis=0)  # NaN last: where none is finite, index 0 is NaN
+    count = np.isfinite(stack).sum(axis=0)
+    low = np.take_along_axis(stack, np.maximum(count - 1, 0)[None] // 2, axis=0)[0]
+    high = np.take_along_axis(stack, count[None] // 2, axis=0)[0]
+    return np.asarray((low + high) / 2, dtype=np.float32)
+
+
 def pair_depth(
     ref: View,
     ref_pixels: Pixels,
@@ -351,11 +391,11 @@ def pair_depth(
     rect_from_world = np.stack([x, np.cross(z, x), z])
     focal = float(ref.camera.mean_focal_length())
     # the reference rays in the rectified frame, and where they land on its image plane
-    rays = _with_z(ref_pixels.rays) @ (rect_from_world @ ref.rotation.T).T
-    if np.any(rays[:, 2] <= 1e-6):
+    rx, ry, rz = _turned(ref_pixels.rays, rect_from_world @ ref.rotation.T)
+    if np.any(rz <= 1e-6):
         return None
-    plane = rays[:, :2] / rays[:, 2:]
-    lo, hi = plane.min(axis=0), plane.max(axis=0)
+    plane = np.stack([rx / rz, ry / rz], axis=-1)
+    lo, hi = _bounds(plane)
     # disparities f b / z of the sparse points, 0.8 times the nearest to 1.25 the farthest
     z_rect = ((sparse_xyz - ref.centre) @ rect_from_world.T)[:, 2]
     z_rect = z_rect[z_rect > 0]
@@ -409,11 +449,11 @@ def pair_depth(
     )  # fmt: skip
     disparity[seen == 0] = np.nan
     # back on the reference's pixels: depth = f b / d along the rectified z, then the ray's
-    u = (k[0, 0] * plane[:, 0] + k[0, 2]).astype(np.float32).reshape(ref.size[::-1])
-    v = (k[1, 1] * plane[:, 1] + k[1, 2]).astype(np.float32).reshape(ref.size[::-1])
+    u = float(k[0, 0]) * plane[..., 0] + float(k[0, 2])
+    v = float(k[1, 1]) * plane[..., 1] + float(k[1, 2])
     d = cv2.remap(disparity, u, v, cv2.INTER_NEAREST, borderValue=np.nan) + shift
     with np.errstate(divide="ignore", invalid="ignore"):
-        depth = (focal * baseline / d) / rays[:, 2].reshape(d.shape)
+        depth = np.float32(focal * baseline) / d / rz
     depth[~(d > 0)] = np.nan
     return depth.astype(np.float32)
 
@@ -439,12 +479,7 @@ def image_depth(
             depths.append(depth)
     if not depths:
         return None
-    if len(depths) == 1:
-        depth = depths[0]
-    else:
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore", RuntimeWarning)  # all-NaN pixels
-            depth = np.nanmedian(np.stack(depths), axis=0).astype(np.float32)
+    depth = depths[0] if len(depths) == 1 else median_of_maps(depths)
     depth[~ref_pixels.valid] = np.nan
     depth[(depth < settings.min_depth) | (depth > settings.max_depth)] = np.nan
     return depth
@@ -453,20 +488,28 @@ def image_depth(
 # --------------------------------------------------------------------------- fusion
 
 
-def _normals(view: View, rays: F32, depth: F32) -> F32:
-    """(H, W, 3) world normals of the depth map's surface, towards the camera (NaN where a
-    neighbouring pixel has no depth)."""
-    cam = _with_z(rays).reshape(*depth.shape, 3) * depth[..., None]
-    du = np.full_like(cam, np.nan)
-    dv = np.full_like(cam, np.nan)
-    du[:, 1:-1] = cam[:, 2:] - cam[:, :-2]
-    dv[1:-1] = cam[2:] - cam[:-2]
+def _normals_at(
+    view: View, rays: F32, depth: F32, rows: NDArray[np.int64], cols: NDArray[np.int64]
+) -> F64:
+    """(N, 3) world normals of the depth map's surface at its pixels `(rows, cols)`, from
+    central differences, towards the camera (NaN where a neighbouring pixel has no depth or
+    is off the map)."""
+    padded_depth = np.pad(depth, 1, constant_values=np.nan)  # off the map: no depth
+    padded_rays = np.pad(rays, ((1, 1), (1, 1), (0, 0)), mode="edge")
+
+    def points(dr: int, dc: int) -> F64:
+        r, c = rows + 1 + dr, cols + 1 + dc
+        d = padded_depth[r, c].astype(np.float64)
+        return np.column_stack([padded_rays[r, c] * d[:, None], d])
+
+    du = points(0, 1) - points(0, -1)
+    dv = points(1, 0) - points(-1, 0)
     normal = np.cross(du, dv)
-    towards = np.sum(normal * cam, axis=-1) > 0
+    towards = np.sum(normal * points(0, 0), axis=1) > 0
     normal[towards] *= -1
     with np.errstate(invalid="ignore", divide="ignore"):
-        normal /= np.linalg.norm(normal, axis=-1, keepdims=True)
-    return np.asarray(normal @ view.rotation, dtype=np.float32)
+        normal /= np.linalg.norm(normal, axis=1, keepdims=True)
+    return np.asarray(normal @ view.rotation, dtype=np.float64)
 
 
 @dataclass
@@ -478,6 +521,60 @@ class _Fused:
     indices: NDArray[np.uint32]
 
 
+@dataclass
+class _Agreement:
+    """The pixels of one neighbour that confirm reference points."""
+
+    other: View
+    points: NDArray[np.int64]
+    """Which reference points they confirm (indices, ascending)."""
+    xyz: F64
+    """The neighbour's own 3D points there."""
+    rgb: NDArray[np.uint8]
+    pixels: NDArray[np.int64]
+    """(N, 2) their rows and columns in the neighbour's depth map."""
+
+
+def _agreement(
+    view: View,
+    world: F64,
+    here: F64,
+    other: View,
+    other_depth: F32,
+    other_pixels: Pixels,
+    settings: MvsSettings,
+) -> _Agreement:
+    """Which of the reference points `world` (seen at the reference pixels `here`) the
+    neighbour `other` confirms: its depth agrees and its point projects back close."""
+    height, width = other_depth.shape
+    there = other.to_camera(world)
+    ahead = there[:, 2] > 1e-9
+    xy = np.asarray(
+        other.camera.img_from_cam(np.where(ahead[:, None], there, 1.0), check_cheirality=False),
+        dtype=np.float64,
+    )
+    ok = ahead & np.isfinite(xy).all(axis=1)
+    xy = np.clip(np.where(ok[:, None], xy, -1.0), -1.0, 1e7)
+    qc = np.floor(xy[:, 0]).astype(np.int64)
+    qr = np.floor(xy[:, 1]).astype(np.int64)
+    ok &= (qc >= 0) & (qc < width) & (qr >= 0) & (qr < height)
+    sel = np.nonzero(ok)[0]
+    qr, qc = qr[sel], qc[sel]
+    dq = other_depth[qr, qc].astype(np.float64)
+    with np.errstate(invalid="ignore"):
+        good = np.abs(dq - there[sel, 2]) <= settings.max_depth_error * there[sel, 2]
+    sel, qr, qc, dq = sel[good], qr[good], qc[good], dq[good]
+    ray = other_pixels.rays[qr, qc]
+    back = other.to_world(np.column_stack([ray * dq[:, None], dq]))
+    again = view.camera.img_from_cam(view.to_camera(back), check_cheirality=False)
+    with np.errstate(invalid="ignore"):
+        close = np.linalg.norm(again - here[sel], axis=1) <= settings.max_reproj_error
+    qr, qc = qr[close], qc[close]
+    return _Agreement(
+        other, sel[close], back[close], other_pixels.colour[qr, qc], np.column_stack([qr, qc])
+    )
+
+
 def fuse_image(
     view: View,
     depth: F32,
@@ -487,91 +584,58 @@ def fuse_image(
     settings: MvsSettings,
 ) -> _Fused:
     """The points of one reference image whose depth its neighbours `others` confirm
-    (module docstring); marks the neighbours' pixels that joined them in `used`."""
+    (module docstring); marks the neighbours' pixels that joined them in `used`. A point
+    whose surface has no normal (a pixel beside it without depth) gets the direction to
+    the mean of the cameras that see it."""
     free = np.isfinite(depth)
     if view.index in used:
         free &= ~used.pop(view.index)
     rows, cols = np.nonzero(free)
     d = depth[rows, cols].astype(np.float64)
-    cam = np.column_stack([pixels.rays[rows, cols] * d[:, None], d])
-    world = view.to_world(cam)
+    world = view.to_world(np.column_stack([pixels.rays[rows, cols] * d[:, None], d]))
     here = np.column_stack([cols + 0.5, rows + 0.5])
-    n, k = len(d), len(others)
-    agree = np.zeros((n, k), dtype=bool)
-    their_xyz = np.zeros((k, n, 3))
-    their_rgb = np.zeros((k, n, 3))
-    their_pixel = np.zeros((k, n, 2), dtype=np.int64)
-    for m, (other, other_depth, other_pixels) in enumerate(others):
-        height, width = other_depth.shape
-        there = other.to_camera(world)
-        ahead = there[:, 2] > 1e-9
-        xy = np.asarray(
-            other.camera.img_from_cam(np.where(ahead[:, None], there, 1.0), check_cheirality=False),
-            dtype=np.float64,
-        )
-        ok = ahead & np.isfinite(xy).all(axis=1)
-        xy = np.clip(np.where(ok[:, None], xy, -1.0), -1.0, 1e7)
-        qc = np.floor(xy[:, 0]).astype(np.int64)
-        qr = np.floor(xy[:, 1]).astype(np.int64)
-        ok &= (qc >= 0) & (qc < width) & (qr >= 0) & (qr < height)
-        sel = np.nonzero(ok)[0]
-        dq = other_depth[qr[sel], qc[sel]].astype(np.float64)
-        with np.errstate(invalid="ignore"):
-            good = np.abs(dq - there[sel, 2]) <= settings.max_depth_error * there[sel, 2]
-        sel, dq = sel[good], dq[good]
-        ray = other_pixels.rays[qr[sel], qc[sel]]
-        back = other.to_world(np.column_stack([ray * dq[:, None], dq]))
-        again = view.camera.img_from_cam(view.to_camera(back), check_cheirality=False)
-        with np.errstate(invalid="ignore"):
-            close = np.linalg.norm(again - here[sel], axis=1) <= settings.max_reproj_error
-        sel = sel[close]
-        agree[sel, m] = True
-        their_xyz[m, sel] = back[close]
-        their_rgb[m, sel] = other_pixels.colour[qr[sel], qc[sel]]
-        their_pixel[m, sel] = np.column_stack([qr[sel], qc[sel]])
-    count = agree.sum(axis=1)
-    keep = count >= settings.min_consistent
-    agree = agree[keep]
-    total_xyz = world[keep] + np.einsum("kn,knc->nc", agree.T, their_xyz[:, keep])
-    colour = pixels.colour[rows[keep], cols[keep]].astype(np.float64)
-    total_rgb = colour + np.einsum("kn,knc->nc", agree.T, their_rgb[:, keep])
-    joined = 1 + count[keep]
-    for m, (other, other_depth, _) in enumerate(others):
-        mark = their_pixel[m, keep][agree[:, m]]
-        if other.index > view.index:  # not yet fused from its own image
-            mask = used.setdefault(other.index, np.zeros(other_depth.shape, dtype=bool))
-            mask[mark[:, 0], mark[:, 1]] = True
-    # visibility: the reference and the neighbours that agreed, ascending
-    table = np.full((len(joined), 1 + k), np.iinfo(np.int64).max, dtype=np.int64)
+    agreements = [
+        _agreement(view, world, here, other, other_depth, other_pixels, settings)
+        for other, other_depth, other_pixels in others
+    ]
+    count = np.zeros(len(d), dtype=np.int64)
+    for agreement in agreements:
+        count[agreement.points] += 1
+    kept = np.nonzero(count >= settings.min_consistent)[0]
+    slot = np.full(len(d), -1, dtype=np.int64)
+    slot[kept] = np.arange(len(kept))
+    total_xyz = world[kept]
+    total_rgb = pixels.colour[rows[kept], cols[kept]].astype(np.float64)
+    cameras = np.tile(view.centre, (len(kept), 1))
+    table = np.full((len(kept), 1 + len(others)), np.iinfo(np.int64).max, dtype=np.int64)
     table[:, 0] = view.index
-    table[:, 1:] = np.where(agree, [o[0].index for o in others], table[:, 1:])
+    for m, agreement in enumerate(agreements):
+        joins = slot[agreement.points] >= 0
+        at = slot[agreement.points[joins]]  # each kept point at most once per neighbour
+        total_xyz[at] += agreement.xyz[joins]
+        total_rgb[at] += agreement.rgb[joins]
+        cameras[at] += agreement.other.centre
+        table[at, 1 + m] = agreement.other.index
+        if agreement.other.index > view.index:  # not yet fused from its own image
+            shape = others[m][1].shape
+            mask = used.setdefault(agreement.other.index, np.zeros(shape, dtype=bool))
+            mark = agreement.pixels[joins]
+            mask[mark[:, 0], mark[:, 1]] = True
+    joined = 1 + count[kept]
+    xyz = total_xyz / joined[:, None]
+    normals = _normals_at(view, pixels.rays, depth, rows[kept], cols[kept])
+    unknown = ~np.isfinite(normals).all(axis=1)
+    towards = cameras[unknown] / joined[unknown, None] - xyz[unknown]
+    normals[unknown] = towards / np.maximum(np.linalg.norm(towards, axis=1, keepdims=True), 1e-12)
+    # visibility: the reference and the neighbours that agreed, ascending
     table.sort(axis=1)
-    normals = _normals(view, pixels.rays, depth)[rows[keep], cols[keep]]
     return _Fused(
-        xyz=(total_xyz / joined[:, None]).astype(np.float32),
+        xyz=xyz.astype(np.float32),
         colours=np.clip(np.rint(total_rgb / joined[:, None]), 0, 255).astype(np.uint8),
-        normals=normals,
-        counts=joined.astype(np.int64),
+        normals=normals.astype(np.float32),
+        counts=joined,
         indices=table[table != np.iinfo(np.int64).max].astype(np.uint32),
     )
-
-
-def _towards_cameras(xyz: F32, normals: F32, fused: _Fused, views: list[View]) -> F32:
-    """`normals`, the unknown ones replaced by the direction to the mean camera seeing them."""
-    unknown = ~np.isfinite(normals).all(axis=1)
-    if not unknown.any():
-        return normals
-    centres = np.array([v.centre for v in views])
-    row = np.repeat(np.arange(len(fused.counts)), fused.counts)
-    mean = (
-        np.column_stack(
-            [np.bincount(row, centres[fused.indices, c], len(fused.counts)) for c in range(3)]
-        )
-        / fused.counts[:, None]
-    )
-    towards = mean[unknown] - xyz[unknown]
-    normals[unknown] = towards / np.maximum(np.linalg.norm(towards, axis=1, keepdims=True), 1e-12)
-    return normals
 
 
 # --------------------------------------------------------------------------- all together
@@ -652,11 +716,10 @@ def dense_cloud(
         counts=np.concatenate([p.counts for p in parts]),
         indices=np.concatenate([p.indices for p in parts]),
     )
-    normals = _towards_cameras(fused.xyz, fused.normals, fused, views)
     logger.info(
         "CPU multi-view stereo: %d points from %d images in %.0f s",
         len(fused.counts), len(views), time.perf_counter() - start,
     )  # fmt: skip
     offsets = np.concatenate([[0], np.cumsum(fused.counts)])
-    cloud = PointCloud(fused.xyz, colors=fused.colours, normals=normals.astype(np.float32))
+    cloud = PointCloud(fused.xyz, colors=fused.colours, normals=fused.normals)
     return cloud, Visibility(offsets, fused.indices)

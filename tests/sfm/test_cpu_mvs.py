@@ -16,7 +16,14 @@ from rdc.gt.vis import read_vis
 from rdc.layout import Layout
 from rdc.lidar.io import read_ply
 from rdc.options import DenseMethod, PipelineOptions, full_parser
-from rdc.sfm.cpu_mvs import MvsSettings, choose_neighbours, make_views, smooth_map
+from rdc.sfm.cpu_mvs import (
+    MvsSettings,
+    affine,
+    choose_neighbours,
+    make_views,
+    median_of_maps,
+    smooth_map,
+)
 from rdc.sfm.densify import run_densification
 from rdc.sfm.models import write_model
 from rdc.steps import Context
@@ -183,6 +190,26 @@ def test_a_smooth_map_is_exact_at_its_nodes_and_bilinear_between() -> None:
     assert np.abs(mapped[..., 1] - exact[..., 1]).max() < 1e-2  # linear: exact but float32
     # between nodes, a curved function within the bilinear bound (step^2 / 8 * |f''|)
     assert np.abs(mapped[..., 0] - exact[..., 0]).max() < MAP_STEP**2 / 8 / 50**2 * 1.01
+
+
+def test_the_median_of_depth_maps_is_numpys_nanmedian() -> None:
+    rng = np.random.default_rng(3)
+    for count in (2, 3, 4, 5):
+        maps = [rng.uniform(1, 50, (40, 30)).astype(np.float32) for _ in range(count)]
+        for depth in maps:
+            depth[rng.random(depth.shape) < 0.45] = np.nan
+        with np.errstate(all="ignore"), pytest.warns(RuntimeWarning, match="All-NaN"):
+            expected = np.nanmedian(np.stack(maps), axis=0)
+        median = median_of_maps(maps)
+        assert median.dtype == np.float32
+        np.testing.assert_allclose(median, expected, rtol=1e-6, equal_nan=True)
+        assert np.isnan(median).any()  # some pixels have no depth in any map
+
+
+def test_affine_is_the_matrix_product() -> None:
+    rng = np.random.default_rng(4)
+    points, matrix, offset = rng.normal(size=(100, 3)), rng.normal(size=(3, 3)), rng.normal(size=3)
+    np.testing.assert_allclose(affine(points, matrix, offset), points @ matrix.T + offset)
 
 
 def test_images_missing_or_no_model_stop_step_7(
