@@ -1,6 +1,8 @@
-"""Benchmark of step 6's frame pairs (issue 18): `--video_matching nearby` (the default)
-against `sequential` (the original's sequential matching with loop detection), side by
-side, from the same workspace.
+"""Benchmark of step 6 (issue 18), side by side from the same workspace: its frame pairs,
+`--video_matching nearby` (the default) against `sequential` (the original's sequential
+matching with loop detection), and its SIFT on frames at their own size (the default for
+frames of 640 pixels or more) against `doubled` (every frame doubled first, as the
+original).
 
 A demo folder with steps 1 to 5 done (`--demo DIR`: one made by `main_pipeline.py --demo`
 or `benchmarks/robustness.py`; without it the scene `--preset` is generated and steps 1 to
@@ -10,10 +12,11 @@ after the other on the same machine. Reported per mode: step 6's wall seconds an
 seconds of its process, the profile's phases (`rdc.sfm.profile`: wall and CPU seconds,
 pairs matched and verified), the frames localized, the videos' final models' camera
 centres against the truth (median, 95th percentile and largest error, metres), and the
-ratios of the times to the sequential mode's. Prints one JSON object.
+ratios of the times to the `sequential` mode's (else the `doubled` mode's). Prints one
+JSON object.
 
 Usage: `python benchmarks/localization.py --work DIR [--demo DIR | --preset tiny|small
---seed N] [--modes nearby sequential]`.
+--seed N] [--modes sequential|nearby|doubled ...]`.
 """
 
 from __future__ import annotations
@@ -40,6 +43,14 @@ from rdc.synthetic.model_errors import _key, camera_centre, true_poses  # noqa: 
 DEMO_FLAGS = ("--total_frames", "100", "--match_method", "spatial", "--filter_models", "--splats")
 """`rdc.demo`'s options (its `DEMO_OPTIONS`), which the prepared steps ran with."""
 LATER_STEPS = ("7", "8", "9", "10", "11")
+MODES = {
+    "sequential": ("--video_matching", "sequential"),
+    "nearby": ("--video_matching", "nearby"),
+    "doubled": ("--video_matching", "nearby", "--video_sift_doubling_below", "100000"),
+}
+"""Step 6's options per mode: `doubled` is `nearby` with every frame doubled before SIFT
+(COLMAP's first octave -1, the original's), where the default looks at frames of 640
+pixels or more at their own size."""
 
 
 def _children_cpu_s() -> float:
@@ -128,7 +139,7 @@ def run_mode(demo: Path, root: Path, mode: str) -> dict[str, Any]:
     cpu_before, started = _children_cpu_s(), time.perf_counter()
     pipeline(
         root, demo, "--resume_work", "--begin_step", "6", "--skip_step", *LATER_STEPS,
-        "--video_matching", mode, "--log", str(root / "step6.log"),
+        *MODES[mode], "--log", str(root / "step6.log"),
     )  # fmt: skip
     wall_s, cpu_s = time.perf_counter() - started, _children_cpu_s() - cpu_before
     profile_path = root / "workspace" / ".rdc" / "profiles" / "video_localization.json"
@@ -147,19 +158,19 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--preset", default="tiny", help="scene to prepare without --demo")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--work", type=Path, required=True, help="scratch folder")
-    parser.add_argument("--modes", nargs="+", default=["sequential", "nearby"])
+    parser.add_argument("--modes", nargs="+", default=["sequential", "nearby"], choices=MODES)
     args = parser.parse_args(argv)
     args.work.mkdir(parents=True, exist_ok=True)
     demo = args.demo or prepare(args.preset, args.seed, args.work)
     results: dict[str, Any] = {"demo": str(demo), "load_before": os.getloadavg()[0]}
     for mode in args.modes:
         results[mode] = run_mode(demo, fresh_copy(demo, args.work / mode), mode)
-    if "sequential" in results:
-        base = results["sequential"]
+    reference = next((m for m in ("sequential", "doubled") if m in results), None)
+    if reference is not None:
         for mode in args.modes:
             for key in ("wall_s", "cpu_s"):
-                results[mode][f"{key}_ratio_to_sequential"] = round(
-                    results[mode][key] / base[key], 3
+                results[mode][f"{key}_ratio_to_{reference}"] = round(
+                    results[mode][key] / results[reference][key], 3
                 )
     results["load_after"] = os.getloadavg()[0]
     print(json.dumps(results, indent=2))

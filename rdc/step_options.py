@@ -178,6 +178,7 @@ class LocalizationStepOptions(SfmStepOptions):
     generic_model: str
     more_sift_features: bool
     video_matching: VideoMatching
+    video_sift_doubling_below: int
     lowfps: int
     max_sequence_length: int
     num_neighbours: int

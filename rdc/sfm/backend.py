@@ -36,7 +36,16 @@ class ExtractionOptions:
     """Domain-size pooling and affine shape (`--more_sift_features`): more matches, slower."""
     max_num_features: int = 8192
     max_image_size: int = 3200
+    first_octave: int = -1
+    """SIFT's first octave: -1 (COLMAP's default) finds features on the image doubled, 0 on
+    the image at its own size (a quarter of the pixels: 3 times faster)."""
     num_threads: int = -1
+
+
+def first_octave(longest_side: int, doubling_below: int) -> int:
+    """SIFT's first octave for an image whose longest side is `longest_side` pixels: -1
+    (doubled) below `doubling_below` pixels, 0 (its own size) from there on."""
+    return -1 if longest_side < doubling_below else 0
 
 
 @dataclass(frozen=True, kw_only=True)

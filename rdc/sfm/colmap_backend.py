@@ -299,6 +299,7 @@ class ColmapBackend:
             "--SiftExtraction.num_threads", options.num_threads,
             "--SiftExtraction.max_image_size", options.max_image_size,
             "--SiftExtraction.max_num_features", options.max_num_features,
+            "--SiftExtraction.first_octave", options.first_octave,
             "--SiftExtraction.domain_size_pooling", _flag(options.more_features),
             "--SiftExtraction.estimate_affine_shape", _flag(options.more_features),
         ]  # fmt: skip

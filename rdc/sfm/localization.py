@@ -59,6 +59,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import pycolmap
+from PIL import Image
 
 from rdc.database import keep_only_images
 from rdc.errors import RdcError
@@ -80,6 +81,7 @@ from rdc.sfm.backend import (
     PhotogrammetryBackend,
     SequentialPairing,
     VocabTreePairing,
+    first_octave,
 )
 from rdc.sfm.models import read_model, write_model
 from rdc.sfm.pairs import database_priors, write_pairs
@@ -189,6 +191,18 @@ class VideoLocalizer:
             )
         return self._vocab_tree
 
+    def _first_octave(self, root: Path, names: list[str]) -> int:
+        """SIFT's first octave for a video's frames (`--video_sift_doubling_below`)."""
+        if not names:
+            return -1
+        with Image.open(root / names[0]) as frame:
+            longest = max(frame.size)
+        octave = first_octave(longest, self.options.video_sift_doubling_below)
+        logger.debug(
+            "SIFT on frames of %d pixels %s", longest, "doubled" if octave < 0 else "as they are"
+        )
+        return octave
+
     def _extract_and_match(
         self,
         database: Path,
@@ -208,6 +222,7 @@ class VideoLocalizer:
                 camera_model=self.options.generic_model,
                 mask_root=self.workspace.masks,
                 more_features=self.options.more_sift_features,
+                first_octave=self._first_octave(root, names),
             ),
         )
         if self.options.video_matching is VideoMatching.NEARBY:

@@ -131,6 +131,7 @@ class PycolmapBackend:
         extraction.num_threads = options.num_threads
         extraction.max_image_size = options.max_image_size
         extraction.sift.max_num_features = options.max_num_features
+        extraction.sift.first_octave = options.first_octave
         if options.more_features:
             extraction.sift.domain_size_pooling = True
             extraction.sift.estimate_affine_shape = True

@@ -16,6 +16,7 @@ from rdc.sfm.backend import (
     MappingOptions,
     MatchingOptions,
     SequentialPairing,
+    first_octave,
 )
 from rdc.sfm.models import images_by_name, read_model, write_model
 from rdc.sfm.pycolmap_backend import PycolmapBackend, ensure_descriptors, images_without_features
@@ -261,6 +262,27 @@ def test_georegistration_rejects_a_bad_gps_fix(tmp_path: Path) -> None:
     }
     assert max(errors.values()) < 0.2
     assert georegister(rec, dict(list(references.items())[:2])) is None
+
+
+def test_the_first_octave_doubles_small_images_only(tmp_path: Path) -> None:
+    assert first_octave(639, 640) == -1 and first_octave(640, 640) == 0
+    assert first_octave(320, 0) == 0 and first_octave(3840, 100000) == -1
+    root = tmp_path / "images"
+    (root / "cam").mkdir(parents=True)
+    cv2.imwrite(str(root / "cam/0.jpg"), _textured((640, 360), 2))
+    found = {}
+    for octave in (-1, 0):
+        database = tmp_path / f"octave{octave}.db"
+        PycolmapBackend().extract_features(
+            database, root, ["cam/0.jpg"], ExtractionOptions(first_octave=octave)
+        )
+        with pycolmap.Database.open(database) as db:
+            keypoints = db.read_keypoints(db.read_image_with_name("cam/0.jpg").image_id)
+        found[octave] = keypoints
+    # at its own size SIFT finds fewer features, none at the doubled image's finest scales
+    assert 0 < len(found[0]) < len(found[-1])
+    scale = {octave: np.hypot(k[:, 2], k[:, 3]) for octave, k in found.items()}
+    assert scale[0].min() > 1.5 * scale[-1].min()
 
 
 def test_rows_given_empty_features_are_extracted_later(tmp_path: Path) -> None:
