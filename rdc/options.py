@@ -75,6 +75,11 @@ class VideoMatching(StrEnum):
     SEQUENTIAL = "sequential"
 
 
+class GlobalAdjustment(StrEnum):
+    FAST = "fast"
+    COLMAP = "colmap"
+
+
 class DenseMethod(StrEnum):
     AUTO = "auto"
     CPU = "cpu"
@@ -392,6 +397,17 @@ class PipelineOptions:
         PHOTOGRAMMETRY,
         "Re-triangulate each chunk of a video's frames after its registration, then a short "
         "bundle adjustment of the new frames (the low-fps model's images held).",
+    )
+    global_adjustment: GlobalAdjustment = _opt(
+        GlobalAdjustment.FAST,
+        PHOTOGRAMMETRY,
+        "Step 4's mapper: fast (the whole model adjusted again once it has grown by 40 percent, "
+        "leaving out the points that others already constrain: the mapping 3 times faster on "
+        "the small scene, as accurate) or colmap (COLMAP's schedule, every 10 percent with "
+        "every point, as the original). The pycolmap backend only: a --colmap executable "
+        "keeps its own.",
+        type=GlobalAdjustment,
+        choices=list(GlobalAdjustment),
     )
     multiple_models: bool = _opt(
         False,

@@ -27,6 +27,7 @@ from typing import Any, Self
 
 from rdc.options import (
     DenseMethod,
+    GlobalAdjustment,
     MatchMethod,
     MetadataSource,
     NormalsMethod,
@@ -162,6 +163,7 @@ class ThoroughStepOptions(SfmStepOptions):
 
     generic_model: str
     multiple_models: bool
+    global_adjustment: GlobalAdjustment
     more_sift_features: bool
     guided_matching: bool
 

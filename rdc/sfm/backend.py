@@ -120,8 +120,16 @@ class MappingOptions:
     the model is mapped in their frame and cannot drift far from them."""
     gps_noise_m: float = 2.0
     """With `position_priors`: the priors' horizontal standard deviation (vertical twice)."""
+    fast_global_adjustment: bool = False
+    """Adjust the whole model again once it has grown by `FAST_GLOBAL_GROWTH` in images or
+    points (COLMAP: 1.1), leaving out the points that others already constrain (COLMAP's
+    `ba_global_ignore_redundant_points3D`). The pycolmap backend only."""
     min_num_matches: int = 15
     num_threads: int = -1
+
+
+FAST_GLOBAL_GROWTH = 1.4
+"""With `MappingOptions.fast_global_adjustment`: the growth between global adjustments."""
 
 
 @dataclass(frozen=True, kw_only=True)

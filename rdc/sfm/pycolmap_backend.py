@@ -25,6 +25,7 @@ from PIL import Image
 from rdc.database import position_uncertainty, sqlite_connection
 from rdc.fsutil import atomic_path
 from rdc.sfm.backend import (
+    FAST_GLOBAL_GROWTH,
     BundleOptions,
     ExhaustivePairing,
     ExtractionOptions,
@@ -271,6 +272,10 @@ class PycolmapBackend:
         if options.position_priors:
             pipeline.use_prior_position = True
             pipeline.use_robust_loss_on_prior_position = True
+        if options.fast_global_adjustment:
+            pipeline.ba_global_frames_ratio = FAST_GLOBAL_GROWTH
+            pipeline.ba_global_points_ratio = FAST_GLOBAL_GROWTH
+            pipeline.mapper.ba_global_ignore_redundant_points3D = True
         return pipeline
 
     def map(

@@ -30,7 +30,7 @@ from rdc.frames import cam_from_world_from_ned_quat
 from rdc.fsutil import atomic_path
 from rdc.layout import VIDEOS, Workspace
 from rdc.media.metadata import QUATERNION_COLUMNS, read_video_metadata
-from rdc.options import MatchMethod
+from rdc.options import GlobalAdjustment, MatchMethod
 from rdc.sfm.align import georegister, read_georef
 from rdc.sfm.backend import (
     BundleOptions,
@@ -310,6 +310,7 @@ class ThoroughMapping:
                     initial_pair=start,
                     position_priors=self.use_priors,
                     gps_noise_m=GPS_NOISE_M,
+                    fast_global_adjustment=self.options.global_adjustment is GlobalAdjustment.FAST,
                 ),
             )
         except RdcError as error:

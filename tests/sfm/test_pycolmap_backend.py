@@ -10,6 +10,7 @@ import pycolmap
 import pytest
 
 from rdc.sfm.backend import (
+    FAST_GLOBAL_GROWTH,
     BundleOptions,
     ExhaustivePairing,
     ExtractionOptions,
@@ -77,6 +78,24 @@ def test_map_a_subset_then_register_the_rest(tmp_path: Path) -> None:
         tmp_path / "registered", tmp_path / "adjusted", BundleOptions(max_num_iterations=20)
     )
     assert read_model(adjusted).num_reg_images() == len(names)
+
+
+def test_the_fast_global_adjustment_maps_the_model_as_well(tmp_path: Path) -> None:
+    backend = PycolmapBackend()
+    fast = backend._pipeline_options(MappingOptions(fast_global_adjustment=True))
+    colmap = backend._pipeline_options(MappingOptions())
+    assert fast.ba_global_frames_ratio == fast.ba_global_points_ratio == FAST_GLOBAL_GROWTH
+    assert fast.mapper.ba_global_ignore_redundant_points3D
+    assert colmap.ba_global_frames_ratio == pytest.approx(1.1)  # COLMAP's own
+    assert not colmap.mapper.ba_global_ignore_redundant_points3D
+    database, truth = _synthetic(tmp_path, frames=30)
+    names = sorted(image.name for image in truth.images.values())
+    models = backend.map(
+        database, tmp_path, tmp_path / "sparse", MappingOptions(fast_global_adjustment=True)
+    )
+    mapped = read_model(models[0])
+    assert mapped.num_reg_images() == len(names)
+    assert _sim3_residual(_centres(mapped, names), _centres(truth, names)) < 1e-3
 
 
 def test_an_image_that_cannot_register_is_reported_not_fatal(tmp_path: Path) -> None:
