@@ -1,8 +1,7 @@
 """Benchmark of step 6 (issue 18), side by side from the same workspace: its frame pairs,
 `--video_matching nearby` (the default) against `sequential` (the original's sequential
-matching with loop detection), and its SIFT on frames at their own size (the default for
-frames of 640 pixels or more) against `doubled` (every frame doubled first, as the
-original).
+matching with loop detection), and its SIFT on frames doubled first (the default below
+1280 pixels, as the original) against `own_size` (every frame at its own size).
 
 A demo folder with steps 1 to 5 done (`--demo DIR`: one made by `main_pipeline.py --demo`
 or `benchmarks/robustness.py`; without it the scene `--preset` is generated and steps 1 to
@@ -12,11 +11,11 @@ after the other on the same machine. Reported per mode: step 6's wall seconds an
 seconds of its process, the profile's phases (`rdc.sfm.profile`: wall and CPU seconds,
 pairs matched and verified), the frames localized, the videos' final models' camera
 centres against the truth (median, 95th percentile and largest error, metres), and the
-ratios of the times to the `sequential` mode's (else the `doubled` mode's). Prints one
+ratios of the times to the `sequential` mode's (else the `nearby` mode's). Prints one
 JSON object.
 
 Usage: `python benchmarks/localization.py --work DIR [--demo DIR | --preset tiny|small
---seed N] [--modes sequential|nearby|doubled ...]`.
+--seed N] [--modes sequential|nearby|own_size ...]`.
 """
 
 from __future__ import annotations
@@ -46,11 +45,11 @@ LATER_STEPS = ("7", "8", "9", "10", "11")
 MODES = {
     "sequential": ("--video_matching", "sequential"),
     "nearby": ("--video_matching", "nearby"),
-    "doubled": ("--video_matching", "nearby", "--video_sift_doubling_below", "100000"),
+    "own_size": ("--video_matching", "nearby", "--video_sift_doubling_below", "0"),
 }
-"""Step 6's options per mode: `doubled` is `nearby` with every frame doubled before SIFT
-(COLMAP's first octave -1, the original's), where the default looks at frames of 640
-pixels or more at their own size."""
+"""Step 6's options per mode: `own_size` is `nearby` with SIFT on every frame at its own
+size, where the default doubles frames below 1280 pixels first (COLMAP's first octave
+-1, the original's)."""
 
 
 def _children_cpu_s() -> float:
@@ -165,7 +164,7 @@ def main(argv: list[str] | None = None) -> int:
     results: dict[str, Any] = {"demo": str(demo), "load_before": os.getloadavg()[0]}
     for mode in args.modes:
         results[mode] = run_mode(demo, fresh_copy(demo, args.work / mode), mode)
-    reference = next((m for m in ("sequential", "doubled") if m in results), None)
+    reference = next((m for m in ("sequential", "nearby") if m in results), None)
     if reference is not None:
         for mode in args.modes:
             for key in ("wall_s", "cpu_s"):

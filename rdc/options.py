@@ -383,13 +383,15 @@ class PipelineOptions:
         choices=list(VideoMatching),
     )
     video_sift_doubling_below: int = _opt(
-        640,
+        1280,
         PHOTOGRAMMETRY,
         "Step 6 doubles the video frames whose longest side is below this many pixels before "
         "SIFT looks for their features (COLMAP's first octave -1, the original's for every "
-        "image) and looks at larger frames at their own size: on the small scene's 640x360 "
-        "frames, extraction 3 times and matching twice as fast, the frames as well placed. "
-        "0 never doubles; 100000 always does, as the original.",
+        "image) and looks at larger frames at their own size (a quarter of the pixels: "
+        "extraction 3 times faster), so that SIFT always works on at least 1280 pixels. 0 "
+        "never doubles (on the small scene's 640x360 frames: step 6 twice as fast, but 5 "
+        "percent more frames rejected by --filter_models); 100000 always doubles, as the "
+        "original.",
         type=int,
     )
     triangulate: bool = _opt(

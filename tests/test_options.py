@@ -82,7 +82,7 @@ SEED_DEFAULTS = {
 OUR_DEFAULTS = {"nw": None, "colmap": None, "eth3d": None, "ffmpeg": None, "pcl_util": None,
                 "vocab_tree": None, "reconstruction_splats": True,
                 "guided_matching": False, "metadata_source": "auto", "quiet": False,
-                "video_matching": "nearby", "video_sift_doubling_below": 640,
+                "video_matching": "nearby", "video_sift_doubling_below": 1280,
                 "global_adjustment": "fast",
                 "dense_method": "auto", "dense_max_image_size": 1000, "dense_neighbours": 4,
                 "dense_min_consistent": 2, "dense_max_depth_error": 0.01,
