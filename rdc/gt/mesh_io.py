@@ -14,7 +14,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-from plyfile import PlyData, PlyElement
+from plyfile import PlyData
 
 from rdc.errors import RdcError
 from rdc.fsutil import atomic_path
@@ -115,17 +115,28 @@ def read_mesh(path: Path | str) -> TriangleMesh:
 
 
 def write_mesh(path: Path | str, mesh: TriangleMesh, comments: tuple[str, ...] = ()) -> Path:
-    """Write `mesh` as a binary little-endian PLY, atomically."""
+    """Write `mesh` as a binary little-endian PLY, atomically: the bytes plyfile writes,
+    from two array copies (plyfile writes list properties one face at a time: 10 s for the
+    small scene's 1.8 million triangles)."""
     path = Path(path)
-    vertex = np.empty(len(mesh.vertices), dtype=[("x", "<f4"), ("y", "<f4"), ("z", "<f4")])
-    vertex["x"], vertex["y"], vertex["z"] = mesh.vertices.T
-    face = np.empty(len(mesh.faces), dtype=[("vertex_indices", "<i4", (3,))])
-    face["vertex_indices"] = mesh.faces
-    elements = [
-        PlyElement.describe(vertex, "vertex"),
-        PlyElement.describe(face, "face", len_types={"vertex_indices": "u1"}),
+    header = [
+        "ply",
+        "format binary_little_endian 1.0",
+        *(f"comment {comment}" for comment in comments),
+        f"element vertex {len(mesh.vertices)}",
+        "property float x",
+        "property float y",
+        "property float z",
+        f"element face {len(mesh.faces)}",
+        "property list uchar int vertex_indices",
+        "end_header",
     ]
+    face = np.empty(len(mesh.faces), dtype=[("count", "u1"), ("vertex_indices", "<i4", (3,))])
+    face["count"] = 3
+    face["vertex_indices"] = mesh.faces
     with atomic_path(path) as tmp, tmp.open("wb") as stream:
-        PlyData(elements, text=False, byte_order="<", comments=list(comments)).write(stream)
+        stream.write(("\n".join(header) + "\n").encode("ascii"))
+        stream.write(mesh.vertices.astype("<f4", copy=False).tobytes())
+        stream.write(face.tobytes())
     logger.debug("wrote %d vertices, %d faces to %s", len(mesh.vertices), len(mesh.faces), path)
     return path

@@ -31,6 +31,24 @@ def test_mesh_round_trip_and_polygons(tmp_path: Path) -> None:
         read_mesh(tmp_path / "missing.ply")
 
 
+def test_a_mesh_is_written_as_plyfile_writes_it(tmp_path: Path) -> None:
+    rng = np.random.default_rng(1)
+    mesh = TriangleMesh(rng.normal(size=(50, 3)), rng.integers(0, 50, (70, 3)))
+    ours = write_mesh(tmp_path / "ours.ply", mesh, comments=("made by a test",))
+    vertex = np.empty(50, dtype=[("x", "<f4"), ("y", "<f4"), ("z", "<f4")])
+    vertex["x"], vertex["y"], vertex["z"] = mesh.vertices.T
+    face = np.empty(70, dtype=[("vertex_indices", "<i4", (3,))])
+    face["vertex_indices"] = mesh.faces
+    elements = [
+        PlyElement.describe(vertex, "vertex"),
+        PlyElement.describe(face, "face", len_types={"vertex_indices": "u1"}),
+    ]
+    PlyData(elements, text=False, byte_order="<", comments=["made by a test"]).write(
+        tmp_path / "plyfile.ply"
+    )
+    assert ours.read_bytes() == (tmp_path / "plyfile.ply").read_bytes()
+
+
 def test_poisson_depth_meets_the_resolution() -> None:
     assert poisson_depth(100.0, 0.2) == 10  # 110 m / 2^10 = 0.107 m <= 0.2 < 0.215
     assert 110.0 / 2 ** poisson_depth(100.0, 0.2) <= 0.2
