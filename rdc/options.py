@@ -406,8 +406,8 @@ class PipelineOptions:
         "Step 4's mapper: fast (the whole model adjusted again once it has grown by 40 percent, "
         "leaving out the points that others already constrain: the mapping 3 times faster on "
         "the small scene, as accurate) or colmap (COLMAP's schedule, every 10 percent with "
-        "every point, as the original). The pycolmap backend only: a --colmap executable "
-        "keeps its own.",
+        "every point, as the original). A --colmap executable (COLMAP 3) has the 40 percent "
+        "but keeps every point.",
         type=GlobalAdjustment,
         choices=list(GlobalAdjustment),
     )

@@ -123,7 +123,7 @@ class MappingOptions:
     fast_global_adjustment: bool = False
     """Adjust the whole model again once it has grown by `FAST_GLOBAL_GROWTH` in images or
     points (COLMAP: 1.1), leaving out the points that others already constrain (COLMAP's
-    `ba_global_ignore_redundant_points3D`). The pycolmap backend only."""
+    `ba_global_ignore_redundant_points3D`); COLMAP 3 executables have the growth only."""
     min_num_matches: int = 15
     num_threads: int = -1
 

@@ -53,6 +53,7 @@ from rdc.errors import RdcError
 from rdc.fsutil import atomic_path
 from rdc.runner import run_program
 from rdc.sfm.backend import (
+    FAST_GLOBAL_GROWTH,
     BundleOptions,
     ExhaustivePairing,
     ExtractionOptions,
@@ -492,6 +493,12 @@ class ColmapBackend:
             if options.position_priors:
                 # COLMAP 3's mapper has no position priors: the quality gate judges the model
                 logger.info("COLMAP %d.%d maps without the position priors", *self.version)
+            if options.fast_global_adjustment:
+                # COLMAP 3 has the growth between global adjustments, not the pruning of points
+                args += [
+                    "--Mapper.ba_global_images_ratio", FAST_GLOBAL_GROWTH,
+                    "--Mapper.ba_global_points_ratio", FAST_GLOBAL_GROWTH,
+                ]  # fmt: skip
             if options.input_model is not None:
                 args += [
                     "--input_path", _export_model(options.input_model, scratch / "input"),

@@ -19,6 +19,7 @@ import pytest
 from rdc.database import CameraRow, ImageRow, write_rows
 from rdc.errors import RdcError
 from rdc.sfm.backend import (
+    FAST_GLOBAL_GROWTH,
     BundleOptions,
     ExhaustivePairing,
     ExtractionOptions,
@@ -313,9 +314,15 @@ def test_the_mapper_starts_from_the_pair_it_is_given(
             database,
             scene.root,
             tmp_path / "sparse",
-            MappingOptions(image_names=names, initial_pair=(ids[0], ids[1]), position_priors=True),
+            MappingOptions(
+                image_names=names,
+                initial_pair=(ids[0], ids[1]),
+                position_priors=True,
+                fast_global_adjustment=True,
+            ),
         )
     assert f"--Mapper.init_image_id1 {ids[0]} --Mapper.init_image_id2 {ids[1]}" in caplog.text
+    assert f"--Mapper.ba_global_images_ratio {FAST_GLOBAL_GROWTH}" in caplog.text
     assert "maps without the position priors" in caplog.text  # COLMAP 3 has none
     mapped = read_model(models[0])
     # The model grows from the pair given. How far COLMAP 3.8's multi-threaded mapper takes
