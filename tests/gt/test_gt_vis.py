@@ -49,6 +49,14 @@ def test_bad_files_raise(tmp_path: Path) -> None:
     path.write_bytes(_colmap_bytes(LISTS)[:-4])
     with pytest.raises(RdcError, match="truncated"):
         read_vis(path)
+    path.write_bytes(_colmap_bytes(LISTS)[:20])  # cut inside the third point's count chain
+    with pytest.raises(RdcError, match="truncated: ends before its 5 points"):
+        read_vis(path)
+    path.write_bytes(_colmap_bytes(LISTS) + struct.pack("<2I", 1, 2))
+    with pytest.raises(RdcError, match="2 values after the last point"):
+        read_vis(path)
+    path.write_bytes(_colmap_bytes([]))
+    assert len(read_vis(path)) == 0
     path.write_bytes(_colmap_bytes(LISTS))
     with pytest.raises(RdcError, match="holds 5 points"):
         read_vis(path, expected_points=6)
