@@ -1,7 +1,8 @@
 """Command-line entry points. Each module has `build_parser()` and `main(argv) -> int`.
 
-Every `main` is wrapped by `entry_point`, which turns an `RdcError` into a
-one-line message on stderr and exit status 2, without a traceback. A command line
+Every `main` is wrapped by `entry_point`, which keeps freed memory in the process
+(`rdc.memory`) and turns an `RdcError` into a one-line message on stderr and exit status
+2, without a traceback. A command line
 argparse refuses (a value outside its option's rule, `rdc.option_rules`) is returned
 as its exit status too (2), so that `main(argv)` always returns the script's status.
 """
@@ -14,6 +15,7 @@ import sys
 from collections.abc import Callable, Sequence
 
 from rdc.errors import NotBuiltError, RdcError
+from rdc.memory import keep_freed_memory
 
 EXIT_USER_ERROR = 2
 EXIT_NOT_BUILT = 3
@@ -26,6 +28,7 @@ def entry_point(main: MainFunction) -> MainFunction:
 
     @functools.wraps(main)
     def wrapped(argv: Sequence[str] | None = None) -> int:
+        keep_freed_memory()
         try:
             return main(argv)
         except NotBuiltError as error:
