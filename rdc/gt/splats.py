@@ -106,13 +106,15 @@ def create_splats(
     threshold_m: float,
     max_splat_size_m: float,
     corner_test: bool = False,
+    distance: MeshDistance | None = None,
 ) -> TriangleMesh:
     """The splats of the lidar points (N, 3) with unit normals that `mesh` does not represent.
 
     A point gets a splat when it is farther than `threshold_m` from the mesh
     (exact point-to-mesh distance; every point when there is no mesh), or, with
     `corner_test`, when a corner of its square is. Points with a non-finite
-    normal get none. Same frame for all inputs; metres.
+    normal get none. Same frame for all inputs; metres. `distance`: the mesh's
+    `MeshDistance`, when the caller already has it.
     """
     xyz = np.asarray(xyz, dtype=np.float64)
     normals = np.asarray(normals, dtype=np.float64)
@@ -123,7 +125,7 @@ def create_splats(
         far = usable.copy()
         distance = None
     else:
-        distance = MeshDistance(mesh)
+        distance = distance or MeshDistance(mesh)
         far = np.zeros(len(xyz), dtype=bool)
         candidates = np.flatnonzero(usable)
         far[candidates] = ~distance.within(xyz[candidates], threshold_m)
@@ -157,6 +159,7 @@ def reconstruction_splats(
     mesh: TriangleMesh | None,
     gap_m: float,
     max_half_size_m: float,
+    distance: MeshDistance | None = None,
 ) -> TriangleMesh:
     """Squares for the reconstructed surfaces that neither the lidar nor the mesh has.
 
@@ -172,6 +175,7 @@ def reconstruction_splats(
 
     Pass only trustworthy points (e.g. seen by 3 images or more): a stray
     point in front of a surface makes a small hole in its ground truth.
+    `distance`: the mesh's `MeshDistance`, when the caller already has it.
     """
     points = np.asarray(points, dtype=np.float64).reshape(-1, 3)
     viewpoints = np.asarray(viewpoints, dtype=np.float64).reshape(-1, 3)
@@ -186,7 +190,8 @@ def reconstruction_splats(
         candidates[np.flatnonzero(candidates)[np.isfinite(gap)]] = False
     if mesh is not None and len(mesh) and candidates.any():
         rows = np.flatnonzero(candidates)
-        candidates[rows[MeshDistance(mesh).within(points[rows], gap_m)]] = False
+        distance = distance or MeshDistance(mesh)
+        candidates[rows[distance.within(points[rows], gap_m)]] = False
     chosen = np.flatnonzero(candidates)
     logger.info(
         "%d of %d reconstructed points are farther than %g m from the lidar and its mesh",

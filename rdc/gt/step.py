@@ -39,6 +39,7 @@ sorted by image id.
 
 from __future__ import annotations
 
+import functools
 import logging
 from collections import defaultdict
 from dataclasses import dataclass, replace
@@ -51,6 +52,7 @@ from scipy.spatial import cKDTree
 
 from rdc.dataset.io import registration_scale
 from rdc.errors import RdcError
+from rdc.gt.distance import MeshDistance
 from rdc.gt.eth3d import Eth3d, Eth3dGroundTruth, eth3d_normals, eth3d_splats
 from rdc.gt.ground_truth import (
     FrameJob,
@@ -278,6 +280,11 @@ def occlusion_mesh(workspace: Workspace, opts: OcclusionStepOptions) -> list[Pat
     logger.info("occlusion mesh: %d triangles", len(mesh))
     outputs.append(workspace.occlusion_mesh)
 
+    @functools.cache
+    def mesh_distance() -> MeshDistance | None:
+        """The mesh's distance index, built once for both kinds of splats."""
+        return MeshDistance(mesh) if len(mesh) else None
+
     if opts.splats:
         if eth3d is not None:  # ETH3D's SplatCreator writes splats.ply
             splats = eth3d_splats(
@@ -291,6 +298,7 @@ def occlusion_mesh(workspace: Workspace, opts: OcclusionStepOptions) -> list[Pat
                 opts.splat_threshold,
                 opts.effective_max_splat_size,
                 corner_test=True,
+                distance=mesh_distance(),
             )
             write_mesh(workspace.splats, splats)
         logger.info("%d splats", len(splats) // 2)
@@ -310,6 +318,7 @@ def occlusion_mesh(workspace: Workspace, opts: OcclusionStepOptions) -> list[Pat
                 mesh,
                 2 * opts.splat_threshold,
                 opts.effective_max_splat_size,
+                distance=mesh_distance(),
             )
             write_mesh(workspace.reconstruction_splats, extra)
             logger.info("%d reconstruction splats", len(extra) // 2)
