@@ -34,7 +34,7 @@ if str(PROJECT_ROOT) not in sys.path:  # run from a checkout without installing 
     sys.path.insert(0, str(PROJECT_ROOT))
 
 from rdc.demo import run_demo, step_times  # noqa: E402
-from rdc.memory import keep_freed_memory  # noqa: E402
+from rdc.memory import configure_memory  # noqa: E402
 from rdc.options import PipelineOptions  # noqa: E402
 
 TARGETS = {
@@ -60,7 +60,7 @@ def _met(value: float | None, rule: tuple[str, float]) -> bool | None:
 
 
 def benchmark(out: Path, preset: str, seed: int, log: Path | None = None) -> dict[str, Any]:
-    kept = keep_freed_memory()  # as the scripts do (rdc.cli.entry_point)
+    memory = configure_memory()  # as the scripts do (rdc.cli.entry_point)
     cpu_before = _cpu_s()
     started = time.perf_counter()
     with contextlib.redirect_stdout(sys.stderr):  # the run's summary; stdout is the JSON
@@ -85,7 +85,7 @@ def benchmark(out: Path, preset: str, seed: int, log: Path | None = None) -> dic
         **figures,
         "total_cpu_s": round(_cpu_s() - cpu_before, 1),
         "total_s": round(time.perf_counter() - started, 1),
-        "freed_memory_kept": kept,
+        "memory_configured": memory,
         "frames_in_truth": overall["frames_in_truth"],
         "frames_localized": overall["frames_localized"],
         "frames_with_depth": overall["frames_with_depth"],

@@ -33,7 +33,7 @@ from typing import Any, Generic, TypeVar
 from tqdm import tqdm
 
 from rdc.errors import RdcError
-from rdc.memory import keep_freed_memory
+from rdc.memory import configure_memory
 
 logger = logging.getLogger(__name__)
 
@@ -90,7 +90,7 @@ def _max_rss_mb() -> float:
 def run_unit(function: Callable[[T], R], key: str, argument: T) -> Outcome[R]:
     """Run one unit where this is called (a worker or this process): its failure is an
     `Outcome`, not an exception, so that it names the unit and the worker."""
-    keep_freed_memory()
+    configure_memory()
     started = time.time()
     try:
         value = function(argument)

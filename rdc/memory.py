@@ -1,20 +1,23 @@
-"""Freed memory kept in the process for the next allocation (glibc's `mallopt`).
+"""Memory that is cheap to get: small pages for numpy, freed memory kept for the next use.
 
-glibc's malloc hands a large block (32 MiB or more, numpy's point arrays and depth
-buffers, pycolmap's image pyramids) straight back to the kernel when it is freed, and
-trims the top of its heap; the next block of that size is fresh memory again, each of
-its pages faulted in and zeroed on first touch. On a virtual machine that reports free
-pages to its host (virtio-balloon free page reporting, as on this project's 2-core
-machines), a fresh page can cost 50 microseconds: 500 MB allocated and touched took 2 to
-6 s there, against 0.1 s for memory the process already held. Step 9 on the small scene
-took 66 s instead of 92 with freed memory kept (`docs/sfm_profile.md`).
+Two defaults make fresh memory dear on Linux:
 
-`keep_freed_memory` tells malloc to serve every block from its heap (no block of its own
-mapping) and to give the heap back only past `TRIM_THRESHOLD` bytes free at its top. A
-process then holds the memory of its peak until it exits, a few percent above the peak
-itself (step 9: 2.4 GB against 2.2). Every script calls it (`rdc.cli.entry_point`), and
-so does a cluster worker before its first unit; forked processes inherit it. Set
-`RDC_RETURN_FREED_MEMORY=1` to keep malloc's defaults.
+- numpy asks for transparent huge pages on its large arrays (`madvise(MADV_HUGEPAGE)`).
+  Where the kernel's THP defrag setting is `madvise` (Debian's default), each huge page
+  fault may compact memory first, synchronously. On this project's 2-core virtual
+  machines 500 MB of new numpy array took 2 to 7 s to fill, against 0.2 s in small pages.
+- glibc's malloc hands a large block (32 MiB or more: point arrays, depth buffers,
+  image pyramids) straight back to the kernel when it is freed, so the next one is
+  faulted in and zeroed again, page by page.
+
+`configure_memory` turns numpy's huge page advice off and tells malloc to serve every
+block from its heap and to give the heap back only past `TRIM_THRESHOLD` free bytes at
+its top. A process then holds the memory of its peak until it exits, a few percent above
+the peak itself. Step 9 on the small scene (medians of 2, one setting after the other):
+84.4 s with both defaults, 68.9 s with freed memory kept, 54.5 s without huge pages, 52.1 s
+with both changes (2.4 GB resident at most, against 2.1). Every script calls it
+(`rdc.cli.entry_point`), and so does a cluster worker before its first unit; forked
+processes inherit it. `RDC_MEMORY_DEFAULTS=1` keeps numpy's and malloc's defaults.
 """
 
 from __future__ import annotations
@@ -25,6 +28,8 @@ import logging
 import os
 import sys
 
+import numpy as np
+
 logger = logging.getLogger(__name__)
 
 M_TRIM_THRESHOLD = -1
@@ -32,20 +37,22 @@ M_MMAP_MAX = -4
 TRIM_THRESHOLD = 2**31 - 1
 """Free bytes at the top of the heap past which malloc gives them back (mallopt's
 largest: an int)."""
-ENVIRONMENT = "RDC_RETURN_FREED_MEMORY"
+ENVIRONMENT = "RDC_MEMORY_DEFAULTS"
 
-_kept = False
+_configured = False
 
 
-def keep_freed_memory() -> bool:
-    """Make this process's malloc keep freed memory (module docstring); True when it does.
-
-    Idempotent; does nothing (False) off glibc or with `RDC_RETURN_FREED_MEMORY=1`."""
-    global _kept
-    if _kept:
-        return True
-    if os.environ.get(ENVIRONMENT, "") not in ("", "0") or not sys.platform.startswith("linux"):
+def _numpy_small_pages() -> bool:
+    """numpy's huge page advice off (what `NUMPY_MADVISE_HUGEPAGE=0` does at its import)."""
+    core = getattr(np, "_core", None) or getattr(np, "core", None)
+    set_advice = getattr(getattr(core, "multiarray", None), "_set_madvise_hugepage", None)
+    if set_advice is None:
         return False
+    set_advice(False)
+    return True
+
+
+def _malloc_keeps_freed_memory() -> bool:
     try:
         libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6")
         mallopt = libc.mallopt
@@ -53,8 +60,23 @@ def keep_freed_memory() -> bool:
         return False
     mallopt.argtypes = [ctypes.c_int, ctypes.c_int]
     mallopt.restype = ctypes.c_int
-    if mallopt(M_MMAP_MAX, 0) != 1 or mallopt(M_TRIM_THRESHOLD, TRIM_THRESHOLD) != 1:
-        logger.debug("mallopt refused: freed memory goes back to the system")
+    return bool(mallopt(M_MMAP_MAX, 0) == 1 and mallopt(M_TRIM_THRESHOLD, TRIM_THRESHOLD) == 1)
+
+
+def configure_memory() -> bool:
+    """Small pages for numpy, freed memory kept by malloc (module docstring); True when
+    both are set. Idempotent; does nothing (False) off Linux or with
+    `RDC_MEMORY_DEFAULTS=1`."""
+    global _configured
+    if _configured:
+        return True
+    if os.environ.get(ENVIRONMENT, "") not in ("", "0") or not sys.platform.startswith("linux"):
         return False
-    _kept = True
-    return True
+    small_pages = _numpy_small_pages()
+    kept = _malloc_keeps_freed_memory()
+    if not (small_pages and kept):
+        logger.debug(
+            "memory: numpy small pages %s, malloc keeps freed memory %s", small_pages, kept
+        )
+    _configured = small_pages and kept
+    return _configured

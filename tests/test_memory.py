@@ -1,4 +1,4 @@
-"""Freed memory kept in the process (`rdc.memory`), seen from the process's resident size."""
+"""`rdc.memory`: numpy's huge page advice off, freed memory kept, seen from the process."""
 
 from __future__ import annotations
 
@@ -15,16 +15,18 @@ from rdc.memory import ENVIRONMENT
 # resident memory (MB) before, with the block, and after its release.
 PROBE = """
 import json, numpy as np
-from rdc.memory import keep_freed_memory
+from numpy._core import multiarray
+from rdc.memory import configure_memory
 def rss():
     with open("/proc/self/statm") as f:
         return int(f.read().split()[1]) * 4096 / 1e6
-kept = keep_freed_memory()
+kept = configure_memory()
 before = rss()
 block = np.ones(25_000_000)
 held = rss()
 del block
-print(json.dumps({"kept": kept, "before": before, "held": held, "after": rss()}))
+huge = multiarray._get_madvise_hugepage()
+print(json.dumps({"kept": kept, "huge": huge, "before": before, "held": held, "after": rss()}))
 """
 
 
@@ -44,6 +46,7 @@ pytestmark = pytest.mark.skipif(
 def test_freed_memory_stays_in_the_process() -> None:
     figures = probe(**{ENVIRONMENT: "0"})
     assert figures["kept"] is True
+    assert figures["huge"] is False
     assert figures["held"] - figures["before"] > 150
     assert figures["after"] > figures["held"] - 20  # not given back
 
@@ -51,5 +54,6 @@ def test_freed_memory_stays_in_the_process() -> None:
 def test_the_environment_keeps_mallocs_defaults() -> None:
     figures = probe(**{ENVIRONMENT: "1"})
     assert figures["kept"] is False
+    assert figures["huge"] is True  # numpy's default on Linux 4.6 and later
     assert figures["held"] - figures["before"] > 150
     assert figures["after"] < figures["before"] + 20  # given back at once

@@ -1,6 +1,6 @@
 """Command-line entry points. Each module has `build_parser()` and `main(argv) -> int`.
 
-Every `main` is wrapped by `entry_point`, which keeps freed memory in the process
+Every `main` is wrapped by `entry_point`, which makes memory cheap to get
 (`rdc.memory`) and turns an `RdcError` into a one-line message on stderr and exit status
 2, without a traceback. A command line
 argparse refuses (a value outside its option's rule, `rdc.option_rules`) is returned
@@ -15,7 +15,7 @@ import sys
 from collections.abc import Callable, Sequence
 
 from rdc.errors import NotBuiltError, RdcError
-from rdc.memory import keep_freed_memory
+from rdc.memory import configure_memory
 
 EXIT_USER_ERROR = 2
 EXIT_NOT_BUILT = 3
@@ -28,7 +28,7 @@ def entry_point(main: MainFunction) -> MainFunction:
 
     @functools.wraps(main)
     def wrapped(argv: Sequence[str] | None = None) -> int:
-        keep_freed_memory()
+        configure_memory()
         try:
             return main(argv)
         except NotBuiltError as error:
