@@ -80,6 +80,11 @@ class GlobalAdjustment(StrEnum):
     COLMAP = "colmap"
 
 
+class SiftExtractor(StrEnum):
+    OPENCV = "opencv"
+    COLMAP = "colmap"
+
+
 class DenseMethod(StrEnum):
     AUTO = "auto"
     CPU = "cpu"
@@ -415,6 +420,16 @@ class PipelineOptions:
         False,
         PHOTOGRAMMETRY,
         "Let the mapper build several models and keep the one with the most images.",
+    )
+    sift_extractor: SiftExtractor = _opt(
+        SiftExtractor.OPENCV,
+        PHOTOGRAMMETRY,
+        "Who finds the SIFT features on a CPU: opencv (OpenCV's SIFT with COLMAP's settings, "
+        "written as COLMAP's features: 2.5 times faster) or colmap (COLMAP's own, as the "
+        "original). A --colmap executable, a CUDA pycolmap and --more_sift_features use "
+        "COLMAP's.",
+        type=SiftExtractor,
+        choices=list(SiftExtractor),
     )
     more_sift_features: bool = _opt(
         False,

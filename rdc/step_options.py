@@ -33,6 +33,7 @@ from rdc.options import (
     NormalsMethod,
     PipelineOptions,
     RegistrationMethod,
+    SiftExtractor,
     VideoMatching,
 )
 
@@ -165,6 +166,7 @@ class ThoroughStepOptions(SfmStepOptions):
     multiple_models: bool
     global_adjustment: GlobalAdjustment
     more_sift_features: bool
+    sift_extractor: SiftExtractor
     guided_matching: bool
 
 
@@ -179,6 +181,7 @@ class LocalizationStepOptions(SfmStepOptions):
 
     generic_model: str
     more_sift_features: bool
+    sift_extractor: SiftExtractor
     video_matching: VideoMatching
     video_sift_doubling_below: int
     lowfps: int
@@ -294,6 +297,7 @@ class NewPicturesStepOptions(StepOptions):
     raw_ext: tuple[str, ...]
     generic_model: str
     more_sift_features: bool
+    sift_extractor: SiftExtractor
 
 
 @dataclass(frozen=True, kw_only=True, slots=True)

@@ -70,7 +70,7 @@ from rdc.media.extraction import extract_frames
 from rdc.media.lists import read_list
 from rdc.media.metadata import read_video_metadata
 from rdc.media.sky import generate_sky_masks
-from rdc.options import VideoMatching
+from rdc.options import SiftExtractor, VideoMatching
 from rdc.sfm.align import merge_models
 from rdc.sfm.backend import (
     BundleOptions,
@@ -222,6 +222,7 @@ class VideoLocalizer:
                 camera_model=self.options.generic_model,
                 mask_root=self.workspace.masks,
                 more_features=self.options.more_sift_features,
+                opencv=self.options.sift_extractor is SiftExtractor.OPENCV,
                 first_octave=self._first_octave(root, names),
             ),
         )

@@ -43,6 +43,7 @@ from rdc.sfm.backend import (
 )
 from rdc.sfm.models import read_model, write_model
 from rdc.sfm.native_log import native_output_to_log
+from rdc.sfm.opencv_sift import SiftSettings, extract_into_database
 
 logger = logging.getLogger(__name__)
 
@@ -128,6 +129,9 @@ class PycolmapBackend:
     ) -> None:
         names = images_to_extract(image_root, image_names)
         forget_empty_features(database, names)
+        if options.opencv and not options.more_features and self.device is pycolmap.Device.cpu:
+            self._extract_by_opencv(database, image_root, names, options)
+            return
         extraction = pycolmap.FeatureExtractionOptions()
         extraction.num_threads = options.num_threads
         extraction.max_image_size = options.max_image_size
@@ -159,6 +163,46 @@ class PycolmapBackend:
             logger.warning(
                 "%d image(s) gave no features (unreadable, or blank), e.g. %s",
                 len(without),
+                without[0],
+            )
+        ensure_descriptors(database)
+
+    def _extract_by_opencv(
+        self, database: Path, image_root: Path, names: list[str], options: ExtractionOptions
+    ) -> None:
+        """The rows and cameras by COLMAP's image reader, the features by OpenCV
+        (`rdc.sfm.opencv_sift`)."""
+        reader = pycolmap.ImageReaderOptions()
+        reader.camera_model = options.camera_model
+        logger.info("extracting features of %d images (OpenCV SIFT)", len(names))
+        with pycolmap.Database.open(database):  # import_images wants the file there
+            pass
+        with native_output_to_log():
+            pycolmap.import_images(
+                database,
+                image_root,
+                camera_mode=pycolmap.CameraMode.PER_FOLDER,
+                image_names=names,
+                options=reader,
+            )
+        unreadable = extract_into_database(
+            database,
+            image_root,
+            names,
+            SiftSettings(
+                max_num_features=options.max_num_features,
+                first_octave=options.first_octave,
+                max_image_size=options.max_image_size,
+            ),
+            mask_root=options.mask_root,
+            num_threads=options.num_threads,
+        )
+        without = images_without_features(database, names)
+        if without:
+            logger.warning(
+                "%d image(s) gave no features (%d unreadable, the others blank), e.g. %s",
+                len(without),
+                len(unreadable),
                 without[0],
             )
         ensure_descriptors(database)
