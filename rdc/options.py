@@ -421,13 +421,15 @@ class PipelineOptions:
         PHOTOGRAMMETRY,
         "Let the mapper build several models and keep the one with the most images.",
     )
-    sift_extractor: SiftExtractor = _opt(
+    video_sift_extractor: SiftExtractor = _opt(
         SiftExtractor.OPENCV,
         PHOTOGRAMMETRY,
-        "Who finds the SIFT features on a CPU: opencv (OpenCV's SIFT with COLMAP's settings, "
-        "written as COLMAP's features: 2.5 times faster) or colmap (COLMAP's own, as the "
-        "original). A --colmap executable, a CUDA pycolmap and --more_sift_features use "
-        "COLMAP's.",
+        "Who finds step 6's SIFT features in the video frames on a CPU: opencv (OpenCV's "
+        "SIFT with COLMAP's settings, written as COLMAP's features, which they match: "
+        "extraction 2.5 times faster) or colmap (COLMAP's own, as the original). Step 4 "
+        "and the pictures always use COLMAP's (with OpenCV's in step 4 too, the tiny "
+        "scene's depth was 0.38 percent off instead of 0.22); so do a --colmap executable, "
+        "a CUDA pycolmap and --more_sift_features.",
         type=SiftExtractor,
         choices=list(SiftExtractor),
     )

@@ -166,7 +166,6 @@ class ThoroughStepOptions(SfmStepOptions):
     multiple_models: bool
     global_adjustment: GlobalAdjustment
     more_sift_features: bool
-    sift_extractor: SiftExtractor
     guided_matching: bool
 
 
@@ -181,7 +180,7 @@ class LocalizationStepOptions(SfmStepOptions):
 
     generic_model: str
     more_sift_features: bool
-    sift_extractor: SiftExtractor
+    video_sift_extractor: SiftExtractor
     video_matching: VideoMatching
     video_sift_doubling_below: int
     lowfps: int
@@ -297,7 +296,6 @@ class NewPicturesStepOptions(StepOptions):
     raw_ext: tuple[str, ...]
     generic_model: str
     more_sift_features: bool
-    sift_extractor: SiftExtractor
 
 
 @dataclass(frozen=True, kw_only=True, slots=True)

@@ -50,7 +50,7 @@ from rdc.media.pictures import (
     write_skipped_list,
 )
 from rdc.media.sky import generate_sky_masks
-from rdc.options import SiftExtractor, default_of
+from rdc.options import default_of
 from rdc.sfm.backend import ExtractionOptions
 from rdc.sfm.thorough import backend_for
 from rdc.step_options import NewPicturesStepOptions
@@ -206,7 +206,6 @@ def run(ctx: Context[NewPicturesStepOptions]) -> list[Path]:
                 camera_model=options.generic_model,
                 mask_root=workspace.masks,
                 more_features=options.more_sift_features,
-                opencv=options.sift_extractor is SiftExtractor.OPENCV,
             ),
         )
 

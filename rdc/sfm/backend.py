@@ -34,9 +34,9 @@ class ExtractionOptions:
     """Masks folder: the mask of `rel/x.jpg` is `<mask_root>/rel/x.jpg.png`."""
     more_features: bool = False
     """Domain-size pooling and affine shape (`--more_sift_features`): more matches, slower."""
-    opencv: bool = True
-    """OpenCV's SIFT on a CPU (`--sift_extractor opencv`, `rdc.sfm.opencv_sift`), not
-    COLMAP's; ignored by a COLMAP executable, on a GPU and with `more_features`."""
+    opencv: bool = False
+    """OpenCV's SIFT on a CPU (`rdc.sfm.opencv_sift`; step 6's `--video_sift_extractor`),
+    not COLMAP's; ignored by a COLMAP executable, on a GPU and with `more_features`."""
     max_num_features: int = 8192
     max_image_size: int = 3200
     first_octave: int = -1

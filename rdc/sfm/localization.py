@@ -222,7 +222,7 @@ class VideoLocalizer:
                 camera_model=self.options.generic_model,
                 mask_root=self.workspace.masks,
                 more_features=self.options.more_sift_features,
-                opencv=self.options.sift_extractor is SiftExtractor.OPENCV,
+                opencv=self.options.video_sift_extractor is SiftExtractor.OPENCV,
                 first_octave=self._first_octave(root, names),
             ),
         )

@@ -30,7 +30,7 @@ from rdc.frames import cam_from_world_from_ned_quat
 from rdc.fsutil import atomic_path
 from rdc.layout import VIDEOS, Workspace
 from rdc.media.metadata import QUATERNION_COLUMNS, read_video_metadata
-from rdc.options import GlobalAdjustment, MatchMethod, SiftExtractor
+from rdc.options import GlobalAdjustment, MatchMethod
 from rdc.sfm.align import georegister, read_georef
 from rdc.sfm.backend import (
     BundleOptions,
@@ -206,7 +206,6 @@ def thorough_photogrammetry(workspace: Workspace, options: ThoroughStepOptions) 
             camera_model=options.generic_model,
             mask_root=workspace.masks,
             more_features=options.more_sift_features,
-            opencv=options.sift_extractor is SiftExtractor.OPENCV,
         ),
     )
     matching = MatchingOptions(

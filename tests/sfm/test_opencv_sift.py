@@ -110,3 +110,26 @@ def test_opencv_features_match_colmaps(tmp_path: Path) -> None:
         second = db.read_image_with_name("b/0.png").image_id
         geometry = db.read_two_view_geometry(first, second)
     assert len(geometry.inlier_matches) > 200
+
+
+def test_the_backend_writes_opencvs_features_with_their_mask(tmp_path: Path) -> None:
+    root, masks = tmp_path / "images", tmp_path / "masks"
+    (root / "cam").mkdir(parents=True)
+    (masks / "cam").mkdir(parents=True)
+    gray = textured((480, 320), 4)
+    cv2.imwrite(str(root / "cam/0.png"), gray)
+    mask = np.full(gray.shape, 255, np.uint8)
+    mask[:120] = 0
+    cv2.imwrite(str(masks / "cam/0.png.png"), mask)
+    database = tmp_path / "db.db"
+    options = ExtractionOptions(opencv=True, mask_root=masks, first_octave=0)
+    PycolmapBackend().extract_features(database, root, ["cam/0.png"], options)
+    with pycolmap.Database.open(database) as db:
+        image = db.read_image_with_name("cam/0.png")
+        keypoints = db.read_keypoints(image.image_id)
+        descriptors = db.read_descriptors(image.image_id).data
+        camera = db.read_camera(image.camera_id)
+    expected = sift_features(gray, SiftSettings(first_octave=0), mask)
+    assert np.allclose(keypoints, expected.keypoints)
+    assert np.array_equal(descriptors, expected.descriptors)
+    assert (camera.width, camera.height) == (480, 320)
