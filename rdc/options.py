@@ -468,7 +468,7 @@ class PipelineOptions:
         1000,
         PHOTOGRAMMETRY,
         "CPU multi-view stereo: the largest image side matched (pixels); time and memory grow "
-        "with its square (1000: about 4 CPU s per 1080p image).",
+        "with its square (1000: about 2 CPU s per 1080p image).",
         type=int,
     )
     dense_neighbours: int = _opt(

@@ -136,20 +136,27 @@ def read_vis(path: Path | str, expected_points: int | None = None) -> Visibility
     return Visibility(offsets, data[is_index].astype(np.uint32))
 
 
+WRITE_POINTS = 1 << 20
+"""Points a `.vis` file is written by at a time: memory for a chunk, not the whole file."""
+
+
 def write_vis(path: Path | str, visibility: Visibility) -> Path:
-    """Write `visibility` as a COLMAP `.vis` file, atomically."""
+    """Write `visibility` as a COLMAP `.vis` file, atomically (`WRITE_POINTS` at a time)."""
     path = Path(path)
     n = len(visibility)
-    counts = visibility.counts
-    out = np.empty(n + len(visibility.image_indices), dtype="<u4")
-    count_positions = visibility.offsets[:-1] + np.arange(n)
-    is_index = np.ones(len(out), dtype=bool)
-    is_index[count_positions] = False
-    out[count_positions] = counts
-    out[is_index] = visibility.image_indices
+    counts, offsets = visibility.counts, visibility.offsets
     with atomic_path(path) as tmp, tmp.open("wb") as stream:
         stream.write(np.array([n], dtype="<u8").tobytes())
-        stream.write(out.tobytes())
+        for start in range(0, n, WRITE_POINTS):
+            stop = min(n, start + WRITE_POINTS)
+            first, last = int(offsets[start]), int(offsets[stop])
+            out = np.empty(stop - start + last - first, dtype="<u4")
+            count_positions = offsets[start:stop] - first + np.arange(stop - start)
+            is_index = np.ones(len(out), dtype=bool)
+            is_index[count_positions] = False
+            out[count_positions] = counts[start:stop]
+            out[is_index] = visibility.image_indices[first:last]
+            stream.write(out.tobytes())
     logger.debug("wrote visibility of %d points to %s", n, path)
     return path
 

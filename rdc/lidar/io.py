@@ -429,6 +429,23 @@ def cloud_ply_dtype(cloud: PointCloud) -> np.dtype:
     )
 
 
+_PLY_TYPES = {"i1": "char", "u1": "uchar", "i2": "short", "u2": "ushort", "i4": "int",
+              "u4": "uint", "f4": "float", "f8": "double"}  # fmt: skip
+WRITE_ROWS = 1 << 20
+"""Rows a PLY is written by at a time: memory for a chunk, not for the whole cloud again."""
+
+
+def ply_header(dtype: np.dtype, count: int, comments: Sequence[str] = ()) -> bytes:
+    """The header plyfile writes for a binary little-endian `vertex` element of `dtype`."""
+    lines = ["ply", "format binary_little_endian 1.0", *(f"comment {c}" for c in comments)]
+    lines.append(f"element vertex {count}")
+    for name in dtype.names or ():
+        kind = dtype[name]
+        lines.append(f"property {_PLY_TYPES[kind.str.lstrip('<>|=')]} {name}")
+    lines.append("end_header")
+    return ("\n".join(lines) + "\n").encode("ascii")
+
+
 def write_ply_record(path: Path | str, record: np.ndarray, *, comments: Sequence[str] = ()) -> Path:
     """Write a filled vertex record (`ply_dtype`) as binary little-endian PLY, atomically."""
     path = Path(path)
@@ -466,22 +483,28 @@ def write_ply(path: Path | str, cloud: PointCloud, *, comments: Sequence[str] = 
     cloud has normals; `red`, `green`, `blue` (uchar or ushort as stored) when it
     has colours; `intensity` when it has intensities. float64 positions are cast
     to float32 after checking that no position loses more than 1 mm
-    (`check_float32_fits`).
+    (`check_float32_fits`). The bytes plyfile writes, `WRITE_ROWS` rows at a time.
     """
     if cloud.xyz.dtype != np.float32:
         check_float32_fits(cloud.xyz)
-    record = np.empty(len(cloud), dtype=cloud_ply_dtype(cloud))
-    for i, axis in enumerate("xyz"):
-        record[axis] = cloud.xyz[:, i]
+    dtype = cloud_ply_dtype(cloud)
+    columns: list[tuple[str, np.ndarray]] = [(a, cloud.xyz[:, i]) for i, a in enumerate("xyz")]
     if cloud.normals is not None:
-        for i, axis in enumerate(("nx", "ny", "nz")):
-            record[axis] = cloud.normals[:, i]
+        columns += [(a, cloud.normals[:, i]) for i, a in enumerate(("nx", "ny", "nz"))]
     if cloud.colors is not None:
-        for i, channel in enumerate(("red", "green", "blue")):
-            record[channel] = cloud.colors[:, i]
+        columns += [(c, cloud.colors[:, i]) for i, c in enumerate(("red", "green", "blue"))]
     if cloud.intensity is not None:
-        record["intensity"] = cloud.intensity
-    for name, values in cloud.extra.items():
-        if name in (record.dtype.names or ()):
-            record[name] = values
-    return write_ply_record(path, record, comments=comments)
+        columns.append(("intensity", cloud.intensity))
+    columns += [(n, v) for n, v in cloud.extra.items() if n in (dtype.names or ())]
+    path = Path(path)
+    n = len(cloud)
+    record = np.empty(min(n, WRITE_ROWS), dtype=dtype)
+    with atomic_path(path) as tmp, tmp.open("wb") as stream:
+        stream.write(ply_header(dtype, n, comments))
+        for start in range(0, n, WRITE_ROWS):
+            part = record[: min(n - start, WRITE_ROWS)]
+            for name, values in columns:
+                part[name] = values[start : start + len(part)]
+            stream.write(part.tobytes())
+    logger.debug("wrote %d points to %s", n, path)
+    return path

@@ -25,6 +25,7 @@ from __future__ import annotations
 import contextlib
 import logging
 import os
+import threading
 from collections.abc import Iterator, Sequence
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
@@ -126,14 +127,28 @@ def _read(image_root: Path, mask_root: Path | None, name: str) -> tuple[np.ndarr
     return gray, mask
 
 
+_threads_lock = threading.Lock()
+_threads_users = 0
+_threads_before = 0
+
+
 @contextlib.contextmanager
-def _opencv_threads(count: int) -> Iterator[None]:
-    before = cv2.getNumThreads()
-    cv2.setNumThreads(count)
+def _one_opencv_thread() -> Iterator[None]:
+    """OpenCV on one thread inside (the images are the parallelism), its setting back after
+    the last user leaves (extractions in several threads at once share it)."""
+    global _threads_users, _threads_before
+    with _threads_lock:
+        if _threads_users == 0:
+            _threads_before = cv2.getNumThreads()
+            cv2.setNumThreads(1)
+        _threads_users += 1
     try:
         yield
     finally:
-        cv2.setNumThreads(before)
+        with _threads_lock:
+            _threads_users -= 1
+            if _threads_users == 0:
+                cv2.setNumThreads(_threads_before)
 
 
 def extract_into_database(
@@ -168,7 +183,7 @@ def extract_into_database(
         return sift_features(gray, settings, mask)
 
     unreadable = []
-    with _opencv_threads(1), ThreadPoolExecutor(threads) as pool:
+    with _one_opencv_thread(), ThreadPoolExecutor(threads) as pool:
         with pycolmap.Database.open(database) as db:
             for name, features in zip(todo, pool.map(work, todo), strict=True):
                 if features is None:

@@ -12,7 +12,15 @@ from plyfile import PlyData, PlyElement
 from rdc.errors import RdcError
 from rdc.lidar import io as lidar_io
 from rdc.lidar.cloud import PointCloud
-from rdc.lidar.io import read_cloud, read_las, read_ply, write_ply
+from rdc.lidar.io import (
+    cloud_ply_dtype,
+    ply_dtype,
+    read_cloud,
+    read_las,
+    read_ply,
+    write_ply,
+    write_ply_record,
+)
 
 VALID_FORMATS = {
     "1.1": (0, 1),
@@ -170,8 +178,36 @@ def test_failed_write_leaves_nothing(tmp_path: Path, monkeypatch: pytest.MonkeyP
 
     monkeypatch.setattr(PlyData, "write", explode)
     with pytest.raises(OSError, match="disk full"):
+        write_ply_record(tmp_path / "out.ply", np.zeros(3, dtype=ply_dtype()))
+    assert list(tmp_path.iterdir()) == []
+    monkeypatch.setattr(lidar_io, "ply_header", explode)  # fails with its file open
+    with pytest.raises(OSError, match="disk full"):
         write_ply(tmp_path / "out.ply", PointCloud(xyz=np.zeros((3, 3), dtype=np.float32)))
     assert list(tmp_path.iterdir()) == []
+
+
+def test_written_in_chunks_the_bytes_plyfile_writes(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    rng = np.random.default_rng(0)
+    n = 11
+    cloud = PointCloud(
+        xyz=rng.normal(size=(n, 3)),
+        colors=rng.integers(0, 65535, (n, 3)).astype(np.uint16),
+        intensity=rng.integers(0, 255, n).astype(np.uint8),
+        normals=rng.normal(size=(n, 3)).astype(np.float32),
+        extra={"gps_time": rng.normal(size=n), "class": rng.integers(0, 9, n).astype(np.int32)},
+    )
+    monkeypatch.setattr(lidar_io, "WRITE_ROWS", 4)
+    write_ply(tmp_path / "ours.ply", cloud, comments=["made by a test"])
+    record = np.empty(n, dtype=cloud_ply_dtype(cloud))
+    for name in record.dtype.names or ():
+        record[name] = PlyData.read(str(tmp_path / "ours.ply"))["vertex"][name]
+    write_ply_record(tmp_path / "plyfile.ply", record, comments=["made by a test"])
+    assert (tmp_path / "ours.ply").read_bytes() == (tmp_path / "plyfile.ply").read_bytes()
+    back = read_ply(tmp_path / "ours.ply")
+    assert np.allclose(back.xyz, cloud.xyz.astype(np.float32))
+    assert np.array_equal(back.colors, cloud.colors)
 
 
 def test_unknown_suffix(tmp_path: Path) -> None:

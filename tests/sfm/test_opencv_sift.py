@@ -122,6 +122,7 @@ def test_the_backend_writes_opencvs_features_with_their_mask(tmp_path: Path) -> 
     mask[:120] = 0
     cv2.imwrite(str(masks / "cam/0.png.png"), mask)
     database = tmp_path / "db.db"
+    threads_before = cv2.getNumThreads()
     options = ExtractionOptions(opencv=True, mask_root=masks, first_octave=0)
     PycolmapBackend().extract_features(database, root, ["cam/0.png"], options)
     with pycolmap.Database.open(database) as db:
@@ -133,3 +134,4 @@ def test_the_backend_writes_opencvs_features_with_their_mask(tmp_path: Path) -> 
     assert np.allclose(keypoints, expected.keypoints)
     assert np.array_equal(descriptors, expected.descriptors)
     assert (camera.width, camera.height) == (480, 320)
+    assert cv2.getNumThreads() == threads_before  # OpenCV's setting given back
