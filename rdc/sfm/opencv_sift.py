@@ -3,11 +3,13 @@
 COLMAP's CPU extractor (VLFeat's SIFT) took 0.28 CPU s for a 640x360 frame doubled and
 1.07 s for a 1024x768 picture on this project's machines; OpenCV's SIFT with COLMAP's
 settings (3 levels an octave, peak threshold 0.02 / 3 levels, edge threshold 10, sigma
-1.6, the image doubled first) 0.11 and 0.40 s, for 95 percent as many features, 78
-percent of them within 0.2 pixel of one of COLMAP's. Its features are made COLMAP's:
+1.6, the image doubled first) 0.11 and 0.40 s, for 85 to 95 percent as many features
+(the others COLMAP's alone finds). Its features are made COLMAP's:
 
-- positions in COLMAP's convention (a pixel's centre at +0.5): OpenCV's doubling puts
-  its keypoints 0.25 pixel up and left of VLFeat's, measured on the small scene's frames;
+- positions in COLMAP's convention (a pixel's centre at +0.5). With OpenCV's precise
+  doubling (`enable_precise_upscale`) 96 percent of its keypoints on the small scene's
+  frames lie within 0.1 pixel of one of COLMAP's; with its default bilinear doubling
+  65 percent, 0.25 pixel off on average;
 - scale (sigma) half OpenCV's keypoint size, orientation in radians;
 - descriptors RootSIFT (`Normalization.L1_ROOT`: L1-normalised, square root) times 512 as
   bytes. OpenCV's descriptor layout is COLMAP's: the descriptors of keypoints found by
@@ -40,8 +42,9 @@ logger = logging.getLogger(__name__)
 CONTRAST_THRESHOLD = 0.02
 """OpenCV's threshold on the DoG over its 3 levels an octave: 0.0067, COLMAP's peak
 threshold (OpenCV's default, 0.04, finds a third fewer features)."""
-DOUBLED_OFFSET = 0.25
-"""OpenCV's keypoints on a doubled image, to COLMAP's positions (pixels)."""
+DOUBLED_OFFSET = 0.5
+"""OpenCV's keypoints (a pixel's centre at 0) to COLMAP's positions (at 0.5), with its
+precise doubling."""
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -79,6 +82,7 @@ def _detector(max_num_features: int) -> cv2.SIFT:
         contrastThreshold=CONTRAST_THRESHOLD,
         edgeThreshold=10,
         sigma=1.6,
+        enable_precise_upscale=True,
     )
 
 

@@ -41,8 +41,10 @@ def colmap_features(gray: np.ndarray, octave: int) -> tuple[np.ndarray, np.ndarr
     return np.array(table), np.asarray(descriptors.data, dtype=np.float32)
 
 
-@pytest.mark.parametrize("octave", [-1, 0])
-def test_the_features_are_colmaps(octave: int) -> None:
+@pytest.mark.parametrize(("octave", "precise"), [(-1, 0.9), (0, 0.3)])
+def test_the_features_are_colmaps(octave: int, precise: float) -> None:
+    """`precise`: the share of keypoints within 0.1 pixel of one of COLMAP's (at octave 0
+    the halved image's scale space is COLMAP's up to interpolation)."""
     gray = textured((640, 360), 0)
     theirs, their_descriptors = colmap_features(gray, octave)
     ours = sift_features(gray, SiftSettings(first_octave=octave))
@@ -50,7 +52,7 @@ def test_the_features_are_colmaps(octave: int) -> None:
     distance, nearest = cKDTree(theirs[:, :2]).query(ours.keypoints[:, :2])
     same = distance < 1.0
     assert same.mean() > 0.7
-    assert (distance < 0.3).mean() > 0.3
+    assert (distance < 0.1).mean() > precise
     offset = np.median(theirs[nearest[same], :2] - ours.keypoints[same, :2], axis=0)
     assert np.abs(offset).max() < 0.05  # COLMAP's pixel convention
     sigma = np.hypot(ours.keypoints[:, 2], ours.keypoints[:, 4])
