@@ -30,8 +30,8 @@ def build_parser() -> argparse.ArgumentParser:
         "--demo_preset",
         choices=("tiny", "small"),
         default="small",
-        help="Scene of the demo: small (5 videos; about 40 minutes with its generation on 2 "
-        "busy cores) or tiny (2 videos; about 6 minutes).",
+        help="Scene of the demo: small (5 videos; about 13 minutes with its generation on 2 "
+        "idle cores) or tiny (2 videos; about 3 minutes).",
     )
     demo.add_argument(
         "--demo_seed",
