@@ -79,8 +79,8 @@ from rdc.sfm.pycolmap_backend import (
     PycolmapBackend,
     _complete_masks,
     ensure_descriptors,
+    finish_extraction,
     forget_empty_features,
-    images_without_features,
 )
 
 logger = logging.getLogger(__name__)
@@ -313,14 +313,7 @@ class ColmapBackend:
             logger.info("extracting features of %d images with COLMAP", len(names))
             self._run("feature_extractor", *args)
         complete_for_pycolmap(database)
-        without = images_without_features(database, names)
-        if without:
-            logger.warning(
-                "%d image(s) gave no features (unreadable, or blank), e.g. %s",
-                len(without),
-                without[0],
-            )
-        ensure_descriptors(database)
+        finish_extraction(database, names)
 
     # ---------------------------------------------------------------- matching
 

@@ -163,10 +163,10 @@ def extract_into_database(
     *,
     mask_root: Path | None = None,
     num_threads: int = -1,
-) -> list[str]:
+) -> None:
     """Features of the images `names` (relative to `image_root`, with rows in `database`)
     that have none yet, written into it; an image per thread (`num_threads`, -1: one per
-    CPU), OpenCV itself on one. Returns the names it could not read."""
+    CPU), OpenCV itself on one. An image it cannot read gets none (the caller warns)."""
     threads = num_threads if num_threads > 0 else max(1, len(os.sched_getaffinity(0)))
     with pycolmap.Database.open(database) as db:
         ids = {}
@@ -186,12 +186,10 @@ def extract_into_database(
             mask = cv2.resize(mask, gray.shape[::-1], interpolation=cv2.INTER_NEAREST)
         return sift_features(gray, settings, mask)
 
-    unreadable = []
     with _one_opencv_thread(), ThreadPoolExecutor(threads) as pool:
         with pycolmap.Database.open(database) as db:
             for name, features in zip(todo, pool.map(work, todo), strict=True):
                 if features is None:
-                    unreadable.append(name)
                     continue
                 db.write_keypoints(ids[name], features.keypoints)
                 db.write_descriptors(
@@ -206,4 +204,3 @@ def extract_into_database(
         settings.first_octave,
         threads,
     )
-    return unreadable

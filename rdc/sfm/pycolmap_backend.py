@@ -112,6 +112,19 @@ def images_without_features(database: Path, names: Sequence[str]) -> list[str]:
         return without
 
 
+def finish_extraction(database: Path, names: Sequence[str]) -> None:
+    """After an extraction: a warning naming the images of `names` that gave no features,
+    and empty features for every row without (`ensure_descriptors`)."""
+    without = images_without_features(database, names)
+    if without:
+        logger.warning(
+            "%d image(s) gave no features (unreadable, or blank), e.g. %s",
+            len(without),
+            without[0],
+        )
+    ensure_descriptors(database)
+
+
 class PycolmapBackend:
     name = "pycolmap"
 
@@ -131,7 +144,14 @@ class PycolmapBackend:
         forget_empty_features(database, names)
         if options.opencv and not options.more_features and self.device is pycolmap.Device.cpu:
             self._extract_by_opencv(database, image_root, names, options)
-            return
+        else:
+            self._extract_by_colmap(database, image_root, names, options)
+        finish_extraction(database, names)
+
+    def _extract_by_colmap(
+        self, database: Path, image_root: Path, names: list[str], options: ExtractionOptions
+    ) -> None:
+        """COLMAP's extractor: the rows, cameras and features."""
         extraction = pycolmap.FeatureExtractionOptions()
         extraction.num_threads = options.num_threads
         extraction.max_image_size = options.max_image_size
@@ -158,14 +178,6 @@ class PycolmapBackend:
                     extraction_options=extraction,
                     device=self.device,
                 )
-        without = images_without_features(database, names)
-        if without:
-            logger.warning(
-                "%d image(s) gave no features (unreadable, or blank), e.g. %s",
-                len(without),
-                without[0],
-            )
-        ensure_descriptors(database)
 
     def _extract_by_opencv(
         self, database: Path, image_root: Path, names: list[str], options: ExtractionOptions
@@ -185,7 +197,7 @@ class PycolmapBackend:
                 image_names=names,
                 options=reader,
             )
-        unreadable = extract_into_database(
+        extract_into_database(
             database,
             image_root,
             names,
@@ -197,15 +209,6 @@ class PycolmapBackend:
             mask_root=options.mask_root,
             num_threads=options.num_threads,
         )
-        without = images_without_features(database, names)
-        if without:
-            logger.warning(
-                "%d image(s) gave no features (%d unreadable, the others blank), e.g. %s",
-                len(without),
-                len(unreadable),
-                without[0],
-            )
-        ensure_descriptors(database)
 
     # ---------------------------------------------------------------- matching
 
