@@ -20,6 +20,7 @@ import os
 import sys
 import threading
 from collections.abc import Iterator
+from dataclasses import dataclass
 
 
 def keep_native_logs_off_disk() -> None:
@@ -31,9 +32,21 @@ def keep_native_logs_off_disk() -> None:
         levels.set_log_destination(level, "")
 
 
-@contextlib.contextmanager
-def native_output_to_log(name: str = "pycolmap") -> Iterator[None]:
-    keep_native_logs_off_disk()
+@dataclass
+class _Redirection:
+    """File descriptors 1 and 2 sent into a pipe, and the thread logging its lines."""
+
+    saved: dict[int, int]
+    write_fd: int
+    pump: threading.Thread
+    users: int = 0
+
+
+_lock = threading.Lock()
+_active: _Redirection | None = None
+
+
+def _redirect(name: str) -> _Redirection:
     logger = logging.getLogger(f"rdc.external.{name}")
     sys.stdout.flush()
     sys.stderr.flush()
@@ -47,15 +60,38 @@ def native_output_to_log(name: str = "pycolmap") -> Iterator[None]:
 
     thread = threading.Thread(target=pump, daemon=True)
     thread.start()
+    for fd in (1, 2):
+        os.dup2(write_fd, fd)
+    return _Redirection(saved, write_fd, thread)
+
+
+def _restore(redirection: _Redirection) -> None:
+    sys.stdout.flush()
+    sys.stderr.flush()
+    for fd, copy in redirection.saved.items():
+        os.dup2(copy, fd)
+        os.close(copy)
+    os.close(redirection.write_fd)
+    redirection.pump.join(timeout=10)
+
+
+@contextlib.contextmanager
+def native_output_to_log(name: str = "pycolmap") -> Iterator[None]:
+    """Inside, what native code prints goes to the `rdc.external.<name>` logger (module
+    docstring). Threads may be inside at once (two videos localized together): the first
+    to enter redirects, the last to leave restores, and the lines go to the first's logger."""
+    global _active
+    keep_native_logs_off_disk()
+    with _lock:
+        if _active is None:
+            _active = _redirect(name)
+        _active.users += 1
     try:
-        for fd in (1, 2):
-            os.dup2(write_fd, fd)
         yield
     finally:
-        sys.stdout.flush()
-        sys.stderr.flush()
-        for fd, copy in saved.items():
-            os.dup2(copy, fd)
-            os.close(copy)
-        os.close(write_fd)
-        thread.join(timeout=10)
+        with _lock:
+            assert _active is not None
+            _active.users -= 1
+            if _active.users == 0:
+                _restore(_active)
+                _active = None
