@@ -129,19 +129,29 @@ def _grow(
 ) -> BoolArray:
     """Grow `sky` pixel by pixel (up to `steps`) into `allowed` pixels whose colour is within
     `tolerance` of the mean colour of their sky neighbours (3x3): the smooth band along
-    the horizon that the texture test left out, never across an edge."""
+    the horizon that the texture test left out, never across an edge. Each step looks only
+    at the ring's bounding box and a pixel around it (the same result, at a fraction of
+    the cost: the ring is a thin band)."""
     kernel = np.ones((3, 3), np.uint8)
+    sky = sky.copy()
+    h, w = sky.shape
     for _ in range(steps):
         ring = cv2.dilate(sky.astype(np.uint8), kernel).astype(bool) & ~sky & allowed
-        if not ring.any():
+        rows, cols = np.flatnonzero(ring.any(axis=1)), np.flatnonzero(ring.any(axis=0))
+        if not len(rows):
             break
-        weight = np.asarray(cv2.blur(sky.astype(np.float32), (3, 3)), np.float32)
-        total = np.asarray(cv2.blur(rgb * sky[..., None].astype(np.float32), (3, 3)), np.float32)
+        box = (
+            slice(max(rows[0] - 1, 0), min(rows[-1] + 2, h)),
+            slice(max(cols[0] - 1, 0), min(cols[-1] + 2, w)),
+        )
+        part = sky[box].astype(np.float32)
+        weight = np.asarray(cv2.blur(part, (3, 3)), np.float32)
+        total = np.asarray(cv2.blur(rgb[box] * part[..., None], (3, 3)), np.float32)
         mean = total / np.maximum(weight, 1e-6)[..., None]
-        close = ring & (np.linalg.norm(rgb - mean, axis=-1) <= tolerance)
+        close = ring[box] & (np.linalg.norm(rgb[box] - mean, axis=-1) <= tolerance)
         if not close.any():
             break
-        sky = sky | close
+        sky[box] |= close
     return sky
 
 
