@@ -11,7 +11,13 @@ import pytest
 from rdc.cli import EXIT_USER_ERROR
 from rdc.cli import generate_sky_masks as cli
 from rdc.errors import RdcError
-from rdc.media.sky import detect_sky_classical, generate_sky_masks, mask_from_sky, mask_path_for
+from rdc.media.sky import (
+    _grow,
+    detect_sky_classical,
+    generate_sky_masks,
+    mask_from_sky,
+    mask_path_for,
+)
 
 
 def sky_image(width: int = 160, height: int = 120, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
@@ -40,6 +46,41 @@ def iou(a: np.ndarray, b: np.ndarray) -> float:
 def test_classical_detector_finds_the_sky() -> None:
     scores = [iou(detect_sky_classical(img), truth) for img, truth in map(sky_image, [160] * 3)]
     assert min(scores) > 0.95
+
+
+def _grow_whole_image(
+    sky: np.ndarray, rgb: np.ndarray, allowed: np.ndarray, steps: int, tolerance: float
+) -> np.ndarray:
+    """The growth along the horizon computed over the whole image at each step."""
+    kernel = np.ones((3, 3), np.uint8)
+    for _ in range(steps):
+        ring = cv2.dilate(sky.astype(np.uint8), kernel).astype(bool) & ~sky & allowed
+        weight = cv2.blur(sky.astype(np.float32), (3, 3))
+        total = cv2.blur(rgb * sky[..., None].astype(np.float32), (3, 3))
+        close = ring & (
+            np.linalg.norm(rgb - total / np.maximum(weight, 1e-6)[..., None], axis=-1) <= tolerance
+        )
+        if not close.any():
+            break
+        sky = sky | close
+    return sky
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_the_growth_in_the_rings_box_is_the_growth_over_the_whole_image(seed: int) -> None:
+    """On noisy colours, where a neighbour more or less changes which pixels join."""
+    rng = np.random.default_rng(seed)
+    height, width = 90, 120
+    rgb = (0.5 + 0.2 * rng.random((height, width, 3))).astype(np.float32)
+    rows = np.arange(height)[:, None]
+    skyline = 30 + 10 * np.sin(np.arange(width) / 9 + seed)
+    start = (rows < skyline[None, :]) & (rng.random((height, width)) < 0.9)
+    start[:, : 3 * (seed % 2)] = False  # a sky that does not reach the left border
+    allowed = rng.random((height, width)) < 0.95
+    for steps, tolerance in ((12, 0.12), (4, 0.2)):
+        grown = _grow(start, rgb, allowed, steps, tolerance)
+        assert np.array_equal(grown, _grow_whole_image(start, rgb, allowed, steps, tolerance))
+        assert grown.sum() > start.sum() + 100
 
 
 def test_no_sky_when_looking_down() -> None:
