@@ -39,6 +39,15 @@ class OcclusionScene:
             faces = np.ascontiguousarray(mesh.faces, dtype=np.int32)
             embree_mesh.TriangleMesh(self._scene, vertices, faces)
             self._keep.append(TriangleMesh(vertices, faces))
+        # Embree builds its tree at the first ray: here, once, rather than in each process
+        # forked to render frames (which would each build their own: 2.3 CPU s for the
+        # small demo's 1.8 million triangles, per process and video)
+        self.cast(np.zeros(3), np.array([[0.0, 0.0, 1.0]]))
+
+    @property
+    def built(self) -> bool:
+        """Embree's tree is built (always, once constructed: see `__init__`)."""
+        return self._scene is None or bool(self._scene.is_committed)
 
     def cast(
         self,

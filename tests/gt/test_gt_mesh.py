@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import multiprocessing
 from pathlib import Path
 
 import numpy as np
@@ -84,6 +85,30 @@ def test_raycast_depth_and_max_depth() -> None:
     np.testing.assert_allclose(scene.cast(np.zeros(3), directions), [5, 5, np.inf], atol=1e-6)
     np.testing.assert_allclose(scene.cast(np.zeros(3), directions, max_t=4.0), [np.inf] * 3)
     assert np.isinf(OcclusionScene([]).cast(np.zeros(3), directions)).all()
+
+
+_FORKED: dict[str, OcclusionScene] = {}
+
+
+def _cast_in_child(directions: np.ndarray) -> tuple[bool, np.ndarray]:
+    scene = _FORKED["scene"]
+    return scene.built, scene.cast(np.zeros(3), directions)
+
+
+def test_the_tree_is_built_once_before_processes_fork() -> None:
+    """Built at construction, so forked processes share the tree and need not build it."""
+    mesh = TriangleMesh([[-10, -10, 5], [10, -10, 5], [0, 10, 5]], [[0, 1, 2]])
+    scene = OcclusionScene([mesh])
+    assert scene.built and OcclusionScene([]).built
+    directions = np.array([[0, 0, 1.0], [0.2, 0.1, 1.0]])
+    _FORKED["scene"] = scene
+    try:
+        with multiprocessing.get_context("fork").Pool(1) as pool:
+            built, depths = pool.apply(_cast_in_child, (directions,))
+    finally:
+        _FORKED.clear()
+    assert built
+    np.testing.assert_array_equal(depths, scene.cast(np.zeros(3), directions))
 
 
 def test_delaunay_mesher_is_run_through_colmap(tmp_path: Path) -> None:
