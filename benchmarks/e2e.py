@@ -2,8 +2,9 @@
 
 Runs the demo (`rdc.demo`: the scene generated once, `main_pipeline.py` with the
 demo's settings, the converted dataset scored against the truth) and prints one
-JSON object: the time of each step (wall and, for the whole run, CPU seconds of
-this process and its children), and against the truth the share of frames
+JSON object: the time of each step (wall), of the pipeline (`pipeline_s`, and its CPU
+seconds, `pipeline_cpu_s`: this process's and its children's) and of the whole run, the
+scene's generation included (`total_s`, `total_cpu_s`), and against the truth the share of frames
 localized, the ground-truth pixel density, the median absolute relative error,
 the outlier rate (GT pixels more than 5 % off the true depth), a1, the ATE after
 a Sim3 alignment, and whether each target is met.
@@ -78,11 +79,13 @@ def benchmark(out: Path, preset: str, seed: int, log: Path | None = None) -> dic
         "scale": overall["scale"],
         "pipeline_s": round(result.pipeline_s, 1),
     }
+    pipeline_cpu_s = round(result.pipeline_cpu_s, 1)
     return {
         "preset": preset,
         "seed": seed,
         "generation_s": round(result.generation_s, 1),
         **figures,
+        "pipeline_cpu_s": pipeline_cpu_s,
         "total_cpu_s": round(_cpu_s() - cpu_before, 1),
         "total_s": round(time.perf_counter() - started, 1),
         "memory_configured": memory,

@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import json
 import logging
+import os
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass, replace
@@ -104,6 +105,8 @@ class DemoResult:
     reports: list[StepReport]
     pipeline_s: float
     scores: dict[str, Any]
+    pipeline_cpu_s: float = 0.0
+    """CPU seconds of the pipeline: this process's and its finished children's."""
 
 
 def run_demo(
@@ -125,9 +128,9 @@ def run_demo(
     generate(folders.scene, preset, seed, telemetry=telemetry)
     generation_s = time.perf_counter() - started
 
-    started = time.perf_counter()
+    started, cpu = time.perf_counter(), _cpu_s()
     reports = run_pipeline(options, lidar=True)
-    pipeline_s = time.perf_counter() - started
+    pipeline_s, pipeline_cpu_s = time.perf_counter() - started, _cpu_s() - cpu
 
     scores = evaluate(folders.truth, folders.converted_output / "dataset")
     scores["preset"], scores["seed"], scores["telemetry"] = preset, seed, telemetry
@@ -138,7 +141,12 @@ def run_demo(
     write_report_safely(layout_of(options), log=options.log, input_folder=folders.input)
     print(format_scores(scores))
     print(f"  scores: {folders.scores}")
-    return DemoResult(options, generation_s, reports, pipeline_s, scores)
+    return DemoResult(options, generation_s, reports, pipeline_s, scores, pipeline_cpu_s)
+
+
+def _cpu_s() -> float:
+    times = os.times()
+    return times.user + times.system + times.children_user + times.children_system
 
 
 def _percent(value: float | None) -> str:
