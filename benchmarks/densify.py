@@ -5,8 +5,7 @@ a floor and four sloped walls seen from a 4 x 3 grid of cameras 6 m above it), i
 model built from the true poses with sparse points on the true surface, at
 `--width` x `--height` (default 1920 x 1080). Step 7 runs on it in a fresh process
 (so that its peak memory is its own) twice: `--dense_method cpu` at
-`--dense_max_image_size` (default 1000: `main_pipeline_no_lidar.py`'s default, where
-the cloud is the ground truth; `main_pipeline.py`'s is 500) and `--dense_method sparse`.
+`--dense_max_image_size` (default: the option's default) and `--dense_method sparse`.
 
 Prints one JSON object, for each method: `s_per_image` (the step's wall time over
 the images), `cpu_s_per_image`, `peak_rss_mb` (the process's peak resident memory,
@@ -37,8 +36,7 @@ PROJECT_ROOT = Path(__file__).resolve().parents[1]
 if str(PROJECT_ROOT) not in sys.path:  # run from a checkout without installing rdc
     sys.path.insert(0, str(PROJECT_ROOT))
 
-from rdc.options import DenseMethod, PipelineOptions  # noqa: E402
-from rdc.sfm.densify import CPU_SIZE_AS_GROUND_TRUTH  # noqa: E402
+from rdc.options import DenseMethod, PipelineOptions, default_of  # noqa: E402
 
 HEIGHT_M = 6.0
 
@@ -106,7 +104,9 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--width", type=int, default=1920)
     parser.add_argument("--height", type=int, default=1080)
-    parser.add_argument("--dense_max_image_size", type=int, default=CPU_SIZE_AS_GROUND_TRUTH)
+    parser.add_argument(
+        "--dense_max_image_size", type=int, default=default_of("dense_max_image_size")
+    )
     args = parser.parse_args(argv)
     with tempfile.TemporaryDirectory(prefix="rdc_densify_") as tmp:
         started = time.perf_counter()

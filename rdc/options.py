@@ -464,14 +464,11 @@ class PipelineOptions:
         type=DenseMethod,
         choices=list(DenseMethod),
     )
-    dense_max_image_size: int | None = _opt(
-        None,
+    dense_max_image_size: int = _opt(
+        1000,
         PHOTOGRAMMETRY,
         "CPU multi-view stereo: the largest image side matched (pixels); time and memory grow "
-        "with its square (1000: about 2 CPU s per 1080p image). Default: 500 in "
-        "main_pipeline.py, where the lidar is the ground truth and this cloud only places it "
-        "and tells where it was seen from; 1000 (the original's undistortion size) in "
-        "main_pipeline_no_lidar.py, where this cloud is the ground truth.",
+        "with its square (1000: about 2 CPU s per 1080p image).",
         type=int,
     )
     dense_neighbours: int = _opt(

@@ -203,7 +203,7 @@ class DensificationStepOptions(StepOptions):
     stereo_min_depth: float
     stereo_max_depth: float
     dense_method: DenseMethod
-    dense_max_image_size: int | None
+    dense_max_image_size: int
     dense_neighbours: int
     dense_min_consistent: int
     dense_max_depth_error: float
@@ -314,7 +314,7 @@ class RebuildStepOptions(OcclusionStepOptions):
     stereo_min_depth: float
     stereo_max_depth: float
     dense_method: DenseMethod
-    dense_max_image_size: int | None
+    dense_max_image_size: int
     dense_neighbours: int
     dense_min_consistent: int
     dense_max_depth_error: float

@@ -45,13 +45,6 @@ logger = logging.getLogger(__name__)
 
 MAX_IMAGE_SIZE = 1000
 """The original's `image_undistorter --max_image_size 1000`."""
-CPU_SIZE_WITH_LIDAR = 500
-"""`--dense_max_image_size`'s default where a lidar is the ground truth: the cloud only
-places the lidar (step 8) and tells where its points were seen from (step 9). On the small
-demo the ground truth came out as at 1000 pixels (median error 0.15 % against 0.14 %,
-outliers 0.14 % against 0.15 %) for step 7 in 47 s instead of 150 (docs/sfm_profile.md)."""
-CPU_SIZE_AS_GROUND_TRUTH = MAX_IMAGE_SIZE
-"""Its default where the cloud is the ground truth (`main_pipeline_no_lidar.py`)."""
 
 
 def sparse_cloud(rec: pycolmap.Reconstruction) -> tuple[PointCloud, Visibility]:
@@ -148,16 +141,10 @@ def _dense(workspace: Workspace, depth_range: tuple[float, float]) -> None:
         vis.replace(Path(f"{workspace.georef_dense_ply}.vis"))
 
 
-def mvs_settings(
-    options: DensificationStepOptions | RebuildStepOptions, *, ground_truth: bool = False
-) -> MvsSettings:
-    """The CPU multi-view stereo's settings from a step's options; `ground_truth`: the
-    cloud will be the ground truth (no lidar), which sets `--dense_max_image_size`'s default."""
-    size = options.dense_max_image_size
-    if size is None:
-        size = CPU_SIZE_AS_GROUND_TRUTH if ground_truth else CPU_SIZE_WITH_LIDAR
+def mvs_settings(options: DensificationStepOptions | RebuildStepOptions) -> MvsSettings:
+    """The CPU multi-view stereo's settings from a step's options."""
     return MvsSettings(
-        max_image_size=size,
+        max_image_size=options.dense_max_image_size,
         neighbours=options.dense_neighbours,
         min_consistent=options.dense_min_consistent,
         max_depth_error=options.dense_max_depth_error,
@@ -168,23 +155,14 @@ def mvs_settings(
 
 
 def run_densification(ctx: Context[DensificationStepOptions]) -> list[Path]:
-    """Step 7 of `main_pipeline.py` (module docstring): the cloud that places the lidar."""
-    return _run(ctx, ground_truth=False)
-
-
-def run_densification_as_ground_truth(ctx: Context[DensificationStepOptions]) -> list[Path]:
-    """Step 7 of `main_pipeline_no_lidar.py`: the cloud that will be the ground truth."""
-    return _run(ctx, ground_truth=True)
-
-
-def _run(ctx: Context[DensificationStepOptions], *, ground_truth: bool) -> list[Path]:
+    """Step 7 (module docstring)."""
     options = ctx.options
     return densify(
         ctx.layout.workspace,
         options.colmap,
         (options.stereo_min_depth, options.stereo_max_depth),
         method=options.dense_method,
-        mvs=mvs_settings(options, ground_truth=ground_truth),
+        mvs=mvs_settings(options),
     )
 
 

@@ -239,23 +239,3 @@ def test_min_consistent_more_than_the_neighbours_is_refused(
         "--dense_min_consistent: must be <= --dense_neighbours (2), got 3"
         in capsys.readouterr().err
     )
-
-
-def test_the_image_size_defaults_to_the_clouds_use() -> None:
-    from rdc.sfm.densify import CPU_SIZE_AS_GROUND_TRUTH, CPU_SIZE_WITH_LIDAR, mvs_settings
-    from rdc.step_options import DensificationStepOptions
-    from rdc.steps import NO_LIDAR_STEPS, PIPELINE_STEPS
-
-    options = DensificationStepOptions.of(PipelineOptions())
-    assert mvs_settings(options).max_image_size == CPU_SIZE_WITH_LIDAR == 500
-    assert mvs_settings(options, ground_truth=True).max_image_size == CPU_SIZE_AS_GROUND_TRUTH
-    assert CPU_SIZE_AS_GROUND_TRUTH == 1000  # the original's undistortion size
-    chosen = DensificationStepOptions.of(PipelineOptions(dense_max_image_size=640))
-    assert mvs_settings(chosen).max_image_size == 640
-    assert mvs_settings(chosen, ground_truth=True).max_image_size == 640
-    # each script's step 7 asks for its own default
-    (with_lidar,) = (s for s in PIPELINE_STEPS if s.number == 7)
-    (without,) = (s for s in NO_LIDAR_STEPS if s.number == 7)
-    assert with_lidar.resolve().__name__ == "run_densification"
-    assert without.resolve().__name__ == "run_densification_as_ground_truth"
-    assert without.key == with_lidar.key and without.options is with_lidar.options
