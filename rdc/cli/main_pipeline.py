@@ -30,7 +30,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--demo_preset",
         choices=("tiny", "small"),
         default="small",
-        help="Scene of the demo: small (5 videos; about 11 minutes with its generation on 2 "
+        help="Scene of the demo: small (5 videos; about 12 minutes with its generation on 2 "
         "idle cores) or tiny (2 videos; about 3 minutes).",
     )
     demo.add_argument(
