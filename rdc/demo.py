@@ -22,7 +22,6 @@ from __future__ import annotations
 
 import json
 import logging
-import os
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass, replace
@@ -118,6 +117,7 @@ def run_demo(
 ) -> DemoResult:
     """Generate the scene (once), run the pipeline on it, score it; see the module docstring."""
     from rdc.pipeline import run_pipeline
+    from rdc.sfm.profile import cpu_seconds
     from rdc.synthetic.evaluate import evaluate
     from rdc.synthetic.generate import generate
 
@@ -128,9 +128,9 @@ def run_demo(
     generate(folders.scene, preset, seed, telemetry=telemetry)
     generation_s = time.perf_counter() - started
 
-    started, cpu = time.perf_counter(), _cpu_s()
+    started, cpu = time.perf_counter(), cpu_seconds()
     reports = run_pipeline(options, lidar=True)
-    pipeline_s, pipeline_cpu_s = time.perf_counter() - started, _cpu_s() - cpu
+    pipeline_s, pipeline_cpu_s = time.perf_counter() - started, cpu_seconds() - cpu
 
     scores = evaluate(folders.truth, folders.converted_output / "dataset")
     scores["preset"], scores["seed"], scores["telemetry"] = preset, seed, telemetry
@@ -142,11 +142,6 @@ def run_demo(
     print(format_scores(scores))
     print(f"  scores: {folders.scores}")
     return DemoResult(options, generation_s, reports, pipeline_s, scores, pipeline_cpu_s)
-
-
-def _cpu_s() -> float:
-    times = os.times()
-    return times.user + times.system + times.children_user + times.children_system
 
 
 def _percent(value: float | None) -> str:

@@ -78,7 +78,7 @@ def _restore(redirection: _Redirection) -> None:
 @contextlib.contextmanager
 def native_output_to_log(name: str = "pycolmap") -> Iterator[None]:
     """Inside, what native code prints goes to the `rdc.external.<name>` logger (module
-    docstring). Threads may be inside at once (two videos localized together): the first
+    docstring). Threads may be inside at once (a Dask worker with several threads): the first
     to enter redirects, the last to leave restores, and the lines go to the first's logger."""
     global _active
     keep_native_logs_off_disk()

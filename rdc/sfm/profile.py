@@ -73,12 +73,12 @@ class SfmProfile:
         """Add the wall and CPU time of the block (this process and its children) to
         `phase`, one call."""
         entry = self.phases[phase]
-        wall, cpu = time.perf_counter(), _cpu_seconds()
+        wall, cpu = time.perf_counter(), cpu_seconds()
         try:
             yield entry
         finally:
             entry.wall_s += time.perf_counter() - wall
-            entry.cpu_s += _cpu_seconds() - cpu
+            entry.cpu_s += cpu_seconds() - cpu
             entry.calls += 1
 
     def add(self, other: SfmProfile) -> None:
@@ -132,7 +132,7 @@ class SfmProfile:
         return profile
 
 
-def _cpu_seconds() -> float:
+def cpu_seconds() -> float:
     """CPU seconds of this process, its threads and its finished children (the COLMAP
     executable, when it is the backend)."""
     times = os.times()
