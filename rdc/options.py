@@ -471,6 +471,17 @@ class PipelineOptions:
         "with its square (1000: about 2 CPU s per 1080p image).",
         type=int,
     )
+    dense_fusion_stride: int | None = _opt(
+        None,
+        PHOTOGRAMMETRY,
+        "CPU multi-view stereo: one pixel of each depth map in every N x N (N: this stride) "
+        "starts a fused point; the maps keep their --dense_max_image_size, so each point is as "
+        "precise. 2 fuses 40 %% of the points, in half the time. Default: 2 in "
+        "main_pipeline.py, where the lidar is the ground truth and this cloud only places it "
+        "and tells where it was seen from; 1 (every pixel, as COLMAP's fusion) in "
+        "main_pipeline_no_lidar.py, where this cloud is the ground truth.",
+        type=int,
+    )
     dense_neighbours: int = _opt(
         4,
         PHOTOGRAMMETRY,
@@ -647,6 +658,7 @@ RULES: dict[str, Rule] = {
     "stereo_min_depth": Both(positive(), Below("stereo_max_depth", "--stereo_max_depth")),
     "stereo_max_depth": Both(positive(), Above("stereo_min_depth", "--stereo_min_depth")),
     "dense_max_image_size": count(16),
+    "dense_fusion_stride": count(1),
     "dense_neighbours": count(1),
     "dense_min_consistent": Both(count(1), Below("dense_neighbours", "--dense_neighbours", True)),
     "dense_max_depth_error": positive(),

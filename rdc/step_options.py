@@ -204,6 +204,7 @@ class DensificationStepOptions(StepOptions):
     stereo_max_depth: float
     dense_method: DenseMethod
     dense_max_image_size: int
+    dense_fusion_stride: int | None
     dense_neighbours: int
     dense_min_consistent: int
     dense_max_depth_error: float
@@ -315,6 +316,7 @@ class RebuildStepOptions(OcclusionStepOptions):
     stereo_max_depth: float
     dense_method: DenseMethod
     dense_max_image_size: int
+    dense_fusion_stride: int | None
     dense_neighbours: int
     dense_min_consistent: int
     dense_max_depth_error: float

@@ -522,8 +522,15 @@ PIPELINE_STEPS: tuple[Step, ...] = (
 )
 
 
-NO_LIDAR_STEPS: tuple[Step, ...] = tuple(
-    Step(
+def _no_lidar_step(step: Step) -> Step:
+    """`step` as `main_pipeline_no_lidar.py` runs it."""
+    if step.number == 7:  # its cloud will be the ground truth (`--dense_fusion_stride`)
+        return dataclasses.replace(
+            step, implementation="rdc.sfm.densify:run_densification_as_ground_truth"
+        )
+    if step.number != 8:
+        return step
+    return Step(
         8,
         "reconstruction_cloud",
         "Reconstruction point cloud cleaning, as the ground truth in place of a lidar scan",
@@ -534,10 +541,10 @@ NO_LIDAR_STEPS: tuple[Step, ...] = tuple(
             "Identity registration: aligned.mlp and matrix_thorough.txt",
         ),
     )
-    if step.number == 8
-    else step
-    for step in PIPELINE_STEPS
-    if step.number != 1
+
+
+NO_LIDAR_STEPS: tuple[Step, ...] = tuple(
+    _no_lidar_step(step) for step in PIPELINE_STEPS if step.number != 1
 )
 """`main_pipeline_no_lidar.py`'s steps: no lidar preparation (1); step 8 cleans the
 reconstruction's own cloud instead of registering a lidar. The other steps keep the main

@@ -23,7 +23,10 @@ Three passes over the registered images of a model, one reference image at a tim
    pixel and the neighbours' pixels that agreed become one point, their mean,
    seen by those images (its `.vis` entry), coloured by their mean colour, with
    the normal of the reference depth map's surface; the neighbours' pixels so used
-   are not fused again from their own image (COLMAP's fused-pixel masks).
+   are not fused again from their own image (COLMAP's fused-pixel masks). With a
+   `fusion_stride` above 1, only one pixel in `fusion_stride` x `fusion_stride` of each
+   map starts a point (the maps keep their resolution, so each point is as precise, and
+   the cloud covers the same surfaces with fewer points).
 
 Image indices are positions among the model's registered images sorted by image id,
 as in `.vis` files (`rdc.gt.vis`).
@@ -34,9 +37,12 @@ from __future__ import annotations
 import copy
 import functools
 import logging
+import os
+import threading
 import time
 from collections import OrderedDict
 from collections.abc import Callable
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Generic, TypeVar
@@ -78,6 +84,7 @@ class MvsSettings:
     min_angle_deg: float = 3.0
     max_angle_deg: float = 40.0
     block_size: int = 5
+    fusion_stride: int = 1
 
 
 @dataclass(frozen=True)
@@ -256,20 +263,24 @@ def read_pixels(view: View, image_root: Path, mask_of: Callable[[str], Path]) ->
 
 
 class _Cache(Generic[T]):
-    """The last few items made by `make`, by key (memory bounded by `size` items)."""
+    """The last few items made by `make`, by key (memory bounded by `size` items); safe
+    from several threads (one item is made at a time)."""
 
     def __init__(self, make: Callable[[int], T], size: int) -> None:
         self.make, self.size = make, size
         self.items: OrderedDict[int, T] = OrderedDict()
+        self.lock = threading.Lock()
 
     def get(self, key: int) -> T:
-        if key in self.items:
-            self.items.move_to_end(key)
-        else:
-            self.items[key] = self.make(key)
-            while len(self.items) > self.size:
-                self.items.popitem(last=False)
-        return self.items[key]
+        with self.lock:
+            item = self.items.get(key)
+            if item is None:
+                item = self.items[key] = self.make(key)
+                while len(self.items) > self.size:
+                    self.items.popitem(last=False)
+            else:
+                self.items.move_to_end(key)
+            return item
 
 
 # --------------------------------------------------------------------------- depth
@@ -590,6 +601,11 @@ def fuse_image(
     free = np.isfinite(depth)
     if view.index in used:
         free &= ~used.pop(view.index)
+    stride = settings.fusion_stride
+    if stride > 1:
+        on_grid = np.zeros_like(free)
+        on_grid[::stride, ::stride] = True
+        free &= on_grid
     rows, cols = np.nonzero(free)
     d = depth[rows, cols].astype(np.float64)
     world = view.to_world(np.column_stack([pixels.rays[rows, cols] * d[:, None], d]))
@@ -641,22 +657,38 @@ def fuse_image(
 # --------------------------------------------------------------------------- all together
 
 
+def _cpu_threads() -> int:
+    """The cores this process may use."""
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except AttributeError:  # not on Linux
+        return max(1, os.cpu_count() or 1)
+
+
 def dense_cloud(
     rec: pycolmap.Reconstruction,
     image_root: Path,
     mask_of: Callable[[str], Path],
     work_dir: Path,
     settings: MvsSettings,
+    threads: int | None = None,
 ) -> tuple[PointCloud, Visibility]:
     """The fused cloud of `rec`'s registered images (module docstring) and its visibility;
-    the depth maps are written to `work_dir` (one `.npy` per image, by `.vis` index)."""
+    the depth maps are written to `work_dir` (one `.npy` per image, by `.vis` index).
+
+    `threads` (default: the process's cores) compute depth maps side by side (OpenCV and
+    numpy's large operations release the GIL), while this thread fuses each image, in
+    order, as soon as its map and its neighbours' are written: the same cloud as one map
+    after the other, then the fusion."""
     views = make_views(rec, settings.max_image_size)
     neighbours = choose_neighbours(rec, views, settings)
-    cache = 2 * settings.neighbours + 2
+    threads = threads or _cpu_threads()
+    cache = (threads + 1) * (settings.neighbours + 1) + 1
     pixels = _Cache(lambda i: read_pixels(views[i], image_root, mask_of), cache)
     work_dir.mkdir(parents=True, exist_ok=True)
     start = time.perf_counter()
-    for view in views:
+
+    def depth_map(view: View) -> bool:
         began = time.perf_counter()
         path = work_dir / f"{view.index}.npy"
         path.unlink(missing_ok=True)
@@ -675,35 +707,35 @@ def dense_cloud(
             view.index + 1, len(views), view.name, len(neighbours[view.index]), 100 * share,
             time.perf_counter() - began,
         )  # fmt: skip
+        return depth is not None
 
-    def load(i: int) -> F32 | None:
-        path = work_dir / f"{i}.npy"
-        return np.load(path) if path.is_file() else None
+    def load(i: int) -> F32:  # a map `depth_map` wrote
+        return np.asarray(np.load(work_dir / f"{i}.npy"), dtype=np.float32)
 
     depths = _Cache(load, cache)
     used: dict[int, NDArray[np.bool_]] = {}
     parts = []
-    for view in views:
-        depth = depths.get(view.index)
-        if depth is None:
-            continue
-        others = []
-        for j in neighbours[view.index]:
-            other = depths.get(j)
-            if other is not None:
-                others.append((views[j], other, pixels.get(j)))
-        fused = fuse_image(
-            view,
-            depth,
-            pixels.get(view.index),
-            others,
-            used,
-            settings,
-        )
-        parts.append(fused)
-        logger.info(
-            "fusion %d/%d, %s: %d points", view.index + 1, len(views), view.name, len(fused.counts)
-        )
+    pool = ThreadPoolExecutor(max_workers=threads, thread_name_prefix="mvs")
+    try:
+        made = [pool.submit(depth_map, view) for view in views]  # started in order
+        for view in views:
+            if not made[view.index].result():
+                continue
+            others = [
+                (views[j], depths.get(j), pixels.get(j))
+                for j in neighbours[view.index]
+                if made[j].result()
+            ]
+            fused = fuse_image(
+                view, depths.get(view.index), pixels.get(view.index), others, used, settings
+            )
+            parts.append(fused)
+            logger.info(
+                "fusion %d/%d, %s: %d points",
+                view.index + 1, len(views), view.name, len(fused.counts),
+            )  # fmt: skip
+    finally:
+        pool.shutdown(cancel_futures=True)  # on an error, the maps not yet begun are not made
     if not parts:
         empty = np.zeros((0, 3), dtype=np.float32)
         return PointCloud(empty, colors=np.zeros((0, 3), np.uint8), normals=empty), Visibility(

@@ -7,8 +7,12 @@ undistorted into `Thorough/dense`, patch-match stereo with geometric consistency
 a plain CPU machine, it is rdc's multi-view stereo on the CPU (`rdc.sfm.cpu_mvs`:
 semi-global matching of each image with its `--dense_neighbours`, a geometric
 consistency filter, and fusion as COLMAP's; `--dense_max_image_size`,
-`--dense_min_consistent`, `--dense_max_depth_error`, `--dense_max_reproj_error`), its
-depth maps kept in `Thorough/dense/cpu_mvs` while it runs. `--dense_method cpu` runs
+`--dense_fusion_stride`, `--dense_min_consistent`, `--dense_max_depth_error`,
+`--dense_max_reproj_error`), its depth maps kept in `Thorough/dense/cpu_mvs` while it
+runs. With a lidar the cloud only places it (step 8: 2 million of its points) and tells
+where its points were seen from (step 9: 4 million), so one pixel in 2 x 2 of each depth
+map is fused; `main_pipeline_no_lidar.py`, whose ground truth this cloud is, fuses every
+pixel. `--dense_method cpu` runs
 that even with CUDA. `--dense_method sparse`, or CPU stereo that fused no point, gives
 every triangulated point of `Thorough/georef_full` (the thorough points plus those each
 video's low-fps mapping added), with normals pointing to the mean of the cameras that
@@ -45,6 +49,12 @@ logger = logging.getLogger(__name__)
 
 MAX_IMAGE_SIZE = 1000
 """The original's `image_undistorter --max_image_size 1000`."""
+FUSION_STRIDE_WITH_LIDAR = 2
+"""`--dense_fusion_stride`'s default where a lidar is the ground truth. On the small demo
+the ground truth came out as with every pixel fused, for step 7 in ... s instead of 136
+(docs/sfm_profile.md)."""
+FUSION_STRIDE_AS_GROUND_TRUTH = 1
+"""Its default where the cloud is the ground truth (`main_pipeline_no_lidar.py`)."""
 
 
 def sparse_cloud(rec: pycolmap.Reconstruction) -> tuple[PointCloud, Visibility]:
@@ -141,10 +151,17 @@ def _dense(workspace: Workspace, depth_range: tuple[float, float]) -> None:
         vis.replace(Path(f"{workspace.georef_dense_ply}.vis"))
 
 
-def mvs_settings(options: DensificationStepOptions | RebuildStepOptions) -> MvsSettings:
-    """The CPU multi-view stereo's settings from a step's options."""
+def mvs_settings(
+    options: DensificationStepOptions | RebuildStepOptions, *, ground_truth: bool = False
+) -> MvsSettings:
+    """The CPU multi-view stereo's settings from a step's options; `ground_truth`: the
+    cloud will be the ground truth (no lidar), which sets `--dense_fusion_stride`'s default."""
+    stride = options.dense_fusion_stride
+    if stride is None:
+        stride = FUSION_STRIDE_AS_GROUND_TRUTH if ground_truth else FUSION_STRIDE_WITH_LIDAR
     return MvsSettings(
         max_image_size=options.dense_max_image_size,
+        fusion_stride=stride,
         neighbours=options.dense_neighbours,
         min_consistent=options.dense_min_consistent,
         max_depth_error=options.dense_max_depth_error,
@@ -155,14 +172,23 @@ def mvs_settings(options: DensificationStepOptions | RebuildStepOptions) -> MvsS
 
 
 def run_densification(ctx: Context[DensificationStepOptions]) -> list[Path]:
-    """Step 7 (module docstring)."""
+    """Step 7 of `main_pipeline.py` (module docstring): the cloud that places the lidar."""
+    return _run(ctx, ground_truth=False)
+
+
+def run_densification_as_ground_truth(ctx: Context[DensificationStepOptions]) -> list[Path]:
+    """Step 7 of `main_pipeline_no_lidar.py`: the cloud that will be the ground truth."""
+    return _run(ctx, ground_truth=True)
+
+
+def _run(ctx: Context[DensificationStepOptions], *, ground_truth: bool) -> list[Path]:
     options = ctx.options
     return densify(
         ctx.layout.workspace,
         options.colmap,
         (options.stereo_min_depth, options.stereo_max_depth),
         method=options.dense_method,
-        mvs=mvs_settings(options),
+        mvs=mvs_settings(options, ground_truth=ground_truth),
     )
 
 

@@ -6,6 +6,7 @@ import logging
 import os
 import subprocess
 import sys
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -136,7 +137,7 @@ def test_scale_precision_is_reported(caplog: pytest.LogCaptureFixture) -> None:
     assert "NOT in metres" in caplog.text
 
 
-def test_no_lidar_steps_replace_steps_1_and_8() -> None:
+def test_no_lidar_steps_replace_steps_1_and_8_and_fuse_step_7_as_ground_truth() -> None:
     steps = pipeline_steps(lidar=False)
     assert steps is NO_LIDAR_STEPS
     assert [s.number for s in steps] == list(range(2, 12))
@@ -146,8 +147,12 @@ def test_no_lidar_steps_replace_steps_1_and_8() -> None:
     }
     assert by_number[8].resolve() is run
     main = {s.number: s for s in PIPELINE_STEPS}
-    for number in (2, 3, 4, 5, 6, 7, 9, 10, 11):
+    for number in (2, 3, 4, 5, 6, 9, 10, 11):
         assert by_number[number] is main[number]
+    # step 7 is the same step, its cloud fused as the ground truth (`--dense_fusion_stride`)
+    assert by_number[7] == replace(
+        main[7], implementation="rdc.sfm.densify:run_densification_as_ground_truth"
+    )
 
 
 def test_no_lidar_show_steps(tmp_path: Path) -> None:

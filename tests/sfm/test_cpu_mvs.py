@@ -10,6 +10,7 @@ import cv2
 import numpy as np
 import pycolmap
 import pytest
+from scipy.spatial import cKDTree
 
 from rdc.errors import RdcError
 from rdc.gt.vis import read_vis
@@ -20,6 +21,7 @@ from rdc.sfm.cpu_mvs import (
     MvsSettings,
     affine,
     choose_neighbours,
+    dense_cloud,
     make_views,
     median_of_maps,
     smooth_map,
@@ -239,3 +241,70 @@ def test_min_consistent_more_than_the_neighbours_is_refused(
         "--dense_min_consistent: must be <= --dense_neighbours (2), got 3"
         in capsys.readouterr().err
     )
+
+
+def test_a_fusion_stride_fuses_fewer_points_as_accurate_over_the_same_ground(
+    tmp_path: Path,
+) -> None:
+    clouds = {}
+    for stride in (1, 2):
+        layout, _, _ = _layout(tmp_path / str(stride))
+        ply, vis_path = run_densification(
+            Context(PipelineOptions(dense_fusion_stride=stride), layout)
+        )
+        cloud = read_ply(ply)
+        assert len(read_vis(vis_path, expected_points=len(cloud.xyz)).counts) == len(cloud.xyz)
+        clouds[stride] = cloud.xyz.astype(np.float64)
+    every, strided = clouds[1], clouds[2]
+    # fewer than half the points: one pixel in four starts a point, but more of the pixels
+    # a point would have absorbed are left to start their own (0.43 here)
+    assert 0.25 < len(strided) / len(every) < 0.5
+    # as precise: the depth maps are the same
+    for xyz in (every, strided):
+        error = np.abs(xyz[:, 2] - surface_z(xyz[:, :2]))
+        assert np.median(error) < 0.01 and np.mean(error > 0.1) < 0.01
+    # over the same ground: every point of the full cloud has a strided one near it
+    distance, _ = cKDTree(strided[:, :2]).query(every[:, :2])
+    assert np.quantile(distance, 0.99) < 0.05
+
+
+def test_the_fusion_stride_defaults_to_the_clouds_use() -> None:
+    from rdc.sfm.densify import (
+        FUSION_STRIDE_AS_GROUND_TRUTH,
+        FUSION_STRIDE_WITH_LIDAR,
+        mvs_settings,
+    )
+    from rdc.step_options import DensificationStepOptions
+    from rdc.steps import NO_LIDAR_STEPS, PIPELINE_STEPS
+
+    options = DensificationStepOptions.of(PipelineOptions())
+    assert mvs_settings(options).fusion_stride == FUSION_STRIDE_WITH_LIDAR == 2
+    assert mvs_settings(options, ground_truth=True).fusion_stride == 1
+    assert FUSION_STRIDE_AS_GROUND_TRUTH == 1  # every pixel, as COLMAP's fusion
+    chosen = DensificationStepOptions.of(PipelineOptions(dense_fusion_stride=3))
+    assert mvs_settings(chosen).fusion_stride == 3
+    assert mvs_settings(chosen, ground_truth=True).fusion_stride == 3
+    # each script's step 7 asks for its own default, under the same step and options
+    (with_lidar,) = (s for s in PIPELINE_STEPS if s.number == 7)
+    (without,) = (s for s in NO_LIDAR_STEPS if s.number == 7)
+    assert with_lidar.resolve().__name__ == "run_densification"
+    assert without.resolve().__name__ == "run_densification_as_ground_truth"
+    assert without.key == with_lidar.key and without.options is with_lidar.options
+
+
+def test_depth_maps_made_side_by_side_give_the_cloud_of_one_after_the_other(
+    tmp_path: Path,
+) -> None:
+    layout, _, rec = _layout(tmp_path)
+    workspace = layout.workspace
+    settings = MvsSettings(fusion_stride=2)
+    root, masks = workspace.colmap_img_root, workspace.mask_of
+    results = [
+        dense_cloud(rec, root, masks, tmp_path / f"maps{n}", settings, threads=n) for n in (1, 3)
+    ]
+    (one, one_vis), (three, three_vis) = results
+    assert len(one.xyz) > 10_000
+    np.testing.assert_array_equal(one.xyz, three.xyz)
+    np.testing.assert_array_equal(one.normals, three.normals)
+    np.testing.assert_array_equal(one_vis.offsets, three_vis.offsets)
+    np.testing.assert_array_equal(one_vis.image_indices, three_vis.image_indices)
