@@ -15,8 +15,10 @@ Three passes over the registered images of a model, one reference image at a tim
    along the reference image's rays, and the image's depth map is the median of
    its pairs'. Sky-masked pixels (`Masks/`) and depths outside
    `[min_depth, max_depth]` get none. Each map is written to disk (float32);
-   nothing but the images of the pair in hand is held in memory.
-3. **Geometric consistency and fusion** (`fuse`), as COLMAP's: a pixel's depth
+   nothing but the images of the pairs in hand (an image and its neighbours per
+   thread) is held in memory. The maps are made on several threads while the
+   fusion follows them (`dense_cloud`).
+3. **Geometric consistency and fusion** (`fuse_image`), as COLMAP's: a pixel's depth
    is kept when, projected into at least `min_consistent` of its neighbours, the
    neighbour's depth there agrees within `max_depth_error` (relative) and the
    neighbour's point projects back within `max_reproj_error` pixels. The kept

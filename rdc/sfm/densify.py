@@ -51,8 +51,9 @@ MAX_IMAGE_SIZE = 1000
 """The original's `image_undistorter --max_image_size 1000`."""
 FUSION_STRIDE_WITH_LIDAR = 2
 """`--dense_fusion_stride`'s default where a lidar is the ground truth. On the small demo
-the ground truth came out as with every pixel fused, for step 7 in ... s instead of 136
-(docs/sfm_profile.md)."""
+the ground truth came out as with every pixel fused (median error 0.135 % both, the
+registration's scale 0.99979 against 0.99977), 6.5 million points instead of 16.2, the
+step in 99.9 s instead of 135.7 (docs/sfm_profile.md)."""
 FUSION_STRIDE_AS_GROUND_TRUTH = 1
 """Its default where the cloud is the ground truth (`main_pipeline_no_lidar.py`)."""
 

@@ -62,7 +62,26 @@ LOCAL_REFINEMENTS = 2
 LOCAL_REFINEMENT_CHANGE = 0.0005
 """A refinement stops once fewer than this share of the observations changed (COLMAP's)."""
 
+MIN_RANSAC_TRIALS = 0
+"""The fewest RANSAC trials of a pair's geometric verification: none, as in the COLMAP
+of the original (3.x), where RANSAC stops as soon as its confidence (99.9 %, its trials
+tripled) is reached. pycolmap 4 tries at least 100 models, which only binds on pairs
+whose inliers are so many that fewer trials were already sure (a few dozen for a pair of
+video frames); on hard pairs, with few inliers, RANSAC needs far more than 100 trials
+either way. With 100, the verification of step 6's pairs of frames took 40 % longer for
+the same pairs verified (1146 of 1165 on the small demo) and the same inliers to 0.01 %
+(docs/sfm_profile.md)."""
+
 _EMPTY_KEYPOINTS = np.zeros((0, 6), dtype=np.float32)
+
+
+def verification_options(options: MatchingOptions) -> pycolmap.TwoViewGeometryOptions:
+    """The geometric verification of `match`: COLMAP's, with the original's RANSAC
+    (`MIN_RANSAC_TRIALS`) and `options.min_num_inliers`."""
+    verification = pycolmap.TwoViewGeometryOptions()
+    verification.min_num_inliers = options.min_num_inliers
+    verification.ransac.min_num_trials = MIN_RANSAC_TRIALS
+    return verification
 
 
 def _empty_descriptors() -> pycolmap.FeatureDescriptors:
@@ -217,12 +236,10 @@ class PycolmapBackend:
         matching.max_num_matches = options.max_num_matches
         matching.guided_matching = options.guided
         matching.num_threads = options.num_threads
-        verification = pycolmap.TwoViewGeometryOptions()
-        verification.min_num_inliers = options.min_num_inliers
         ensure_descriptors(database)
         common: dict[str, Any] = {
             "matching_options": matching,
-            "verification_options": verification,
+            "verification_options": verification_options(options),
             "device": self.device,
         }
         with native_output_to_log():

@@ -20,7 +20,12 @@ from rdc.sfm.backend import (
     first_octave,
 )
 from rdc.sfm.models import images_by_name, read_model, write_model
-from rdc.sfm.pycolmap_backend import PycolmapBackend, ensure_descriptors, images_without_features
+from rdc.sfm.pycolmap_backend import (
+    PycolmapBackend,
+    ensure_descriptors,
+    images_without_features,
+    verification_options,
+)
 
 
 def _synthetic(tmp_path: Path, frames: int = 24) -> tuple[Path, pycolmap.Reconstruction]:
@@ -416,3 +421,12 @@ def test_a_tree_built_from_a_database_has_words_for_its_images() -> None:
 
     # 10 words an image, from 256 (a few images) to 4096 (COLMAP's small tree)
     assert [tree_words(n) for n in (0, 5, 100, 300, 10_000)] == [256, 256, 1000, 3000, 4096]
+
+
+def test_the_verification_runs_ransac_as_the_originals_colmap() -> None:
+    # no least number of trials (pycolmap 4 asks for 100): RANSAC stops at its confidence
+    verification = verification_options(MatchingOptions(min_num_inliers=20))
+    assert verification.ransac.min_num_trials == 0
+    assert verification.ransac.max_num_trials == 10_000  # SiftMatching.max_num_trials
+    assert verification.ransac.confidence == pytest.approx(0.999)
+    assert verification.min_num_inliers == 20
