@@ -12,11 +12,11 @@ consistency filter, and fusion as COLMAP's; `--dense_max_image_size`,
 runs. With a lidar the cloud only places it (step 8: 2 million of its points) and tells
 where its points were seen from (step 9: 4 million), so one pixel in 2 x 2 of each depth
 map is fused; `main_pipeline_no_lidar.py`, whose ground truth this cloud is, fuses every
-pixel. `--dense_method cpu` runs
-that even with CUDA. `--dense_method sparse`, or CPU stereo that fused no point, gives
-every triangulated point of `Thorough/georef_full` (the thorough points plus those each
-video's low-fps mapping added), with normals pointing to the mean of the cameras that
-see it. Each is written in the same PLY + VIS form; the log says which was used.
+pixel. `--dense_method cpu` runs that even with CUDA. `--dense_method sparse`, or CPU
+stereo that fused no point, gives every triangulated point of `Thorough/georef_full` (the
+thorough points plus those each video's low-fps mapping added), with normals pointing to
+the mean of the cameras that see it. Each is written in the same PLY + VIS form; the log
+says which was used.
 
 `.vis` image indices are positions among the registered images of `georef_full` sorted by
 image id (as in a COLMAP dense workspace built from it).

@@ -68,9 +68,10 @@ of the original (3.x), where RANSAC stops as soon as its confidence (99.9 %, its
 tripled) is reached. pycolmap 4 tries at least 100 models, which only binds on pairs
 whose inliers are so many that fewer trials were already sure (a few dozen for a pair of
 video frames); on hard pairs, with few inliers, RANSAC needs far more than 100 trials
-either way. With 100, the verification of step 6's pairs of frames took 40 % longer for
-the same pairs verified (1146 of 1165 on the small demo) and the same inliers to 0.01 %
-(docs/sfm_profile.md)."""
+either way. On the small demo's first video (`python benchmarks/verification.py --demo
+DIR`) its 1165 pairs of frames were matched and verified in 18.2 CPU s instead of 26.3
+(the verification's share 5.0 s instead of 13.1), the same 1146 pairs verified, their
+inlier matches within 0.01 % (0.26 % fewer in one run of four: RANSAC is random)."""
 
 _EMPTY_KEYPOINTS = np.zeros((0, 6), dtype=np.float32)
 
