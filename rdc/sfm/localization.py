@@ -49,11 +49,14 @@ frames per GB, the chunks one after the other): a unit needs about
 
 from __future__ import annotations
 
+import contextlib
+import functools
 import json
 import logging
 import shutil
 import tempfile
-from dataclasses import dataclass, replace
+from collections.abc import Sequence
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -83,9 +86,11 @@ from rdc.sfm.backend import (
     VocabTreePairing,
     first_octave,
 )
+from rdc.sfm.look_ahead import FeaturesAhead, LookAhead
 from rdc.sfm.models import read_model, write_model
 from rdc.sfm.pairs import database_priors, write_pairs
 from rdc.sfm.profile import ProfiledBackend, SfmProfile
+from rdc.sfm.pycolmap_backend import PycolmapBackend
 from rdc.sfm.quality import Gate, model_quality, problems
 from rdc.sfm.thorough import (
     backend_for,
@@ -167,6 +172,64 @@ def _copy_database(
         add_frames_to_database(tmp, metadata, frame_list)
 
 
+def prepare_frames(
+    workspace: Workspace, options: LocalizationStepOptions, video: VideoToLocalize
+) -> int:
+    """Steps a and b of a video (module docstring): its frames extracted (those there are
+    kept) and their sky masks; the number of frames."""
+    root = workspace.colmap_img_root
+    extract_frames(
+        video.source,
+        video.folder.root,
+        video.folder.stem,
+        None,
+        ffmpeg=options.ffmpeg,
+        skip_existing=True,
+    )
+    metadata = read_video_metadata(video.folder.metadata)
+    frames = [root / name for name in metadata["image_path"]]
+    generate_sky_masks(frames, root, workspace.masks)
+    return len(frames)
+
+
+def frame_extraction(
+    options: LocalizationStepOptions, workspace: Workspace, octave: int
+) -> ExtractionOptions:
+    """How the features of a video's frames are extracted, SIFT's first octave `octave`."""
+    return ExtractionOptions(
+        camera_model=options.generic_model,
+        mask_root=workspace.masks,
+        more_features=options.more_sift_features,
+        opencv=options.video_sift_extractor is SiftExtractor.OPENCV,
+        first_octave=octave,
+    )
+
+
+def features_ahead(
+    workspace: Workspace,
+    options: LocalizationStepOptions,
+    video: VideoToLocalize,
+    thorough: Sequence[str],
+) -> FeaturesAhead | None:
+    """The OpenCV features of a video's frames to make ahead (`rdc.sfm.look_ahead`): its
+    frames not in the scan (`thorough`), the low-fps ones first; None where pycolmap's
+    extraction would not use OpenCV's SIFT."""
+    if options.colmap is not None:  # a COLMAP executable extracts
+        return None
+    backend = PycolmapBackend()
+    longest = max(int(side) for side in video.resolution.split("x"))
+    octave = first_octave(longest, options.video_sift_doubling_below)
+    settings = backend.opencv_sift(frame_extraction(options, workspace, octave))
+    if settings is None:
+        return None
+    scanned = set(thorough)
+    lowfps = [name for name in read_list(video.folder.lowfps_list) if name not in scanned]
+    first = set(lowfps)
+    metadata = read_video_metadata(video.folder.metadata)
+    others = [n for n in metadata["image_path"] if n not in scanned and n not in first]
+    return FeaturesAhead(workspace.colmap_img_root, lowfps + others, settings, workspace.masks)
+
+
 class VideoLocalizer:
     def __init__(
         self,
@@ -218,13 +281,7 @@ class VideoLocalizer:
             database,
             root,
             names,
-            ExtractionOptions(
-                camera_model=self.options.generic_model,
-                mask_root=self.workspace.masks,
-                more_features=self.options.more_sift_features,
-                opencv=self.options.video_sift_extractor is SiftExtractor.OPENCV,
-                first_octave=self._first_octave(root, names),
-            ),
+            frame_extraction(self.options, self.workspace, self._first_octave(root, names)),
         )
         if self.options.video_matching is VideoMatching.NEARBY:
             pairs = frame_pairs(
@@ -299,12 +356,7 @@ class VideoLocalizer:
         # a. every frame, b. their sky masks
         logger.info("%s: extracting all %d frames", stem, len(metadata))
         with self.profile.timing("frames") as phase:
-            extract_frames(
-                video.source, folder.root, stem, None, ffmpeg=options.ffmpeg, skip_existing=True
-            )
-            frames = [root / name for name in metadata["image_path"]]
-            generate_sky_masks(frames, root, workspace.masks)
-            phase.images += len(frames)
+            phase.images += prepare_frames(workspace, options, video)
 
         # c. low-fps mapping from the georeferenced model
         thorough = thorough_images(workspace)
@@ -525,6 +577,10 @@ class VideoUnit:
     raw: RawOutput
     options: LocalizationStepOptions
     video: VideoToLocalize
+    look_ahead: LookAhead | None = field(default=None, compare=False)
+    """In this process only: the worker preparing the videos to come (`rdc.sfm.look_ahead`)."""
+    following: VideoToLocalize | None = None
+    """The video after this one, for `look_ahead` to prepare meanwhile."""
 
 
 @dataclass(frozen=True)
@@ -542,6 +598,10 @@ def localize_video_unit(unit: VideoUnit) -> VideoUnitResult:
     cannot be (a unit of work: see the module docstring)."""
     backend = ProfiledBackend(backend_for(unit.options.colmap))
     localizer = VideoLocalizer(unit.workspace, unit.raw, unit.options, backend, backend.profile)
+    if unit.look_ahead is not None:
+        unit.look_ahead.wait(video_key(unit.video))
+        if unit.following is not None:
+            _prepare_ahead(unit.look_ahead, unit.workspace, unit.options, unit.following)
     localized: LocalizedVideo | None = None
     try:
         localized = localizer.localize(unit.video)
@@ -553,6 +613,18 @@ def localize_video_unit(unit: VideoUnit) -> VideoUnitResult:
         return VideoUnitResult(tuple(found), 0, 0, backend.profile)
     localizer.publish(localized)
     return VideoUnitResult((), localized.localized, localized.frames, backend.profile)
+
+
+def _prepare_ahead(
+    look_ahead: LookAhead,
+    workspace: Workspace,
+    options: LocalizationStepOptions,
+    video: VideoToLocalize,
+) -> None:
+    """`video`'s frames, masks and features queued on the look-ahead's worker."""
+    frames = functools.partial(prepare_frames, workspace, options, video)
+    features = features_ahead(workspace, options, video, thorough_images(workspace))
+    look_ahead.prepare(video_key(video), frames, features)
 
 
 def video_key(video: VideoToLocalize) -> str:
@@ -624,7 +696,15 @@ def localize_videos(
         workspace_vocab_tree(options.vocab_tree, workspace, backend)
         profile.add(backend.profile)
     executor = executor_for(options.workers, options.scheduler)
-    outcomes = executor.map(localize_video_unit, todo, desc="localizing videos", unit="video")
+    with contextlib.ExitStack() as stack:
+        if not executor.distributed and len(todo) > 1:
+            look_ahead = stack.enter_context(LookAhead())
+            following = [unit.video for _, unit in todo[1:]] + [None]
+            todo = [
+                (key, replace(unit, look_ahead=look_ahead, following=after))
+                for (key, unit), after in zip(todo, following, strict=True)
+            ]
+        outcomes = executor.map(localize_video_unit, todo, desc="localizing videos", unit="video")
     for (key, unit), outcome in zip(todo, outcomes, strict=True):
         result = outcome.value
         if result is None:  # failed unexpectedly, or its worker was lost too often

@@ -25,11 +25,12 @@ does; keypoints on black pixels of its mask are dropped, as COLMAP does.
 from __future__ import annotations
 
 import contextlib
+import itertools
 import logging
 import os
 import threading
 from collections.abc import Iterator, Sequence
-from concurrent.futures import ThreadPoolExecutor
+from concurrent.futures import Executor, Future, ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -131,6 +132,107 @@ def _read(image_root: Path, mask_root: Path | None, name: str) -> tuple[np.ndarr
     return gray, mask
 
 
+def image_features(
+    image_root: Path, mask_root: Path | None, name: str, settings: SiftSettings
+) -> Features | None:
+    """The features of the image `name` (relative to `image_root`) with its mask; None where
+    the image cannot be read."""
+    gray, mask = _read(image_root, mask_root, name)
+    if gray is None:
+        return None
+    if mask is not None and mask.shape != gray.shape:
+        mask = cv2.resize(mask, gray.shape[::-1], interpolation=cv2.INTER_NEAREST)
+    return sift_features(gray, settings, mask)
+
+
+# ------------------------------------------------------------------ features made ahead
+
+_AheadKey = tuple[str, str, SiftSettings]
+_ahead: dict[_AheadKey, Future[Path | None]] = {}
+_ahead_lock = threading.Lock()
+_ahead_count = itertools.count()
+
+
+def _ahead_key(
+    image_root: Path, mask_root: Path | None, name: str, settings: SiftSettings
+) -> _AheadKey:
+    return (str(Path(image_root) / name), str(mask_root), settings)
+
+
+def features_to_file(
+    image_root: Path, mask_root: Path | None, name: str, settings: SiftSettings, path: Path
+) -> Path | None:
+    """`image_features` written to `path` (`.npz`), for another process to read: a small
+    result to send back, where the arrays would wait on the main process's busy lock."""
+    features = image_features(image_root, mask_root, name, settings)
+    if features is None:
+        return None
+    np.savez(path, keypoints=features.keypoints, descriptors=features.descriptors)
+    return path
+
+
+def compute_ahead(
+    pool: Executor,
+    image_root: Path,
+    names: Sequence[str],
+    settings: SiftSettings,
+    folder: Path,
+    *,
+    mask_root: Path | None = None,
+) -> int:
+    """Queue the features of `names` on `pool` (another process: `rdc.sfm.look_ahead`), in
+    order, into files in `folder`, for a later `extract_into_database` of the same images,
+    masks and settings to take instead of computing them. The number queued (names queued
+    already are not)."""
+    queued = 0
+    for name in names:
+        key = _ahead_key(image_root, mask_root, name, settings)
+        with _ahead_lock:
+            if key in _ahead:
+                continue
+            path = Path(folder) / f"{next(_ahead_count)}.npz"
+            _ahead[key] = pool.submit(features_to_file, image_root, mask_root, name, settings, path)
+        queued += 1
+    return queued
+
+
+def forget_ahead() -> int:
+    """Drop the features queued ahead and not taken (those not started are cancelled);
+    the number dropped. Their files go with the folder given to `compute_ahead`."""
+    with _ahead_lock:
+        futures = list(_ahead.values())
+        _ahead.clear()
+    for future in futures:
+        future.cancel()
+    return len(futures)
+
+
+_NOT_AHEAD = object()
+
+
+def _take_ahead(
+    image_root: Path, mask_root: Path | None, name: str, settings: SiftSettings
+) -> object:
+    """The features made ahead for this image (waiting for them if they are being made;
+    None where it could not be read), or `_NOT_AHEAD`: none queued, not started yet (then
+    cancelled), or failed."""
+    with _ahead_lock:
+        future = _ahead.pop(_ahead_key(image_root, mask_root, name, settings), None)
+    if future is None or future.cancel():
+        return _NOT_AHEAD
+    try:
+        path = future.result()
+        if path is None:
+            return None
+        with np.load(path) as arrays:
+            features = Features(arrays["keypoints"], arrays["descriptors"])
+        path.unlink()
+    except Exception as error:  # the worker's failure: made here again, as without it
+        logger.debug("features of %s made ahead failed (%s): made again", name, error)
+        return _NOT_AHEAD
+    return features
+
+
 _threads_lock = threading.Lock()
 _threads_users = 0
 _threads_before = 0
@@ -178,17 +280,18 @@ def extract_into_database(
                 ids[name] = image.image_id
     todo = [name for name in names if name in ids]
 
-    def work(name: str) -> Features | None:
-        gray, mask = _read(image_root, mask_root, name)
-        if gray is None:
-            return None
-        if mask is not None and mask.shape != gray.shape:
-            mask = cv2.resize(mask, gray.shape[::-1], interpolation=cv2.INTER_NEAREST)
-        return sift_features(gray, settings, mask)
+    def work(name: str) -> tuple[Features | None, bool]:
+        """The image's features, and whether they were made ahead."""
+        features = _take_ahead(image_root, mask_root, name, settings)
+        if features is not _NOT_AHEAD:
+            return features, True  # type: ignore[return-value]
+        return image_features(image_root, mask_root, name, settings), False
 
+    ahead = 0
     with _one_opencv_thread(), ThreadPoolExecutor(threads) as pool:
         with pycolmap.Database.open(database) as db:
-            for name, features in zip(todo, pool.map(work, todo), strict=True):
+            for name, (features, made_ahead) in zip(todo, pool.map(work, todo), strict=True):
+                ahead += made_ahead
                 if features is None:
                     continue
                 db.write_keypoints(ids[name], features.keypoints)
@@ -199,8 +302,9 @@ def extract_into_database(
                     ),
                 )
     logger.debug(
-        "OpenCV SIFT: %d images, first octave %d, %d threads",
+        "OpenCV SIFT: %d images (%d made ahead), first octave %d, %d threads",
         len(todo),
+        ahead,
         settings.first_octave,
         threads,
     )

@@ -162,11 +162,22 @@ class PycolmapBackend:
     ) -> None:
         names = images_to_extract(image_root, image_names)
         forget_empty_features(database, names)
-        if options.opencv and not options.more_features and self.device is pycolmap.Device.cpu:
+        if self.opencv_sift(options) is not None:
             self._extract_by_opencv(database, image_root, names, options)
         else:
             self._extract_by_colmap(database, image_root, names, options)
         finish_extraction(database, names)
+
+    def opencv_sift(self, options: ExtractionOptions) -> SiftSettings | None:
+        """The settings of OpenCV's SIFT where `extract_features` uses it with `options`
+        (asked for, on a CPU, without `more_features`); None where COLMAP's extracts."""
+        if not options.opencv or options.more_features or self.device is not pycolmap.Device.cpu:
+            return None
+        return SiftSettings(
+            max_num_features=options.max_num_features,
+            first_octave=options.first_octave,
+            max_image_size=options.max_image_size,
+        )
 
     def _extract_by_colmap(
         self, database: Path, image_root: Path, names: list[str], options: ExtractionOptions
@@ -217,15 +228,13 @@ class PycolmapBackend:
                 image_names=names,
                 options=reader,
             )
+        settings = self.opencv_sift(options)
+        assert settings is not None
         extract_into_database(
             database,
             image_root,
             names,
-            SiftSettings(
-                max_num_features=options.max_num_features,
-                first_octave=options.first_octave,
-                max_image_size=options.max_image_size,
-            ),
+            settings,
             mask_root=options.mask_root,
             num_threads=options.num_threads,
         )
