@@ -55,7 +55,7 @@ import json
 import logging
 import shutil
 import tempfile
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
@@ -245,6 +245,9 @@ class VideoLocalizer:
         self.raw = raw
         self.backend = backend
         self._vocab_tree: Path | None = None
+        self.before_registration: Callable[[], None] | None = None
+        """Called as a chunk's registration begins, which leaves a core idle (the step's
+        look-ahead prepares the next video then: `rdc.sfm.look_ahead`)."""
 
     def vocab_tree(self) -> Path:
         """The tree for loop detection: `--vocab_tree`, or one built from the thorough database."""
@@ -397,6 +400,8 @@ class VideoLocalizer:
                         folder.chunk_list(n), folder.metadata,
                     )  # fmt: skip
                 self._extract_and_match(database, names, lowfps_model, CHUNK_PAIRING, orientations)
+                if self.before_registration is not None:
+                    self.before_registration()
                 report = self.backend.register(database, root, video_ws.lowfps_model, model, names)
                 registered = len(report.registered)
                 if self._second_chance(database, report.failed, read_model(model), orientations):
@@ -580,7 +585,7 @@ class VideoUnit:
     look_ahead: LookAhead | None = field(default=None, compare=False)
     """In this process only: the worker preparing the videos to come (`rdc.sfm.look_ahead`)."""
     following: VideoToLocalize | None = None
-    """The video after this one, for `look_ahead` to prepare meanwhile."""
+    """The video after this one, for `look_ahead` to prepare from this one's registration on."""
 
 
 @dataclass(frozen=True)
@@ -601,7 +606,9 @@ def localize_video_unit(unit: VideoUnit) -> VideoUnitResult:
     if unit.look_ahead is not None:
         unit.look_ahead.wait(video_key(unit.video))
         if unit.following is not None:
-            _prepare_ahead(unit.look_ahead, unit.workspace, unit.options, unit.following)
+            localizer.before_registration = functools.partial(
+                _prepare_ahead, unit.look_ahead, unit.workspace, unit.options, unit.following
+            )
     localized: LocalizedVideo | None = None
     try:
         localized = localizer.localize(unit.video)

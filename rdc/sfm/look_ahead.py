@@ -4,10 +4,12 @@ A video's registration, low-fps mapping and merging run on one core and hold Pyt
 lock all along (pycolmap's mapper does not release it: a thread computing features beside
 a registration made 1.4 frames a second instead of 11.5), so the other core idles. When
 the videos run in this process (no Dask cluster), one worker process, started once for
-the step, prepares the next video meanwhile: it extracts its frames, makes their sky
-masks, then OpenCV's SIFT features of its frames that the thorough scan does not hold, one
-frame at a time and in the order they are needed (the low-fps frames first), into files
-of a scratch folder (`rdc.sfm.opencv_sift.compute_ahead`). The video's extraction takes
+the step, prepares the next video from the moment the current one's registration begins
+(earlier, it only took the cores from the matching and the extraction): it extracts the
+frames, makes their sky masks, then OpenCV's SIFT features of the frames that the
+thorough scan does not hold, one frame at a time and in the order they are needed (the
+low-fps frames first), into files of a scratch folder
+(`rdc.sfm.opencv_sift.compute_ahead`). The video's extraction takes
 them from there; a frame whose features are not begun by then is made by the extraction
 itself, as without the look-ahead, and a failure of the worker only means the main
 process does the work. The features are the same function's on the same image, mask and
@@ -17,13 +19,19 @@ settings: the databases hold what they would without it.
 from __future__ import annotations
 
 import logging
-import multiprocessing
+import pickle
 import shutil
+import struct
+import subprocess
+import sys
 import tempfile
+import threading
+from collections import deque
 from collections.abc import Callable, Sequence
-from concurrent.futures import Future, ProcessPoolExecutor
+from concurrent.futures import Executor, Future
 from dataclasses import dataclass
 from pathlib import Path
+from typing import IO, Any
 
 from rdc.sfm.opencv_sift import SiftSettings, compute_ahead, forget_ahead
 
@@ -41,11 +49,123 @@ class FeaturesAhead:
     mask_root: Path | None = None
 
 
-def _one_opencv_thread() -> None:
-    """The worker's OpenCV on one thread: it is there for the core the main process leaves."""
+# --------------------------------------------------------------------------- the worker
+
+_LENGTH = struct.Struct("<Q")
+
+
+def _send(stream: IO[bytes], message: object) -> None:
+    data = pickle.dumps(message, protocol=pickle.HIGHEST_PROTOCOL)
+    stream.write(_LENGTH.pack(len(data)) + data)
+    stream.flush()
+
+
+def _receive(stream: IO[bytes]) -> Any:
+    header = stream.read(_LENGTH.size)
+    if len(header) < _LENGTH.size:
+        raise EOFError("the look-ahead's worker has gone")
+    (size,) = _LENGTH.unpack(header)
+    return pickle.loads(stream.read(size))
+
+
+def serve() -> None:
+    """The worker's loop: calls read from standard input, their results written to standard
+    output, until standard input closes. Its OpenCV runs on one thread: it is there for the
+    core the main process leaves."""
     import cv2
 
     cv2.setNumThreads(1)
+    requests, replies = sys.stdin.buffer, sys.stdout.buffer
+    sys.stdout = sys.stderr  # what the calls print stays off the replies' channel
+    while True:
+        try:
+            function, args = _receive(requests)
+        except EOFError:
+            return
+        try:
+            reply = (True, function(*args))
+        except Exception as error:
+            reply = (False, f"{type(error).__name__}: {error}")
+        _send(replies, reply)
+
+
+class WorkerProcess(Executor):
+    """One Python process running calls one at a time, in the order submitted.
+
+    Not `multiprocessing`: its spawned processes import the main module again (a script
+    without `if __name__ == "__main__"` would run a second time, on the same workspace),
+    and forked ones inherit OpenCV's thread pool, which hangs them. This one starts a new
+    interpreter on `serve`. A call is sent only once the worker is free, so that those
+    waiting can still be cancelled; functions and arguments travel pickled."""
+
+    def __init__(self) -> None:
+        self._process = subprocess.Popen(
+            [sys.executable, "-c", "from rdc.sfm.look_ahead import serve; serve()"],
+            stdin=subprocess.PIPE,
+            stdout=subprocess.PIPE,
+        )
+        self._waiting: deque[tuple[Future[Any], Callable[..., Any], tuple[Any, ...]]] = deque()
+        self._ready = threading.Condition()
+        self._closed = False
+        self._thread = threading.Thread(target=self._run, name="rdc-look-ahead", daemon=True)
+        self._thread.start()
+
+    def submit(self, fn: Callable[..., Any], /, *args: Any, **kwargs: Any) -> Future[Any]:
+        if kwargs:
+            raise TypeError("WorkerProcess.submit takes positional arguments only")
+        future: Future[Any] = Future()
+        with self._ready:
+            if self._closed:
+                raise RuntimeError("the look-ahead's worker is closed")
+            self._waiting.append((future, fn, args))
+            self._ready.notify()
+        return future
+
+    def _run(self) -> None:
+        assert self._process.stdin is not None and self._process.stdout is not None
+        while True:
+            with self._ready:
+                while not self._waiting and not self._closed:
+                    self._ready.wait()
+                if not self._waiting:
+                    break
+                future, fn, args = self._waiting.popleft()
+            if not future.set_running_or_notify_cancel():
+                continue
+            try:
+                _send(self._process.stdin, (fn, args))
+                ok, value = _receive(self._process.stdout)
+            except (OSError, EOFError, pickle.PickleError) as error:
+                future.set_exception(RuntimeError(f"the look-ahead's worker failed: {error}"))
+                self._fail_waiting()
+                break
+            if ok:
+                future.set_result(value)
+            else:
+                future.set_exception(RuntimeError(value))
+
+    def _fail_waiting(self) -> None:
+        with self._ready:
+            self._closed = True
+            waiting, self._waiting = list(self._waiting), deque()
+        for future, _, _ in waiting:
+            if future.set_running_or_notify_cancel():
+                future.set_exception(RuntimeError("the look-ahead's worker failed"))
+
+    def shutdown(self, wait: bool = True, *, cancel_futures: bool = False) -> None:
+        with self._ready:
+            self._closed = True
+            if cancel_futures:
+                for future, _, _ in self._waiting:
+                    future.cancel()
+                self._waiting.clear()
+            self._ready.notify()
+        if wait:
+            self._thread.join()
+        if self._process.stdin is not None:
+            self._process.stdin.close()
+        if wait:
+            self._process.wait()
 
 
 class LookAhead:
@@ -53,9 +173,7 @@ class LookAhead:
 
     def __init__(self) -> None:
         self._scratch = Path(tempfile.mkdtemp(prefix="rdc_look_ahead_"))
-        self._pool = ProcessPoolExecutor(
-            1, mp_context=multiprocessing.get_context("spawn"), initializer=_one_opencv_thread
-        )
+        self._pool = WorkerProcess()
         self._frames: dict[str, Future[object]] = {}
         self._prepared: set[str] = set()
 
@@ -93,6 +211,10 @@ class LookAhead:
             future.result()
         except Exception as error:
             logger.debug("%s: frames prepared ahead failed (%s)", key, error)
+
+    def join(self) -> None:
+        """Wait until the worker has done all it was given so far."""
+        self._pool.submit(int).result()
 
     def close(self) -> None:
         """Stop the worker (what it has not begun is cancelled) and remove the scratch

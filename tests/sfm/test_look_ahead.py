@@ -5,6 +5,9 @@ from __future__ import annotations
 
 import functools
 import logging
+import os
+import subprocess
+import sys
 from pathlib import Path
 
 import cv2
@@ -13,7 +16,7 @@ import pycolmap
 import pytest
 
 from rdc.sfm.backend import ExtractionOptions
-from rdc.sfm.look_ahead import FeaturesAhead, LookAhead
+from rdc.sfm.look_ahead import FeaturesAhead, LookAhead, WorkerProcess
 from rdc.sfm.opencv_sift import SiftSettings, compute_ahead, forget_ahead, sift_features
 from rdc.sfm.pycolmap_backend import PycolmapBackend
 from tests.sfm.test_opencv_sift import textured
@@ -42,6 +45,7 @@ def test_features_made_ahead_are_taken_and_are_the_extractions_own(
         look_ahead.prepare("video", frames, FeaturesAhead(root, names, SETTINGS))
         look_ahead.wait("video")
         assert all((root / name).is_file() for name in names)
+        look_ahead.join()  # every frame's features made: all are taken
         database = tmp_path / "db.db"
         with caplog.at_level(logging.DEBUG, logger="rdc.sfm.opencv_sift"):
             PycolmapBackend().extract_features(
@@ -88,3 +92,35 @@ def test_a_failed_preparation_is_left_to_the_main_process() -> None:
         look_ahead.prepare("video", functools.partial(np.reshape, None, (2, 2)), None)
         look_ahead.wait("video")  # does not raise: the main process meets it again
         look_ahead.wait("another")  # never prepared: nothing to wait for
+
+
+def test_the_worker_does_not_run_the_main_script_again(tmp_path: Path) -> None:
+    """A script without `if __name__ == "__main__"` runs once: the worker is a new
+    interpreter on `serve`, not a multiprocessing child importing the main module."""
+    script = tmp_path / "unguarded.py"
+    script.write_text(
+        "from rdc.sfm.look_ahead import WorkerProcess\n"
+        "print('main ran', flush=True)\n"
+        "worker = WorkerProcess()\n"
+        "print(worker.submit(abs, -3).result(), flush=True)\n"
+        "worker.shutdown()\n"
+    )
+    out = subprocess.run(
+        [sys.executable, str(script)], capture_output=True, text=True, timeout=120, check=True
+    ).stdout
+    assert out.split() == ["main", "ran", "3"]
+
+
+def test_a_worker_that_dies_fails_its_calls_and_takes_no_more() -> None:
+    worker = WorkerProcess()
+    try:
+        assert worker.submit(divmod, 7, 2).result() == (3, 1)
+        with pytest.raises(RuntimeError, match="ZeroDivisionError"):
+            worker.submit(divmod, 1, 0).result()  # an error in a call: the worker goes on
+        assert worker.submit(abs, -1).result() == 1
+        with pytest.raises(RuntimeError, match="worker failed"):
+            worker.submit(os._exit, 3).result()
+        with pytest.raises(RuntimeError, match="closed"):
+            worker.submit(abs, -1)
+    finally:
+        worker.shutdown()
