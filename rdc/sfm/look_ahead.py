@@ -1,19 +1,23 @@
 """Step 6's next video prepared in another process while the current one is localized.
 
-A video's registration, low-fps mapping and merging run on one core and hold Python's
-lock all along (pycolmap's mapper does not release it: a thread computing features beside
-a registration made 1.4 frames a second instead of 11.5), so the other core idles. When
-the videos run in this process (no Dask cluster), one worker process, started once for
-the step, prepares the next video from the moment the current one's registration begins
-(earlier, it only took the cores from the matching and the extraction): it extracts the
-frames, makes their sky masks, then OpenCV's SIFT features of the frames that the
-thorough scan does not hold, one frame at a time and in the order they are needed (the
-low-fps frames first), into files of a scratch folder
-(`rdc.sfm.opencv_sift.compute_ahead`). The video's extraction takes
-them from there; a frame whose features are not begun by then is made by the extraction
-itself, as without the look-ahead, and a failure of the worker only means the main
-process does the work. The features are the same function's on the same image, mask and
-settings: the databases hold what they would without it.
+A video's registration, low-fps mapping and merging run on one core, and pycolmap's
+mapper holds Python's lock meanwhile: a thread computing features beside a registration
+made 1.4 frames a second instead of 11.5, so the other core idled. When the videos run in
+this process (no Dask cluster), one worker process (`WorkerProcess`, a new interpreter),
+started once for the step, prepares the next video from the moment the current one's
+registration begins (started earlier, it only took the cores from the matching and the
+extraction):
+
+1. it extracts the frames and makes their sky masks;
+2. it makes OpenCV's SIFT features of the frames that the thorough scan does not hold, one
+   frame at a time and in the order they are needed (the low-fps frames first), into files
+   of a scratch folder (`rdc.sfm.opencv_sift.compute_ahead`);
+3. the video's extraction takes them from there.
+
+A frame whose features are not begun by then is made by the extraction itself, as without
+the look-ahead, and a failure of the worker only leaves its work to the main process. The
+features are the same function's on the same image, mask and settings: the databases hold
+what they would without it.
 """
 
 from __future__ import annotations
@@ -70,23 +74,26 @@ def _receive(stream: IO[bytes]) -> Any:
 
 def serve() -> None:
     """The worker's loop: calls read from standard input, their results written to standard
-    output, until standard input closes. Its OpenCV runs on one thread: it is there for the
-    core the main process leaves."""
+    output, until standard input closes (the main process is done or gone) or Ctrl-C.
+    Its OpenCV runs on one thread: it is there for the core the main process leaves."""
     import cv2
 
     cv2.setNumThreads(1)
     requests, replies = sys.stdin.buffer, sys.stdout.buffer
     sys.stdout = sys.stderr  # what the calls print stays off the replies' channel
-    while True:
-        try:
-            function, args = _receive(requests)
-        except EOFError:
-            return
-        try:
-            reply = (True, function(*args))
-        except Exception as error:
-            reply = (False, f"{type(error).__name__}: {error}")
-        _send(replies, reply)
+    try:
+        while True:
+            try:
+                function, args = _receive(requests)
+            except EOFError:
+                return
+            try:
+                reply = (True, function(*args))
+            except Exception as error:
+                reply = (False, f"{type(error).__name__}: {error}")
+            _send(replies, reply)
+    except (KeyboardInterrupt, BrokenPipeError):  # the run was interrupted: nothing to say
+        return
 
 
 class WorkerProcess(Executor):
