@@ -482,10 +482,11 @@ class PipelineOptions:
         "main_pipeline_no_lidar.py, where this cloud is the ground truth.",
         type=int,
     )
-    dense_neighbours: int = _opt(
-        4,
+    dense_neighbours: int | None = _opt(
+        None,
         PHOTOGRAMMETRY,
-        "CPU multi-view stereo: the images each image is matched with; time grows with it.",
+        "CPU multi-view stereo: the images each image is matched with; time grows with it. "
+        "Default: 3 in main_pipeline.py, 4 in main_pipeline_no_lidar.py.",
         type=int,
     )
     dense_min_consistent: int = _opt(

@@ -205,7 +205,7 @@ class DensificationStepOptions(StepOptions):
     dense_method: DenseMethod
     dense_max_image_size: int
     dense_fusion_stride: int | None
-    dense_neighbours: int
+    dense_neighbours: int | None
     dense_min_consistent: int
     dense_max_depth_error: float
     dense_max_reproj_error: float
@@ -317,7 +317,7 @@ class RebuildStepOptions(OcclusionStepOptions):
     dense_method: DenseMethod
     dense_max_image_size: int
     dense_fusion_stride: int | None
-    dense_neighbours: int
+    dense_neighbours: int | None
     dense_min_consistent: int
     dense_max_depth_error: float
     dense_max_reproj_error: float

@@ -85,7 +85,7 @@ OUR_DEFAULTS = {"nw": None, "colmap": None, "eth3d": None, "ffmpeg": None, "pcl_
                 "video_matching": "nearby", "video_sift_doubling_below": 1280,
                 "global_adjustment": "fast", "video_sift_extractor": "opencv",
                 "dense_method": "auto", "dense_max_image_size": 1000, "dense_fusion_stride": None,
-                "dense_neighbours": 4,
+                "dense_neighbours": None,
                 "dense_min_consistent": 2, "dense_max_depth_error": 0.01,
                 "dense_max_reproj_error": 2.0, "workers": None, "scheduler": None}  # fmt: skip
 

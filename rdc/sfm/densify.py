@@ -56,6 +56,12 @@ registration's scale 0.99979 against 0.99977), 6.5 million points instead of 16.
 step in 99.9 s instead of 135.7 (docs/sfm_profile.md)."""
 FUSION_STRIDE_AS_GROUND_TRUTH = 1
 """Its default where the cloud is the ground truth (`main_pipeline_no_lidar.py`)."""
+NEIGHBOURS_WITH_LIDAR = 3
+"""`--dense_neighbours`' default where a lidar is the ground truth (4 where the cloud is).
+On the small demo step 7 took 60.7 s instead of 81.6, median error 0.133 % against 0.135 %,
+outliers 0.156 % against 0.151 %; on the tiny demo's seeds 0, 1 and 2 the median error was
+0.209, 0.367 and 0.413 % against 0.221, 0.460 and 0.426 % (docs/sfm_profile.md)."""
+NEIGHBOURS_AS_GROUND_TRUTH = 4
 
 
 def sparse_cloud(rec: pycolmap.Reconstruction) -> tuple[PointCloud, Visibility]:
@@ -156,14 +162,28 @@ def mvs_settings(
     options: DensificationStepOptions | RebuildStepOptions, *, ground_truth: bool = False
 ) -> MvsSettings:
     """The CPU multi-view stereo's settings from a step's options; `ground_truth`: the
-    cloud will be the ground truth (no lidar), which sets `--dense_fusion_stride`'s default."""
-    stride = options.dense_fusion_stride
-    if stride is None:
-        stride = FUSION_STRIDE_AS_GROUND_TRUTH if ground_truth else FUSION_STRIDE_WITH_LIDAR
+    cloud will be the ground truth (no lidar), which sets the defaults of
+    `--dense_fusion_stride` and `--dense_neighbours`."""
+
+    def chosen(value: int | None, with_lidar: int, as_ground_truth: int) -> int:
+        if value is not None:
+            return value
+        return as_ground_truth if ground_truth else with_lidar
+
+    neighbours = chosen(options.dense_neighbours, NEIGHBOURS_WITH_LIDAR, NEIGHBOURS_AS_GROUND_TRUTH)
+    if options.dense_min_consistent > neighbours:
+        raise RdcError(
+            f"--dense_min_consistent {options.dense_min_consistent} asks more neighbours to "
+            f"agree than the {neighbours} each image is matched with (--dense_neighbours)",
+            fix=f"lower --dense_min_consistent to {neighbours} or less, or raise "
+            "--dense_neighbours",
+        )
     return MvsSettings(
         max_image_size=options.dense_max_image_size,
-        fusion_stride=stride,
-        neighbours=options.dense_neighbours,
+        fusion_stride=chosen(
+            options.dense_fusion_stride, FUSION_STRIDE_WITH_LIDAR, FUSION_STRIDE_AS_GROUND_TRUTH
+        ),
+        neighbours=neighbours,
         min_consistent=options.dense_min_consistent,
         max_depth_error=options.dense_max_depth_error,
         max_reproj_error=options.dense_max_reproj_error,

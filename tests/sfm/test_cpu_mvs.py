@@ -268,28 +268,53 @@ def test_a_fusion_stride_fuses_fewer_points_as_accurate_over_the_same_ground(
     assert np.quantile(distance, 0.99) < 0.05
 
 
-def test_the_fusion_stride_defaults_to_the_clouds_use() -> None:
+def test_the_clouds_settings_default_to_its_use() -> None:
+    """With a lidar the cloud only places it: one pixel in 2 x 2 fused, 3 neighbours; as
+    the ground truth (no lidar): every pixel, 4 neighbours. Images at 1000 pixels both."""
     from rdc.sfm.densify import (
         FUSION_STRIDE_AS_GROUND_TRUTH,
         FUSION_STRIDE_WITH_LIDAR,
+        MAX_IMAGE_SIZE,
+        NEIGHBOURS_AS_GROUND_TRUTH,
+        NEIGHBOURS_WITH_LIDAR,
         mvs_settings,
     )
     from rdc.step_options import DensificationStepOptions
     from rdc.steps import NO_LIDAR_STEPS, PIPELINE_STEPS
 
     options = DensificationStepOptions.of(PipelineOptions())
-    assert mvs_settings(options).fusion_stride == FUSION_STRIDE_WITH_LIDAR == 2
-    assert mvs_settings(options, ground_truth=True).fusion_stride == 1
-    assert FUSION_STRIDE_AS_GROUND_TRUTH == 1  # every pixel, as COLMAP's fusion
-    chosen = DensificationStepOptions.of(PipelineOptions(dense_fusion_stride=3))
-    assert mvs_settings(chosen).fusion_stride == 3
-    assert mvs_settings(chosen, ground_truth=True).fusion_stride == 3
-    # each script's step 7 asks for its own default, under the same step and options
-    (with_lidar,) = (s for s in PIPELINE_STEPS if s.number == 7)
+    with_lidar, as_truth = mvs_settings(options), mvs_settings(options, ground_truth=True)
+    assert (with_lidar.fusion_stride, with_lidar.max_image_size, with_lidar.neighbours) == (
+        FUSION_STRIDE_WITH_LIDAR, MAX_IMAGE_SIZE, NEIGHBOURS_WITH_LIDAR,
+    ) == (2, 1000, 3)  # fmt: skip
+    assert (as_truth.fusion_stride, as_truth.max_image_size, as_truth.neighbours) == (
+        FUSION_STRIDE_AS_GROUND_TRUTH, MAX_IMAGE_SIZE, NEIGHBOURS_AS_GROUND_TRUTH,
+    ) == (1, 1000, 4)  # every pixel, the original's image size  # fmt: skip
+    chosen = DensificationStepOptions.of(
+        PipelineOptions(dense_fusion_stride=3, dense_max_image_size=640, dense_neighbours=5)
+    )
+    for ground_truth in (False, True):
+        settings = mvs_settings(chosen, ground_truth=ground_truth)
+        assert (settings.fusion_stride, settings.max_image_size, settings.neighbours) == (3, 640, 5)
+    # each script's step 7 asks for its own defaults, under the same step and options
+    (lidar_step,) = (s for s in PIPELINE_STEPS if s.number == 7)
     (without,) = (s for s in NO_LIDAR_STEPS if s.number == 7)
-    assert with_lidar.resolve().__name__ == "run_densification"
+    assert lidar_step.resolve().__name__ == "run_densification"
     assert without.resolve().__name__ == "run_densification_as_ground_truth"
-    assert without.key == with_lidar.key and without.options is with_lidar.options
+    assert without.key == lidar_step.key and without.options is lidar_step.options
+
+
+def test_more_consistent_views_than_the_default_neighbours_is_refused() -> None:
+    """--dense_min_consistent 4 with the lidar's 3 default neighbours: a clear error,
+    not an empty cloud (the parser only sees --dense_neighbours when it is given)."""
+    from rdc.errors import RdcError
+    from rdc.sfm.densify import mvs_settings
+    from rdc.step_options import DensificationStepOptions
+
+    options = DensificationStepOptions.of(PipelineOptions(dense_min_consistent=4))
+    with pytest.raises(RdcError, match="than the 3 each image is matched with"):
+        mvs_settings(options)
+    assert mvs_settings(options, ground_truth=True).min_consistent == 4  # 4 neighbours there
 
 
 def test_depth_maps_made_side_by_side_give_the_cloud_of_one_after_the_other(
