@@ -59,8 +59,9 @@ FUSION_STRIDE_AS_GROUND_TRUTH = 1
 NEIGHBOURS_WITH_LIDAR = 3
 """`--dense_neighbours`' default where a lidar is the ground truth (4 where the cloud is).
 On the small demo step 7 took 60.7 s instead of 81.6, median error 0.133 % against 0.135 %,
-outliers 0.156 % against 0.151 %; on the tiny demo's seeds 0, 1 and 2 the median error was
-0.209, 0.367 and 0.413 % against 0.221, 0.460 and 0.426 % (docs/sfm_profile.md)."""
+outliers 0.156 % against 0.151 %; small seed 1: 0.167 % against 0.161 %, outliers 0.148 %
+both; tiny seeds 0, 1 and 2: 0.209, 0.367 and 0.413 % against 0.221, 0.460 and 0.426 %
+(docs/sfm_profile.md)."""
 NEIGHBOURS_AS_GROUND_TRUTH = 4
 
 
