@@ -39,7 +39,9 @@ and frames), so that videos run in any order, in this process or on a Dask clust
 localized are merged into `Thorough/georef_full` in a fixed order, the videos' (`<WxH>/<stem>`)
 sorted, skipping those merged by an earlier run (`merge_lowfps_models`): the full model
 does not depend on which video finished first. A video that is not localized is not
-merged (its model is not trusted).
+merged (its model is not trusted). In this process, the next video's frames, masks and
+features are made meanwhile by another process, from the current video's registration on
+(`rdc.sfm.look_ahead`).
 
 Memory of a unit: the low-fps mapping holds the thorough model and the video's low-fps
 frames; each chunk, its `--max_sequence_length` frames' features and matches (about 500
