@@ -1,0 +1,99 @@
+"""Benchmark of pipeline steps run alone on a finished demo, each in a fresh process (issue 18).
+
+A step inside the whole pipeline runs in a process that has been working for minutes; on
+this project's virtual machines steps 9 and 10 took 10 to 20 % longer there than alone
+(`docs/sfm_profile.md`). This runs each step of `--steps` (numbers, default 9 and 10)
+`--runs` times, one run after the other, as `main_pipeline.py --begin_step N --skip_step`
+(every later step) with the demo's options, on the demo's own folders (`--demo DIR`: made
+by `main_pipeline.py --demo` or `benchmarks/e2e.py`, every step done). The steps rewrite
+their outputs as they were; the later steps' markers then ask for them to be redone on
+the next resume. Reported per step: each run's wall seconds (the new process's start, its
+imports and the pipeline's checks included: 4 to 5 s on the tiny demo), the CPU seconds of
+its process and of the processes it started, and the median wall time. Prints one JSON
+object.
+
+Usage: `python benchmarks/steps_alone.py --demo DIR [--steps 9 10] [--runs 2]`.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import resource
+import statistics
+import subprocess
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+PROJECT_ROOT = Path(__file__).resolve().parents[1]
+if str(PROJECT_ROOT) not in sys.path:  # run from a checkout without installing rdc
+    sys.path.insert(0, str(PROJECT_ROOT))
+
+from rdc.demo import DEMO_SETTINGS  # noqa: E402
+
+LAST_STEP = 11
+
+
+def demo_flags() -> list[str]:
+    """The demo's settings as `main_pipeline.py` flags (`rdc.demo.DEMO_SETTINGS`), but for
+    `--resume_work`: the step is to be redone."""
+    flags = []
+    for name, value in DEMO_SETTINGS.items():
+        if name == "resume_work":
+            continue
+        if value is True:
+            flags.append(f"--{name}")
+        elif value is not False and value is not None:
+            flags += [f"--{name}", str(getattr(value, "value", value))]
+    return flags
+
+
+def _children_cpu_s() -> float:
+    usage = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return usage.ru_utime + usage.ru_stime
+
+
+def run_step(demo: Path, step: int) -> dict[str, Any]:
+    """Step `step` alone on the demo's folders, in a new process."""
+    later = [str(n) for n in range(step + 1, LAST_STEP + 1)]
+    command = [
+        sys.executable, str(PROJECT_ROOT / "main_pipeline.py"),
+        "--input_folder", str(demo / "scene" / "Input"),
+        "--workspace", str(demo / "workspace"),
+        "--raw_output_folder", str(demo / "raw_output"),
+        "--converted_output_folder", str(demo / "converted_output"),
+        *demo_flags(), "--begin_step", str(step),
+        *(["--skip_step", *later] if later else []),
+    ]  # fmt: skip
+    env = {**os.environ, "PYTHONPATH": str(PROJECT_ROOT)}
+    cpu_before, started = _children_cpu_s(), time.perf_counter()
+    result = subprocess.run(command, env=env, capture_output=True, text=True)
+    wall_s, cpu_s = time.perf_counter() - started, _children_cpu_s() - cpu_before
+    if result.returncode != 0:
+        sys.exit(f"step {step} failed on {demo}:\n{result.stderr[-3000:]}")
+    return {"wall_s": round(wall_s, 1), "cpu_s": round(cpu_s, 1)}
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--demo", type=Path, required=True, help="a finished demo folder")
+    parser.add_argument("--steps", type=int, nargs="+", default=[9, 10])
+    parser.add_argument("--runs", type=int, default=2)
+    args = parser.parse_args()
+    if not (args.demo / "workspace" / ".rdc" / "steps").is_dir():
+        sys.exit(f"{args.demo}: not a finished demo (run main_pipeline.py --demo {args.demo})")
+    report: dict[str, Any] = {"demo": str(args.demo), "steps": {}}
+    for step in args.steps:
+        runs = [run_step(args.demo, step) for _ in range(args.runs)]
+        report["steps"][str(step)] = {
+            "runs": runs,
+            "median_wall_s": round(statistics.median(r["wall_s"] for r in runs), 1),
+        }
+    print(json.dumps(report, indent=1))
+
+
+if __name__ == "__main__":
+    main()
