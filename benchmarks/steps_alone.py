@@ -80,9 +80,13 @@ def run_step(demo: Path, step: int) -> dict[str, Any]:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--demo", type=Path, required=True, help="a finished demo folder")
-    parser.add_argument("--steps", type=int, nargs="+", default=[9, 10])
-    parser.add_argument("--runs", type=int, default=2)
+    parser.add_argument(
+        "--steps", type=int, nargs="+", default=[9, 10], choices=range(1, LAST_STEP + 1)
+    )
+    parser.add_argument("--runs", type=int, default=2, help="runs of each step, one or more")
     args = parser.parse_args()
+    if args.runs < 1:
+        parser.error(f"--runs must be 1 or more, got {args.runs}")
     if not (args.demo / "workspace" / ".rdc" / "steps").is_dir():
         sys.exit(f"{args.demo}: not a finished demo (run main_pipeline.py --demo {args.demo})")
     report: dict[str, Any] = {"demo": str(args.demo), "steps": {}}
