@@ -249,7 +249,8 @@ def _mip_pyramid(atlas: F32) -> list[NDArray[np.uint8]]:
     levels = [level]
     while levels[-1].shape[0] > 4:
         s = levels[-1].shape[0] // 2
-        levels.append(cv2.resize(levels[-1], (s, s), interpolation=cv2.INTER_AREA))
+        halved = cv2.resize(levels[-1], (s, s), interpolation=cv2.INTER_AREA)
+        levels.append(halved.astype(np.uint8, copy=False))  # OpenCV's stubs type it loosely
     return levels
 
 
