@@ -1,5 +1,5 @@
-"""DJI SRT sidecars: real files of several generations (`../shared/data/real/telemetry/dji`,
-skipped when absent) and hand-written ones for the edge cases."""
+"""DJI SRT sidecars: real files of several generations (`tests/data/real/telemetry/dji`)
+and hand-written ones for the edge cases."""
 
 from __future__ import annotations
 
@@ -18,7 +18,7 @@ from rdc.media.dji_srt import (
     srt_for,
 )
 
-# file, form, cues, first latitude and longitude (../shared/data/real/README.md)
+# file, form, cues, first latitude and longitude (tests/data/real/README.md)
 REAL_FILES = [
     ("mavic_pro.SRT", FORM_HOME_GPS, 468, -20.2533, 149.0251),
     ("broken_incomplete.SRT", FORM_HOME_GPS, 19, -34.7383, -58.4563),
