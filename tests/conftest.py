@@ -10,7 +10,7 @@ from pathlib import Path
 import pytest
 
 PROJECT_ROOT = Path(__file__).resolve().parents[1]
-REAL_DATA = PROJECT_ROOT.parent / "shared" / "data" / "real"
+REAL_DATA = PROJECT_ROOT / "tests" / "data" / "real"
 
 
 @pytest.fixture(autouse=True)
@@ -25,9 +25,7 @@ def _no_logging_handler_left() -> Iterator[None]:
 
 @pytest.fixture(scope="session")
 def real_data_dir() -> Path:
-    """`../shared/data/real` (small real files made by others); skip when absent."""
-    if not REAL_DATA.is_dir():
-        pytest.skip(f"real sample data not found at {REAL_DATA}")
+    """`tests/data/real`: small real files made by others, with their licenses (its README)."""
     return REAL_DATA
 
 
@@ -252,7 +250,7 @@ def pcl_util_build(tmp_path_factory: pytest.TempPathFactory) -> Path:
         return installed
     cmake = shutil.which("cmake")
     if cmake is None:
-        pytest.skip("no cmake to build pcl_util (apt-get install cmake libpcl-dev)")
+        pytest.skip("missing pcl: no cmake to build pcl_util (apt-get install cmake libpcl-dev)")
     build = tmp_path_factory.mktemp("pcl_util_build")
     configure = subprocess.run(
         [cmake, "-S", str(PCL_UTIL_SOURCE), "-B", str(build), "-DCMAKE_BUILD_TYPE=Release"],
@@ -262,9 +260,7 @@ def pcl_util_build(tmp_path_factory: pytest.TempPathFactory) -> Path:
     if configure.returncode != 0:
         output = configure.stdout + configure.stderr
         if "PCL" in output and ("Could not find" in output or "PCLConfig" in output):
-            pytest.skip(
-                "PCL is not installed, pcl_util cannot be built (apt-get install libpcl-dev)"
-            )
+            pytest.skip("missing pcl: pcl_util cannot be built (apt-get install libpcl-dev)")
         pytest.fail(f"cmake could not configure pcl_util:\n{output[-3000:]}")
     compiled = subprocess.run(
         [cmake, "--build", str(build), "-j", "2"], capture_output=True, text=True
