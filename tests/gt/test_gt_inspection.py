@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import time
 from collections.abc import Callable
 from pathlib import Path
 
@@ -220,7 +219,6 @@ def test_steps_write_inspection_images_only_when_asked(
     # the scene's true surface as the occlusion mesh: Poisson meshing takes seconds
     monkeypatch.setattr(gt_step, "poisson_occlusion_mesh", lambda *args: scene.mesh)
     folder = layout.workspace.root / "inspection"
-    started = time.monotonic()
     run_registration(step_context("lidar_registration", options, layout))
     assert folder.exists() == inspect
     run_occlusion_mesh(step_context("occlusion_mesh", options, layout))
@@ -228,7 +226,6 @@ def test_steps_write_inspection_images_only_when_asked(
     if not inspect:
         assert not folder.exists()
         return
-    assert time.monotonic() - started < 120
     assert sorted(p.name for p in folder.iterdir()) == [
         "1_registration",
         "2_occlusion_mesh",

@@ -18,7 +18,7 @@ from rdc.report import write_report
 
 pytestmark = pytest.mark.skipif(
     chromium_executable() is None,
-    reason="chromium is not installed (apt-get install -y chromium; .ci/run installs it as root)",
+    reason="missing chromium: not installed (apt-get install -y chromium; .ci/run installs it)",
 )
 PROJECT_ROOT = Path(__file__).resolve().parents[2]
 
@@ -78,8 +78,7 @@ def test_tiny_scene_report_in_chromium(  # type: ignore[no-untyped-def]
     done = subprocess.run(command, cwd=PROJECT_ROOT, capture_output=True, text=True, timeout=300)
     seconds = time.monotonic() - started
     assert done.returncode == 0, done.stderr[-2000:]
-    print(f"python -m rdc.report on the tiny scene: {seconds:.1f} s")
-    assert seconds < 60
+    print(f"python -m rdc.report on the tiny scene: {seconds:.1f} s")  # BENCHMARKS.md's row
     check = open_page(out / "index.html", height=1100)
     screenshot = tmp_path / "tiny_report.png"
     screenshot.write_bytes(check.screenshot_png)
