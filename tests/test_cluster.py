@@ -123,7 +123,7 @@ class DaskCluster:
 
 @pytest.fixture
 def dask_cluster(tmp_path: Path) -> Iterator[DaskCluster]:
-    pytest.importorskip("distributed")
+    pytest.importorskip("distributed", reason="missing dask: pip install '.[cluster]'")
     # the tests' own units (this module) are importable there too
     env = {
         **os.environ,
@@ -204,7 +204,7 @@ def test_units_on_a_real_scheduler(dask_cluster: DaskCluster) -> None:
 
 
 def test_no_scheduler_there_is_a_clear_error(monkeypatch: pytest.MonkeyPatch) -> None:
-    pytest.importorskip("distributed")
+    pytest.importorskip("distributed", reason="missing dask: pip install '.[cluster]'")
     monkeypatch.setattr("rdc.cluster.CONNECT_TIMEOUT_S", 3)
     with pytest.raises(RdcError, match="no Dask scheduler answers"):
         executor_for(scheduler=f"tcp://127.0.0.1:{_free_port()}")
@@ -338,7 +338,7 @@ def test_tiny_scene_on_a_local_cluster_of_two_workers(
 ) -> None:
     """Steps 10 and 11 (step 6's units on Dask are the test above's): the local cluster
     started and stopped, step 10's frames shared by its two workers, the same dataset."""
-    pytest.importorskip("distributed")
+    pytest.importorskip("distributed", reason="missing dask: pip install '.[cluster]'")
     run = _fresh_copy(tiny_partial_workspace, tmp_path, 10)
     process = _rerun_steps(run, tmp_path, 10, "--workers", "2")
     _, stderr = process.communicate(timeout=900)

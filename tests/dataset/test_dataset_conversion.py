@@ -144,7 +144,9 @@ def test_poses_are_metric_and_relative_to_the_first_frame(converted: TinyScene) 
 
 
 def test_poses_read_by_evo_give_the_trajectory(converted: TinyScene) -> None:
-    file_interface = pytest.importorskip("evo.tools.file_interface")
+    file_interface = pytest.importorskip(
+        "evo.tools.file_interface", reason="missing evo: pip install '.[test]'"
+    )
     trajectory = file_interface.read_kitti_poses_file(converted.video_dataset / "poses.txt")
     assert trajectory.num_poses == N_FRAMES
     for frame in range(1, N_FRAMES + 1):

@@ -38,7 +38,10 @@ def test_a_subset_and_skipping_existing_frames(tmp_path: Path) -> None:
         extract_frames(video, tmp_path / "out", "clip", [20])
 
 
-@pytest.mark.skipif(shutil.which("ffmpeg") is None, reason="no ffmpeg executable")
+@pytest.mark.skipif(
+    shutil.which("ffmpeg") is None,
+    reason="missing ffmpeg: no ffmpeg on the PATH (apt-get install ffmpeg)",
+)
 def test_ffmpeg_numbers_frames_as_pyav(tmp_path: Path) -> None:
     video = write_video(tmp_path / "clip.mp4", 12)
     ffmpeg = Path(str(shutil.which("ffmpeg")))

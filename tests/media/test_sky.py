@@ -129,7 +129,7 @@ def test_script(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
 
 
 def test_network_trained_a_few_steps_masks_the_sky(tmp_path: Path) -> None:
-    torch = pytest.importorskip("torch")
+    torch = pytest.importorskip("torch", reason="missing torch: pip install torch==2.13.0")
     from rdc.media.sky_network import SkyNetwork, save_checkpoint, train_sky_network
 
     threads = torch.get_num_threads()

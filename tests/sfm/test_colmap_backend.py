@@ -37,7 +37,9 @@ from tests.sfm.rendered_scene import RenderedScene, render_scene
 from tests.sfm.test_pycolmap_backend import _centres, _sim3_residual, _synthetic
 
 COLMAP = shutil.which("colmap")
-needs_colmap = pytest.mark.skipif(COLMAP is None, reason="no colmap executable on PATH")
+needs_colmap = pytest.mark.skipif(
+    COLMAP is None, reason="missing colmap: no colmap on the PATH (apt-get install colmap)"
+)
 
 #: Few features: COLMAP 3.8's CPU matcher is slow (the scene's 66 pairs take ~10 s).
 FEATURES = ExtractionOptions(camera_model="PINHOLE", max_num_features=1000)
@@ -75,7 +77,7 @@ def _true_centres(scene: RenderedScene, names: list[str]) -> np.ndarray:
 def matched(tmp_path_factory: pytest.TempPathFactory) -> tuple[RenderedScene, Path]:
     """12 rendered images, their features and exhaustive matches by COLMAP (read-only)."""
     if COLMAP is None:
-        pytest.skip("no colmap executable on PATH")
+        pytest.skip("missing colmap: no colmap on the PATH (apt-get install colmap)")
     root = tmp_path_factory.mktemp("colmap_scene")
     scene = render_scene(root / "images", grid=(4, 3))
     database = root / "scene.db"

@@ -122,7 +122,9 @@ def test_a_colmap_with_cuda_densifies_as_the_original(tmp_path: Path) -> None:
     assert not list(ply.parent.glob(".*tmp*"))  # nothing half-written left
 
 
-@pytest.mark.skipif(COLMAP is None, reason="no colmap executable on PATH")
+@pytest.mark.skipif(
+    COLMAP is None, reason="missing colmap: no colmap on the PATH (apt-get install colmap)"
+)
 def test_a_colmap_without_cuda_leaves_the_cpu_stereo_then_the_sparse_cloud(
     tmp_path: Path, caplog: pytest.LogCaptureFixture, monkeypatch: pytest.MonkeyPatch
 ) -> None:
