@@ -55,6 +55,7 @@ if TYPE_CHECKING:
     from pathlib import Path
 
     from rdc.synthetic.presets import Preset
+    from rdc.synthetic.telemetry import SrtFocal
 
 __all__ = ["evaluate", "generate", "write_dataset_from_truth"]
 
@@ -67,12 +68,20 @@ def generate(
     workers: int | None = None,
     overwrite: bool = False,
     telemetry: str = "csv",
+    srt_focal: SrtFocal | None = None,
 ) -> Path:
     """See `rdc.synthetic.generate.generate`."""
     from rdc.synthetic.generate import generate as _generate
+    from rdc.synthetic.telemetry import SrtFocal
 
     return _generate(
-        out_dir, preset, seed, workers=workers, overwrite=overwrite, telemetry=telemetry
+        out_dir,
+        preset,
+        seed,
+        workers=workers,
+        overwrite=overwrite,
+        telemetry=telemetry,
+        srt_focal=srt_focal or SrtFocal(),
     )
 
 

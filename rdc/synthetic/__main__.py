@@ -55,6 +55,20 @@ def build_parser() -> argparse.ArgumentParser:
         "per-frame SRT and CSV in turn)",
     )
     parser.add_argument(
+        "--srt_focal_convention",
+        choices=("diagonal", "width"),
+        default="diagonal",
+        help="what a per-frame SRT's 35 mm equivalent focal_len is equivalent to: the frame's "
+        "diagonal (what rdc assumes) or its width (what some drones write)",
+    )
+    parser.add_argument(
+        "--srt_focal_error",
+        type=float,
+        default=0.0,
+        help="a per-frame SRT's focal_len off by this share (0.05: 5 %% long), as a drone's "
+        "nominal lens value is",
+    )
+    parser.add_argument(
         "-v",
         "--verbose",
         action="count",
@@ -72,6 +86,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     setup_logging(args.verbose, args.log)
     from rdc.synthetic.generate import generate
     from rdc.synthetic.preview import write_preview
+    from rdc.synthetic.telemetry import SrtFocal
 
     started = time.perf_counter()
     out = generate(
@@ -81,6 +96,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         workers=args.workers,
         overwrite=args.overwrite,
         telemetry=args.telemetry,
+        srt_focal=SrtFocal(args.srt_focal_convention, args.srt_focal_error),
     )
     if args.preview is not None:
         write_preview(out, args.preview)

@@ -26,7 +26,9 @@ from rdc.synthetic.presets import Preset, VideoSpec, get_preset
 from rdc.synthetic.scene import SCENE_ORIGIN_SYSTEM, Scene, build_scene
 from rdc.synthetic.seeding import rng_for
 from rdc.synthetic.telemetry import (
+    EXACT_SRT_FOCAL,
     MIXED_CYCLE,
+    SrtFocal,
     frame_times_s,
     srt_one_hz,
     srt_per_frame,
@@ -74,6 +76,7 @@ def generate(
     workers: int | None = None,
     overwrite: bool = False,
     telemetry: str = "csv",
+    srt_focal: SrtFocal = EXACT_SRT_FOCAL,
 ) -> Path:
     """Write the scene of `preset` and `seed` into `out_dir` (`Input/` and `truth/`).
 
@@ -84,13 +87,14 @@ def generate(
     attitude are written: `csv` (`<stem>_metadata.csv`), `parrot` (a Parrot metadata
     track in each MP4), `srt` (a DJI per-frame SRT sidecar, positions only) or `mixed`
     (the videos take Parrot, DJI 1 Hz SRT with gimbal angles, DJI per-frame SRT and CSV
-    in turn).
+    in turn). `srt_focal` says how a per-frame SRT writes its `focal_len`: by which 35 mm
+    convention and how far off, as real drones write it (`SrtFocal`).
     """
     out = Path(out_dir)
     p = get_preset(preset) if isinstance(preset, str) else preset
     if telemetry not in TELEMETRY:
         raise RdcError(f"unknown telemetry {telemetry!r}", fix=f"use one of {', '.join(TELEMETRY)}")
-    if _already_there(out, p, seed, overwrite, telemetry):
+    if _already_there(out, p, seed, overwrite, telemetry, srt_focal):
         logger.info("%s already holds the %s scene of seed %d; nothing to do", out, p.name, seed)
         return out
     started = time.perf_counter()
@@ -107,7 +111,7 @@ def generate(
         kinds = _telemetry_kinds(p, telemetry)
         for spec in p.videos:
             videos_info[spec.stem] = _write_video(
-                tmp, p, seed, spec, scene, pool, frames, kinds.get(spec.stem, "csv")
+                tmp, p, seed, spec, scene, pool, frames, kinds.get(spec.stem, "csv"), srt_focal
             )
         truth_files.write_mesh_ply(
             tmp / "truth" / truth_files.MESH_PLY,
@@ -119,6 +123,7 @@ def generate(
             "preset": p.name,
             "seed": seed,
             "telemetry": telemetry,
+            "srt_focal": srt_focal.to_json(),
             "system": SYSTEM,
             "site_m": p.site_m,
             "centroid": [float(v) for v in frames.centroid],
@@ -155,7 +160,12 @@ def _telemetry_kinds(preset: Preset, telemetry: str) -> dict[str, str]:
 
 
 def _already_there(
-    out: Path, preset: Preset, seed: int, overwrite: bool, telemetry: str = "csv"
+    out: Path,
+    preset: Preset,
+    seed: int,
+    overwrite: bool,
+    telemetry: str = "csv",
+    srt_focal: SrtFocal = EXACT_SRT_FOCAL,
 ) -> bool:
     scene_json = out / "truth" / truth_files.SCENE_JSON
     if scene_json.is_file():
@@ -168,13 +178,15 @@ def _already_there(
             info.get("preset"),
             info.get("seed"),
             info.get("telemetry", "csv"),
-        ) == (FORMAT, preset.name, seed, telemetry)
+            info.get("srt_focal", EXACT_SRT_FOCAL.to_json()),
+        ) == (FORMAT, preset.name, seed, telemetry, srt_focal.to_json())
         if same and not overwrite:
             return True
         if not overwrite:
             raise RdcError(
                 f"holds another synthetic scene ({info.get('preset')}, seed {info.get('seed')}, "
-                f"telemetry {info.get('telemetry', 'csv')})",
+                f"telemetry {info.get('telemetry', 'csv')}, "
+                f"SRT focal length {info.get('srt_focal', EXACT_SRT_FOCAL.to_json())})",
                 path=out,
                 fix="pass --overwrite to replace it, or choose another --out",
             )
@@ -340,6 +352,7 @@ def _write_video(
     pool: WorkerPool,
     frames: _Frames,
     telemetry: str = "csv",
+    srt_focal: SrtFocal = EXACT_SRT_FOCAL,
 ) -> dict[str, Any]:
     started = time.perf_counter()
     rng = rng_for(seed, "video", spec.stem)
@@ -405,7 +418,13 @@ def _write_video(
             rng_for(seed, "metadata", spec.stem),
         )
         metadata = _write_telemetry(
-            root / "Input", relative, telemetry, rows, camera, centres_world + frames.centroid
+            root / "Input",
+            relative,
+            telemetry,
+            rows,
+            camera,
+            centres_world + frames.centroid,
+            srt_focal,
         )
     logger.info("video %s: %d frames in %.1f s", spec.stem, n, time.perf_counter() - started)
     return {
@@ -428,6 +447,7 @@ def _write_telemetry(
     rows: list[dict[str, Any]],
     camera: SyntheticCamera,
     true_centres_system: F64,
+    srt_focal: SrtFocal = EXACT_SRT_FOCAL,
 ) -> str | None:
     """Write a video's telemetry of `kind` (`rdc.synthetic.telemetry`); the file beside the
     video, relative to `input_dir` (None for a Parrot track, inside the video)."""
@@ -444,7 +464,7 @@ def _write_telemetry(
     times = frame_times_s(video)
     times = times - times[0]
     if kind == "srt":
-        text = srt_per_frame(camera, xyz, times, float(true_centres_system[0, 2]))
+        text = srt_per_frame(camera, xyz, times, float(true_centres_system[0, 2]), srt_focal)
     else:
         fps = 1.0 / float(np.median(np.diff(times))) if len(times) > 1 else 30.0
         text = srt_one_hz(xyz, quats, times, xyz[0], fps)

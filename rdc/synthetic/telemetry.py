@@ -10,7 +10,9 @@ same values the metadata CSV holds), write one of:
   extension; the session's maker, model and field of view as `moov/meta` keys;
 - `srt`: a DJI SRT sidecar of DJI's per-frame form (`FrameCnt`, `[latitude: ..]
   [longitude: ..] [rel_alt: .. abs_alt: ..]`, `[focal_len: ..]` as a 35 mm equivalent,
-  no orientation), six decimals of a degree as DJI writes them;
+  no orientation), six decimals of a degree as DJI writes them; the focal length by the
+  diagonal or the width convention and off by a chosen share (`SrtFocal`), as drones
+  write it;
 - `srt_1hz`: a DJI SRT sidecar of the 1 Hz one-line form of the Phantom 4 RTK (`GPS (lon,
   lat, satellites)`, `HOME (lon, lat, altitude m)`, `H` the height above it, `G.PRY` the
   gimbal's pitch, roll and yaw in tenths of a degree), one cue a second, no focal length.
@@ -19,6 +21,7 @@ same values the metadata CSV holds), write one of:
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -38,6 +41,7 @@ KINDS = ("csv", "parrot", "srt", "srt_1hz")
 MIXED_CYCLE = ("parrot", "srt_1hz", "srt", "csv")
 """`--telemetry mixed`: the videos with telemetry take these in turn."""
 FULL_FRAME_DIAGONAL_MM = math.hypot(36.0, 24.0)
+FULL_FRAME_WIDTH_MM = 36.0
 
 
 def fields_of_view_deg(camera: SyntheticCamera) -> tuple[float, float]:
@@ -52,6 +56,41 @@ def fields_of_view_deg(camera: SyntheticCamera) -> tuple[float, float]:
 def focal_35mm(camera: SyntheticCamera) -> float:
     """The 35 mm equivalent focal length (diagonal convention) of a camera, mm."""
     return camera.focal_px * FULL_FRAME_DIAGONAL_MM / math.hypot(camera.width, camera.height)
+
+
+FOCAL_CONVENTIONS = ("diagonal", "width")
+"""What a 35 mm equivalent is equivalent to: the frame's diagonal (43.27 mm, what rdc
+assumes) or its width (36 mm, what some drones and video modes mean)."""
+
+
+@dataclass(frozen=True)
+class SrtFocal:
+    """How a synthetic SRT writes `focal_len`: by `convention` (`FOCAL_CONVENTIONS`), then
+    multiplied by `1 + error` (a telemetry focal length 5 % long: `error=0.05`)."""
+
+    convention: str = "diagonal"
+    error: float = 0.0
+
+    def __post_init__(self) -> None:
+        if self.convention not in FOCAL_CONVENTIONS:
+            raise ValueError(f"{self.convention=} but expected one of {FOCAL_CONVENTIONS}")
+        if not -0.5 < self.error < 1.0:
+            raise ValueError(f"{self.error=} but expected a share in (-0.5, 1)")
+
+    def focal_mm(self, camera: SyntheticCamera) -> float:
+        """The `focal_len` written for `camera`, mm."""
+        if self.convention == "width":
+            exact = camera.focal_px * FULL_FRAME_WIDTH_MM / camera.width
+        else:
+            exact = focal_35mm(camera)
+        return exact * (1.0 + self.error)
+
+    def to_json(self) -> dict[str, object]:
+        return {"convention": self.convention, "error": self.error}
+
+
+EXACT_SRT_FOCAL = SrtFocal()
+"""A `focal_len` by rdc's own (diagonal) convention and exact: the default."""
 
 
 def frame_times_s(video: Path) -> F64:
@@ -123,11 +162,16 @@ def _timecode(seconds: float) -> str:
 
 
 def srt_per_frame(
-    camera: SyntheticCamera, xyz_system: F64, times_s: F64, take_off_altitude_m: float
+    camera: SyntheticCamera,
+    xyz_system: F64,
+    times_s: F64,
+    take_off_altitude_m: float,
+    focal: SrtFocal = EXACT_SRT_FOCAL,
 ) -> str:
-    """A DJI per-frame SRT (the modern `[key: value]` form, without orientation)."""
+    """A DJI per-frame SRT (the modern `[key: value]` form, without orientation), its
+    `focal_len` as `focal` says."""
     lon_lat_alt = system_to_wgs84(xyz_system)
-    focal = focal_35mm(camera)
+    focal_mm = focal.focal_mm(camera)
     step = float(np.median(np.diff(times_s))) if len(times_s) > 1 else 1 / 30
     cues = []
     for i, t in enumerate(times_s):
@@ -136,7 +180,7 @@ def srt_per_frame(
             f"{i + 1}\n{_timecode(t)} --> {_timecode(t + step)}\n"
             f'<font size="28">FrameCnt: {i + 1}, DiffTime: {round(step * 1000)}ms\n'
             f"2024-05-14 10:00:{t:06.3f}\n"
-            f"[iso: 100] [shutter: 1/500.0] [fnum: 2.8] [ev: 0] [focal_len: {focal:.2f}] "
+            f"[iso: 100] [shutter: 1/500.0] [fnum: 2.8] [ev: 0] [focal_len: {focal_mm:.2f}] "
             f"[dzoom_ratio: 1.00], [latitude: {lat:.6f}] [longitude: {lon:.6f}] "
             f"[rel_alt: {alt - take_off_altitude_m:.3f} abs_alt: {alt:.3f}]</font>\n"
         )

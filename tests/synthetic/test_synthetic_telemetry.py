@@ -17,6 +17,7 @@ from rdc.synthetic.cameras import SyntheticCamera
 from rdc.synthetic.generate import _already_there, _telemetry_kinds
 from rdc.synthetic.presets import get_preset
 from rdc.synthetic.telemetry import (
+    SrtFocal,
     focal_35mm,
     frame_times_s,
     srt_one_hz,
@@ -77,6 +78,33 @@ def test_a_per_frame_srt_reads_back_within_six_decimals(tmp_path: Path) -> None:
     assert focal_35mm(CAMERA) == pytest.approx(55.0 * np.hypot(36, 24) / np.hypot(64, 48))
 
 
+@pytest.mark.parametrize(
+    ("focal", "read_fx"),
+    [
+        (SrtFocal("diagonal", 0.05), 55.0 * 1.05),
+        (SrtFocal("width", 0.0), 55.0 * 36 / 64 * np.hypot(64, 48) / np.hypot(36, 24)),
+    ],
+)
+def test_a_per_frame_srt_writes_the_focal_length_a_drone_would(
+    tmp_path: Path, focal: SrtFocal, read_fx: float
+) -> None:
+    """A nominal value 5 % long reads 5 % long; a width-convention value read as rdc reads
+    every 35 mm equivalent (against the diagonal) gives (fx * 36 / W) * diagonal_px / 43.27 mm."""
+    video = write_video(tmp_path / "flight.mp4", n_frames=5, fps=10)
+    xyz, _ = _flight(5, 10)
+    times = frame_times_s(video)
+    (tmp_path / "flight.SRT").write_text(srt_per_frame(CAMERA, xyz, times - times[0], 30.0, focal))
+    fx = read_telemetry(probe_video(video), system=SYSTEM).table["camera_params"][0][0]
+    assert fx == pytest.approx(read_fx, rel=3e-4)
+
+
+def test_an_srt_focal_out_of_range_is_refused() -> None:
+    with pytest.raises(ValueError, match="convention"):
+        SrtFocal("height")
+    with pytest.raises(ValueError, match="share"):
+        SrtFocal("diagonal", 1.5)
+
+
 def test_a_one_hz_srt_with_gimbal_angles_interpolates_to_every_frame(tmp_path: Path) -> None:
     video = write_video(tmp_path / "flight.mp4", n_frames=30, fps=10)  # 3 s: cues at 0, 1, 2
     xyz, q = _flight(30, 10)
@@ -111,6 +139,8 @@ def test_the_telemetry_of_each_video_and_the_scene_identity(tmp_path: Path) -> N
     assert _already_there(scene, get_preset("tiny"), 0, False, "srt")
     with pytest.raises(RdcError, match="telemetry srt"):
         _already_there(scene, get_preset("tiny"), 0, False, "csv")
+    with pytest.raises(RdcError, match="SRT focal length"):  # an exact focal_len is there
+        _already_there(scene, get_preset("tiny"), 0, False, "srt", SrtFocal("width"))
 
 
 def test_the_cli_refuses_an_unknown_telemetry(tmp_path: Path) -> None:
