@@ -12,6 +12,7 @@ import re
 
 import numpy as np
 from scipy.spatial import cKDTree
+from scipy.spatial.transform import Rotation
 
 from rdc.frames import similarity_scale
 from rdc.report.clouds import lidar_points, sample_ply, transformed
@@ -31,8 +32,10 @@ def similarity(matrix: np.ndarray) -> tuple[float, float, np.ndarray]:
     linear = matrix[:3, :3]
     scale = similarity_scale(matrix)
     rotation = linear / scale if scale > 0 else linear
-    cosine = np.clip((np.trace(rotation) - 1) / 2, -1.0, 1.0)
-    return scale, float(np.degrees(np.arccos(cosine))), matrix[:3, 3].copy()
+    # Through the quaternion, not arccos((trace - 1) / 2): that loses half the digits near 0
+    # (a rotation of none read as 1.7e-6 degrees)
+    angle = Rotation.from_matrix(rotation).magnitude()
+    return scale, float(np.degrees(angle)), matrix[:3, 3].copy()
 
 
 def _crop(points: np.ndarray, around: np.ndarray, margin: float) -> np.ndarray:
