@@ -15,6 +15,7 @@ from pathlib import Path
 
 INDIVIDUAL_PICTURES = "Individual_pictures"
 VIDEOS = "Videos"
+VIDEO_CAMERAS_JSON = "video_cameras.json"
 
 
 def resolution_name(width: int, height: int) -> str:
@@ -275,6 +276,12 @@ class Workspace:
     @property
     def thorough(self) -> Path:
         return self.root / "Thorough"
+
+    @property
+    def video_cameras(self) -> Path:
+        """Step 4's video cameras: each one's prior and refined intrinsics
+        (`rdc.sfm.video_cameras`)."""
+        return self.thorough / VIDEO_CAMERAS_JSON
 
     def thorough_model(self, n: int) -> Path:
         """Sparse model number `n` of the thorough mapping."""

@@ -80,6 +80,11 @@ class GlobalAdjustment(StrEnum):
     COLMAP = "colmap"
 
 
+class FocalGate(StrEnum):
+    STOP = "stop"
+    WARN = "warn"
+
+
 class SiftExtractor(StrEnum):
     OPENCV = "opencv"
     COLMAP = "colmap"
@@ -421,6 +426,26 @@ class PipelineOptions:
         PHOTOGRAMMETRY,
         "Let the mapper build several models and keep the one with the most images.",
     )
+    max_focal_change: float = _opt(
+        0.15,
+        PHOTOGRAMMETRY,
+        "A video's focal length from its telemetry (a DJI SRT's 35 mm equivalent, Parrot's "
+        "fields of view, a metadata CSV) is a prior that step 4 refines; a change by more "
+        "than this share (0.15: 15 percent) is --focal_gate'd: either the telemetry or the "
+        "model is wrong. The diagonal and width conventions of a 35 mm equivalent differ by "
+        "4 to 5 percent. Thorough/video_cameras.json, the summary and the report give every "
+        "video camera's prior and refined values.",
+        type=float,
+    )
+    focal_gate: FocalGate = _opt(
+        FocalGate.STOP,
+        PHOTOGRAMMETRY,
+        "What a telemetry focal length refined by more than --max_focal_change does: stop "
+        "step 4 (give the video a <stem>_calibration.txt, which is held) or warn and go on "
+        "with the refined value.",
+        type=FocalGate,
+        choices=list(FocalGate),
+    )
     video_sift_extractor: SiftExtractor = _opt(
         SiftExtractor.OPENCV,
         PHOTOGRAMMETRY,
@@ -655,6 +680,7 @@ RULES: dict[str, Rule] = {
     "full_metadata": output_file(outside="input_folder"),
     # Photogrammetry
     "max_num_matches": count(1),
+    "max_focal_change": positive(),
     "vocab_tree": ExistingFile(),
     "stereo_min_depth": Both(positive(), Below("stereo_max_depth", "--stereo_max_depth")),
     "stereo_max_depth": Both(positive(), Above("stereo_min_depth", "--stereo_min_depth")),

@@ -150,6 +150,10 @@ def summary(reports: list[StepReport], total_s: float, layout: Layout | None = N
         count = len(skipped.read_text().splitlines())
         lines.append(f"  pictures skipped, unreadable: {count} (listed in {skipped})")
     if layout is not None:
+        from rdc.sfm.video_cameras import read_changes  # pycolmap: only once a run is done
+
+        for change in read_changes(layout.workspace.video_cameras):
+            lines.append(f"  {change.describe()}")
         for video, why in read_not_localized(layout.workspace.videos_not_localized).items():
             lines.append(f"  {video}: not localized, skipped ({why})")
     if layout is not None and layout.converted.dataset.is_dir():

@@ -27,6 +27,7 @@ from typing import Any, Self
 
 from rdc.options import (
     DenseMethod,
+    FocalGate,
     GlobalAdjustment,
     MatchMethod,
     MetadataSource,
@@ -167,6 +168,8 @@ class ThoroughStepOptions(SfmStepOptions):
     global_adjustment: GlobalAdjustment
     more_sift_features: bool
     guided_matching: bool
+    max_focal_change: float
+    focal_gate: FocalGate
 
 
 @dataclass(frozen=True, kw_only=True, slots=True)

@@ -87,7 +87,8 @@ OUR_DEFAULTS = {"nw": None, "colmap": None, "eth3d": None, "ffmpeg": None, "pcl_
                 "dense_method": "auto", "dense_max_image_size": 1000, "dense_fusion_stride": None,
                 "dense_neighbours": None,
                 "dense_min_consistent": 2, "dense_max_depth_error": 0.01,
-                "dense_max_reproj_error": 2.0, "workers": None, "scheduler": None}  # fmt: skip
+                "dense_max_reproj_error": 2.0, "workers": None, "scheduler": None,
+                "max_focal_change": 0.15, "focal_gate": "stop"}  # fmt: skip
 
 
 def test_every_option_has_a_known_default() -> None:

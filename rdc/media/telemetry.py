@@ -34,7 +34,10 @@ COLMAP's `cameras.txt`: `[CAMERA_ID] MODEL WIDTH HEIGHT PARAMS...`), else PINHOL
 the principal point at the centre from Parrot's fields of view
 (`fx = W / (2 tan(hfov / 2))`, `fy = H / (2 tan(vfov / 2))`) or DJI's 35 mm equivalent
 focal length (`f = f35 * sqrt(W^2 + H^2) / 43.27`, the diagonal of a 36 x 24 mm frame),
-else the generic model with COLMAP's default guess.
+else the generic model with COLMAP's default guess. Only a calibration is held by the
+photogrammetry; intrinsics from telemetry are a prior its bundle adjustments refine
+(`VideoTelemetry.intrinsics`, `rdc.sfm.video_cameras`): a rounded 35 mm equivalent, or one
+meant against the frame's width, is a few percent off.
 
 `python -m rdc.media.telemetry SOURCE --out OUT.csv` writes a source's records as a CSV
 (`rdc.cli.telemetry`).
@@ -521,6 +524,20 @@ def _intrinsics(
     return None
 
 
+INTRINSICS_ORIGINS = ("calibration", "telemetry", "guess")
+"""Where a video's camera parameters come from (`VideoTelemetry.intrinsics`)."""
+
+
+def _with_calibration(
+    table: pd.DataFrame, calibration: tuple[str, tuple[float, ...]] | None
+) -> pd.DataFrame:
+    """`table` with every frame's camera the calibration's, when there is one."""
+    if calibration is not None:
+        table["camera_model"] = calibration[0]
+        table["camera_params"] = [calibration[1]] * len(table)
+    return table
+
+
 @dataclass
 class VideoTelemetry:
     """A video's metadata table and where it came from."""
@@ -530,9 +547,15 @@ class VideoTelemetry:
     table: pd.DataFrame
     path: Path | None = None
     description: str = ""
-    known_intrinsics: bool = True
-    """The camera parameters come from the source or a calibration (else the generic
-    model's guess, refined by the photogrammetry)."""
+    intrinsics: str = "telemetry"
+    """Where the camera parameters come from (`INTRINSICS_ORIGINS`): a calibration the user
+    gives (held by the photogrammetry), the telemetry (a prior the bundle adjustments refine)
+    or the generic model's guess (refined too, one camera for the video)."""
+
+    @property
+    def known_intrinsics(self) -> bool:
+        """The camera parameters come from the calibration or the telemetry."""
+        return self.intrinsics != "guess"
 
     @property
     def frames_with_position(self) -> int:
@@ -567,7 +590,6 @@ def telemetry_metadata(
     its intrinsics are known (module docstring)."""
     frame_times = video.time_us.astype(np.float64) * 1e-6
     placed = frames_from_telemetry(telemetry, frame_times)
-    n = video.n_frames
     xyz = gps_to_system(placed.latitude, placed.longitude, placed.altitude_m, system)
     valid = placed.location_valid & np.isfinite(xyz).all(axis=1)
     xyz[~valid] = np.nan
@@ -583,8 +605,7 @@ def telemetry_metadata(
     out = generic_metadata(video, generic_model)
     known = True
     if calibration is not None:
-        out["camera_model"] = calibration[0]
-        out["camera_params"] = [calibration[1]] * n
+        _with_calibration(out, calibration)
     else:
         params = _intrinsics(telemetry, video, frame_times)
         if params is not None:
@@ -638,12 +659,10 @@ def read_telemetry(
                 kind,
                 SOURCE_NAMES[kind],
             )
-    table = generic_metadata(video, generic_model)
-    known = calibration is not None
-    if calibration is not None:
-        table["camera_model"] = calibration[0]
-        table["camera_params"] = [calibration[1]] * video.n_frames
-    return VideoTelemetry("none", table, known_intrinsics=known)
+    table = _with_calibration(generic_metadata(video, generic_model), calibration)
+    return VideoTelemetry(
+        "none", table, intrinsics="calibration" if calibration is not None else "guess"
+    )
 
 
 def _try_source(
@@ -661,7 +680,8 @@ def _try_source(
         csv = metadata_csv_for(path)
         if not csv.is_file():
             return None
-        return VideoTelemetry("csv", read_metadata_csv(csv, video), csv)
+        table = _with_calibration(read_metadata_csv(csv, video), calibration)
+        return VideoTelemetry("csv", table, csv, intrinsics=_origin(True, calibration))
     if kind == "pdraw":
         if nw is None:
             return None
@@ -674,7 +694,8 @@ def _try_source(
                 str(error).splitlines()[0],
             )
             return None
-        return VideoTelemetry("pdraw", table, nw)
+        table = _with_calibration(table, calibration)
+        return VideoTelemetry("pdraw", table, nw, intrinsics=_origin(True, calibration))
     telemetry: Telemetry | None
     if kind == "parrot":
         try:
@@ -696,8 +717,15 @@ def _try_source(
             telemetry.path,
         )
     return VideoTelemetry(
-        kind, table, telemetry.path, telemetry.description, known or calibration is not None
+        kind, table, telemetry.path, telemetry.description, _origin(known, calibration)
     )
+
+
+def _origin(from_telemetry: bool, calibration: tuple[str, tuple[float, ...]] | None) -> str:
+    """`VideoTelemetry.intrinsics` of a source that gives them (`from_telemetry`) or not."""
+    if calibration is not None:
+        return "calibration"
+    return "telemetry" if from_telemetry else "guess"
 
 
 # --------------------------------------------------------------------------- the CSV

@@ -141,9 +141,10 @@ class Video:
     info: VideoInfo
     kind: str  # "csv", "parrot", "srt", "anafi" (PDrAW) or "generic"
     table: pd.DataFrame
-    known_intrinsics: bool = True
-    """The camera parameters come from the telemetry or a calibration (else the generic
-    model's guess: one camera for the video, refined by the photogrammetry)."""
+    intrinsics: str = "telemetry"
+    """Where the camera parameters come from (`rdc.media.telemetry.INTRINSICS_ORIGINS`): a
+    calibration (held by the photogrammetry), the telemetry (a prior it refines) or the
+    generic model's guess (one camera for the video, refined)."""
     telemetry: dict[str, object] = field(default_factory=dict)
     """Where the telemetry came from, for `video.json`."""
     folder: VideoFolder = field(init=False)
@@ -151,6 +152,10 @@ class Video:
 
     def __post_init__(self) -> None:
         self.resolution = resolution_name(self.info.width, self.info.height)
+
+    @property
+    def known_intrinsics(self) -> bool:
+        return self.intrinsics != "guess"
 
     @property
     def absolute(self) -> bool:
@@ -223,8 +228,9 @@ def load_video(source: VideoSource, options: VideoOptions, info: VideoInfo | Non
         "frames_with_position": found.frames_with_position,
         "frames_with_orientation": found.frames_with_orientation,
         "known_intrinsics": found.known_intrinsics,
+        "intrinsics": found.intrinsics,
     }
-    return Video(source, info, kind, found.table, found.known_intrinsics, telemetry)
+    return Video(source, info, kind, found.table, found.intrinsics, telemetry)
 
 
 def _check_nw(nw: Path | None, metadata_source: str = "auto") -> None:
@@ -284,8 +290,10 @@ def _assign_cameras(videos: Sequence[Video], first_id: int) -> dict[int, CameraR
     cameras: dict[int, CameraRow] = {}
     for index, video in enumerate(videos):
         group: tuple[object, ...]
-        if video.kind == "generic" or not video.known_intrinsics:
+        if not video.known_intrinsics:
             group = ("generic", index)
+        elif video.intrinsics == "calibration":
+            group = ("calibration",)
         elif video.kind in ("anafi", "parrot"):
             group = ("parrot", round(video.info.fps, 3))
         else:
@@ -304,7 +312,7 @@ def _assign_cameras(videos: Sequence[Video], first_id: int) -> dict[int, CameraR
                     video.info.width,
                     video.info.height,
                     tuple(float(v) for v in values),
-                    prior_focal_length=video.kind != "generic" and video.known_intrinsics,
+                    prior_focal_length=video.known_intrinsics,
                 )
             camera_of_code[code] = keys[key]
         video.table["camera_id"] = camera_of_code[codes]
@@ -447,9 +455,7 @@ def _kept_videos(
         if found == wanted:
             info = files.info
             described = json.loads(info.read_text()) if info.is_file() else {}
-            generic = described.get("kind") == "generic" or not described.get(
-                "known_intrinsics", True
-            )
+            generic = intrinsics_origin(described) == "guess"
             resolution = folder.parent.name
             kept.append(KeptVideo(files, resolution, table, generic))
             continue
@@ -468,6 +474,17 @@ def _kept_videos(
             )
         logger.warning("%s: not in the database (an interrupted attempt?), done again", folder)
     return kept
+
+
+def intrinsics_origin(described: dict[str, object]) -> str:
+    """Where the camera parameters of a video come from (`Video.intrinsics`), by its
+    `video.json`; a workspace written before the key existed held them all but the
+    generic guess as telemetry."""
+    origin = described.get("intrinsics")
+    if isinstance(origin, str):
+        return origin
+    generic = described.get("kind") == "generic" or not described.get("known_intrinsics", True)
+    return "guess" if generic else "telemetry"
 
 
 def _kept_cameras(kept: Sequence[KeptVideo]) -> dict[int, CameraRow]:
@@ -525,6 +542,7 @@ def _video_info_json(video: Video) -> str:
         "codec": video.info.codec,
         "kind": video.kind,
         "known_intrinsics": video.known_intrinsics,
+        "intrinsics": video.intrinsics,
         "telemetry": video.telemetry,
         "absolute_positions": video.absolute,
         "no_groundtruth": video.source.no_groundtruth,

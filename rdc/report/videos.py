@@ -25,6 +25,7 @@ from rdc.report.video_data import (
     frame_states,
     trajectory,
 )
+from rdc.sfm.video_cameras import read_changes
 from rdc.video_status import read_not_localized
 
 logger = logging.getLogger(__name__)
@@ -42,6 +43,7 @@ def section(ctx: ReportContext) -> Markup:
         parts.append(table(["video", "why"], sorted(not_localized.items())))
         for key in not_localized:
             ctx.note_missing(f"video {key}: not localized (step 6)")
+    parts.append(_cameras_part(ctx))
     videos = find_videos(ctx)
     if not videos:
         ctx.note_missing("no video: none extracted (step 3)")
@@ -49,6 +51,52 @@ def section(ctx: ReportContext) -> Markup:
     for video in videos:
         parts.append(_guarded_video(ctx, video, video.key in not_localized))
     return join(parts)
+
+
+def _cameras_part(ctx: ReportContext) -> Markup:
+    """The video cameras' intrinsics: each prior and what step 4's adjustments made of it."""
+    changes = read_changes(ctx.layout.workspace.video_cameras)
+    if not changes:
+        return Markup("")
+    rows = [
+        (
+            c.camera.camera_id,
+            f"{c.camera.origin} (held)" if c.held else c.camera.origin,
+            ", ".join(c.camera.videos),
+            c.frames,
+            round(c.prior_focal, 1),
+            round(c.refined_focal, 1),
+            f"{100 * c.focal_change:+.2f} %",
+        )
+        for c in changes
+    ]
+    largest = max(changes, key=lambda c: abs(c.focal_change))
+    ctx.at_a_glance(
+        "video focal lengths",
+        f"largest change {100 * largest.focal_change:+.2f} % (camera {largest.camera.camera_id}, "
+        f"{largest.camera.origin})",
+    )
+    return join(
+        [
+            paragraph(
+                "Video cameras (step 4): the focal length each started from (a calibration, "
+                "held; or the telemetry, refined) and what the bundle adjustments made of it; "
+                "for a calibration, what a free adjustment asks for."
+            ),
+            table(
+                [
+                    "camera",
+                    "intrinsics from",
+                    "videos",
+                    "frames in the model",
+                    "prior focal (px)",
+                    "refined focal (px)",
+                    "change",
+                ],
+                rows,
+            ),
+        ]
+    )
 
 
 def _guarded_video(ctx: ReportContext, video: VideoPaths, failed: bool) -> Markup:

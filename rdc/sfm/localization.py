@@ -97,10 +97,10 @@ from rdc.sfm.quality import Gate, model_quality, problems
 from rdc.sfm.thorough import (
     backend_for,
     frame_orientations,
-    known_video_cameras,
     thorough_images,
     workspace_vocab_tree,
 )
+from rdc.sfm.video_cameras import calibrated_cameras
 from rdc.sfm.video_model import extract_video, filter_video_model
 from rdc.sfm.video_pairs import (
     CHUNK_PAIRING,
@@ -377,7 +377,7 @@ class VideoLocalizer:
         georef = read_model(workspace.georef)
         orientations = frame_orientations(metadata)
         self._extract_and_match(video_ws.lowfps_db, lowfps, georef, LOWFPS_PAIRING, orientations)
-        constant = frozenset(georef.cameras) | known_video_cameras(video_ws.lowfps_db)
+        constant = frozenset(georef.cameras) | calibrated_cameras(workspace.videos)
         mapping = MappingOptions(
             input_model=workspace.georef, fix_existing_images=True, constant_camera_ids=constant
         )

@@ -5,8 +5,10 @@ frames sampled for the thorough scan (`video_frames_for_thorough_scan.txt`),
 into `scan_thorough.db` whose rows steps 2 and 3 reserved; matching by
 `--match_method`; incremental mapping into `Thorough/<n>` (several models with
 `--multiple_models`); a final bundle adjustment of the biggest model that also
-refines the distortion. Video cameras whose intrinsics come from metadata stay
-constant: a video alone lets the focal length drift (see the pycolmap notes).
+refines the distortion and the principal points. Only the video cameras a calibration
+gives are held: intrinsics from telemetry are refined with the pictures' cameras, and
+`Thorough/video_cameras.json` gives each video camera's prior and refined values, gated
+by `--max_focal_change` (`rdc.sfm.video_cameras`).
 
 Step 5 (`run_georegistration`): the biggest model aligned onto the GPS positions
 of `georef.txt` (RANSAC, 5 m, as the original's model_aligner call), written to
@@ -28,9 +30,9 @@ import pycolmap
 from rdc.errors import RdcError
 from rdc.frames import cam_from_world_from_ned_quat
 from rdc.fsutil import atomic_path
-from rdc.layout import VIDEOS, Workspace
+from rdc.layout import Workspace
 from rdc.media.metadata import QUATERNION_COLUMNS, read_video_metadata
-from rdc.options import GlobalAdjustment, MatchMethod
+from rdc.options import FocalGate, GlobalAdjustment, MatchMethod
 from rdc.sfm.align import georegister, read_georef
 from rdc.sfm.backend import (
     BundleOptions,
@@ -50,6 +52,15 @@ from rdc.sfm.pairs import database_priors, prior_pairs, sequence_pairs, write_pa
 from rdc.sfm.profile import ProfiledBackend
 from rdc.sfm.pycolmap_backend import PycolmapBackend
 from rdc.sfm.quality import GPS_NOISE_M, Gate, ModelQuality, model_quality, problems
+from rdc.sfm.video_cameras import (
+    CameraChange,
+    calibrated_cameras,
+    camera_changes,
+    check_changes,
+    free_adjustment,
+    video_cameras,
+    write_changes,
+)
 from rdc.step_options import GeoregistrationStepOptions, SfmStepOptions, ThoroughStepOptions
 from rdc.steps import Context
 
@@ -86,16 +97,6 @@ def thorough_images(workspace: Workspace) -> list[str]:
     frames_list = workspace.video_frames_for_thorough_scan
     frames = frames_list.read_text().split() if frames_list.is_file() else []
     return pictures + [f for f in frames if f not in set(pictures)]
-
-
-def known_video_cameras(database: Path) -> frozenset[int]:
-    """Cameras of video frames whose intrinsics come from metadata (a prior focal length)."""
-    with pycolmap.Database.open(database) as db:
-        known = {c.camera_id for c in db.read_all_cameras() if c.has_prior_focal_length}
-        used = {
-            image.camera_id for image in db.read_all_images() if image.name.startswith(f"{VIDEOS}/")
-        }
-    return frozenset(known & used)
 
 
 def _checked_vocab_tree(tree: Path, backend: PhotogrammetryBackend) -> Path:
@@ -220,9 +221,35 @@ def thorough_photogrammetry(workspace: Workspace, options: ThoroughStepOptions) 
     mapping = ThoroughMapping(workspace, options, backend, names)
     with atomic_path(workspace.thorough) as tmp:
         best = mapping.run(tmp, matching)
+        changes = record_video_cameras(workspace, backend, best, options)
     logger.info("thorough photogrammetry: %s", backend.profile.describe())
     backend.profile.write(workspace.sfm_profile("thorough_photogrammetry"))
+    check_changes(
+        changes,
+        options.max_focal_change,
+        options.focal_gate is FocalGate.STOP,
+        workspace.video_cameras,
+    )
     return workspace.thorough / best.name
+
+
+def record_video_cameras(
+    workspace: Workspace,
+    backend: PhotogrammetryBackend,
+    model: Path,
+    options: ThoroughStepOptions,
+) -> list[CameraChange]:
+    """The video cameras' prior and refined intrinsics in `model`, written beside it
+    (`video_cameras.json`); a calibration checked by a free bundle adjustment of a copy."""
+    cameras = video_cameras(workspace.videos)
+    rec = read_model(model)
+    calibrated = [
+        i for i, c in cameras.items() if c.origin == "calibration" and rec.exists_camera(i)
+    ]
+    free = free_adjustment(backend, model) if calibrated else None
+    changes = camera_changes(workspace.thorough_db, rec, cameras, free)
+    write_changes(model.parent / workspace.video_cameras.name, changes, options.max_focal_change)
+    return changes
 
 
 class ThoroughMapping:
@@ -255,7 +282,7 @@ class ThoroughMapping:
         self.database = self.workspace.thorough_db
         self.positions = prior_positions(self.database, names)
         self.use_priors = len(self.positions) >= 3 and backend.name == PycolmapBackend.name
-        self.constant = known_video_cameras(self.database)
+        self.constant = calibrated_cameras(workspace.videos)
 
     def run(self, folder: Path, matching: MatchingOptions) -> Path:
         starts = picture_pairs_by_inliers(self.database, self.names)[:1]
@@ -321,9 +348,8 @@ class ThoroughMapping:
             for other in models[1:]:
                 shutil.rmtree(other)
         self._second_chance(best)
-        # The original's last `colmap bundle_adjuster`, refining the distortion too and, for
-        # the pictures' cameras (EXIF gives no principal point), the principal point; cameras
-        # known from video metadata stay as they are.
+        # The original's last `colmap bundle_adjuster`, refining the distortion and the
+        # principal point too (neither EXIF nor telemetry gives one); only calibrations stay.
         self.backend.bundle_adjust(
             best,
             best,

@@ -182,7 +182,7 @@ def test_the_sources_order_and_a_forced_source(
     assert read_telemetry(info, system=SYSTEM).kind == "parrot"
     srt = read_telemetry(info, source="srt", system=SYSTEM)
     assert srt.kind == "srt" and srt.frames_with_position == 12
-    assert srt.frames_with_orientation == 0 and srt.known_intrinsics
+    assert srt.frames_with_orientation == 0 and srt.intrinsics == "telemetry"
     f = srt.table["camera_params"][0][0]
     assert f == pytest.approx(24.0 * np.hypot(64, 48) / np.hypot(36, 24))
     np.testing.assert_allclose(srt.table["z"], 300 + np.arange(12))
@@ -194,7 +194,7 @@ def test_the_sources_order_and_a_forced_source(
     plain = probe_video(write_video(tmp_path / "plain.mp4", n_frames=5))
     with caplog.at_level(logging.WARNING):
         forced = read_telemetry(plain, source="parrot")
-    assert forced.kind == "none" and not forced.known_intrinsics
+    assert forced.kind == "none" and forced.intrinsics == "guess"
     assert "--metadata_source parrot, but the video has no Parrot metadata track" in caplog.text
     assert forced.table["location_valid"].sum() == 0
 
@@ -205,8 +205,20 @@ def test_a_calibration_file_gives_the_camera(tmp_path: Path) -> None:
     calibration = tmp_path / "cal_calibration.txt"
     calibration.write_text("# COLMAP\n1 OPENCV 64 48 50 51 32 24 0.01 0.0 0 0\n")
     found = read_telemetry(info, system=SYSTEM)
+    assert found.kind == "parrot" and found.intrinsics == "calibration"
     assert found.table["camera_model"][0] == "OPENCV"
     assert found.table["camera_params"][0] == (50, 51, 32, 24, 0.01, 0, 0, 0)
+    csv = tmp_path / "cal_metadata.csv"  # a CSV's camera gives way to the calibration too
+    table = found.table.assign(camera_model="PINHOLE", camera_params="(40, 40, 32, 24)")
+    table.to_csv(csv, index=False)
+    from_csv = read_telemetry(info, system=SYSTEM)
+    assert from_csv.kind == "csv" and from_csv.intrinsics == "calibration"
+    assert from_csv.table["camera_params"][0] == (50, 51, 32, 24, 0.01, 0, 0, 0)
+    csv.unlink()
+    plain = probe_video(write_video(tmp_path / "plain.mp4", n_frames=5))
+    (tmp_path / "plain_calibration.txt").write_text("PINHOLE 64 48 50 50 32 24\n")
+    without_telemetry = read_telemetry(plain, system=SYSTEM)
+    assert without_telemetry.kind == "none" and without_telemetry.intrinsics == "calibration"
     calibration.write_text("PINHOLE 640 480 500 500 320 240\n")
     with pytest.raises(RdcError, match="calibration is for 640x480, the video is 64x48"):
         read_telemetry(info, system=SYSTEM)

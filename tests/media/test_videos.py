@@ -450,6 +450,8 @@ def test_drone_telemetry_through_step_3(tmp_path: Path, caplog: pytest.LogCaptur
     assert described["dji"]["telemetry"]["frames_with_orientation"] == 0
     assert described["p4"]["telemetry"]["frames_with_orientation"] == 30
     assert not described["p4"]["known_intrinsics"]
+    origins = {stem: info["intrinsics"] for stem, info in described.items()}
+    assert origins == {"parrot": "telemetry", "dji": "telemetry", "p4": "guess"}
     assert "dji.mp4: DJI SRT sidecar dji.SRT (per frame" in caplog.text
     assert caplog.text.count("sampled by their position alone") == 1
     tables = {s: pd.read_csv(root / f"64x48/{s}/metadata.csv") for s in kinds}
@@ -465,3 +467,27 @@ def test_drone_telemetry_through_step_3(tmp_path: Path, caplog: pytest.LogCaptur
     assert prior[int(tables["p4"]["camera_id"][0])] == 0
     assert tables["dji"]["location_valid"].tolist() == [1] * 10 + [0] * 10
     assert np.isnan(tables["dji"]["x"][10:]).all()
+
+
+def test_a_calibrated_video_has_a_camera_of_its_own(tmp_path: Path) -> None:
+    """Two videos given one calibration share a camera; a video whose telemetry gives the
+    very same parameters does not (the calibration is held, the telemetry refined); and a
+    calibration makes a video without telemetry a known camera."""
+    from rdc.media.videos import VideoSource, _assign_cameras, load_video
+
+    params = "PINHOLE 64 48 50 50 32 24\n"
+    videos = []
+    for stem in ("a", "b", "c"):
+        path = write_video(tmp_path / f"{stem}.mp4", 5)
+        if stem != "c":
+            (tmp_path / f"{stem}_calibration.txt").write_text(params)
+        else:
+            table, _, _ = metadata_frame(5, CENTROID)
+            table["camera_model"], table["camera_params"] = "PINHOLE", "(50, 50, 32, 24)"
+            table.to_csv(tmp_path / "c_metadata.csv", index=False)
+        videos.append(load_video(VideoSource(path), VideoOptions()))
+    assert [v.intrinsics for v in videos] == ["calibration", "calibration", "telemetry"]
+    cameras = _assign_cameras(videos, 1)
+    ids = [int(v.table["camera_id"][0]) for v in videos]
+    assert ids[0] == ids[1] != ids[2] and len(cameras) == 2
+    assert all(c.prior_focal_length for c in cameras.values())

@@ -33,6 +33,7 @@ from rdc.report.video_data import (
     frame_states,
     trajectory,
 )
+from rdc.report.videos import section as videos_section
 from rdc.report.warnings import read_log
 
 
@@ -246,3 +247,17 @@ def test_picture_localization_steps_have_their_table(run: SmallRun) -> None:
     text = write_report(run.layout).read_text()
     assert "<td>picture_localization.py</td><td>1 of 5 steps done, 2.5 s</td>" in text
     assert "--pic_ext" in text
+
+
+def test_the_video_cameras_prior_and_refined_focal_lengths(run: SmallRun) -> None:
+    from rdc.sfm.video_cameras import CameraChange, VideoCamera, write_changes
+
+    camera = VideoCamera(2, "telemetry", ("64x48/v",))
+    change = CameraChange(camera, "PINHOLE", (48.0, 48.0, 32, 24), (50.4, 50.4, 32, 24), 7)
+    run.layout.workspace.thorough.mkdir(parents=True, exist_ok=True)
+    write_changes(run.layout.workspace.video_cameras, [change], 0.15)
+    ctx = _ctx(run)
+    html = str(videos_section(ctx))
+    assert "prior focal (px)" in html and "<td>telemetry</td>" in html
+    assert ">48.0<" in html and ">50.4<" in html and "+5.00 %" in html
+    assert ("video focal lengths", "largest change +5.00 % (camera 2, telemetry)") in ctx.glance
