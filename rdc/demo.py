@@ -26,10 +26,13 @@ import time
 from collections.abc import Sequence
 from dataclasses import dataclass, replace
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from rdc.options import MatchMethod, PipelineOptions, default_of
 from rdc.steps import StepReport
+
+if TYPE_CHECKING:
+    from rdc.synthetic.telemetry import SrtFocal
 
 logger = logging.getLogger(__name__)
 
@@ -114,18 +117,24 @@ def run_demo(
     preset: str = "small",
     seed: int = 0,
     telemetry: str = "csv",
+    srt_focal: SrtFocal | None = None,
 ) -> DemoResult:
-    """Generate the scene (once), run the pipeline on it, score it; see the module docstring."""
+    """Generate the scene (once), run the pipeline on it, score it; see the module docstring.
+    `srt_focal`: how the scene's per-frame SRT files write their focal length
+    (`rdc.synthetic.telemetry.SrtFocal`; exact by default)."""
     from rdc.pipeline import run_pipeline
     from rdc.sfm.profile import cpu_seconds
     from rdc.synthetic.evaluate import evaluate
     from rdc.synthetic.generate import generate
+    from rdc.synthetic.telemetry import EXACT_SRT_FOCAL
 
     folders = DemoFolders(Path(root).resolve())
     options = demo_options(base or PipelineOptions(), folders)
     started = time.perf_counter()
     print(f"demo: the {preset} synthetic scene (seed {seed}) in {folders.scene}", flush=True)
-    generate(folders.scene, preset, seed, telemetry=telemetry)
+    generate(
+        folders.scene, preset, seed, telemetry=telemetry, srt_focal=srt_focal or EXACT_SRT_FOCAL
+    )
     generation_s = time.perf_counter() - started
 
     started, cpu = time.perf_counter(), cpu_seconds()

@@ -88,6 +88,11 @@ class VideoWorkspace:
         """Frames whose pose was interpolated by the trajectory filter, one a line."""
         return self.root / "interpolated_frames.txt"
 
+    @property
+    def trajectory_filter(self) -> Path:
+        """What the trajectory filter did (`rdc.sfm.video_model.FilterReport`, JSON)."""
+        return self.root / "trajectory_filter.json"
+
 
 @dataclass(frozen=True)
 class VideoFolder:

@@ -472,7 +472,12 @@ class PipelineOptions:
     filter_models: bool = _opt(
         False,
         PHOTOGRAMMETRY,
-        "Filter video localizations to a physically smooth trajectory.",
+        "Filter video localizations to a physically smooth trajectory: a frame farther from "
+        "the smoothed trajectory than 4 times its video's median deviation (its own "
+        "localization noise; at least the original's 1 cm and 5e-3 rad) is rejected and "
+        "interpolated, without depth. The tiny demo's flight_02, localized 0.8 cm from its "
+        "smoothed path in the median: 0 of its 90 frames rejected, 23 by the original's "
+        "fixed 1 cm (benchmarks/trajectory_filter.py).",
     )
     stereo_min_depth: float = _opt(
         0.1, PHOTOGRAMMETRY, "Minimum depth for patch-match stereo (metres).", type=float

@@ -151,9 +151,17 @@ def summary(reports: list[StepReport], total_s: float, layout: Layout | None = N
         lines.append(f"  pictures skipped, unreadable: {count} (listed in {skipped})")
     if layout is not None:
         from rdc.sfm.video_cameras import read_changes  # pycolmap: only once a run is done
+        from rdc.sfm.video_model import read_filter_report
 
         for change in read_changes(layout.workspace.video_cameras):
             lines.append(f"  {change.describe()}")
+        for path in sorted(
+            layout.workspace.video_reconstructions.glob("*/*/trajectory_filter.json")
+        ):
+            filtered = read_filter_report(path)
+            if filtered is not None and filtered.rejected:
+                video = f"{path.parent.parent.name}/{path.parent.name}"
+                lines.append(f"  {video}: {filtered.describe()}")
         for video, why in read_not_localized(layout.workspace.videos_not_localized).items():
             lines.append(f"  {video}: not localized, skipped ({why})")
     if layout is not None and layout.converted.dataset.is_dir():

@@ -11,7 +11,7 @@ from rdc.cli import entry_point
 from rdc.cli._common import add_verbosity, parser
 from rdc.fsutil import write_text_atomic
 from rdc.logs import setup_logging
-from rdc.option_rules import ExistingFile, Rule, count, output_file, positive
+from rdc.option_rules import ExistingFile, Rule, count, non_negative, output_file, positive
 from rdc.sfm.models import check_model_file_name, read_model, write_model_file
 from rdc.sfm.trajectory import FilterSettings
 from rdc.sfm.video_model import filter_video_model, read_frames_in_time_order
@@ -24,6 +24,7 @@ RULES: dict[str, Rule] = {
     "output_images_colmap": output_file(),
     "metadata": ExistingFile(),
     "interpolated_frames_list": output_file(),
+    "noise_multiple": non_negative(),
     "filter_degree": count(0),
     "filter_time": positive(),
     "threshold_t": positive(),
@@ -92,6 +93,14 @@ def build_parser() -> argparse.ArgumentParser:
         help="largest rotation from the filtered trajectory (radians)",
     )
     p.add_argument(
+        "--noise_multiple",
+        type=float,
+        default=defaults.noise_multiple,
+        help="the thresholds grow to this many times the video's median deviation from the "
+        "filtered trajectory (its own localization noise), never below --threshold_t and "
+        "--threshold_q; 0: the fixed thresholds alone, as the original",
+    )
+    p.add_argument(
         "--visualize",
         action="store_true",
         help="save plots of the trajectory next to the output, as PNG",
@@ -112,6 +121,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         window_s=args.filter_time,
         threshold_t=args.threshold_t,
         threshold_q=args.threshold_q,
+        noise_multiple=args.noise_multiple or None,
     )
     filtered, report = filter_video_model(rec, metadata, settings)
     write_model_file(filtered, args.output_images_colmap, "images")

@@ -26,6 +26,7 @@ from rdc.report.video_data import (
     trajectory,
 )
 from rdc.sfm.video_cameras import read_changes
+from rdc.sfm.video_model import read_filter_report
 from rdc.video_status import read_not_localized
 
 logger = logging.getLogger(__name__)
@@ -115,6 +116,9 @@ def video_section(ctx: ReportContext, video: VideoPaths, failed: bool) -> Markup
     """One video: what it is, then its figures and what is missing."""
     info = video.info()
     parts = [paragraph(_describe(info))]
+    filtered = read_filter_report(video.models.trajectory_filter)
+    if filtered is not None:
+        parts.append(paragraph(f"Trajectory filter (--filter_models): {filtered.describe()}."))
     if failed:
         parts.append(missing("Not localized by step 6: no ground truth or dataset for it."))
     states = frame_states(video)

@@ -429,6 +429,13 @@ class VideoLocalizer:
         if options.filter_models:
             final, filtered = filter_video_model(final, metadata)
             interpolated = filtered.interpolated
+            write_text_atomic(
+                video_ws.trajectory_filter, json.dumps(filtered.to_json(), indent=2) + "\n"
+            )
+            if filtered.rejected:
+                logger.info("%s: %s", stem, filtered.describe())
+        else:
+            video_ws.trajectory_filter.unlink(missing_ok=True)
         write_model(final, video_ws.final_model, "txt")
         write_text_atomic(video_ws.interpolated_frames, "".join(f"{n}\n" for n in interpolated))
         registered = final.num_reg_images() - len(interpolated)

@@ -8,10 +8,16 @@ its neighbours is a localization failure. For one video, in time order:
    interpolation of camera centres and slerp of rotations, so that a
    Savitzky-Golay filter (`degree`, window `window_s` seconds) can run on the
    uniform sequence.
-3. Frames farther than `threshold_t` (metres) or `threshold_q` (radians) from the
-   filtered trajectory are rejected. Only local maxima of the deviation are
-   rejected at a time, since an outlier also drags its neighbours' fit, and the
-   fit is redone until no frame exceeds the thresholds.
+3. Frames farther than a threshold from the filtered trajectory, in position
+   (metres) or rotation (radians), are rejected. The thresholds are the video's own:
+   `noise_multiple` times the median deviation of its registered frames from the
+   first fit (a robust scale of its localization noise, which outliers do not move),
+   never below `threshold_t` and `threshold_q` (the original's fixed 1 cm and
+   5e-3 rad, all there is with `noise_multiple=None`). So a frame is rejected for
+   being an outlier of its video, not for a localization noise of a few centimetres
+   that every frame of a video filmed from 50 m has. Only local maxima of the
+   deviation are rejected at a time, since an outlier also drags its neighbours'
+   fit, and the fit is redone until no frame exceeds the thresholds.
 4. Rejected and unregistered frames between the first and the last kept frame
    are interpolated (linear centres, slerp rotations); frames outside that span
    are never extrapolated and stay unlocalized. Kept frames keep their pose.
@@ -33,6 +39,8 @@ from scipy.spatial.transform import Rotation, Slerp
 logger = logging.getLogger(__name__)
 
 MAX_ITERATIONS = 20
+NOISE_MULTIPLE = 4.0
+"""`FilterSettings.noise_multiple`'s default (module docstring, step 3)."""
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -42,9 +50,14 @@ class FilterSettings:
     window_s: float = 0.1
     """Half-width of the filter's time window (seconds): the window is 2 * window_s * fps + 1."""
     threshold_t: float = 0.01
-    """Largest distance between a camera centre and the filtered trajectory (metres)."""
+    """Largest distance between a camera centre and the filtered trajectory (metres); with
+    `noise_multiple`, the least the threshold is."""
     threshold_q: float = 5e-3
-    """Largest rotation angle between a pose and the filtered trajectory (radians)."""
+    """Largest rotation angle between a pose and the filtered trajectory (radians); with
+    `noise_multiple`, the least the threshold is."""
+    noise_multiple: float | None = NOISE_MULTIPLE
+    """The thresholds are this many times the video's median deviation from the first fit
+    (at least `threshold_t`, `threshold_q`); None: the fixed thresholds, as the original."""
 
 
 @dataclass(frozen=True)
@@ -57,6 +70,13 @@ class FilteredTrajectory:
     """Registered frames whose pose was rejected as an outlier."""
     interpolated: NDArray[np.bool_]
     """Frames whose pose is interpolated (rejected, or not registered, inside the kept span)."""
+    threshold_t: float = 0.0
+    """The position threshold used (metres)."""
+    threshold_q: float = 0.0
+    """The rotation threshold used (radians)."""
+    rejected_for_rotation: NDArray[np.bool_] | None = None
+    """Of the rejected frames, those whose rotation was the farther off (in thresholds);
+    the others were rejected for their position."""
 
     @property
     def localized(self) -> NDArray[np.bool_]:
@@ -94,38 +114,49 @@ def _fill(
     return filled_c, filled_q
 
 
-def _deviation_score(
+def _deviations(
     times: NDArray[np.float64],
     centres: NDArray[np.float64],
     quats: NDArray[np.float64],
     keep: NDArray[np.bool_],
     length: int,
-    settings: FilterSettings,
-) -> NDArray[np.float64]:
-    """Deviation of each kept frame from the filtered trajectory, in thresholds (-inf elsewhere).
+    degree: int,
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Distance (m) and rotation angle (rad) of each kept frame from the filtered
+    trajectory (NaN elsewhere, and everywhere when the span is too short to filter).
 
     The filter runs over the span of kept frames only (gaps filled inside it), with
     polynomial fits at its ends, so nothing is extrapolated.
     """
     n = len(times)
-    score = np.full(n, -np.inf)
+    dev_t, dev_q = np.full(n, np.nan), np.full(n, np.nan)
     first, last = np.flatnonzero(keep)[[0, -1]]
     span = slice(first, last + 1)
     filled_c, filled_q = _fill(times[span], centres[span], quats[span], keep[span])
     size = min(length, (last - first + 1) if (last - first) % 2 == 0 else (last - first))
-    if size <= settings.degree:
-        return score
-    smooth_c = savgol_filter(filled_c, size, settings.degree, axis=0, mode="interp")
-    smooth_q = savgol_filter(filled_q, size, settings.degree, axis=0, mode="interp")
+    if size <= degree:
+        return dev_t, dev_q
+    smooth_c = savgol_filter(filled_c, size, degree, axis=0, mode="interp")
+    smooth_q = savgol_filter(filled_q, size, degree, axis=0, mode="interp")
     smooth_q /= np.linalg.norm(smooth_q, axis=1, keepdims=True)
-    kept = keep[span]
-    dev_t = np.linalg.norm(centres[span][kept] - smooth_c[kept], axis=1)
-    cos_half = np.clip(np.abs(np.sum(quats[span][kept] * smooth_q[kept], axis=1)), 0.0, 1.0)
-    dev_q = 2.0 * np.arccos(cos_half)
-    local = np.full(last - first + 1, -np.inf)
-    local[kept] = np.maximum(dev_t / settings.threshold_t, dev_q / settings.threshold_q)
-    score[span] = local
-    return score
+    rows = np.flatnonzero(keep[span]) + first
+    dev_t[rows] = np.linalg.norm(centres[rows] - smooth_c[rows - first], axis=1)
+    cos_half = np.clip(np.abs(np.sum(quats[rows] * smooth_q[rows - first], axis=1)), 0.0, 1.0)
+    dev_q[rows] = 2.0 * np.arccos(cos_half)
+    return dev_t, dev_q
+
+
+def _thresholds(
+    dev_t: NDArray[np.float64], dev_q: NDArray[np.float64], settings: FilterSettings
+) -> tuple[float, float]:
+    """The position and rotation thresholds of a video from its first fit's deviations."""
+    if settings.noise_multiple is None or not np.isfinite(dev_t).any():
+        return settings.threshold_t, settings.threshold_q
+    k = settings.noise_multiple
+    return (
+        max(settings.threshold_t, k * float(np.nanmedian(dev_t))),
+        max(settings.threshold_q, k * float(np.nanmedian(dev_q))),
+    )
 
 
 def _window(times: NDArray[np.float64], settings: FilterSettings, n: int) -> int:
@@ -162,16 +193,23 @@ def filter_trajectory(
     quats = _sign_continuous(quats, registered)
     keep = registered.copy()
     length = _window(times, settings, n)
+    threshold_t, threshold_q = settings.threshold_t, settings.threshold_q
+    for_rotation = np.zeros(n, dtype=bool)
 
     if keep.sum() > settings.degree + 1 and length > settings.degree:
-        for _ in range(MAX_ITERATIONS):
-            score = _deviation_score(times, centres, quats, keep, length, settings)
+        for iteration in range(MAX_ITERATIONS):
+            dev_t, dev_q = _deviations(times, centres, quats, keep, length, settings.degree)
+            if iteration == 0:
+                threshold_t, threshold_q = _thresholds(dev_t, dev_q, settings)
+            ratio_t, ratio_q = dev_t / threshold_t, dev_q / threshold_q
+            score = np.nan_to_num(np.fmax(ratio_t, ratio_q), nan=-np.inf)
             # Reject only the worst frame of each filter window: an outlier drags the fit of
             # its neighbours, which are judged again once it is gone.
             window_max = maximum_filter1d(score, size=length, mode="constant", cval=-np.inf)
             reject = keep & (score > 1.0) & (score >= window_max)
             if not reject.any():
                 break
+            for_rotation |= reject & (ratio_q > ratio_t)
             keep &= ~reject
             if keep.sum() <= settings.degree + 1:
                 break
@@ -193,10 +231,16 @@ def filter_trajectory(
     out_c[keep] = centres[keep]
     out_q[keep] = quats[keep]
     logger.info(
-        "trajectory: %d frames, %d registered, %d rejected, %d interpolated",
+        "trajectory: %d frames, %d registered, %d rejected (%d for their rotation; thresholds "
+        "%.3f m, %.2f deg), %d interpolated",
         n,
         registered.sum(),
         rejected.sum(),
+        (for_rotation & rejected).sum(),
+        threshold_t,
+        np.degrees(threshold_q),
         interpolated.sum(),
     )
-    return FilteredTrajectory(out_c, out_q, rejected, interpolated)
+    return FilteredTrajectory(
+        out_c, out_q, rejected, interpolated, threshold_t, threshold_q, for_rotation & rejected
+    )

@@ -8,9 +8,12 @@ are used when present, to give interpolated frames their ids.
 
 from __future__ import annotations
 
+import json
 import logging
+import math
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pandas as pd
@@ -49,6 +52,55 @@ class FilterReport:
     registered: int
     rejected: list[str]
     interpolated: list[str]
+    threshold_t: float = 0.0
+    """The video's position threshold (metres; `rdc.sfm.trajectory`)."""
+    threshold_q: float = 0.0
+    """Its rotation threshold (radians)."""
+    rejected_for_rotation: int = 0
+    """Of the rejected frames, those rejected for their rotation (the others: position)."""
+
+    def to_json(self) -> dict[str, object]:
+        return {
+            "frames": self.frames,
+            "registered": self.registered,
+            "rejected": len(self.rejected),
+            "rejected_for_rotation": self.rejected_for_rotation,
+            "interpolated": len(self.interpolated),
+            "threshold_m": self.threshold_t,
+            "threshold_deg": math.degrees(self.threshold_q),
+            "rejected_frames": self.rejected,
+            "interpolated_frames": self.interpolated,
+        }
+
+    def describe(self) -> str:
+        """One line: what the filter took from the video, and why."""
+        rotation = self.rejected_for_rotation
+        return (
+            f"{len(self.rejected)} of {self.registered} localized frames rejected by the "
+            f"trajectory filter ({len(self.rejected) - rotation} for their position, {rotation} "
+            f"for their rotation; thresholds {100 * self.threshold_t:.1f} cm, "
+            f"{math.degrees(self.threshold_q):.2f} deg), {len(self.interpolated)} frames "
+            "interpolated (no depth)"
+        )
+
+    @classmethod
+    def from_json(cls, data: dict[str, Any]) -> FilterReport:
+        return cls(
+            int(data["frames"]),
+            int(data["registered"]),
+            [str(name) for name in data["rejected_frames"]],
+            [str(name) for name in data["interpolated_frames"]],
+            float(data["threshold_m"]),
+            math.radians(float(data["threshold_deg"])),
+            int(data["rejected_for_rotation"]),
+        )
+
+
+def read_filter_report(path: Path) -> FilterReport | None:
+    """A video's `trajectory_filter.json` (step 6 with `--filter_models`), None if absent."""
+    if not path.is_file():
+        return None
+    return FilterReport.from_json(json.loads(path.read_text()))
 
 
 def filter_video_model(
@@ -100,6 +152,11 @@ def filter_video_model(
         registered=len(registered_rows),
         rejected=[names[i] for i in np.flatnonzero(result.rejected)],
         interpolated=[names[i] for i in np.flatnonzero(result.interpolated)],
+        threshold_t=result.threshold_t,
+        threshold_q=result.threshold_q,
+        rejected_for_rotation=int(np.sum(result.rejected_for_rotation))
+        if result.rejected_for_rotation is not None
+        else 0,
     )
     return out, report
 

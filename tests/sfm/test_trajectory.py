@@ -1,5 +1,8 @@
 from __future__ import annotations
 
+import json
+from pathlib import Path
+
 import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
@@ -70,3 +73,56 @@ def test_bad_shapes_and_times_are_refused() -> None:
         filter_trajectory(t, centres[:5], quats)
     with pytest.raises(ValueError, match="increasing"):
         filter_trajectory(t[::-1].copy(), centres, quats)
+
+
+def test_the_videos_own_noise_sets_the_thresholds() -> None:
+    """A video localized with 1 cm of noise (from 50 m, as drones film): the original's fixed
+    1 cm rejects a good share of its right frames; thresholds from its own noise reject the
+    outliers alone, and say which were rejected for their rotation."""
+    n = 300
+    t, centres, quats = truth_trajectory(n)
+    rng = np.random.default_rng(3)
+    observed_c = centres + rng.normal(0, 0.01, centres.shape)
+    observed_q = quats.copy()
+    position_outliers, rotation_outliers = [40, 150, 151, 260], [100]
+    observed_c[position_outliers] += rng.normal(0, 0.3, (len(position_outliers), 3))
+    observed_q[rotation_outliers] = (
+        Rotation.from_quat(quats[rotation_outliers]) * Rotation.from_rotvec([[0.05, 0, 0]])
+    ).as_quat()
+    fixed = filter_trajectory(t, observed_c, observed_q, FilterSettings(noise_multiple=None))
+    assert fixed.rejected.sum() > 30 and fixed.threshold_t == 0.01
+    own = filter_trajectory(t, observed_c, observed_q)
+    assert list(np.flatnonzero(own.rejected)) == sorted(position_outliers + rotation_outliers)
+    assert own.rejected_for_rotation is not None
+    assert list(np.flatnonzero(own.rejected_for_rotation)) == rotation_outliers
+    assert 0.02 < own.threshold_t < 0.1 and own.threshold_q == FilterSettings().threshold_q
+
+
+def test_the_filter_report_reads_back_and_says_why() -> None:
+    from rdc.sfm.video_model import FilterReport
+
+    report = FilterReport(90, 88, ["a", "b", "c"], ["a", "b", "c", "d"], 0.0234, 0.005, 1)
+    again = FilterReport.from_json(json.loads(json.dumps(report.to_json())))
+    assert again.rejected == report.rejected and again.interpolated == report.interpolated
+    assert again.threshold_t == report.threshold_t and again.rejected_for_rotation == 1
+    assert again.threshold_q == pytest.approx(0.005)
+    assert report.describe() == (
+        "3 of 88 localized frames rejected by the trajectory filter (2 for their position, 1 "
+        "for their rotation; thresholds 2.3 cm, 0.29 deg), 4 frames interpolated (no depth)"
+    )
+
+
+def test_the_summary_says_what_the_filter_took(tmp_path: Path) -> None:
+    from rdc.layout import Layout
+    from rdc.pipeline import summary
+    from rdc.sfm.video_model import FilterReport
+
+    layout = Layout.from_folders(tmp_path / "in", tmp_path / "ws", tmp_path / "r", tmp_path / "c")
+    for stem, rejected in (("kept_all", []), ("lost_two", ["f1", "f2"])):
+        models = layout.workspace.video_workspace("64x48", stem)
+        models.root.mkdir(parents=True)
+        report = FilterReport(10, 10, rejected, rejected, 0.01, 0.005)
+        models.trajectory_filter.write_text(json.dumps(report.to_json()))
+    text = summary([], 1.0, layout)
+    assert "64x48/lost_two: 2 of 10 localized frames rejected by the trajectory filter" in text
+    assert "kept_all" not in text
