@@ -149,6 +149,7 @@ def test_step_9_with_create_vis_file_makes_the_same_mesh(
     )
     # Measured 2026-12-17: identical files; 570,651 triangles (570,653), vertices within 85 mm
     # (Poisson's trimming decided on float32 or float64 positions).
+    import pickle; Path("/tmp/mesh_d.pkl").write_bytes(pickle.dumps((there, back, mesh.vertices, reference_mesh.vertices)))
     assert len(cloud) == len(reference) and same_rows >= 0.999
     np.testing.assert_allclose(cloud.xyz, reference.xyz, atol=1e-4)
     assert abs(len(mesh) - len(reference_mesh)) <= 0.01 * len(reference_mesh)

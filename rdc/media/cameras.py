@@ -72,3 +72,22 @@ def params_from_string(text: str) -> tuple[float, ...]:
     if not all(math.isfinite(v) for v in values):
         raise ValueError(f"non-finite numbers in {text!r}")
     return values
+
+
+SQUARE_PIXELS_TOLERANCE = 0.005
+"""`square_pixels`: fx and fy within this share are one focal length (Parrot's fields of
+view, quantized to 1/256 degree, give them 0.01 % apart)."""
+
+
+def square_pixels(model: str, params: Sequence[float]) -> tuple[str, tuple[float, ...]]:
+    """A PINHOLE camera whose fx and fy agree (`SQUARE_PIXELS_TOLERANCE`) as the
+    SIMPLE_PINHOLE of their mean; any other camera as it is.
+
+    A drone's pixels are square: a bundle adjustment that refines fx and fy of a video's
+    camera apart lets their ratio absorb what the model's scale should (on the tiny demo
+    with DJI SRT telemetry: fx and fy 0.3 % apart, the pictures' focal lengths 0.45 % long
+    and the trajectory 0.47 % too large; one focal length: within 0.05 %)."""
+    values = tuple(float(v) for v in params)
+    if model == "PINHOLE" and abs(values[0] / values[1] - 1.0) <= SQUARE_PIXELS_TOLERANCE:
+        return "SIMPLE_PINHOLE", ((values[0] + values[1]) / 2.0, values[2], values[3])
+    return model, values

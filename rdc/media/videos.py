@@ -65,6 +65,7 @@ from rdc.database import (
 from rdc.errors import RdcError
 from rdc.fsutil import atomic_path
 from rdc.layout import VIDEOS, VideoFolder, frame_name, resolution_name
+from rdc.media.cameras import square_pixels
 from rdc.media.extraction import extract_frames
 from rdc.media.gps import check_system
 from rdc.media.lists import georef_lines, list_text, read_list
@@ -221,6 +222,14 @@ def load_video(source: VideoSource, options: VideoOptions, info: VideoInfo | Non
     if found.kind == "none":
         logger.info("%s: a generic video (%s)", source.path, options.generic_model)
     kind = _KINDS.get(found.kind, found.kind)
+    if found.intrinsics == "telemetry":  # a prior the photogrammetry refines: square pixels
+        table = found.table
+        cameras = [
+            square_pixels(str(model), params)
+            for model, params in zip(table["camera_model"], table["camera_params"], strict=True)
+        ]
+        table["camera_model"] = [model for model, _ in cameras]
+        table["camera_params"] = [params for _, params in cameras]
     telemetry: dict[str, object] = {
         "source": found.kind,
         "file": None if found.path is None else str(found.path),

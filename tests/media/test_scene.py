@@ -121,8 +121,10 @@ def test_database_rows_and_cameras(ingested: Layout, tiny_scene: Path) -> None:
             (video_cameras.pop(),),
         ).fetchone()
     spec = truth.video(truth.video_stems[0]).camera
-    np.testing.assert_allclose(np.frombuffer(params, np.float64), spec.params)
-    assert (model, width, height) == (1, spec.width, spec.height)  # 1: PINHOLE
+    fx, fy, cx, cy = spec.params
+    assert fx == fy  # square pixels: the metadata's PINHOLE is refined as one focal length
+    np.testing.assert_allclose(np.frombuffer(params, np.float64), (fx, cx, cy))
+    assert (model, width, height) == (0, spec.width, spec.height)  # 0: SIMPLE_PINHOLE
     picture_cameras = set(pictures["camera_id"])
     assert len(picture_cameras) == len(set(pictures["folder"]))
 
