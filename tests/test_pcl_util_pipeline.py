@@ -147,13 +147,12 @@ def test_step_9_with_create_vis_file_makes_the_same_mesh(
         f".vis rows the same; mesh {len(mesh)} triangles (rdc {len(reference_mesh)}), vertices "
         f"within {1000 * max(there.max(), back.max()):.3f} mm of the other mesh's"
     )
-    # Measured 2026-12-17: identical files; 570,651 triangles (570,653), vertices within 85 mm
-    # (Poisson's trimming decided on float32 or float64 positions).
-    import pickle; Path("/tmp/mesh_d.pkl").write_bytes(pickle.dumps((there, back, mesh.vertices, reference_mesh.vertices)))
+    # The same points give the same mesh: Poisson on one thread (on two, its sums ran in a
+    # varying order, and two meshes of one workspace were once 217 mm apart at worst), both
+    # paths meshing the float32 points fused.ply holds.
     assert len(cloud) == len(reference) and same_rows >= 0.999
     np.testing.assert_allclose(cloud.xyz, reference.xyz, atol=1e-4)
-    assert abs(len(mesh) - len(reference_mesh)) <= 0.01 * len(reference_mesh)
-    assert max(there.max(), back.max()) < MESH_RESOLUTION_M
+    assert len(mesh) == len(reference_mesh) and max(there.max(), back.max()) == 0.0
 
 
 def _scores(truth: Path, dataset: Path) -> dict[str, Any]:

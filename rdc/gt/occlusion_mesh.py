@@ -48,6 +48,14 @@ DEFAULT_TRIM_FACTOR = 2.0
 MIN_TRIM_DISTANCE_M = 5.0
 
 
+POISSON_THREADS = 1
+"""Poisson's threads: one, so that the same points always give the same mesh. With more,
+its sums run in a varying order: 125k points meshed three times on 2 threads gave three
+different meshes (vertices 0.1 mm apart, and where the trimming's distance is close, whole
+triangles kept in one and not another: two step 9s of one workspace, 217 mm apart at
+worst), for no time saved on 2 cores (25 to 29 s either way)."""
+
+
 def poisson_depth(extent_m: float, resolution_m: float) -> int:
     """The octree depth whose finest cell is at most `resolution_m` for a cloud `extent_m` wide."""
     if not resolution_m > 0:
@@ -86,7 +94,7 @@ def poisson_mesh(
     normals: np.ndarray,
     resolution_m: float,
     depth: int | None = None,
-    num_threads: int = -1,
+    num_threads: int = POISSON_THREADS,
     point_weight: float = 1.0,
 ) -> TriangleMesh:
     """Untrimmed Poisson surface of (N, 3) points with unit normals (metres, any frame)."""
@@ -133,7 +141,7 @@ def poisson_occlusion_mesh(
     resolution_m: float,
     support_xyz: np.ndarray | None = None,
     trim_factor: float = DEFAULT_TRIM_FACTOR,
-    num_threads: int = -1,
+    num_threads: int = POISSON_THREADS,
 ) -> TriangleMesh:
     """The trimmed Poisson occlusion mesh of oriented points (see the module docstring).
 

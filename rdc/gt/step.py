@@ -233,6 +233,9 @@ def occlusion_mesh(workspace: Workspace, opts: OcclusionStepOptions) -> list[Pat
 
     sub_xyz, sub_normals, _ = voxel_means(xyz, opts.mesh_resolution, normals)
     assert sub_normals is not None
+    # the mesh is made from the points as fused.ply holds them (float32), whoever writes it
+    sub_xyz = sub_xyz.astype(np.float32).astype(np.float64)
+    sub_normals = sub_normals.astype(np.float32).astype(np.float64)
     fused = workspace.dense / FUSED
     if dense_xyz is not None and dense_vis is not None and opts.pcl_util is not None:
         # pcl_util's CreateVisFile writes fused.ply + .vis; the mesh is made from what it wrote
