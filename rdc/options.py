@@ -56,6 +56,7 @@ class RegistrationMethod(StrEnum):
 
 
 class MatchMethod(StrEnum):
+    AUTO = "auto"
     VOCAB_TREE = "vocab_tree"
     EXHAUSTIVE = "exhaustive"
     SPATIAL = "spatial"
@@ -370,7 +371,8 @@ class PipelineOptions:
     match_method: MatchMethod = _opt(
         MatchMethod.VOCAB_TREE,
         PHOTOGRAMMETRY,
-        "Matching for the thorough photogrammetry: vocab_tree, exhaustive, or spatial (from GPS).",
+        "Matching for the thorough photogrammetry: vocab_tree, exhaustive, spatial (from GPS), "
+        "or auto (spatial when every image has a GPS position, vocab_tree otherwise).",
         type=MatchMethod,
         choices=list(MatchMethod),
     )

@@ -7,6 +7,7 @@ original's script:
    `--match_method`: `exhaustive`, every new picture against every image with features;
    `vocab_tree`, the vocabulary tree's nearest images of each new picture (COLMAP's
    `match_list_path`); `spatial`, by GPS priors (pairs matched before are skipped);
+   `auto`, spatial when every image has a GPS prior, the vocabulary tree otherwise;
 2. registered into the model they can match: `Thorough/georef` (the thorough images,
    whose features are those of `scan_thorough.db`), or `Thorough/georef_extended` when
    an earlier run added pictures: image registration, or with `--map_new_images` the
@@ -45,8 +46,9 @@ from rdc.sfm.backend import (
     VocabTreePairing,
 )
 from rdc.sfm.models import images_by_name, model_format, read_model, write_model
+from rdc.sfm.pairs import database_priors
 from rdc.sfm.pycolmap_backend import images_without_features
-from rdc.sfm.thorough import backend_for, workspace_vocab_tree
+from rdc.sfm.thorough import backend_for, matching_of, workspace_vocab_tree
 from rdc.step_options import NewPicturesRegistrationStepOptions
 from rdc.steps import Context
 
@@ -87,9 +89,13 @@ def _pairing(
     scratch: Path,
 ) -> Pairing:
     candidates = _images_with_features(workspace.thorough_db)
-    if options.match_method is MatchMethod.SPATIAL:
+    method = options.match_method
+    if method is MatchMethod.AUTO:
+        placed = database_priors(workspace.thorough_db, candidates)
+        method = matching_of(method, len(placed), len(candidates))
+    if method is MatchMethod.SPATIAL:
         return SpatialPairing(max_num_neighbors=min(50, max(5, len(candidates) - 1)))
-    if options.match_method is MatchMethod.EXHAUSTIVE:
+    if method is MatchMethod.EXHAUSTIVE:
         wanted = set(new)
         others = [name for name in candidates if name not in wanted]
         pairs = [(a, b) for i, a in enumerate(new) for b in [*new[i + 1 :], *others]]

@@ -146,11 +146,14 @@ def _pairing(
     pairs_file: Path,
 ) -> Pairing:
     n_images = len(names)
-    if options.match_method is MatchMethod.EXHAUSTIVE:
+    method = options.match_method
+    if method is MatchMethod.EXHAUSTIVE:
         return ExhaustivePairing()
-    if options.match_method is MatchMethod.SPATIAL:
+    if method in (MatchMethod.SPATIAL, MatchMethod.AUTO):
         orientations, _ = video_priors(workspace.full_metadata)
         priors = database_priors(workspace.thorough_db, names, orientations)
+        method = matching_of(method, len(priors), n_images)
+    if method is MatchMethod.SPATIAL:
         if len(priors) >= 2 and not any(" " in name for name in names):
             pairs = prior_pairs(priors)
             unplaced = [name for name in names if name not in priors]
@@ -172,6 +175,21 @@ def _pairing(
     else:
         _checked_vocab_tree(tree, backend)
     return VocabTreePairing(vocab_tree=tree, num_images=min(100, max(5, n_images - 1)))
+
+
+def matching_of(method: MatchMethod, with_position: int, images: int) -> MatchMethod:
+    """The matching `--match_method` gives for `images` of which `with_position` have a
+    position prior: `auto` is spatial when every image has one (one without would be paired
+    along its folder only, never with the others), the vocabulary tree otherwise."""
+    if method is not MatchMethod.AUTO:
+        return method
+    every = images >= 2 and with_position == images
+    chosen = MatchMethod.SPATIAL if every else MatchMethod.VOCAB_TREE
+    logger.info(
+        "--match_method auto: %s (%d of %d images with a position prior)",
+        chosen, with_position, images,
+    )  # fmt: skip
+    return chosen
 
 
 def prior_positions(database: Path, names: list[str]) -> dict[str, np.ndarray]:

@@ -9,7 +9,9 @@ import numpy as np
 import pycolmap
 
 from rdc.database import CameraRow, ImageRow, write_rows
+from rdc.options import MatchMethod
 from rdc.sfm.pairs import ImagePrior, database_priors, prior_pairs, sequence_pairs, write_pairs
+from rdc.sfm.thorough import matching_of
 
 HFOV = math.radians(70)
 
@@ -101,3 +103,22 @@ def test_images_without_a_position_are_paired_along_their_folder() -> None:
         ("Videos/v/v_00003.jpg", "Videos/v/v_00005.jpg"),
         ("Videos/v/v_00004.jpg", "Videos/v/v_00005.jpg"),
     ]
+
+
+def test_auto_matching_is_spatial_only_when_every_image_has_a_position(tmp_path: Path) -> None:
+    database = tmp_path / "db.db"
+    camera = CameraRow("PINHOLE", 320, 240, (160.0, 160.0, 160.0, 120.0))
+    rows = [
+        ImageRow(1, "Individual_pictures/a.jpg", 1, (1.0, 2.0, 3.0)),
+        ImageRow(2, "Videos/v/v_00001.jpg", 1, (4.0, 5.0, 6.0)),
+        ImageRow(3, "Videos/w/w_00001.jpg", 1, None),  # a video without telemetry
+    ]
+    write_rows(database, {1: camera}, rows)
+    placed = [row.name for row in rows[:2]]
+    every = [row.name for row in rows]
+    for names, expected in ((placed, MatchMethod.SPATIAL), (every, MatchMethod.VOCAB_TREE)):
+        priors = database_priors(database, names)
+        assert matching_of(MatchMethod.AUTO, len(priors), len(names)) is expected
+    # a method given is kept, and one image alone has no pairs to find by position
+    assert matching_of(MatchMethod.EXHAUSTIVE, 0, 3) is MatchMethod.EXHAUSTIVE
+    assert matching_of(MatchMethod.AUTO, 1, 1) is MatchMethod.VOCAB_TREE
