@@ -13,7 +13,8 @@ from rdc.options import (
     options_from_args,
     parse_options,
 )
-from rdc.steps import PIPELINE_STEPS, format_steps
+from rdc.pipelines import PIPELINE_STEPS
+from rdc.steps import format_steps
 
 set_full_argparser = full_parser
 set_full_argparser_no_lidar = no_lidar_parser

@@ -33,7 +33,7 @@ if str(PROJECT_ROOT) not in sys.path:  # run from a checkout without installing 
 from rdc.demo import run_demo  # noqa: E402
 from rdc.memory import configure_memory  # noqa: E402
 from rdc.options import PipelineOptions  # noqa: E402
-from rdc.pipeline import layout_of  # noqa: E402
+from rdc.pipelines.driver import layout_of  # noqa: E402
 from rdc.sfm.video_cameras import read_changes  # noqa: E402
 from rdc.synthetic.telemetry import SrtFocal  # noqa: E402
 

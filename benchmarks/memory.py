@@ -52,7 +52,7 @@ configure_memory()
 from rdc.gt.step import run_occlusion_mesh
 from rdc.layout import Layout
 from rdc.options import full_parser
-from rdc.steps import step_context
+from rdc.pipelines import step_context
 demo = Path(sys.argv[1])
 folders = [demo / "scene/Input", demo / "workspace", demo / "raw_output", demo / "converted_output"]
 flags = ["--input_folder", "--workspace", "--raw_output_folder", "--converted_output_folder"]

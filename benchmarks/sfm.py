@@ -64,7 +64,7 @@ if str(PROJECT_ROOT) not in sys.path:  # run from a checkout without installing 
 from rdc.demo import DemoFolders, demo_options, step_times  # noqa: E402
 from rdc.layout import Layout  # noqa: E402
 from rdc.options import PipelineOptions  # noqa: E402
-from rdc.pipeline import run_pipeline  # noqa: E402
+from rdc.pipelines.main import run_pipeline  # noqa: E402
 from rdc.sfm.backend import (  # noqa: E402
     ExhaustivePairing,
     ExtractionOptions,

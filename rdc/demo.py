@@ -122,7 +122,7 @@ def run_demo(
     """Generate the scene (once), run the pipeline on it, score it; see the module docstring.
     `srt_focal`: how the scene's per-frame SRT files write their focal length
     (`rdc.synthetic.telemetry.SrtFocal`; exact by default)."""
-    from rdc.pipeline import run_pipeline
+    from rdc.pipelines.main import run_pipeline
     from rdc.sfm.profile import cpu_seconds
     from rdc.synthetic.evaluate import evaluate
     from rdc.synthetic.generate import generate
@@ -144,7 +144,7 @@ def run_demo(
     scores = evaluate(folders.truth, folders.converted_output / "dataset")
     scores["preset"], scores["seed"], scores["telemetry"] = preset, seed, telemetry
     folders.scores.write_text(json.dumps(scores, indent=2) + "\n")
-    from rdc.pipeline import layout_of
+    from rdc.pipelines.driver import layout_of
     from rdc.report import write_report_safely
 
     write_report_safely(layout_of(options), log=options.log, input_folder=folders.input)

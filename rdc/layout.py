@@ -3,6 +3,7 @@
 - `Workspace`: where photogrammetry runs (the original's Workspace).
 - `RawOutput`: full-size depth maps, occlusion depth, models and all frames.
 - `ConvertedOutput`: the dataset users take away, and its visualization.
+- `RunState`: a step runner's bookkeeping in the workspace (the steps' markers).
 
 Videos are filed by resolution, `"<width>x<height>"`, then by stem. The names
 follow the original's README; `docs/formats.md` fixes the file formats.
@@ -133,6 +134,27 @@ def frame_name(stem: str, frame: int, ext: str = ".jpg") -> str:
     if frame < 1:
         raise ValueError(f"{frame=} but frames are numbered from 1")
     return f"{stem}_{frame:05d}{ext}"
+
+
+@dataclass(frozen=True)
+class RunState:
+    """A step runner's folder (`Workspace.state`, or `Workspace.picture_localization_state`
+    for picture_localization.py): the markers of its steps (`rdc.steps`)."""
+
+    root: Path
+
+    @property
+    def steps(self) -> Path:
+        """The steps' markers, `<NN>_<key>.json`, and their units' in `<NN>_<key>/`."""
+        return self.root / "steps"
+
+    def marker(self, marker_name: str) -> Path:
+        """The marker of the step whose `Step.marker_name` is `marker_name` (`02_pictures`)."""
+        return self.steps / f"{marker_name}.json"
+
+    def units(self, marker_name: str) -> Path:
+        """The markers of that step's units (videos, folders of pictures), one JSON each."""
+        return self.steps / marker_name
 
 
 @dataclass(frozen=True)

@@ -1,11 +1,14 @@
-"""The pipeline's ordered steps, and a runner that can skip, begin late and resume.
+"""The engine: steps, and a runner that can skip, begin late and resume.
+
+The pipelines' step tables (which steps, in which order) are in `rdc.pipelines.tables`;
+this module knows none of the stage packages.
 
 A step is a function of a `Context` (options + layout). It writes its outputs
 through `rdc.fsutil.atomic_path`, so what is on disk is either complete or
 absent. When it returns, the runner records a *marker*,
-`Workspace/.rdc/steps/<NN>_<key>.json`, holding the options the step depends on,
-a fingerprint of its inputs, a digest of the markers of the steps before it, the
-time taken and the outputs it reported. The marker is written atomically and
+`Workspace/.rdc/steps/<NN>_<key>.json` (`rdc.layout.RunState`), holding the options the
+step depends on, a fingerprint of its inputs, a digest of the markers of the steps before
+it, the time taken and the outputs it reported. The marker is written atomically and
 removed before a step starts, so a step killed mid-way has no marker.
 
 With `--resume_work`, a step is skipped when its marker is there with the same
@@ -20,7 +23,7 @@ them, so that a later `--resume_work` does not redo them because step 3 added vi
 Units done before are kept even though an earlier step changed (`UnitTracker.keep_done`):
 the videos already localized keep their models, ground truth and dataset.
 
-Implementations are named by dotted path (`"rdc.lidar.step:run"`) and imported
+Implementations are named by dotted path (`"rdc.lidar.step:run"` in a table) and imported
 only when the step runs: `--show_steps` stays instant, and a stage that is not
 built yet has `None` and stops the run with a message saying so.
 """
@@ -39,10 +42,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Generic, TypeVar
 
-from rdc import step_options as so
 from rdc.errors import NotBuiltError, RdcError
 from rdc.fsutil import write_text_atomic
-from rdc.layout import Layout
+from rdc.layout import Layout, RunState
 from rdc.options import PipelineOptions
 from rdc.step_options import StepOptions, jsonable
 
@@ -63,7 +65,7 @@ class Context(Generic[OptionsT]):
     layout: Layout
     runner: StepRunner | None = None
     step: Step | None = None
-    """The step this context is for (set by `step_context`)."""
+    """The step this context is for (set by `context_for`)."""
     resume: bool = False
     """`--resume_work`: the units (videos) done before are skipped."""
     keep_done: bool = False
@@ -285,7 +287,7 @@ class StepRunner:
     _upstream: dict[int, str] = field(default_factory=dict)
 
     def marker_path(self, step: Step) -> Path:
-        return self.state_folder / "steps" / f"{step.marker_name}.json"
+        return RunState(self.state_folder).marker(step.marker_name)
 
     def _upstream_digest(self, step: Step) -> str:
         parts = []
@@ -298,7 +300,7 @@ class StepRunner:
 
     def unit_tracker(self, step: Step, ctx: Context[StepOptions]) -> UnitTracker:
         return UnitTracker(
-            folder=self.state_folder / "steps" / step.marker_name,
+            folder=RunState(self.state_folder).units(step.marker_name),
             resume=ctx.resume,
             upstream=self._upstream_digest(step),
             options=ctx.options.snapshot(),
@@ -369,7 +371,7 @@ class StepRunner:
                 self.reports.append(StepReport(step.number, step.title, "skipped", reason=reason))
                 continue
             function = step.resolve()
-            ctx = step_context(step, options, layout, self)
+            ctx = context_for(step, options, layout, self)
             marker_path = self.marker_path(step)
             marker = Marker.load(marker_path)
             why = self._why_redo(step, ctx, marker)
@@ -411,154 +413,11 @@ def format_steps(steps: Sequence[Step]) -> str:
     return "\n".join(lines)
 
 
-# --------------------------------------------------------------------------- the pipeline
-
-PIPELINE_STEPS: tuple[Step, ...] = (
-    Step(
-        1,
-        "lidar_preparation",
-        "Lidar point cloud preparation",
-        "rdc.lidar.step:run",
-        options=so.LidarStepOptions,
-        reads_input=("Lidar",),
-        kept_when_adding_videos=True,
-        built_by="issue 4",
-    ),
-    Step(
-        2,
-        "pictures",
-        "Pictures preparation",
-        "rdc.media.step:run_pictures",
-        options=so.PicturesStepOptions,
-        reads_input=("Pictures",),
-        kept_when_adding_videos=True,
-        built_by="issue 5",
-    ),
-    Step(
-        3,
-        "videos",
-        "Extracting videos and selecting optimal frames for a thorough scan",
-        "rdc.media.step:run_videos",
-        options=so.VideosStepOptions,
-        reads_input=("Videos",),
-        built_by="issue 5",
-    ),
-    Step(
-        4,
-        "thorough_photogrammetry",
-        "First thorough photogrammetry",
-        "rdc.sfm.thorough:run_thorough",
-        options=so.ThoroughStepOptions,
-        kept_when_adding_videos=True,
-        built_by="issue 6",
-    ),
-    Step(
-        5,
-        "georegistration",
-        "Alignment of the photogrammetric reconstruction with GPS",
-        "rdc.sfm.thorough:run_georegistration",
-        options=so.GeoregistrationStepOptions,
-        kept_when_adding_videos=True,
-        built_by="issue 6",
-    ),
-    Step(
-        6,
-        "video_localization",
-        "Video localization with respect to the reconstruction",
-        "rdc.sfm.localization:run_video_localization",
-        options=so.LocalizationStepOptions,
-        substeps=(
-            "Full video extraction",
-            "Sky mask generation",
-            "Complete photogrammetry with video at low fps",
-            "Localizing remaining frames",
-            "Extracting the video's frames from the model, trajectory filtering",
-        ),
-        built_by="issue 6",
-    ),
-    Step(
-        7,
-        "densification",
-        "Full reconstruction point cloud densification",
-        "rdc.sfm.densify:run_densification",
-        options=so.DensificationStepOptions,
-        built_by="issue 7",
-    ),
-    Step(
-        8,
-        "lidar_registration",
-        "Alignment of the photogrammetric reconstruction with the lidar point cloud",
-        "rdc.lidar.registration:run_registration",
-        options=so.RegistrationStepOptions,
-        kept_when_adding_videos=True,
-        built_by="issue 7",
-    ),
-    Step(
-        9,
-        "occlusion_mesh",
-        "Occlusion mesh and splats",
-        "rdc.gt.step:run_occlusion_mesh",
-        options=so.OcclusionStepOptions,
-        built_by="issue 7",
-    ),
-    Step(
-        10,
-        "ground_truth",
-        "Ground truth creation",
-        "rdc.gt.step:run_ground_truth",
-        options=so.GroundTruthStepOptions,
-        substeps=("Creating ground-truth depth and occlusion depth",),
-        built_by="issue 7",
-    ),
-    Step(
-        11,
-        "conversion",
-        "Dataset conversion, visualization and evaluation list",
-        "rdc.dataset.step:run",
-        options=so.ConversionStepOptions,
-        substeps=("Convert to the KITTI-like dataset", "Visualization video"),
-        built_by="issue 8",
-    ),
-)
-
-
-def _no_lidar_step(step: Step) -> Step:
-    """`step` as `main_pipeline_no_lidar.py` runs it."""
-    if step.number == 7:  # its cloud will be the ground truth (`--dense_fusion_stride`)
-        return dataclasses.replace(
-            step, implementation="rdc.sfm.densify:run_densification_as_ground_truth"
-        )
-    if step.number != 8:
-        return step
-    return Step(
-        8,
-        "reconstruction_cloud",
-        "Reconstruction point cloud cleaning, as the ground truth in place of a lidar scan",
-        "rdc.lidar.from_reconstruction:run",
-        options=so.ReconstructionCloudStepOptions,
-        substeps=(
-            "Statistical outlier removal (--SOR) of the dense (CUDA) or sparse cloud",
-            "Identity registration: aligned.mlp and matrix_thorough.txt",
-        ),
-    )
-
-
-NO_LIDAR_STEPS: tuple[Step, ...] = tuple(
-    _no_lidar_step(step) for step in PIPELINE_STEPS if step.number != 1
-)
-"""`main_pipeline_no_lidar.py`'s steps: no lidar preparation (1); step 8 cleans the
-reconstruction's own cloud instead of registering a lidar. The other steps keep the main
-pipeline's numbers, so that `--skip_step`, `--begin_step` and the messages that name a step
-mean the same step in both scripts."""
-
-
-def step_context(
-    step: Step | str, options: PipelineOptions, layout: Layout, runner: StepRunner | None = None
+def context_for(
+    step: Step, options: PipelineOptions, layout: Layout, runner: StepRunner | None = None
 ) -> Context[StepOptions]:
-    """What `step` (or the pipeline step named `step`) is handed in a run with `options`:
-    for calling one step on its own, as a script or a test does."""
-    if isinstance(step, str):
-        step = step_named(step)
+    """What `step` is handed in a run with `options`: its own options, the run's paths and
+    bookkeeping (`rdc.pipelines.step_context` also takes a main pipeline step's key)."""
     return Context(
         options=step.options.of(options),
         layout=layout,
@@ -567,11 +426,3 @@ def step_context(
         resume=options.resume_work,
         keep_done=options.add_new_videos,
     )
-
-
-def step_named(key: str) -> Step:
-    """The pipeline step whose key is `key` (e.g. `"video_localization"`)."""
-    for step in PIPELINE_STEPS:
-        if step.key == key:
-            return step
-    raise KeyError(key)

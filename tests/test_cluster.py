@@ -364,7 +364,7 @@ def _run_step_3(partial: PartialWorkspace, *extra: str) -> None:
     """Step 3 on its own, on the copy's input and workspace."""
     from rdc.layout import Layout
     from rdc.media.step import run_videos
-    from rdc.steps import step_context
+    from rdc.pipelines import step_context
 
     args = full_parser().parse_args([*partial.folder_args(), *TINY_PIPELINE_FLAGS, *extra])
     options = options_from_args(args)

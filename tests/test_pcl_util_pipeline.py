@@ -28,7 +28,7 @@ from rdc.lidar.io import read_ply
 from rdc.lidar.pcl_util import CloudRegistrator, SimpleRegistration
 from rdc.lidar.registration import rdc_registration
 from rdc.options import PipelineOptions
-from rdc.steps import step_context
+from rdc.pipelines import step_context
 from tests.conftest import TINY_PIPELINE_FLAGS, PartialWorkspace
 
 PROJECT_ROOT = Path(__file__).resolve().parents[1]

@@ -19,7 +19,7 @@ from rdc.layout import Layout
 from rdc.logs import reset_logging
 from rdc.media.step import run_pictures
 from rdc.options import PipelineOptions
-from rdc.steps import step_context
+from rdc.pipelines import step_context
 from tests.conftest import TINY_HELD_BACK_PICTURES, PartialWorkspace
 from tests.media.helpers import write_jpeg
 

@@ -21,8 +21,9 @@ from rdc.errors import NotBuiltError, RdcError
 from rdc.fsutil import atomic_path
 from rdc.layout import Layout
 from rdc.options import PipelineOptions
+from rdc.pipelines import NO_LIDAR_STEPS, PIPELINE_STEPS
 from rdc.step_options import StepOptions
-from rdc.steps import NO_LIDAR_STEPS, PIPELINE_STEPS, Context, Step, StepRunner, format_steps
+from rdc.steps import Context, Step, StepRunner, format_steps
 
 PROJECT_ROOT = Path(__file__).resolve().parents[1]
 
@@ -41,7 +42,7 @@ def test_pipeline_has_the_seeds_steps_in_order() -> None:
 
 
 def _all_steps() -> list[Step]:
-    from rdc.picture_localization import PICTURE_LOCALIZATION_STEPS
+    from rdc.pipelines import PICTURE_LOCALIZATION_STEPS
 
     return [*PIPELINE_STEPS, *NO_LIDAR_STEPS, *PICTURE_LOCALIZATION_STEPS]
 
@@ -69,7 +70,8 @@ def test_a_step_that_reads_an_option_it_does_not_declare_fails(setup) -> None:
 
 SCRIPT_MODULES = {
     "rdc/options.py", "rdc/option_rules.py", "rdc/step_options.py", "rdc/steps.py",
-    "rdc/pipeline.py", "rdc/demo.py", "rdc/picture_localization.py",
+    "rdc/pipelines/tables.py", "rdc/pipelines/driver.py", "rdc/pipelines/main.py",
+    "rdc/pipelines/pictures.py", "rdc/demo.py",
 }  # fmt: skip
 
 
@@ -319,8 +321,8 @@ def test_units_done_before_are_kept_when_adding_videos(setup) -> None:
 
 def test_adding_videos_needs_a_thorough_model_and_keeps_its_steps(tmp_path: Path) -> None:
     from rdc.database import ensure_database
-    from rdc.pipeline import steps_kept_when_adding_videos
-    from rdc.steps import NO_LIDAR_STEPS
+    from rdc.pipelines import NO_LIDAR_STEPS
+    from rdc.pipelines.main import steps_kept_when_adding_videos
 
     layout = Layout.from_folders(tmp_path / "in", tmp_path / "ws", tmp_path / "r", tmp_path / "c")
     ws = layout.workspace

@@ -9,7 +9,7 @@ from pathlib import Path
 from rdc.cli import entry_point
 from rdc.option_rules import count, output_folder
 from rdc.options import full_parser, options_from_args
-from rdc.pipeline import run_pipeline
+from rdc.pipelines.main import run_pipeline
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -7,7 +7,7 @@ from collections.abc import Sequence
 
 from rdc.cli import entry_point
 from rdc.options import no_lidar_parser, options_from_args
-from rdc.pipeline import run_pipeline
+from rdc.pipelines.main import run_pipeline
 
 
 def build_parser() -> argparse.ArgumentParser:

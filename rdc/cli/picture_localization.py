@@ -7,7 +7,7 @@ from collections.abc import Sequence
 
 from rdc.cli import entry_point
 from rdc.options import new_images_parser, options_from_args
-from rdc.picture_localization import run_picture_localization
+from rdc.pipelines.pictures import run_picture_localization
 
 
 def build_parser() -> argparse.ArgumentParser:

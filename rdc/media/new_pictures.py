@@ -36,7 +36,7 @@ import pycolmap
 from rdc.database import CameraRow, ImageRow, existing_images, max_ids, write_rows
 from rdc.errors import RdcError
 from rdc.fsutil import atomic_path
-from rdc.layout import INDIVIDUAL_PICTURES, Workspace
+from rdc.layout import INDIVIDUAL_PICTURES, RunState, Workspace
 from rdc.media.centroid import workspace_centroid
 from rdc.media.gps import check_system
 from rdc.media.lists import georef_lines, list_text
@@ -51,17 +51,18 @@ from rdc.media.pictures import (
 )
 from rdc.media.sky import generate_sky_masks
 from rdc.options import default_of
+from rdc.pipelines.tables import step_named
 from rdc.sfm.backend import ExtractionOptions
 from rdc.sfm.thorough import backend_for
 from rdc.step_options import NewPicturesStepOptions
-from rdc.steps import PIPELINE_STEPS, Context, Marker, StepRunner, step_named
+from rdc.steps import Context, Marker
 
 logger = logging.getLogger(__name__)
 
 
 def workspace_system(workspace: Workspace) -> str:
     """The `--system` the workspace's pictures were converted with (its step-2 marker)."""
-    marker_path = StepRunner(PIPELINE_STEPS, workspace.state).marker_path(step_named("pictures"))
+    marker_path = RunState(workspace.state).marker(step_named("pictures").marker_name)
     marker = Marker.load(marker_path)
     if marker is not None and isinstance(marker.options.get("system"), str):
         return str(marker.options["system"])

@@ -7,6 +7,7 @@ import platform
 from collections import Counter
 from importlib import metadata
 
+from rdc.pipelines.tables import PICTURES
 from rdc.report.clouds import ply_counts
 from rdc.report.context import ReportContext
 from rdc.report.html import Markup, join, missing, paragraph, table, tag
@@ -31,14 +32,12 @@ def section(ctx: ReportContext) -> Markup:
     script, steps = main_steps(ctx)
     this_run = ctx.run is not None and ctx.run.state_folder == workspace.state
     parts += [paragraph(f"{script}:"), steps_table(ctx, script, workspace.state, steps, this_run)]
-    state = workspace.picture_localization_state
+    state = PICTURES.state_folder(workspace)
     if state.is_dir():
-        from rdc.picture_localization import PICTURE_LOCALIZATION_STEPS
-
         this_run = ctx.run is not None and ctx.run.state_folder == state
-        parts.append(paragraph("picture_localization.py (new pictures added to the workspace):"))
-        script = "picture_localization.py"
-        parts.append(steps_table(ctx, script, state, PICTURE_LOCALIZATION_STEPS, this_run))
+        script = PICTURES.script
+        parts.append(paragraph(f"{script} (new pictures added to the workspace):"))
+        parts.append(steps_table(ctx, script, state, PICTURES.steps, this_run))
     parts += [tag("h3", "Warnings"), warnings_part(ctx)]
     return join(parts)
 

@@ -1,5 +1,8 @@
 """The steps of the run: each one's state and time from its marker (`rdc.steps`), what the
-script that just ran did with it, and the options the markers recorded."""
+script that just ran did with it, and the options the markers recorded.
+
+Which pipeline's steps the markers are of comes from the pipelines' tables
+(`rdc.pipelines.tables`, data only: the report imports no driver)."""
 
 from __future__ import annotations
 
@@ -8,28 +11,39 @@ import json
 from collections.abc import Sequence
 from pathlib import Path
 
+from rdc.layout import RunState
+from rdc.pipelines.tables import MAIN, NO_LIDAR, Pipeline, pipeline_of
 from rdc.report.context import ReportContext
 from rdc.report.html import Markup, join, missing, paragraph, table, tag
-from rdc.steps import NO_LIDAR_STEPS, PIPELINE_STEPS, Marker, Step, StepReport
+from rdc.steps import Marker, Step, StepReport
 
 
 def main_steps(ctx: ReportContext) -> tuple[str, Sequence[Step]]:
-    """The steps of the workspace's markers: those of the script that just ran, else the main
-    pipeline's, or `main_pipeline_no_lidar.py`'s when its markers say so."""
+    """The script and the steps of the workspace's markers (`Workspace/.rdc`): those of the
+    script that just ran, else those its markers' names suggest (`guessed_pipeline`)."""
     run = ctx.run
-    if run is not None and run.state_folder == ctx.layout.workspace.state:
-        if tuple(run.steps) == NO_LIDAR_STEPS:
-            return "main_pipeline_no_lidar.py", NO_LIDAR_STEPS
-        if tuple(run.steps) == PIPELINE_STEPS:
-            return "main_pipeline.py", PIPELINE_STEPS
+    state = ctx.layout.workspace.state
+    if run is not None and run.state_folder == state:
+        ran = pipeline_of(tuple(run.steps))
+        if ran is not None:
+            return ran.script, ran.steps
         return "the pipeline", run.steps
-    folder = ctx.layout.workspace.state / "steps"
-    if (folder / f"{NO_LIDAR_STEPS[6].marker_name}.json").is_file() or (
-        not (folder / f"{PIPELINE_STEPS[0].marker_name}.json").is_file()
-        and (folder / f"{PIPELINE_STEPS[1].marker_name}.json").is_file()
+    guessed = guessed_pipeline(RunState(state))
+    return guessed.script, guessed.steps
+
+
+def guessed_pipeline(state: RunState) -> Pipeline:
+    """The pipeline whose markers `state` holds, guessed from their names. The no-lidar pipeline
+    when its step 8 (cleaning the reconstruction's cloud) has a marker, or when the
+    pictures (step 2) do and the lidar (step 1) does not; else the main pipeline."""
+    no_lidar_step_8 = next(s for s in NO_LIDAR.steps if s.number == 8)
+    lidar, pictures = MAIN.steps[0], MAIN.steps[1]
+    if state.marker(no_lidar_step_8.marker_name).is_file() or (
+        not state.marker(lidar.marker_name).is_file()
+        and state.marker(pictures.marker_name).is_file()
     ):
-        return "main_pipeline_no_lidar.py", NO_LIDAR_STEPS
-    return "main_pipeline.py", PIPELINE_STEPS
+        return NO_LIDAR
+    return MAIN
 
 
 def _when(seconds: float) -> str:
@@ -70,7 +84,7 @@ def steps_table(
         failed = next((s.number for s in steps if s.number not in reported), None)
     body, total, done = [], 0.0, 0
     for step in steps:
-        marker = Marker.load(state_folder / "steps" / f"{step.marker_name}.json")
+        marker = Marker.load(RunState(state_folder).marker(step.marker_name))
         report = reported.get(step.number)
         state = _state(step, marker, report)
         if step.number == failed and run is not None:
@@ -86,7 +100,7 @@ def steps_table(
             state,
             tag("span", _when(marker.started), class_="nowrap") if marker is not None else "",
             f"{marker.duration_s:.1f}" if marker is not None else "",
-            _units(state_folder / "steps" / step.marker_name),
+            _units(RunState(state_folder).units(step.marker_name)),
         ]
         row = join(tag("td", c, class_="num" if isinstance(c, int) else None) for c in cells)
         body.append(tag("tr", row, class_="error" if step.number == failed else None))
@@ -108,7 +122,7 @@ def options_table(ctx: ReportContext, folders: Sequence[Path]) -> Markup:
     """The options the step markers in `folders` recorded, with the steps that use each."""
     values: dict[str, dict[str, list[str]]] = {}
     for folder in folders:
-        for path in sorted((folder / "steps").glob("*.json")):
+        for path in sorted(RunState(folder).steps.glob("*.json")):
             marker = Marker.load(path)
             if marker is None:
                 continue

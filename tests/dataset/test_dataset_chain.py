@@ -29,7 +29,8 @@ from rdc.cli import convert_dataset as convert_cli
 from rdc.cli import split_dataset as split_cli
 from rdc.dataset.step import find_conversion_units, run
 from rdc.options import PipelineOptions
-from rdc.steps import PIPELINE_STEPS, StepRunner
+from rdc.pipelines import PIPELINE_STEPS
+from rdc.steps import StepRunner
 
 CONSTANT_M = 6.0
 

@@ -48,8 +48,9 @@ from rdc.lidar.io import read_ply, write_ply
 from rdc.lidar.meshlab import create_project
 from rdc.lidar.registration import run_registration
 from rdc.options import NormalsMethod, PipelineOptions, RegistrationMethod
+from rdc.pipelines import PIPELINE_STEPS, step_context
 from rdc.runner import ExternalProgramError
-from rdc.steps import PIPELINE_STEPS, StepRunner, step_context
+from rdc.steps import StepRunner
 
 # --------------------------------------------------------------------------- command lines
 # The original's guide (seed/000_dfaefe7d5e8ae706.txt), steps 11, 13 and 15, verbatim.

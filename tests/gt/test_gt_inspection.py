@@ -30,7 +30,7 @@ from rdc.lidar.io import write_ply
 from rdc.lidar.meshlab import create_project
 from rdc.lidar.registration import run_registration
 from rdc.options import NormalsMethod, PipelineOptions, RegistrationMethod
-from rdc.steps import step_context
+from rdc.pipelines import step_context
 
 W, H = 320, 240
 

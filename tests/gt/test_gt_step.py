@@ -18,7 +18,7 @@ from rdc.lidar.cloud import PointCloud
 from rdc.lidar.io import write_ply
 from rdc.lidar.meshlab import create_project
 from rdc.options import NormalsMethod, PipelineOptions
-from rdc.steps import step_context
+from rdc.pipelines import step_context
 
 SHIFT = np.array([5.0, -3.0, 1.0])
 

@@ -26,8 +26,8 @@ from rdc.lidar.io import read_ply, write_ply
 from rdc.lidar.meshlab import read_project, read_transform
 from rdc.lidar.project_cloud import load_project_cloud
 from rdc.options import PipelineOptions
-from rdc.pipeline import pipeline_steps
-from rdc.steps import NO_LIDAR_STEPS, PIPELINE_STEPS, StepRunner, step_context
+from rdc.pipelines import NO_LIDAR_STEPS, PIPELINE_STEPS, pipeline_steps, step_context
+from rdc.steps import StepRunner
 
 PROJECT_ROOT = Path(__file__).resolve().parents[2]
 

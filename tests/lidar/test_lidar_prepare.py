@@ -101,7 +101,7 @@ def test_pipeline_step_one(tmp_path: Path) -> None:
     from rdc.layout import Layout
     from rdc.lidar.step import run
     from rdc.options import PipelineOptions
-    from rdc.steps import step_context
+    from rdc.pipelines import step_context
 
     scene, _ = textured_scene(5_000, seed=2)
     layout = Layout.from_folders(

@@ -41,7 +41,8 @@ from rdc.lidar.pcl_util import (
 )
 from rdc.lidar.registration import run_registration
 from rdc.options import PipelineOptions
-from rdc.steps import Context, step_context
+from rdc.pipelines import step_context
+from rdc.steps import Context
 from tests.lidar.lidar_scene import textured_scene
 from tests.lidar.test_lidar_registration import _errors, _scene, _similarity
 

@@ -16,8 +16,8 @@ from rdc.lidar.centroid import write_centroid
 from rdc.media import new_pictures
 from rdc.media.step import run_pictures
 from rdc.options import PipelineOptions
-from rdc.picture_localization import PICTURE_LOCALIZATION_STEPS
-from rdc.steps import PIPELINE_STEPS, Context, Marker, StepRunner, step_context, step_named
+from rdc.pipelines import PICTURE_LOCALIZATION_STEPS, PIPELINE_STEPS, step_context, step_named
+from rdc.steps import Context, Marker, StepRunner
 from tests.media.helpers import write_jpeg
 
 CENTROID = np.array([651_000.0, 6_862_000.0, 30.0])

@@ -20,7 +20,8 @@ from rdc.layout import Layout
 from rdc.lidar.centroid import write_centroid
 from rdc.media.step import run_pictures
 from rdc.options import PipelineOptions
-from rdc.steps import Context, step_context
+from rdc.pipelines import step_context
+from rdc.steps import Context
 from rdc.synthetic.dng import DngTags, write_dng
 from tests.media.helpers import scene_picture, write_jpeg
 

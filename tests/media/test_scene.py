@@ -20,7 +20,7 @@ from rdc.lidar.centroid import write_centroid
 from rdc.media.sky import detect_sky_classical
 from rdc.media.step import run_pictures, run_videos
 from rdc.options import PipelineOptions
-from rdc.steps import step_context
+from rdc.pipelines import step_context
 from rdc.synthetic.truth import load_truth
 
 TOTAL_FRAMES = 60

@@ -366,7 +366,7 @@ def test_pipeline_steps_2_and_3(tmp_path: Path) -> None:
     from rdc.lidar.centroid import write_centroid
     from rdc.media.step import run_pictures, run_videos
     from rdc.options import PipelineOptions
-    from rdc.steps import step_context
+    from rdc.pipelines import step_context
 
     truth = _scene(tmp_path)
     layout = Layout.from_folders(tmp_path / "Input", tmp_path / "W", tmp_path / "R", tmp_path / "C")

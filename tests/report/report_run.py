@@ -25,7 +25,8 @@ from rdc.layout import Layout
 from rdc.lidar.cloud import PointCloud
 from rdc.lidar.io import write_ply
 from rdc.lidar.meshlab import create_project
-from rdc.steps import PIPELINE_STEPS, Marker
+from rdc.pipelines import PIPELINE_STEPS
+from rdc.steps import Marker
 
 WIDTH, HEIGHT = 64, 48
 FRAMES = 10

@@ -1,4 +1,5 @@
-"""The report written at the end of a run (`rdc.pipeline.run_steps`), and `python -m rdc.report`."""
+"""The report written at the end of a run (`rdc.pipelines.driver.run_steps`), and
+`python -m rdc.report`."""
 
 from __future__ import annotations
 
@@ -12,7 +13,7 @@ from report_run import write_small_run
 from rdc.errors import RdcError
 from rdc.layout import Layout
 from rdc.options import PipelineOptions
-from rdc.pipeline import run_steps
+from rdc.pipelines.driver import run_steps
 from rdc.report.__main__ import main
 from rdc.steps import Context, Step, StepRunner
 

@@ -236,7 +236,7 @@ def test_a_demos_scores_beside_its_folders(run: SmallRun) -> None:
 
 
 def test_picture_localization_steps_have_their_table(run: SmallRun) -> None:
-    from rdc.picture_localization import PICTURE_LOCALIZATION_STEPS
+    from rdc.pipelines import PICTURE_LOCALIZATION_STEPS
     from rdc.steps import Marker
 
     folder = run.layout.workspace.picture_localization_state / "steps"

@@ -271,6 +271,7 @@ def test_a_fusion_stride_fuses_fewer_points_as_accurate_over_the_same_ground(
 def test_the_clouds_settings_default_to_its_use() -> None:
     """With a lidar the cloud only places it: one pixel in 2 x 2 fused, 3 neighbours; as
     the ground truth (no lidar): every pixel, 4 neighbours. Images at 1000 pixels both."""
+    from rdc.pipelines import NO_LIDAR_STEPS, PIPELINE_STEPS
     from rdc.sfm.densify import (
         FUSION_STRIDE_AS_GROUND_TRUTH,
         FUSION_STRIDE_WITH_LIDAR,
@@ -280,7 +281,6 @@ def test_the_clouds_settings_default_to_its_use() -> None:
         mvs_settings,
     )
     from rdc.step_options import DensificationStepOptions
-    from rdc.steps import NO_LIDAR_STEPS, PIPELINE_STEPS
 
     options = DensificationStepOptions.of(PipelineOptions())
     with_lidar, as_truth = mvs_settings(options), mvs_settings(options, ground_truth=True)

@@ -129,9 +129,9 @@ def test_step_5_reads_the_full_metadata_where_full_metadata_puts_it(
     from rdc.layout import Layout
     from rdc.media.metadata import QUATERNION_COLUMNS
     from rdc.options import PipelineOptions
+    from rdc.pipelines import step_context
     from rdc.sfm.models import read_model, write_model
     from rdc.sfm.thorough import run_georegistration
-    from rdc.steps import step_context
 
     rng = np.random.default_rng(0)
     rec, centres = _scene(rng)

@@ -114,7 +114,7 @@ def test_the_filter_report_reads_back_and_says_why() -> None:
 
 def test_the_summary_says_what_the_filter_took(tmp_path: Path) -> None:
     from rdc.layout import Layout
-    from rdc.pipeline import summary
+    from rdc.pipelines.driver import summary
     from rdc.sfm.video_model import FilterReport
 
     layout = Layout.from_folders(tmp_path / "in", tmp_path / "ws", tmp_path / "r", tmp_path / "c")

@@ -13,7 +13,7 @@ import pytest
 from rdc.errors import RdcError
 from rdc.layout import Layout, Workspace
 from rdc.options import PipelineOptions
-from rdc.pipeline import summary
+from rdc.pipelines.driver import summary
 from rdc.sfm.backend import MatchingOptions
 from rdc.sfm.models import read_model
 from rdc.sfm.pycolmap_backend import PycolmapBackend

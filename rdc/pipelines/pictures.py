@@ -1,10 +1,12 @@
-"""`picture_localization.py`: new pictures added to a finished workspace, with their ground truth.
+"""`picture_localization.py`'s driver and its steps 3 to 5: new pictures added to a finished
+workspace, with their ground truth.
 
 The original's guide ("In case you already have constructed a dataset and you still have the
 workspace"): the new pictures are localized in the thorough model and the lidar
-registration already computed gives their depth. Its own steps, run by `StepRunner`
-with markers in `Workspace/.rdc/picture_localization/` (so `--show_steps`,
-`--skip_step`, `--begin_step` and `--resume_work` work as in the main pipeline):
+registration already computed gives their depth. Its own steps (the `pictures` pipeline,
+`rdc.pipelines.tables.PICTURE_LOCALIZATION_STEPS`), run by `StepRunner` with markers in
+`Workspace/.rdc/picture_localization/` (so `--show_steps`, `--skip_step`, `--begin_step`
+and `--resume_work` work as in the main pipeline):
 
 1. new pictures preparation (`rdc.media.new_pictures`): the pictures of
    `Input/Pictures` not yet in the workspace, into the image root and the database,
@@ -24,6 +26,9 @@ with markers in `Workspace/.rdc/picture_localization/` (so `--show_steps`,
    `Converted_output/dataset/individual_pictures/<folder>/`, one visualization PNG a
    picture in `visualization/individual_pictures/<folder>/`. The evaluation list is
    left as it is (run `construct_evaluation_metadata.py` to include the pictures).
+
+Steps 1 and 2 are in their stage packages; steps 3 to 5, which put the main pipeline's
+stages together again for the new pictures, are here.
 """
 
 from __future__ import annotations
@@ -33,12 +38,12 @@ import shutil
 from collections import defaultdict
 from pathlib import Path
 
-from rdc import step_options as so
 from rdc.errors import RdcError
 from rdc.fsutil import atomic_path
 from rdc.layout import Layout
 from rdc.options import PipelineOptions
-from rdc.pipeline import open_run, run_steps
+from rdc.pipelines.driver import open_run, run_steps
+from rdc.pipelines.tables import PICTURES
 from rdc.sfm.models import images_by_name, model_format, poses_only_model, read_model, write_model
 from rdc.step_options import (
     ConversionStepOptions,
@@ -46,48 +51,9 @@ from rdc.step_options import (
     RebuildStepOptions,
     StepOptions,
 )
-from rdc.steps import Context, Step, StepReport, StepRunner
+from rdc.steps import Context, StepReport, StepRunner
 
 logger = logging.getLogger(__name__)
-
-PICTURE_LOCALIZATION_STEPS: tuple[Step, ...] = (
-    Step(
-        1,
-        "new_pictures",
-        "New pictures preparation: copy, cameras, GPS, database rows, sky masks, features",
-        "rdc.media.new_pictures:run",
-        options=so.NewPicturesStepOptions,
-        reads_input=("Pictures",),
-    ),
-    Step(
-        2,
-        "registration",
-        "Registration of the new pictures in the georeferenced model, bundle adjustment",
-        "rdc.sfm.new_pictures:run",
-        options=so.NewPicturesRegistrationStepOptions,
-    ),
-    Step(
-        3,
-        "occlusion_mesh",
-        "Densification and occlusion mesh rebuilt with the new pictures (--rebuild_occlusion_mesh)",
-        "rdc.picture_localization:run_rebuild",
-        options=so.RebuildStepOptions,
-    ),
-    Step(
-        4,
-        "ground_truth",
-        "Ground truth of the new pictures",
-        "rdc.picture_localization:run_ground_truth",
-        options=so.PicturesGroundTruthStepOptions,
-    ),
-    Step(
-        5,
-        "conversion",
-        "Conversion of the new pictures' folders into the dataset",
-        "rdc.picture_localization:run_conversion",
-        options=so.ConversionStepOptions,
-    ),
-)
 
 
 def check_finished_workspace(layout: Layout, options: PipelineOptions) -> None:
@@ -246,10 +212,9 @@ def run_conversion(ctx: Context[ConversionStepOptions]) -> list[Path]:
 
 def run_picture_localization(options: PipelineOptions) -> list[StepReport]:
     """`picture_localization.py` on `options`; raises `RdcError` on bad input."""
-    steps = PICTURE_LOCALIZATION_STEPS
-    layout = open_run(options, steps, lidar=False)
+    layout = open_run(options, PICTURES.steps, lidar=False)
     if layout is None:
         return []
     check_finished_workspace(layout, options)
-    runner = StepRunner(steps, layout.workspace.picture_localization_state)
+    runner = StepRunner(PICTURES.steps, PICTURES.state_folder(layout.workspace))
     return run_steps(runner, options, layout)

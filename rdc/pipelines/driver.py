@@ -1,33 +1,23 @@
-"""`main_pipeline.py` and `main_pipeline_no_lidar.py`: validate, then run the steps."""
+"""What the three pipeline scripts' drivers share: the folders checked before any work, the
+steps run with their summary and the report after.
+
+The drivers: `rdc.pipelines.main` (`main_pipeline.py`, `main_pipeline_no_lidar.py`) and
+`rdc.pipelines.pictures` (`picture_localization.py`); their steps are in
+`rdc.pipelines.tables`.
+"""
 
 from __future__ import annotations
 
-import logging
 import time
 from collections.abc import Sequence
-from dataclasses import replace
 from pathlib import Path
 
-from rdc.errors import RdcError
 from rdc.layout import Layout
 from rdc.logs import setup_logging
 from rdc.options import PipelineOptions
-from rdc.steps import NO_LIDAR_STEPS, PIPELINE_STEPS, Step, StepReport, StepRunner, format_steps
-from rdc.validate import (
-    check_input_folder,
-    check_output_folders,
-    check_video_metadata,
-    estimate_space,
-    warn_free_space,
-)
+from rdc.steps import Step, StepReport, StepRunner, format_steps
+from rdc.validate import check_input_folder, check_output_folders
 from rdc.video_status import read_not_localized
-
-logger = logging.getLogger(__name__)
-
-
-def pipeline_steps(*, lidar: bool = True) -> tuple[Step, ...]:
-    """The main pipeline's steps, or without lidar `main_pipeline_no_lidar.py`'s."""
-    return PIPELINE_STEPS if lidar else NO_LIDAR_STEPS
 
 
 def layout_of(options: PipelineOptions) -> Layout:
@@ -78,54 +68,6 @@ def run_steps(runner: StepRunner, options: PipelineOptions, layout: Layout) -> l
     print(summary(reports, time.time() - started, layout))
     write_run_report(layout, runner, options.log)
     return reports
-
-
-def run_pipeline(options: PipelineOptions, *, lidar: bool = True) -> list[StepReport]:
-    """Run the pipeline's steps on `options`; raises `RdcError` on bad input."""
-    steps = pipeline_steps(lidar=lidar)
-    layout = open_run(options, steps, lidar=lidar)
-    if layout is None:
-        return []
-    kept: frozenset[int] = frozenset()
-    if options.add_new_videos:
-        kept = steps_kept_when_adding_videos(layout, steps)
-        if not options.resume_work:
-            logger.info("--add_new_videos: what is done is kept, as with --resume_work")
-            options = replace(options, resume_work=True)
-    warn_free_space(layout, estimate_space(options.input_folder, options.vid_ext))
-    check_video_metadata(options.input_folder, options.vid_ext, str(options.metadata_source))
-    return run_steps(StepRunner(steps, layout.workspace.state, kept=kept), options, layout)
-
-
-def steps_kept_when_adding_videos(layout: Layout, steps: Sequence[Step]) -> frozenset[int]:
-    """`--add_new_videos`: the steps kept as done (`Step.kept_when_adding_videos`), after
-    checking the workspace has what they made. The lidar registration (step 8) is kept only
-    when there is one; otherwise it runs."""
-    from rdc.sfm.models import model_format
-
-    workspace = layout.workspace
-    fix = (
-        "--add_new_videos adds videos to a workspace whose thorough model is made (steps 1 "
-        "to 5): run the pipeline without it first (or finish that run with --resume_work)"
-    )
-    if not workspace.thorough_db.is_file():
-        raise RdcError(
-            "--add_new_videos: the workspace has no database", path=workspace.thorough_db, fix=fix
-        )
-    for model, what in ((workspace.georef, "georeferenced"), (workspace.georef_full, "full")):
-        if model_format(model) is None:
-            raise RdcError(f"--add_new_videos: no {what} model (step 5)", path=model, fix=fix)
-    kept = {step.number for step in steps if step.kept_when_adding_videos}
-    registered = workspace.matrix_thorough.is_file() and workspace.aligned_mlp.is_file()
-    for step in steps:
-        if step.key == "lidar_registration" and step.number in kept and not registered:
-            logger.info("--add_new_videos: no lidar registration yet, step 8 will run")
-            kept.discard(step.number)
-    logger.info(
-        "--add_new_videos: steps %s kept as done; step 3 adds the new videos only",
-        ", ".join(map(str, sorted(kept))),
-    )
-    return frozenset(kept)
 
 
 def dataset_counts(dataset: Path) -> list[tuple[str, int, int]]:
