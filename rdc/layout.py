@@ -3,7 +3,7 @@
 - `Workspace`: where photogrammetry runs (the original's Workspace).
 - `RawOutput`: full-size depth maps, occlusion depth, models and all frames.
 - `ConvertedOutput`: the dataset users take away, and its visualization.
-- `RunState`: a step runner's bookkeeping in the workspace (the steps' markers).
+- `RunState`: a step runner's bookkeeping in the workspace (markers, the pipeline that ran).
 
 Videos are filed by resolution, `"<width>x<height>"`, then by stem. The names
 follow the original's README; `docs/formats.md` fixes the file formats.
@@ -139,7 +139,8 @@ def frame_name(stem: str, frame: int, ext: str = ".jpg") -> str:
 @dataclass(frozen=True)
 class RunState:
     """A step runner's folder (`Workspace.state`, or `Workspace.picture_localization_state`
-    for picture_localization.py): the markers of its steps (`rdc.steps`)."""
+    for picture_localization.py): the markers of its steps and the record of its pipeline
+    (`rdc.steps`)."""
 
     root: Path
 
@@ -155,6 +156,13 @@ class RunState:
     def units(self, marker_name: str) -> Path:
         """The markers of that step's units (videos, folders of pictures), one JSON each."""
         return self.steps / marker_name
+
+    @property
+    def pipeline_record(self) -> Path:
+        """`pipeline.json`: which pipeline ran last with these markers (`main`, `no_lidar`,
+        `pictures`: `rdc.pipelines.tables`), written by its runner with the first marker.
+        Absent in a workspace of an earlier version of rdc."""
+        return self.root / "pipeline.json"
 
 
 @dataclass(frozen=True)

@@ -9,7 +9,10 @@ absent. When it returns, the runner records a *marker*,
 `Workspace/.rdc/steps/<NN>_<key>.json` (`rdc.layout.RunState`), holding the options the
 step depends on, a fingerprint of its inputs, a digest of the markers of the steps before
 it, the time taken and the outputs it reported. The marker is written atomically and
-removed before a step starts, so a step killed mid-way has no marker.
+removed before a step starts, so a step killed mid-way has no marker. A runner given its
+pipeline's name records that name, atomically too, in `Workspace/.rdc/pipeline.json` with
+the first marker it writes (or the first step it finds done): the report reads there
+which pipeline's steps the markers are of.
 
 With `--resume_work`, a step is skipped when its marker is there with the same
 options, the same inputs, the same earlier steps, and its outputs still exist;
@@ -51,6 +54,7 @@ from rdc.step_options import StepOptions, jsonable
 logger = logging.getLogger(__name__)
 
 MARKER_VERSION = 1
+PIPELINE_RECORD_VERSION = 1
 
 
 OptionsT = TypeVar("OptionsT", bound=StepOptions, covariant=True)
@@ -274,6 +278,37 @@ class UnitTracker:
         write_text_atomic(self._path(unit), marker.dumps())
 
 
+def write_pipeline_record(state_folder: Path, pipeline: str, steps: Sequence[Step]) -> None:
+    """Record in `state_folder` that `pipeline` ran there, with its steps' markers' names
+    (`RunState.pipeline_record`, written atomically; left untouched when it says so already)."""
+    record = {
+        "pipeline": pipeline,
+        "steps": [step.marker_name for step in steps],
+        "version": PIPELINE_RECORD_VERSION,
+    }
+    text = json.dumps(record, indent=2, sort_keys=True) + "\n"
+    path = RunState(state_folder).pipeline_record
+    try:
+        if path.read_text() == text:
+            return
+    except OSError:
+        pass
+    write_text_atomic(path, text)
+
+
+def recorded_pipeline(state_folder: Path) -> str | None:
+    """The name of the pipeline that ran last in `state_folder` (`write_pipeline_record`);
+    None when there is no record (a workspace of an earlier version) or it is unreadable."""
+    try:
+        record = json.loads(RunState(state_folder).pipeline_record.read_text())
+    except (OSError, ValueError):
+        return None
+    if not isinstance(record, dict) or record.get("version") != PIPELINE_RECORD_VERSION:
+        return None
+    name = record.get("pipeline")
+    return name if isinstance(name, str) and name else None
+
+
 @dataclass
 class StepRunner:
     """Runs `steps` in order with `--skip_step`, `--begin_step` and `--resume_work`."""
@@ -283,8 +318,18 @@ class StepRunner:
     kept: frozenset[int] = frozenset()
     """Steps not run but kept as done (`--add_new_videos`): their markers are re-stamped
     on the steps before them."""
+    pipeline: str = ""
+    """The name of the pipeline whose steps these are (`rdc.pipelines.tables`), recorded in
+    `state_folder` (`write_pipeline_record`) with the first step the run finishes, keeps or
+    finds done: a run that stops before has changed nothing. "" records nothing."""
     reports: list[StepReport] = field(default_factory=list)
     _upstream: dict[int, str] = field(default_factory=dict)
+    _recorded: bool = False
+
+    def _record_pipeline(self) -> None:
+        if self.pipeline and not self._recorded:
+            write_pipeline_record(self.state_folder, self.pipeline, self.steps)
+            self._recorded = True
 
     def marker_path(self, step: Step) -> Path:
         return RunState(self.state_folder).marker(step.marker_name)
@@ -358,6 +403,7 @@ class StepRunner:
                 logger.info(
                     "step %d (%s): kept as done (--add_new_videos)", step.number, step.title
                 )
+                self._record_pipeline()
                 self._restamp(step)
                 self.reports.append(
                     StepReport(step.number, step.title, "skipped", reason="--add_new_videos")
@@ -377,6 +423,7 @@ class StepRunner:
             why = self._why_redo(step, ctx, marker)
             if options.resume_work and why is None:
                 logger.info("step %d (%s): already done, skipped", step.number, step.title)
+                self._record_pipeline()
                 self.reports.append(StepReport(step.number, step.title, "already done"))
                 continue
             if options.resume_work and marker is not None:
@@ -397,6 +444,7 @@ class StepRunner:
                 started=started,
                 duration_s=duration,
             )
+            self._record_pipeline()
             write_text_atomic(marker_path, done.dumps())
             logger.info("step %d done in %.1f s", step.number, duration)
             self.reports.append(StepReport(step.number, step.title, "done", duration))

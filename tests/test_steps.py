@@ -19,11 +19,11 @@ import pytest
 
 from rdc.errors import NotBuiltError, RdcError
 from rdc.fsutil import atomic_path
-from rdc.layout import Layout
+from rdc.layout import Layout, RunState
 from rdc.options import PipelineOptions
 from rdc.pipelines import NO_LIDAR_STEPS, PIPELINE_STEPS
 from rdc.step_options import StepOptions
-from rdc.steps import Context, Step, StepRunner, format_steps
+from rdc.steps import Context, Step, StepRunner, format_steps, recorded_pipeline
 
 PROJECT_ROOT = Path(__file__).resolve().parents[1]
 
@@ -197,6 +197,40 @@ def test_runs_every_step_in_order_and_writes_markers(setup) -> None:
     marker = json.loads((layout.workspace.state / "steps" / "02_fake2.json").read_text())
     assert marker["options"] == {"total_frames": 500}
     assert marker["outputs"] == [str(recorder.root / "out2.txt")]
+
+
+def test_the_runner_records_its_pipeline_with_its_first_marker(setup) -> None:
+    _, runner, layout = setup
+    state = RunState(layout.workspace.state)
+    runner.run(PipelineOptions(), layout)
+    assert not state.pipeline_record.exists()  # no pipeline named: no record
+    assert recorded_pipeline(state.root) is None
+
+    def boom(ctx: Context[StepOptions]) -> None:
+        raise RuntimeError("boom")
+
+    failing = [replace(runner.steps[0], implementation=boom), *runner.steps[1:]]
+    with pytest.raises(RuntimeError):
+        StepRunner(failing, state.root, pipeline="no_lidar").run(PipelineOptions(), layout)
+    assert recorded_pipeline(state.root) is None  # a run that stops first changes nothing
+
+    named = StepRunner(runner.steps, state.root, pipeline="no_lidar")
+    named.run(PipelineOptions(), layout)
+    record = json.loads(state.pipeline_record.read_text())
+    assert record == {"pipeline": "no_lidar", "steps": ["01_fake1", "02_fake2", "03_fake3"],
+                      "version": 1}  # fmt: skip
+    assert recorded_pipeline(state.root) == "no_lidar"
+    written = state.pipeline_record.stat().st_mtime_ns
+    StepRunner(runner.steps, state.root, pipeline="no_lidar").run(
+        PipelineOptions(resume_work=True), layout
+    )
+    assert state.pipeline_record.stat().st_mtime_ns == written  # the same: left as it is
+    StepRunner(runner.steps, state.root, pipeline="main").run(
+        PipelineOptions(resume_work=True), layout
+    )
+    assert recorded_pipeline(state.root) == "main"  # found done, recorded as the last to run
+    state.pipeline_record.write_text("{not json")
+    assert recorded_pipeline(state.root) is None
 
 
 def test_skip_step_and_begin_step(setup) -> None:
@@ -384,7 +418,7 @@ KILLABLE = textwrap.dedent(
     import sys, time
     from pathlib import Path
     from rdc.fsutil import atomic_path
-    from rdc.layout import Layout
+    from rdc.layout import Layout, RunState
     from rdc.logs import setup_logging
     from rdc.options import PipelineOptions
     from rdc.steps import Step, StepRunner

@@ -34,7 +34,7 @@ def run_pipeline(options: PipelineOptions, *, lidar: bool = True) -> list[StepRe
     warn_free_space(layout, estimate_space(options.input_folder, options.vid_ext))
     check_video_metadata(options.input_folder, options.vid_ext, str(options.metadata_source))
     state = pipeline.state_folder(layout.workspace)
-    runner = StepRunner(steps, state, kept=kept)
+    runner = StepRunner(steps, state, kept=kept, pipeline=pipeline.name)
     return run_steps(runner, options, layout)
 
 

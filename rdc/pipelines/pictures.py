@@ -216,5 +216,7 @@ def run_picture_localization(options: PipelineOptions) -> list[StepReport]:
     if layout is None:
         return []
     check_finished_workspace(layout, options)
-    runner = StepRunner(PICTURES.steps, PICTURES.state_folder(layout.workspace))
+    runner = StepRunner(
+        PICTURES.steps, PICTURES.state_folder(layout.workspace), pipeline=PICTURES.name
+    )
     return run_steps(runner, options, layout)

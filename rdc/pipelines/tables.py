@@ -5,7 +5,8 @@ the engine (`rdc.steps`) imports when the step runs: this module imports no stag
 and none of the drivers (`rdc.pipelines.main`, `rdc.pipelines.pictures`), so that the
 report, `--show_steps` and a step looking up another step's marker can read it at no cost.
 
-Each pipeline has a name:
+A pipeline has a name, recorded in the workspace when it runs (`StepRunner.pipeline`,
+`RunState.pipeline_record`) and read by the report:
 
 - `main`: `main_pipeline.py`, steps 1 to 11 (`PIPELINE_STEPS`);
 - `no_lidar`: `main_pipeline_no_lidar.py`, the same without the lidar (`NO_LIDAR_STEPS`);
@@ -215,7 +216,8 @@ PICTURE_LOCALIZATION_STEPS: tuple[Step, ...] = (
 
 @dataclass(frozen=True)
 class Pipeline:
-    """One of the three pipelines: its name, the script that runs it and its steps."""
+    """One of the three pipelines: its name (recorded in the workspace when it runs), the
+    script that runs it and its steps."""
 
     name: str
     script: str
@@ -226,7 +228,7 @@ class Pipeline:
     number, and its marker's name, in both)."""
 
     def state_folder(self, workspace: Workspace) -> Path:
-        """Where its runner keeps its markers (`rdc.layout.RunState`)."""
+        """Where its runner keeps its markers and its record (`rdc.layout.RunState`)."""
         return workspace.picture_localization_state if self.own_state else workspace.state
 
 

@@ -2,7 +2,8 @@
 script that just ran did with it, and the options the markers recorded.
 
 Which pipeline's steps the markers are of comes from the pipelines' tables
-(`rdc.pipelines.tables`, data only: the report imports no driver)."""
+(`rdc.pipelines.tables`, data only: the report imports no driver) and the workspace's
+record of the pipeline that ran."""
 
 from __future__ import annotations
 
@@ -12,15 +13,17 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from rdc.layout import RunState
-from rdc.pipelines.tables import MAIN, NO_LIDAR, Pipeline, pipeline_of
+from rdc.pipelines.tables import MAIN, NO_LIDAR, PIPELINES, Pipeline, pipeline_of
 from rdc.report.context import ReportContext
 from rdc.report.html import Markup, join, missing, paragraph, table, tag
-from rdc.steps import Marker, Step, StepReport
+from rdc.steps import Marker, Step, StepReport, recorded_pipeline
 
 
 def main_steps(ctx: ReportContext) -> tuple[str, Sequence[Step]]:
     """The script and the steps of the workspace's markers (`Workspace/.rdc`): those of the
-    script that just ran, else those its markers' names suggest (`guessed_pipeline`)."""
+    script that just ran, else those of the pipeline the workspace records
+    (`RunState.pipeline_record`), else, in a workspace of an earlier version without the
+    record, those its markers' names suggest (`guessed_pipeline`)."""
     run = ctx.run
     state = ctx.layout.workspace.state
     if run is not None and run.state_folder == state:
@@ -28,12 +31,15 @@ def main_steps(ctx: ReportContext) -> tuple[str, Sequence[Step]]:
         if ran is not None:
             return ran.script, ran.steps
         return "the pipeline", run.steps
-    guessed = guessed_pipeline(RunState(state))
-    return guessed.script, guessed.steps
+    recorded = PIPELINES.get(recorded_pipeline(state) or "")
+    if recorded is None or recorded.own_state:  # no record: an earlier version's workspace
+        recorded = guessed_pipeline(RunState(state))
+    return recorded.script, recorded.steps
 
 
 def guessed_pipeline(state: RunState) -> Pipeline:
-    """The pipeline whose markers `state` holds, guessed from their names. The no-lidar pipeline
+    """The pipeline whose markers `state` holds, guessed from their names: for a workspace
+    without a record of it (made before rdc wrote `pipeline.json`). The no-lidar pipeline
     when its step 8 (cleaning the reconstruction's cloud) has a marker, or when the
     pictures (step 2) do and the lidar (step 1) does not; else the main pipeline."""
     no_lidar_step_8 = next(s for s in NO_LIDAR.steps if s.number == 8)

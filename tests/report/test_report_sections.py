@@ -249,6 +249,30 @@ def test_picture_localization_steps_have_their_table(run: SmallRun) -> None:
     assert "--pic_ext" in text
 
 
+def test_the_steps_are_those_of_the_pipeline_the_workspace_records(run: SmallRun) -> None:
+    from rdc.layout import RunState
+    from rdc.pipelines import NO_LIDAR_STEPS, PIPELINE_STEPS
+    from rdc.report.steps import main_steps
+    from rdc.steps import write_pipeline_record
+
+    state = RunState(run.layout.workspace.state)
+    # without a record (an earlier version's workspace), guessed from the markers' names
+    assert main_steps(_ctx(run)) == ("main_pipeline.py", PIPELINE_STEPS)
+    lidar = state.marker(PIPELINE_STEPS[0].marker_name)
+    lidar.rename(lidar.with_suffix(".kept"))
+    assert main_steps(_ctx(run)) == ("main_pipeline_no_lidar.py", NO_LIDAR_STEPS)
+    # with one, the record, whatever the markers
+    write_pipeline_record(state.root, "main", PIPELINE_STEPS)
+    assert main_steps(_ctx(run)) == ("main_pipeline.py", PIPELINE_STEPS)
+    lidar.with_suffix(".kept").rename(lidar)
+    write_pipeline_record(state.root, "no_lidar", NO_LIDAR_STEPS)
+    assert main_steps(_ctx(run)) == ("main_pipeline_no_lidar.py", NO_LIDAR_STEPS)
+    assert "<td>main_pipeline_no_lidar.py</td>" in write_report(run.layout).read_text()
+    # a record that is not of these markers' pipelines: the guess again
+    write_pipeline_record(state.root, "pictures", PIPELINE_STEPS)
+    assert main_steps(_ctx(run)) == ("main_pipeline.py", PIPELINE_STEPS)
+
+
 def test_the_video_cameras_prior_and_refined_focal_lengths(run: SmallRun) -> None:
     from rdc.sfm.video_cameras import CameraChange, VideoCamera, write_changes
 
