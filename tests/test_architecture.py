@@ -1,0 +1,189 @@
+"""The import structure of rdc (docs/architecture.md): the engine below, the stage packages
+above it, the pipelines' tables and drivers on top, and no import circle through them.
+
+Imports are read from the source with `ast`, not by importing: absolute (`rdc.x`) and
+relative (`from . import x`) ones, at the top of a module and inside its functions (a lazy
+import still makes a circle the day it runs).
+"""
+
+from __future__ import annotations
+
+import ast
+import re
+from functools import cache
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+
+STAGE_PACKAGES = (
+    "rdc.media", "rdc.lidar", "rdc.sfm", "rdc.gt", "rdc.dataset", "rdc.report", "rdc.pipelines",
+)  # fmt: skip
+"""What the engine (`rdc.steps`) must not know: the packages its steps and reports live in."""
+
+GUARDED = ("rdc.report", "rdc.pipelines", "rdc.steps")
+"""No import cycle may go through a module of these."""
+
+DRIVERS = ("rdc.pipelines.driver", "rdc.pipelines.main", "rdc.pipelines.pictures")
+"""The code that runs the pipelines (the report must not import it)."""
+
+
+def _within(module: str, package: str) -> bool:
+    return module == package or module.startswith(package + ".")
+
+
+@cache
+def modules() -> dict[str, Path]:
+    """Every module under `rdc/`, by dotted name (a package by its own name)."""
+    found = {}
+    for path in sorted((ROOT / "rdc").rglob("*.py")):
+        parts = path.relative_to(ROOT).with_suffix("").parts
+        if parts[-1] == "__init__":
+            parts = parts[:-1]
+        found[".".join(parts)] = path
+    return found
+
+
+def _package_of(module: str, path: Path) -> str:
+    """The package a relative import in `module` is relative to."""
+    return module if path.name == "__init__.py" else module.rpartition(".")[0]
+
+
+def _resolve(name: str) -> str | None:
+    """The rdc module `name` is, or is in (`rdc.steps.Step` -> `rdc.steps`)."""
+    known = modules()
+    while name:
+        if name in known:
+            return name
+        name = name.rpartition(".")[0]
+    return None
+
+
+@cache
+def imports(module: str) -> frozenset[str]:
+    """The rdc modules `module` imports, anywhere in its source."""
+    path = modules()[module]
+    found: set[str] = set()
+    for node in ast.walk(ast.parse(path.read_text(), str(path))):
+        names: list[str] = []
+        if isinstance(node, ast.Import):
+            names = [alias.name for alias in node.names]
+        elif isinstance(node, ast.ImportFrom):
+            base = node.module or ""
+            if node.level:
+                package = _package_of(module, path)
+                for _ in range(node.level - 1):
+                    package = package.rpartition(".")[0]
+                base = f"{package}.{base}" if base else package
+            # `from rdc.x import y`: y is a module of rdc.x or a name in it
+            names = [f"{base}.{alias.name}" for alias in node.names] or [base]
+        for name in names:
+            target = _resolve(name)
+            if target is not None and target != module:
+                found.add(target)
+    return frozenset(found)
+
+
+def cycles() -> list[list[str]]:
+    """The import cycles of rdc: its strongly connected modules (Tarjan), each sorted."""
+    index: dict[str, int] = {}
+    low: dict[str, int] = {}
+    stack: list[str] = []
+    on_stack: set[str] = set()
+    found: list[list[str]] = []
+
+    def visit(module: str) -> None:
+        index[module] = low[module] = len(index)
+        stack.append(module)
+        on_stack.add(module)
+        for target in sorted(imports(module)):
+            if target not in index:
+                visit(target)
+                low[module] = min(low[module], low[target])
+            elif target in on_stack:
+                low[module] = min(low[module], index[target])
+        if low[module] == index[module]:
+            component = []
+            while True:
+                top = stack.pop()
+                on_stack.discard(top)
+                component.append(top)
+                if top == module:
+                    break
+            if len(component) > 1:
+                found.append(sorted(component))
+
+    for module in sorted(modules()):
+        if module not in index:
+            visit(module)
+    return sorted(found)
+
+
+def closure(module: str) -> set[str]:
+    """What importing `module` may import, lazily included: its imports, theirs, and the
+    packages above each (importing `rdc.a.b` runs `rdc/a/__init__.py` first)."""
+    seen: set[str] = set()
+    todo = [module]
+    while todo:
+        current = todo.pop()
+        if current in seen:
+            continue
+        seen.add(current)
+        todo.extend(imports(current))
+        parent = current.rpartition(".")[0]
+        if parent in modules():
+            todo.append(parent)
+    return seen - {module}
+
+
+def test_the_import_reader_sees_every_kind_of_import() -> None:
+    assert "rdc.fsutil" in imports("rdc.steps")  # absolute, `from rdc.fsutil import ...`
+    assert "rdc.report.build" in imports("rdc.report")  # a package's own modules
+    assert "rdc.report" in imports("rdc.pipelines.driver")  # inside a function
+    assert len(modules()) > 100
+
+
+def test_the_engine_knows_no_stage_package() -> None:
+    """`rdc.steps` runs steps it is given: it imports none of the packages the steps or the
+    pipelines live in, and names none of their functions (`"rdc.lidar.step:run"`)."""
+    imported = sorted(m for m in imports("rdc.steps") if _within_any(m, STAGE_PACKAGES))
+    assert imported == []
+    path = modules()["rdc.steps"]
+    named = sorted(
+        node.value
+        for node in ast.walk(ast.parse(path.read_text()))
+        if isinstance(node, ast.Constant)
+        and isinstance(node.value, str)
+        and re.fullmatch(r"rdc(\.\w+)+:\w+", node.value)
+    )
+    assert named == [], "step implementations belong in the pipelines' tables (rdc.pipelines)"
+
+
+def _within_any(module: str, packages: tuple[str, ...]) -> bool:
+    return any(_within(module, package) for package in packages)
+
+
+def test_no_import_cycle_goes_through_the_engine_the_pipelines_or_the_report() -> None:
+    found = cycles()
+    guarded = [cycle for cycle in found if any(_within_any(m, GUARDED) for m in cycle)]
+    assert guarded == [], f"import cycles of rdc: {found}"
+
+
+def test_the_report_and_the_tables_do_not_reach_the_drivers() -> None:
+    """The report reads the pipelines' tables (`rdc.pipelines.tables`), never the code that
+    runs them; the tables import neither (they name their steps by dotted path)."""
+    assert set(DRIVERS) <= set(modules())
+    for module in [m for m in modules() if _within(m, "rdc.report")] + ["rdc.pipelines.tables"]:
+        reached = sorted(m for m in closure(module) if m in DRIVERS)
+        assert reached == [], (module, reached)
+    assert not any(_within(m, "rdc.report") for m in closure("rdc.pipelines.tables"))
+
+
+def test_only_the_scripts_import_the_drivers() -> None:
+    """The drivers are on top: imported by the command-line scripts (`rdc.cli`), the demo
+    and each other only. A stage that needs a pipeline's step imports its table."""
+    callers = {
+        module: sorted(m for m in imports(module) if m in DRIVERS)
+        for module in modules()
+        if not _within_any(module, ("rdc.cli", "rdc.demo", *DRIVERS))
+    }
+    assert {module: found for module, found in callers.items() if found} == {}
