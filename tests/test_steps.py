@@ -19,10 +19,11 @@ import pytest
 
 from rdc.errors import NotBuiltError, RdcError
 from rdc.fsutil import atomic_path
-from rdc.layout import Layout
+from rdc.layout import Layout, RunState
 from rdc.options import PipelineOptions
+from rdc.pipelines import NO_LIDAR_STEPS, PIPELINE_STEPS
 from rdc.step_options import StepOptions
-from rdc.steps import NO_LIDAR_STEPS, PIPELINE_STEPS, Context, Step, StepRunner, format_steps
+from rdc.steps import Context, Step, StepRunner, format_steps, recorded_pipeline
 
 PROJECT_ROOT = Path(__file__).resolve().parents[1]
 
@@ -41,7 +42,7 @@ def test_pipeline_has_the_seeds_steps_in_order() -> None:
 
 
 def _all_steps() -> list[Step]:
-    from rdc.picture_localization import PICTURE_LOCALIZATION_STEPS
+    from rdc.pipelines import PICTURE_LOCALIZATION_STEPS
 
     return [*PIPELINE_STEPS, *NO_LIDAR_STEPS, *PICTURE_LOCALIZATION_STEPS]
 
@@ -69,7 +70,8 @@ def test_a_step_that_reads_an_option_it_does_not_declare_fails(setup) -> None:
 
 SCRIPT_MODULES = {
     "rdc/options.py", "rdc/option_rules.py", "rdc/step_options.py", "rdc/steps.py",
-    "rdc/pipeline.py", "rdc/demo.py", "rdc/picture_localization.py",
+    "rdc/pipelines/tables.py", "rdc/pipelines/driver.py", "rdc/pipelines/main.py",
+    "rdc/pipelines/pictures.py", "rdc/demo.py",
 }  # fmt: skip
 
 
@@ -197,6 +199,40 @@ def test_runs_every_step_in_order_and_writes_markers(setup) -> None:
     assert marker["outputs"] == [str(recorder.root / "out2.txt")]
 
 
+def test_the_runner_records_its_pipeline_with_its_first_marker(setup) -> None:
+    _, runner, layout = setup
+    state = RunState(layout.workspace.state)
+    runner.run(PipelineOptions(), layout)
+    assert not state.pipeline_record.exists()  # no pipeline named: no record
+    assert recorded_pipeline(state.root) is None
+
+    def boom(ctx: Context[StepOptions]) -> None:
+        raise RuntimeError("boom")
+
+    failing = [replace(runner.steps[0], implementation=boom), *runner.steps[1:]]
+    with pytest.raises(RuntimeError):
+        StepRunner(failing, state.root, pipeline="no_lidar").run(PipelineOptions(), layout)
+    assert recorded_pipeline(state.root) is None  # a run that stops first changes nothing
+
+    named = StepRunner(runner.steps, state.root, pipeline="no_lidar")
+    named.run(PipelineOptions(), layout)
+    record = json.loads(state.pipeline_record.read_text())
+    assert record == {"pipeline": "no_lidar", "steps": ["01_fake1", "02_fake2", "03_fake3"],
+                      "version": 1}  # fmt: skip
+    assert recorded_pipeline(state.root) == "no_lidar"
+    written = state.pipeline_record.stat().st_mtime_ns
+    StepRunner(runner.steps, state.root, pipeline="no_lidar").run(
+        PipelineOptions(resume_work=True), layout
+    )
+    assert state.pipeline_record.stat().st_mtime_ns == written  # the same: left as it is
+    StepRunner(runner.steps, state.root, pipeline="main").run(
+        PipelineOptions(resume_work=True), layout
+    )
+    assert recorded_pipeline(state.root) == "main"  # found done, recorded as the last to run
+    state.pipeline_record.write_text("{not json")
+    assert recorded_pipeline(state.root) is None
+
+
 def test_skip_step_and_begin_step(setup) -> None:
     recorder, runner, layout = setup
     reports = runner.run(PipelineOptions(skip_step=(2,)), layout)
@@ -319,8 +355,8 @@ def test_units_done_before_are_kept_when_adding_videos(setup) -> None:
 
 def test_adding_videos_needs_a_thorough_model_and_keeps_its_steps(tmp_path: Path) -> None:
     from rdc.database import ensure_database
-    from rdc.pipeline import steps_kept_when_adding_videos
-    from rdc.steps import NO_LIDAR_STEPS
+    from rdc.pipelines import NO_LIDAR_STEPS
+    from rdc.pipelines.main import steps_kept_when_adding_videos
 
     layout = Layout.from_folders(tmp_path / "in", tmp_path / "ws", tmp_path / "r", tmp_path / "c")
     ws = layout.workspace
@@ -382,7 +418,7 @@ KILLABLE = textwrap.dedent(
     import sys, time
     from pathlib import Path
     from rdc.fsutil import atomic_path
-    from rdc.layout import Layout
+    from rdc.layout import Layout, RunState
     from rdc.logs import setup_logging
     from rdc.options import PipelineOptions
     from rdc.steps import Step, StepRunner
