@@ -15,9 +15,8 @@ seconds) counts in its step 6. Prints one JSON object.
 
 Usage: `python benchmarks/cluster.py [--prepared DIR | --preset small] --work DIR
 [--flags "..."]`: `--flags` are the pipeline options the prepared run was made with (by
-default the tests' `--total_frames 40 --filter_models --splats`; a demo's run, e.g. one of
-`benchmarks/robustness.py`, was made with `--total_frames 100 --match_method spatial
---filter_models --splats`, and its folders linked as `in`, `ws`, `raw`, `conv`).
+default the tests' `--total_frames 40`; a demo's run, e.g. one of `benchmarks/robustness.py`,
+was made at the defaults (`--flags ""`), and its folders linked as `in`, `ws`, `raw`, `conv`).
 """
 
 from __future__ import annotations
@@ -36,7 +35,7 @@ from pathlib import Path
 from typing import Any
 
 PROJECT_ROOT = Path(__file__).resolve().parents[1]
-FLAGS = ("--total_frames", "40", "--filter_models", "--splats")
+FLAGS = ("--total_frames", "40")
 MODES: dict[str, tuple[str, ...]] = {
     "in_process": (),
     "workers_1": ("--workers", "1"),

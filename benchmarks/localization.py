@@ -39,8 +39,8 @@ if str(PROJECT_ROOT) not in sys.path:  # run from a checkout without installing 
 
 from rdc.synthetic.model_errors import _key, camera_centre, true_poses  # noqa: E402
 
-DEMO_FLAGS = ("--total_frames", "100", "--match_method", "spatial", "--filter_models", "--splats")
-"""`rdc.demo`'s options (its `DEMO_OPTIONS`), which the prepared steps ran with."""
+DEMO_FLAGS: tuple[str, ...] = ()
+"""`rdc.demo`'s options, which the prepared steps ran with: the defaults."""
 LATER_STEPS = ("7", "8", "9", "10", "11")
 MODES = {
     "sequential": ("--video_matching", "sequential"),

@@ -57,7 +57,6 @@ demo = Path(sys.argv[1])
 folders = [demo / "scene/Input", demo / "workspace", demo / "raw_output", demo / "converted_output"]
 flags = ["--input_folder", "--workspace", "--raw_output_folder", "--converted_output_folder"]
 argv = [str(v) for pair in zip(flags, folders) for v in pair]
-argv += ["--total_frames", "100", "--match_method", "spatial", "--filter_models", "--splats"]
 ctx = step_context("occlusion_mesh", full_parser().parse_args(argv), Layout.from_folders(*folders))
 wall, cpu = time.perf_counter(), time.process_time()
 run_occlusion_mesh(ctx)

@@ -2,7 +2,7 @@
 by pycolmap and, side by side, by the COLMAP executable (`--colmap`).
 
 Generates the scene (once), then runs steps 1 to 6 of `main_pipeline.py` with the
-demo's settings (`rdc.demo.DEMO_SETTINGS`; every other option at its default) with
+demo's settings (`rdc.demo.demo_options`: the defaults, in the demo's folders) with
 each backend, in a workspace of its own: pycolmap (`OUT/pycolmap`), and COLMAP
 (`OUT/colmap`, the same options plus `--colmap EXE`) where an executable is found
 (`colmap` on the PATH, or `--colmap EXE`; `--colmap none` skips it). Then a matching

@@ -4,13 +4,13 @@ A step inside the whole pipeline runs in a process that has been working for min
 this project's virtual machines steps 9 and 10 took 10 to 20 % longer there than alone
 (`docs/sfm_profile.md`). This runs each step of `--steps` (numbers, default 9 and 10)
 `--runs` times, one run after the other, as `main_pipeline.py --begin_step N --skip_step`
-(every later step) with the demo's options, on the demo's own folders (`--demo DIR`: made
-by `main_pipeline.py --demo` or `benchmarks/e2e.py`, every step done). The steps rewrite
-their outputs as they were; the later steps' markers then ask for them to be redone on
-the next resume. Reported per step: each run's wall seconds (the new process's start, its
-imports and the pipeline's checks included: 4 to 5 s on the tiny demo), the CPU seconds of
-its process and of the processes it started, and the median wall time. Prints one JSON
-object.
+(every later step) at the defaults, as the demo runs them, on the demo's own folders
+(`--demo DIR`: made by `main_pipeline.py --demo` or `benchmarks/e2e.py`, every step done).
+The steps rewrite their outputs as they were; the later steps' markers then ask for them to
+be redone on the next resume. Reported per step: each run's wall seconds (the new process's
+start, its imports and the pipeline's checks included: 4 to 5 s on the tiny demo), the CPU
+seconds of its process and of the processes it started, and the median wall time. Prints one
+JSON object.
 
 Usage: `python benchmarks/steps_alone.py --demo DIR [--steps 9 10] [--runs 2]`.
 """
@@ -32,23 +32,8 @@ PROJECT_ROOT = Path(__file__).resolve().parents[1]
 if str(PROJECT_ROOT) not in sys.path:  # run from a checkout without installing rdc
     sys.path.insert(0, str(PROJECT_ROOT))
 
-from rdc.demo import DEMO_SETTINGS  # noqa: E402
 
 LAST_STEP = 11
-
-
-def demo_flags() -> list[str]:
-    """The demo's settings as `main_pipeline.py` flags (`rdc.demo.DEMO_SETTINGS`), but for
-    `--resume_work`: the step is to be redone."""
-    flags = []
-    for name, value in DEMO_SETTINGS.items():
-        if name == "resume_work":
-            continue
-        if value is True:
-            flags.append(f"--{name}")
-        elif value is not False and value is not None:
-            flags += [f"--{name}", str(getattr(value, "value", value))]
-    return flags
 
 
 def _children_cpu_s() -> float:
@@ -65,7 +50,7 @@ def run_step(demo: Path, step: int) -> dict[str, Any]:
         "--workspace", str(demo / "workspace"),
         "--raw_output_folder", str(demo / "raw_output"),
         "--converted_output_folder", str(demo / "converted_output"),
-        *demo_flags(), "--begin_step", str(step),
+        "--begin_step", str(step),
         *(["--skip_step", *later] if later else []),
     ]  # fmt: skip
     env = {**os.environ, "PYTHONPATH": str(PROJECT_ROOT)}

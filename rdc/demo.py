@@ -12,10 +12,9 @@
 and prints the scores. Running it again resumes (`--resume_work`): the scene is
 generated once, and steps already done with the same options are skipped.
 
-The demo runs the pipeline with the settings this scene calls for, unless the
-command line sets them: `DEMO_SETTINGS` (spatial matching from the GPS
-positions, trajectory filtering, splats). Every other option of
-`main_pipeline.py` applies as given (e.g. `-v`, `--log`).
+The demo runs `main_pipeline.py`'s defaults, as a user's data gets them: it only
+resumes (`DEMO_SETTINGS`, unless the command line says otherwise). Every option of
+`main_pipeline.py` applies as given (e.g. `-v`, `--log`, `--match_method`).
 """
 
 from __future__ import annotations
@@ -28,7 +27,7 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from rdc.options import MatchMethod, PipelineOptions, default_of
+from rdc.options import PipelineOptions, default_of
 from rdc.steps import StepReport
 
 if TYPE_CHECKING:
@@ -36,13 +35,7 @@ if TYPE_CHECKING:
 
 logger = logging.getLogger(__name__)
 
-DEMO_SETTINGS: dict[str, Any] = {
-    "total_frames": 100,
-    "match_method": MatchMethod.SPATIAL,
-    "filter_models": True,
-    "splats": True,
-    "resume_work": True,
-}
+DEMO_SETTINGS: dict[str, Any] = {"resume_work": True}
 """Options the demo sets unless the command line does (a value other than the default)."""
 
 SCORES_JSON = "scores.json"

@@ -302,9 +302,10 @@ class PipelineOptions:
 
     # ---- Video extractor
     total_frames: int = _opt(
-        500,
+        100,
         VIDEO,
-        "Frames (pictures included) for the thorough photogrammetry; keep it below 1000.",
+        "Frames (pictures included) for the thorough photogrammetry; keep it below 1000 (the "
+        "original's 500: step 4 of the tiny demo in 205 s instead of 85 on a CPU).",
         type=int,
     )
     orientation_weight: float = _opt(
@@ -369,7 +370,7 @@ class PipelineOptions:
     # ---- Photogrammetry
     max_num_matches: int = _opt(32768, PHOTOGRAMMETRY, "Most matches per image pair.", type=int)
     match_method: MatchMethod = _opt(
-        MatchMethod.VOCAB_TREE,
+        MatchMethod.AUTO,
         PHOTOGRAMMETRY,
         "Matching for the thorough photogrammetry: vocab_tree, exhaustive, spatial (from GPS), "
         "or auto (spatial when every image has a GPS position, vocab_tree otherwise).",
@@ -472,7 +473,7 @@ class PipelineOptions:
         "GPU): twice the inlier matches, 5.4 times the matching time on a CPU (benchmarks/sfm.py).",
     )
     filter_models: bool = _opt(
-        False,
+        True,
         PHOTOGRAMMETRY,
         "Filter video localizations to a physically smooth trajectory: a frame farther from "
         "the smoothed trajectory than 4 times its video's median deviation (its own "
@@ -559,7 +560,10 @@ class PipelineOptions:
         0.2, OCCLUSION, "Occlusion mesh resolution (metres): higher is coarser.", type=float
     )
     splats: bool = _opt(
-        False, OCCLUSION, "Create splats for lidar points far from the occlusion mesh."
+        True,
+        OCCLUSION,
+        "Create splats for lidar points far from the occlusion mesh (thin structures the "
+        "mesh misses: the tiny demo's median depth error 0.23 %% instead of 0.33 %%).",
     )
     splat_threshold: float = _opt(
         0.1,
@@ -756,6 +760,19 @@ def add_option_groups(
                     exclusive[key] = arg_group.add_mutually_exclusive_group()
                 target = exclusive[key]
             default = default_of(f.name)
+            if meta.get("action") is None and default is True:
+                # on by default: --NAME stays (the original's command lines), --no_NAME is off
+                pair = arg_group.add_mutually_exclusive_group()
+                pair.add_argument(*flags, dest=f.name, default=True, action="store_true", **meta)
+                off = f"--no_{flags[0].removeprefix('--')}"
+                pair.add_argument(
+                    off,
+                    dest=f.name,
+                    action="store_false",
+                    default=argparse.SUPPRESS,  # the dest's default is the flag's above
+                    help=f"Turn {flags[0]} off.",
+                )
+                continue
             if meta.get("action") is None and default is False:
                 meta["action"] = "store_true"
             if isinstance(default, tuple):

@@ -131,9 +131,9 @@ TINY_HELD_BACK_PICTURES = {
     "survey/grid": ("grid_0004.jpg", "grid_0013.jpg"),
     "survey/orbit": ("orbit_0002.jpg", "orbit_0006.jpg"),
 }
-# The pipeline's default matching (vocabulary tree); a thorough scan of 40 images (not the
-# default 500, more than the scene's frames) keeps a tiny run to a few minutes.
-TINY_FLAGS = ("--total_frames", "40", "--filter_models", "--splats")
+# The pipeline's defaults but for a thorough scan of 40 images (not the default 100), which
+# keeps the shared tiny runs to a few minutes; the demo's test runs the defaults.
+TINY_FLAGS = ("--total_frames", "40")
 # The finished workspace's runs also keep step 7's sparse cloud: the tests of that workspace
 # are about other steps, and each of its runs would spend about 2 minutes in the CPU
 # multi-view stereo and in steps 8 and 9 on its millions of points. What users get by

@@ -10,6 +10,7 @@ import signal
 import subprocess
 import sys
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import pytest
@@ -105,11 +106,15 @@ def test_demo_options_keep_what_the_command_line_sets(tmp_path: Path) -> None:
     assert plain.converted_output_folder == folders.converted_output
     for name, value in DEMO_SETTINGS.items():
         assert getattr(plain, name) == value, name
+    # nothing else differs from main_pipeline.py's defaults: the demo measures what users get
+    folder_names = ("input_folder", "workspace", "raw_output_folder", "converted_output_folder")
+    defaults = replace(PipelineOptions(), **{name: getattr(plain, name) for name in folder_names})
+    assert replace(plain, **DEMO_SETTINGS) == replace(defaults, **DEMO_SETTINGS)
     chosen = demo_options(
         PipelineOptions(total_frames=40, match_method=MatchMethod.SPATIAL, verbose=2), folders
     )
     assert chosen.total_frames == 40 and chosen.match_method == MatchMethod.SPATIAL
-    assert chosen.verbose == 2 and chosen.splats
+    assert chosen.verbose == 2 and chosen.resume_work
 
 
 def test_scores_are_printed_per_video_and_overall() -> None:

@@ -91,6 +91,12 @@ OUR_DEFAULTS = {"nw": None, "colmap": None, "eth3d": None, "ffmpeg": None, "pcl_
                 "max_focal_change": 0.15, "focal_gate": "stop"}  # fmt: skip
 
 
+# The original's defaults that rdc changed, by measurement (docs/scripts.md, "Differences from
+# the original's defaults"): the original's values above stay one flag away.
+CHANGED_DEFAULTS = {"total_frames": 100, "match_method": "auto", "filter_models": True,
+                    "splats": True}  # fmt: skip
+
+
 def test_every_option_has_a_known_default() -> None:
     names = {f.name for f in dataclasses.fields(PipelineOptions)}
     assert names == set(SEED_DEFAULTS) | set(OUR_DEFAULTS)
@@ -98,7 +104,7 @@ def test_every_option_has_a_known_default() -> None:
 
 def test_defaults_parsed_from_an_empty_command_line_equal_the_seeds() -> None:
     options = options_from_args(full_parser().parse_args([]))
-    for name, expected in {**SEED_DEFAULTS, **OUR_DEFAULTS}.items():
+    for name, expected in {**SEED_DEFAULTS, **OUR_DEFAULTS, **CHANGED_DEFAULTS}.items():
         assert getattr(options, name) == expected, name
     assert options == PipelineOptions()
 
@@ -109,6 +115,21 @@ def test_metadata_source_pdraw_needs_nw(capsys: pytest.CaptureFixture[str]) -> N
         full_parser().parse_args(["--metadata_source", "pdraw"])
     assert exit_.value.code == 2
     assert "option --metadata_source: pdraw needs --nw" in capsys.readouterr().err
+
+
+def test_the_originals_values_of_changed_defaults_are_one_flag_away() -> None:
+    parse = full_parser().parse_args
+    original = options_from_args(
+        parse(["--total_frames", "500", "--match_method", "vocab_tree", "--no_filter_models",
+               "--no_splats"])
+    )  # fmt: skip
+    for name in CHANGED_DEFAULTS:
+        assert getattr(original, name) == SEED_DEFAULTS[name], name
+    # the original's flags still parse, and say what is now the default
+    kept = options_from_args(parse(["--filter_models", "--splats"]))
+    assert kept.filter_models and kept.splats
+    with pytest.raises(SystemExit):
+        parse(["--splats", "--no_splats"])
 
 
 def test_reconstruction_splats_are_on_unless_turned_off() -> None:

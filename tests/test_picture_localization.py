@@ -52,7 +52,7 @@ def _finished_looking_workspace(tmp_path: Path) -> Layout:
         for name in ("cameras.bin", "images.bin"):
             (model / name).touch()
     ws.lidar.mkdir()
-    for path in (ws.matrix_thorough, ws.aligned_mlp, ws.occlusion_mesh):
+    for path in (ws.matrix_thorough, ws.aligned_mlp, ws.occlusion_mesh, ws.splats):
         path.touch()
     return layout
 
@@ -90,9 +90,9 @@ def test_an_unfinished_workspace_is_refused(
 
 
 def test_splats_are_needed_with_splats(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    _finished_looking_workspace(tmp_path)
+    _finished_looking_workspace(tmp_path).workspace.splats.unlink()
     assert main([*_folders(tmp_path), "--splats"]) == EXIT_USER_ERROR
-    assert "no splats (--splats)" in capsys.readouterr().err
+    assert "no splats (--splats" in capsys.readouterr().err
 
 
 def test_without_new_pictures_nothing_is_done(
@@ -136,7 +136,7 @@ def _true_depth(truth_dir: Path, picture: str, downscale: int) -> np.ndarray:
 def test_held_back_pictures_are_added_with_their_ground_truth(
     tiny_scene: Path, tiny_partial_workspace: PartialWorkspace, tmp_path: Path
 ) -> None:
-    """On the shared workspace (conftest: the main pipeline with `--splats`, without
+    """On the shared workspace (conftest: the main pipeline, splats made, without
     flight_02 and the 4 pictures of `TINY_HELD_BACK_PICTURES`), copied."""
     from rdc.dataset.step import DOWNSCALE
     from rdc.frames import camera_centre
@@ -164,7 +164,9 @@ def test_held_back_pictures_are_added_with_their_ground_truth(
             new[f"Individual_pictures/{NEW_FOLDER[folder]}/{name}"] = f"{folder}/{name}"
     command = [
         sys.executable, str(PROJECT_ROOT / "picture_localization.py"), *_folders(tmp_path),
-        "--match_method", "exhaustive", "--splats", "--log", str(tmp_path / "pictures.log"),
+        # every new picture against every image: the added pictures' test is about
+        # registration and ground truth, not retrieval (auto, the default: tested by the demo)
+        "--match_method", "exhaustive", "--log", str(tmp_path / "pictures.log"),
     ]  # fmt: skip
     started = time.monotonic()
     result = subprocess.run(command, env=env, capture_output=True, text=True, timeout=1500)

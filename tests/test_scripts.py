@@ -50,7 +50,7 @@ def test_cli_utils_offers_the_seeds_parsers() -> None:
         cli_utils = importlib.import_module("cli_utils")
     finally:
         sys.path.remove(str(PROJECT_ROOT))
-    assert cli_utils.set_full_argparser().parse_args([]).total_frames == 500
+    assert cli_utils.set_full_argparser().parse_args([]).total_frames == 100
 
 
 def test_show_steps_lists_the_steps_and_does_nothing_else(tmp_path: Path) -> None:

@@ -122,7 +122,7 @@ def _recorded_steps(root: Path) -> tuple[list[Step], list[int]]:
         ({"nw": Path("/opt/bin/nw")}, 3),
         ({"full_metadata": Path("/data/all_metadata.csv")}, 3),
         ({"pcl_util": Path("/opt/pcl_util/build")}, 1),
-        ({"splats": True}, 9),
+        ({"splats": False}, 9),
         ({"inspect_dataset": True}, None),  # drawn images only: nothing is redone
     ],
 )
@@ -195,7 +195,7 @@ def test_runs_every_step_in_order_and_writes_markers(setup) -> None:
     assert recorder.calls == [1, 2, 3]
     assert [r.status for r in reports] == ["done"] * 3
     marker = json.loads((layout.workspace.state / "steps" / "02_fake2.json").read_text())
-    assert marker["options"] == {"total_frames": 500}
+    assert marker["options"] == {"total_frames": 100}
     assert marker["outputs"] == [str(recorder.root / "out2.txt")]
 
 
@@ -277,7 +277,7 @@ def test_resume_redoes_a_step_whose_options_changed_and_the_steps_after_it(
     recorder.calls.clear()
     _fresh(runner).run(PipelineOptions(resume_work=True, total_frames=800), layout)
     assert recorder.calls == [2, 3]
-    assert "options changed (total_frames: 500 -> 800)" in caplog.text
+    assert "options changed (total_frames: 100 -> 800)" in caplog.text
     assert "an earlier step was redone" in caplog.text
 
 

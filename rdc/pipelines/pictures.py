@@ -82,7 +82,12 @@ def check_finished_workspace(layout: Layout, options: PipelineOptions) -> None:
     if not options.rebuild_occlusion_mesh:
         meshes = [(workspace.occlusion_mesh, "occlusion mesh")]
         if options.splats:
-            meshes.append((workspace.splats, "splats (--splats)"))
+            meshes.append(
+                (
+                    workspace.splats,
+                    "splats (--splats, the default: --no_splats if the main pipeline ran with it)",
+                )
+            )
         for path, what in meshes:
             if not path.is_file():
                 raise RdcError(
