@@ -1,7 +1,7 @@
 """Accuracy benchmark of the whole pipeline on a synthetic scene (issue 9's targets).
 
-Runs the demo (`rdc.demo`: the scene generated once, `main_pipeline.py` with the
-demo's settings, the converted dataset scored against the truth) and prints one
+Runs the demo (`rdc.demo`: the scene generated once, `main_pipeline.py` at its
+defaults, the converted dataset scored against the truth) and prints one
 JSON object: the time of each step (wall), of the pipeline (`pipeline_s`, and its CPU
 seconds, `pipeline_cpu_s`: this process's and its children's) and of the whole run, the
 scene's generation included (`total_s`, `total_cpu_s`), and against the truth the share of frames

@@ -373,7 +373,7 @@ class PipelineOptions:
         MatchMethod.AUTO,
         PHOTOGRAMMETRY,
         "Matching for the thorough photogrammetry: vocab_tree, exhaustive, spatial (from GPS), "
-        "or auto (spatial when every image has a GPS position, vocab_tree otherwise).",
+        "or auto (spatial when 80 %% of the images have a GPS position, vocab_tree otherwise).",
         type=MatchMethod,
         choices=list(MatchMethod),
     )

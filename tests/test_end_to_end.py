@@ -29,7 +29,7 @@ def test_the_demo_on_the_tiny_scene(tiny_scene: Path, tmp_path: Path) -> None:
     before = sorted((p, p.stat().st_mtime_ns) for p in folders.input.rglob("*"))
     command = [
         sys.executable, str(PROJECT_ROOT / "main_pipeline.py"),
-        "--demo", str(folders.root), "--demo_preset", "tiny",  # the demo's own settings
+        "--demo", str(folders.root), "--demo_preset", "tiny",  # main_pipeline.py's defaults
         "--inspect_dataset", "--gt_images", "--log", str(tmp_path / "run.log"),
     ]  # fmt: skip
     env = {**os.environ, "PYTHONPATH": str(PROJECT_ROOT)}
@@ -56,8 +56,9 @@ def test_the_demo_on_the_tiny_scene(tiny_scene: Path, tmp_path: Path) -> None:
     assert not scores["missing_videos"]
     assert overall["frames_localized"] >= 0.9 * overall["frames_in_truth"]
     assert overall["frames_with_depth"] >= 0.7 * overall["frames_in_truth"]
-    # Figures on tiny with the demo's settings (2026-12-17): 180/180 localized, ATE 1.0 cm,
-    # median |rel| 0.24 %, outliers 0.47 %, density 54 %. Bounds about twice those.
+    # Figures on tiny at the defaults (2026-12-25, benchmarks/defaults.py): 180/180 localized
+    # and with depth, ATE 1.1 cm, median |rel| 0.28 %, outliers 0.53 %, density 60 %. Bounds
+    # about twice those.
     assert overall["frames_localized"] == overall["frames_in_truth"]
     assert overall["ate_rmse_m"] < 0.02
     assert overall["abs_rel_median"] < 0.005

@@ -7,7 +7,8 @@ original's script:
    `--match_method`: `exhaustive`, every new picture against every image with features;
    `vocab_tree`, the vocabulary tree's nearest images of each new picture (COLMAP's
    `match_list_path`); `spatial`, by GPS priors (pairs matched before are skipped);
-   `auto`, spatial when every image has a GPS prior, the vocabulary tree otherwise;
+   `auto`, spatial when every new picture and most images have a GPS prior, the
+   vocabulary tree otherwise;
 2. registered into the model they can match: `Thorough/georef` (the thorough images,
    whose features are those of `scan_thorough.db`), or `Thorough/georef_extended` when
    an earlier run added pictures: image registration, or with `--map_new_images` the
@@ -92,7 +93,16 @@ def _pairing(
     method = options.match_method
     if method is MatchMethod.AUTO:
         placed = database_priors(workspace.thorough_db, candidates)
-        method = matching_of(method, len(placed), len(candidates))
+        unplaced_new = [name for name in new if name not in placed]
+        if unplaced_new:  # COLMAP's spatial matcher would leave them unmatched
+            logger.info(
+                "--match_method auto: vocab_tree (%d of the %d new pictures without a GPS "
+                "position)",
+                len(unplaced_new), len(new),
+            )  # fmt: skip
+            method = MatchMethod.VOCAB_TREE
+        else:
+            method = matching_of(method, len(placed), len(candidates))
     if method is MatchMethod.SPATIAL:
         return SpatialPairing(max_num_neighbors=min(50, max(5, len(candidates) - 1)))
     if method is MatchMethod.EXHAUSTIVE:

@@ -177,14 +177,20 @@ def _pairing(
     return VocabTreePairing(vocab_tree=tree, num_images=min(100, max(5, n_images - 1)))
 
 
+AUTO_SPATIAL_SHARE = 0.8
+"""`--match_method auto` pairs by position when at least this share of the images has one."""
+
+
 def matching_of(method: MatchMethod, with_position: int, images: int) -> MatchMethod:
     """The matching `--match_method` gives for `images` of which `with_position` have a
-    position prior: `auto` is spatial when every image has one (one without would be paired
-    along its folder only, never with the others), the vocabulary tree otherwise."""
+    position prior: `auto` is spatial when at least `AUTO_SPATIAL_SHARE` of them have one
+    (the others are paired along their folders, then given the second chance of the images
+    left out, by retrieval, after mapping: the small demo's video without telemetry gives 5
+    of its 100 images), the vocabulary tree otherwise."""
     if method is not MatchMethod.AUTO:
         return method
-    every = images >= 2 and with_position == images
-    chosen = MatchMethod.SPATIAL if every else MatchMethod.VOCAB_TREE
+    placed = with_position >= 2 and with_position >= AUTO_SPATIAL_SHARE * images
+    chosen = MatchMethod.SPATIAL if placed else MatchMethod.VOCAB_TREE
     logger.info(
         "--match_method auto: %s (%d of %d images with a position prior)",
         chosen, with_position, images,

@@ -105,20 +105,19 @@ def test_images_without_a_position_are_paired_along_their_folder() -> None:
     ]
 
 
-def test_auto_matching_is_spatial_only_when_every_image_has_a_position(tmp_path: Path) -> None:
+def test_auto_matching_is_spatial_when_most_images_have_a_position(tmp_path: Path) -> None:
     database = tmp_path / "db.db"
     camera = CameraRow("PINHOLE", 320, 240, (160.0, 160.0, 160.0, 120.0))
-    rows = [
-        ImageRow(1, "Individual_pictures/a.jpg", 1, (1.0, 2.0, 3.0)),
-        ImageRow(2, "Videos/v/v_00001.jpg", 1, (4.0, 5.0, 6.0)),
-        ImageRow(3, "Videos/w/w_00001.jpg", 1, None),  # a video without telemetry
-    ]
+    rows = [ImageRow(i, f"Videos/v/v_{i:05d}.jpg", 1, (float(i), 0.0, 0.0)) for i in range(1, 9)]
+    rows += [ImageRow(9, "Videos/w/w_00001.jpg", 1, None)]  # a video without telemetry
+    rows += [ImageRow(10, "Videos/w/w_00002.jpg", 1, None)]
     write_rows(database, {1: camera}, rows)
-    placed = [row.name for row in rows[:2]]
-    every = [row.name for row in rows]
-    for names, expected in ((placed, MatchMethod.SPATIAL), (every, MatchMethod.VOCAB_TREE)):
-        priors = database_priors(database, names)
-        assert matching_of(MatchMethod.AUTO, len(priors), len(names)) is expected
+    names = [row.name for row in rows]
+    for count, expected in ((10, MatchMethod.SPATIAL), (9, MatchMethod.VOCAB_TREE)):
+        # 8 of 10 images with a position: spatial; 7 of 9 (without one of the first 8): not
+        chosen = names[:count] if count == 10 else names[1:]
+        priors = database_priors(database, chosen)
+        assert matching_of(MatchMethod.AUTO, len(priors), len(chosen)) is expected, count
     # a method given is kept, and one image alone has no pairs to find by position
     assert matching_of(MatchMethod.EXHAUSTIVE, 0, 3) is MatchMethod.EXHAUSTIVE
     assert matching_of(MatchMethod.AUTO, 1, 1) is MatchMethod.VOCAB_TREE
