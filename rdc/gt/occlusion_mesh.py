@@ -48,12 +48,12 @@ DEFAULT_TRIM_FACTOR = 2.0
 MIN_TRIM_DISTANCE_M = 5.0
 
 
-POISSON_THREADS = 1
-"""Poisson's threads: one, so that the same points always give the same mesh. With more,
-its sums run in a varying order: 125k points meshed three times on 2 threads gave three
-different meshes (vertices 0.1 mm apart, and where the trimming's distance is close, whole
-triangles kept in one and not another: two step 9s of one workspace, 217 mm apart at
-worst), for no time saved on 2 cores (25 to 29 s either way)."""
+POISSON_THREADS = -1
+"""Poisson's threads: every core. On the small demo's 443k points (depth 10) one thread took
+46-47 s and two 25-30 s; on two its sums run in a varying order, so the same points mesh a
+little differently from run to run: 1,991,794 and 1,991,796 triangles where one thread
+always gives 1,991,802, vertices about 0.1 mm apart, and whole triangles kept or not where
+the trimming's distance is close (whose vertices may then be far from the other mesh's)."""
 
 
 def poisson_depth(extent_m: float, resolution_m: float) -> int:
