@@ -49,6 +49,7 @@ def test_triangulate_adds_the_new_frames_points_and_keeps_them_in_place(
         log,
     )
     assert found is not None, log[-3000:]
+    print(found.group(0))
     points_before, points, track_before, track_after, error_before, error_after = map(
         float, found.groups()
     )
@@ -57,7 +58,11 @@ def test_triangulate_adds_the_new_frames_points_and_keeps_them_in_place(
     # lowered their error
     assert points == _chunk_points(raw)
     assert points > points_before or track_after > track_before
-    assert error_after <= error_before  # measured 0.348 px both (3 decimals), held images
+    # `<=`, not `<`: the adjustment starts at its optimum. Each new frame's pose was refined
+    # on its registration and each new point triangulated at its best for those poses, with
+    # the model's 42 images held: measured 0.32100 px before and after (2026-12-25; 0.348
+    # both in 2026-12-17's CI at 3 decimals). An adjustment never raises the error.
+    assert error_after <= error_before
 
     after = model_errors(tiny_scene / "truth", final)
     # and the adjustment held the model's frame: the frames are where they were
