@@ -622,6 +622,13 @@ class PipelineOptions:
     bundle_adjuster_steps: int = _opt(
         100, NEW_IMAGES, "Bundle adjustment iterations after registering new pictures.", type=int
     )
+    refine_new_focal_lengths: bool = _opt(
+        False,
+        NEW_IMAGES,
+        "Let the bundle adjustment after the registration refine the focal lengths of the new "
+        "pictures' cameras too, as the original (default: they keep the focal length their "
+        "first picture's registration gave; their distortion is refined).",
+    )
     rebuild_occlusion_mesh: bool = _opt(
         False,
         NEW_IMAGES,

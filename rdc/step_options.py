@@ -308,6 +308,7 @@ class NewPicturesRegistrationStepOptions(SfmStepOptions):
 
     map_new_images: bool
     bundle_adjuster_steps: int
+    refine_new_focal_lengths: bool
 
 
 @dataclass(frozen=True, kw_only=True, slots=True)

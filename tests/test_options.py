@@ -88,7 +88,8 @@ OUR_DEFAULTS = {"nw": None, "colmap": None, "eth3d": None, "ffmpeg": None, "pcl_
                 "dense_neighbours": None,
                 "dense_min_consistent": 2, "dense_max_depth_error": 0.01,
                 "dense_max_reproj_error": 2.0, "workers": None, "scheduler": None,
-                "max_focal_change": 0.15, "focal_gate": "stop"}  # fmt: skip
+                "max_focal_change": 0.15, "focal_gate": "stop",
+                "refine_new_focal_lengths": False}  # fmt: skip
 
 
 # The original's defaults that rdc changed, by measurement (docs/scripts.md, "Differences from

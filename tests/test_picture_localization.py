@@ -9,6 +9,7 @@ import sys
 import time
 from collections.abc import Iterator
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -132,6 +133,25 @@ def _true_depth(truth_dir: Path, picture: str, downscale: int) -> np.ndarray:
     return block_min(depth.reshape(camera.height, camera.width), downscale)
 
 
+def _model_picture_centre_errors(
+    rec: Any, matrix: np.ndarray, names: list[str], rotations: np.ndarray, translations: np.ndarray
+) -> list[float]:
+    """How far (m) the model's own pictures are from the truth, through `matrix`."""
+    from rdc.frames import camera_centre
+    from rdc.sfm.models import images_by_name
+
+    prefix = "Individual_pictures/"
+    errors = []
+    for name, image_id in images_by_name(rec).items():
+        picture = name.removeprefix(prefix)
+        if name.startswith(prefix) and picture in names:
+            i = names.index(picture)
+            centre = matrix[:3, :3] @ rec.images[image_id].projection_center() + matrix[:3, 3]
+            true = camera_centre(rotations[i], translations[i])
+            errors.append(float(np.linalg.norm(centre - true)))
+    return errors
+
+
 @pytest.mark.slow
 def test_held_back_pictures_are_added_with_their_ground_truth(
     tiny_scene: Path, tiny_partial_workspace: PartialWorkspace, tmp_path: Path
@@ -202,17 +222,23 @@ def test_held_back_pictures_are_added_with_their_ground_truth(
         centre = matrix[:3, :3] @ after.images[by_name[name]].projection_center() + matrix[:3, 3]
         centre_errors.append(np.linalg.norm(centre - camera_centre(rotations[i], translations[i])))
     pooled = np.concatenate(errors)
+    own = _model_picture_centre_errors(before, matrix, names, rotations, translations)
     print(
         f"main pipeline {main_s:.0f} s, picture_localization {pictures_s:.0f} s; "
         f"{len(new)} pictures registered, median |rel| {np.median(pooled):.4f}, "
-        f"outliers {(pooled > 0.05).mean():.3f}, centre errors {np.round(centre_errors, 3)} m"
+        f"outliers {(pooled > 0.05).mean():.3f}, centre errors {np.round(centre_errors, 3)} m; "
+        f"the model's own {len(own)} pictures: median {np.median(own):.3f} m, largest "
+        f"{max(own):.3f} m"
     )
     assert np.median(pooled) < 0.02
     assert (pooled > 0.05).mean() < 0.05
-    # measured 0.02-0.17 m, and in one run of three 0.48 and 0.54 m for two of the four
-    # pictures (their depth still within 0.3 % median): the registration of a new picture
-    # varies from run to run (2026-12-17); a wrong one is metres off
-    assert max(centre_errors) < 0.8
+    # A new picture is placed as well as the model's own pictures are. Measured on one
+    # fixture, six runs (2026-12-25): new pictures 0.02-0.16 m, the model's own at most
+    # 0.12 m (1.3 times). When the final adjustment refined the new camera's focal length
+    # too (the original's way, `--refine_new_focal_lengths`), its two pictures moved
+    # 0.29-0.36 m along their lines of sight (0.48-0.54 m in one run of 2026-12-17), its fx
+    # and fy drifting 0.7 and 1.6 % from the truth: 2.9 times.
+    assert max(centre_errors) < 2.0 * max(own)
 
     # A resumed run has nothing left to do; once added, the pictures are not new any more.
     resumed = subprocess.run([*command, "--resume_work"], env=env, capture_output=True, text=True)

@@ -16,7 +16,13 @@ original's script:
 3. bundle adjustment (`--bundle_adjuster_steps` iterations) in which the model's images
    keep their poses and its cameras their intrinsics: the model keeps its frame, so the
    lidar registration (`matrix_thorough.txt`, `aligned.mlp`) stays valid; the new
-   cameras are refined (focal length and distortion);
+   cameras' distortion is refined, and their focal length only with
+   `--refine_new_focal_lengths`: the registration of a camera's first picture refines it
+   against the model's fixed points already (an EXIF focal length rounded to 551.1 px
+   came out 552.1 px, the truth 551.9), while the adjustment, free to move the points
+   too, drifted it by 0.7 to 1.6 % (fx and fy apart) with two pictures of a new camera,
+   and with it their centres by 0.3 m along their lines of sight (the tiny scene's test;
+   docs/scripts.md);
 4. the result written as `Thorough/georef_extended`, and its new pictures (with their
    points) merged into `Thorough/georef_full` (when this step is done again, the
    pictures' earlier poses there are replaced).
@@ -186,6 +192,7 @@ def register_new_pictures(
                 extended,
                 BundleOptions(
                     max_num_iterations=options.bundle_adjuster_steps,
+                    refine_focal_length=options.refine_new_focal_lengths,
                     constant_camera_ids=fixed_cameras,
                     constant_image_ids=fixed_images,
                 ),
