@@ -16,7 +16,7 @@ between the two tools and the medians are compared, since the machines are noisy
 Telemetry: an MP4 holding a Parrot metadata track of `--telemetry_records` v3 records
 (one per frame of a 30 fps flight, written by `rdc.synthetic.telemetry`; the video track
 itself is short, the frames' times are those of the whole flight), and the DJI per-frame
-SRT of the same flight; each is read (`rdc.media.telemetry`: the MP4's boxes and records,
+SRT of the same flight; each is read (`rdc.media.telemetry.sources`: the MP4's boxes and records,
 or the SRT's cues) and placed on the flight's frames as step 3 does (positions in
 EPSG:2154, orientations, intrinsics). Target: under 2 s each.
 """
@@ -44,7 +44,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from rdc.media.extraction import extract_frames
 from rdc.media.probe import VideoInfo, probe_video
 from rdc.media.sampling import optimal_sample, sampling_features
-from rdc.media.telemetry import read_parrot_track, read_srt_telemetry, telemetry_metadata
+from rdc.media.telemetry.sources import read_parrot_track, read_srt_telemetry, telemetry_metadata
 
 
 def make_video(path: Path, width: int, height: int, frames: int, fps: int = 30) -> Path:

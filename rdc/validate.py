@@ -125,11 +125,11 @@ def check_video_metadata(input_folder: Path, vid_ext: Sequence[str], source: str
     stops the run here, naming the file and the line, record or cue, instead of in step 3
     after the lidar preparation. Returns the number of telemetry files checked.
     """
-    from rdc.media.dji_srt import read_srt, srt_for
     from rdc.media.metadata import metadata_csv_for, read_metadata_csv
-    from rdc.media.mp4_boxes import Mp4Error, read_movie
     from rdc.media.probe import probe_video
-    from rdc.media.telemetry import parrot_track, read_parrot_track
+    from rdc.media.telemetry.dji_srt import read_srt, srt_for
+    from rdc.media.telemetry.mp4 import Mp4Error, read_movie
+    from rdc.media.telemetry.sources import parrot_track, read_parrot_track
 
     checked = 0
     for video in _files(Path(input_folder) / "Videos", vid_ext):

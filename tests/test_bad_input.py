@@ -29,7 +29,7 @@ import pyproj
 import pytest
 
 from rdc.cli import EXIT_USER_ERROR
-from rdc.media.anafi import VMETA_COLUMNS
+from rdc.media.telemetry.pdraw import VMETA_COLUMNS
 from tests.media.helpers import metadata_frame, write_jpeg, write_video
 
 PROJECT_ROOT = Path(__file__).resolve().parents[1]

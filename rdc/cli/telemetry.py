@@ -1,4 +1,4 @@
-"""`python -m rdc.media.telemetry SOURCE --out OUT.csv`: a video's, an SRT file's or a
+"""`python -m rdc.cli.telemetry SOURCE --out OUT.csv`: a video's, an SRT file's or a
 Parrot record's telemetry as a CSV, one row per record or cue."""
 
 from __future__ import annotations
@@ -7,7 +7,7 @@ import argparse
 from collections.abc import Sequence
 from pathlib import Path
 
-from rdc.cli import entry_point
+from rdc.cli import entry_point, run
 from rdc.cli._common import add_verbosity, parser
 from rdc.logs import setup_logging
 from rdc.option_rules import ExistingFile, Rule, output_file
@@ -17,7 +17,7 @@ RULES: dict[str, Rule] = {"source": ExistingFile(), "out": output_file()}
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from rdc.media.telemetry import FORMATS, TELEMETRY_COLUMNS
+    from rdc.media.telemetry.sources import FORMATS, TELEMETRY_COLUMNS
 
     p = parser(
         "Write the telemetry of a drone video (its Parrot metadata track, else the DJI SRT "
@@ -26,7 +26,7 @@ def build_parser() -> argparse.ArgumentParser:
         "the source does not say).",
         RULES,
     )
-    p.prog = "python -m rdc.media.telemetry"
+    p.prog = "python -m rdc.cli.telemetry"
     p.add_argument("source", type=Path, metavar="SOURCE", help="a video, an SRT file or a record")
     p.add_argument("--out", type=Path, required=True, metavar="OUT.csv", help="the CSV to write")
     p.add_argument(
@@ -45,7 +45,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     setup_logging(args.verbose, args.log)
     from rdc.fsutil import atomic_path
-    from rdc.media.telemetry import read_source, telemetry_table
+    from rdc.media.telemetry.sources import read_source, telemetry_table
 
     telemetry, size = read_source(args.source, args.format)
     table = telemetry_table(telemetry, size)
@@ -58,3 +58,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         f"{oriented} with an orientation -> {args.out}"
     )
     return 0
+
+
+if __name__ == "__main__":
+    run(main)

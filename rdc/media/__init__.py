@@ -3,11 +3,10 @@
 - `pictures`: copy `Input/Pictures` into `COLMAP_img_root/Individual_pictures`,
   develop RAW files, read EXIF GPS and focal length (`exif`, `gps`).
 - `centroid`: the world frame's centroid (lidar's, else the first GPS position).
-- `probe`: what a video is (size, rate, timestamps); `telemetry`: where each of its
-  frames was, from the first source found: `metadata` (`<stem>_metadata.csv`),
-  `parrot_metadata` (a Parrot MP4's metadata track, read by `mp4_boxes`), `dji_srt` (a
-  DJI SRT sidecar), `anafi` (PDrAW's vmeta-extract), or nothing for a generic video;
-  `mp4_writer`: a timed-metadata track added to an MP4; `cameras`: COLMAP camera models.
+- `probe`: what a video is (size, rate, timestamps); `telemetry` (a package): where each
+  of its frames was, from the first source found: `metadata` (`<stem>_metadata.csv`), a
+  Parrot MP4's metadata track, a DJI SRT sidecar, PDrAW's vmeta-extract, or nothing for a
+  generic video; `cameras`: COLMAP camera models.
 - `sampling`: the spatially optimal subset of frames for the thorough scan, the
   low-fps frames and the localization chunks; `lists`: the list files.
 - `database`, `add_frames`: the COLMAP database rows reserved for every frame

@@ -18,7 +18,7 @@ trak/tkhd                      the next track id, duration
 plus, with `items`, a QuickTime `moov/meta` box (`hdlr` 'mdta', `keys`, `ilst` of UTF-8
 `data` values). Every other box is copied as it is; the chunk offsets of the existing
 tracks are shifted where their media data moved (when `moov` came before `mdat`). The
-result stays a valid MP4 that PyAV and ffprobe decode as before. `rdc.media.mp4_boxes`
+result stays a valid MP4 that PyAV and ffprobe decode as before. `rdc.media.telemetry.mp4`
 reads it back.
 """
 
@@ -32,7 +32,7 @@ from pathlib import Path
 import numpy as np
 
 from rdc.errors import RdcError
-from rdc.media.mp4_boxes import CONTAINERS, Box, iter_boxes, read_movie
+from rdc.media.telemetry.mp4 import CONTAINERS, Box, iter_boxes, read_movie
 
 _UND = (0x15 << 10) | (0x0E << 5) | 0x04  # ISO 639-2 "und", 5 bits a letter
 _IDENTITY = struct.pack(">9i", 0x10000, 0, 0, 0, 0x10000, 0, 0, 0, 0x40000000)

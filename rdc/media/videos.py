@@ -87,7 +87,7 @@ from rdc.media.sampling import (
     separate_groups,
 )
 from rdc.media.sky import generate_sky_masks
-from rdc.media.telemetry import SOURCES, VideoTelemetry, read_telemetry
+from rdc.media.telemetry.sources import SOURCES, VideoTelemetry, read_telemetry
 
 logger = logging.getLogger(__name__)
 
@@ -118,7 +118,7 @@ class VideoOptions:
     pic_ext: tuple[str, ...] = (".jpg", ".JPG", ".png", ".PNG")
     nw: Path | None = None
     metadata_source: str = "auto"
-    """Where the videos' telemetry comes from (`rdc.media.telemetry.SOURCES`)."""
+    """Where the videos' telemetry comes from (`rdc.media.telemetry.sources.SOURCES`)."""
     ffmpeg: Path | None = None
     output_format: str = "bin"
     full_metadata: Path | None = None
@@ -143,7 +143,7 @@ class Video:
     kind: str  # "csv", "parrot", "srt", "anafi" (PDrAW) or "generic"
     table: pd.DataFrame
     intrinsics: str = "telemetry"
-    """Where the camera parameters come from (`rdc.media.telemetry.INTRINSICS_ORIGINS`): a
+    """Where the camera parameters come from (`rdc.media.telemetry.sources.INTRINSICS_ORIGINS`): a
     calibration (held by the photogrammetry), the telemetry (a prior it refines) or the
     generic model's guess (one camera for the video, refined)."""
     telemetry: dict[str, object] = field(default_factory=dict)

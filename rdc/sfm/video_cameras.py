@@ -59,7 +59,7 @@ class VideoCamera:
 
     camera_id: int
     origin: str
-    """`calibration`, `telemetry` or `guess` (`rdc.media.telemetry.INTRINSICS_ORIGINS`)."""
+    """`calibration`, `telemetry` or `guess` (`rdc.media.telemetry.sources.INTRINSICS_ORIGINS`)."""
     videos: tuple[str, ...]
     """`<WxH>/<stem>` of the videos whose frames it is."""
 

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from rdc.errors import RdcError
-from rdc.media.dji_srt import (
+from rdc.media.telemetry.dji_srt import (
     FORM_BRACKETS,
     FORM_HOME_GPS,
     FORM_ONE_LINE,

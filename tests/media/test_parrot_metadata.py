@@ -9,7 +9,7 @@ import struct
 import numpy as np
 import pytest
 
-from rdc.media.parrot_metadata import (
+from rdc.media.telemetry.parrot import (
     MIME_PROTO,
     MIME_V1,
     RecordError,

@@ -18,9 +18,9 @@ from rdc.cli import telemetry as telemetry_cli
 from rdc.errors import RdcError
 from rdc.media.gps import gps_to_system
 from rdc.media.mp4_writer import add_metadata_track
-from rdc.media.parrot_metadata import MIME_V3, encode_v3
 from rdc.media.probe import probe_video
-from rdc.media.telemetry import (
+from rdc.media.telemetry.parrot import MIME_V3, encode_v3
+from rdc.media.telemetry.sources import (
     TELEMETRY_COLUMNS,
     Telemetry,
     frames_from_telemetry,
@@ -226,7 +226,7 @@ def test_a_calibration_file_gives_the_camera(tmp_path: Path) -> None:
 
 def _command(*args: str | Path) -> subprocess.CompletedProcess[str]:
     return subprocess.run(
-        [sys.executable, "-m", "rdc.media.telemetry", *map(str, args)],
+        [sys.executable, "-m", "rdc.cli.telemetry", *map(str, args)],
         cwd=PROJECT_ROOT,
         capture_output=True,
         text=True,

@@ -1,5 +1,5 @@
 """The synthetic scenes' real telemetry (`--telemetry`): Parrot MP4s and DJI SRT files
-read back through `rdc.media.telemetry` to the values written, within their quantization."""
+read back through `rdc.media.telemetry.sources` to the values written, within their quantization."""
 
 from __future__ import annotations
 
@@ -12,7 +12,7 @@ from scipy.spatial.transform import Rotation
 
 from rdc.errors import RdcError
 from rdc.media.probe import probe_video
-from rdc.media.telemetry import read_telemetry
+from rdc.media.telemetry.sources import read_telemetry
 from rdc.synthetic.cameras import SyntheticCamera
 from rdc.synthetic.generate import _already_there, _telemetry_kinds
 from rdc.synthetic.presets import get_preset

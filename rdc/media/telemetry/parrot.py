@@ -783,7 +783,7 @@ def _number(text: Any) -> float | None:
 
 
 def session_metadata(items: Mapping[str, str]) -> SessionMetadata:
-    """The session metadata of an MP4's untimed items (`rdc.media.mp4_boxes.Movie.items`):
+    """The session metadata of an MP4's untimed items (`rdc.media.telemetry.mp4.Movie.items`):
     `meta` keys first, then `udta` atoms, then the older JSON comment."""
     get = items.get
     comment: dict[str, Any] = {}

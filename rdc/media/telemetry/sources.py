@@ -7,9 +7,9 @@ this order, the first one found wins (`--metadata_source auto`):
 
 1. `csv`: `<stem>_metadata.csv` beside the video (docs/formats.md), as it is;
 2. `parrot`: the video's own timed-metadata track of Parrot records
-   (`rdc.media.parrot_metadata`), read from the MP4's boxes (`rdc.media.mp4_boxes`);
-3. `srt`: a DJI SRT sidecar, `<stem>.SRT` or `<stem>.srt` (`rdc.media.dji_srt`);
-4. `pdraw`: PDrAW's `vmeta-extract`, when `--nw` is given (`rdc.media.anafi`);
+   (`rdc.media.telemetry.parrot`), read from the MP4's boxes (`rdc.media.telemetry.mp4`);
+3. `srt`: a DJI SRT sidecar, `<stem>.SRT` or `<stem>.srt` (`rdc.media.telemetry.dji_srt`);
+4. `pdraw`: PDrAW's `vmeta-extract`, when `--nw` is given (`rdc.media.telemetry.pdraw`);
 5. `none`: no telemetry, a generic video.
 
 `--metadata_source csv|parrot|srt|pdraw|none` forces one; a video without it has no
@@ -22,7 +22,7 @@ frame (positions linearly, orientations by slerp), never extrapolated beyond the
 and last record nor across a gap of more than 3 record intervals. Frames no record
 covers have no position and no orientation. Parrot records without a GPS fix get
 positions integrated from their speed between the fixes, `location_valid` 0, as PDrAW's
-path does (`rdc.media.anafi.fill_positions`).
+path does (`rdc.media.telemetry.pdraw.fill_positions`).
 
 Conventions of the table (docs/formats.md): positions are `--system` coordinates
 (`rdc.media.gps.gps_to_system`, the altitude as the system's z, with its sign);
@@ -39,7 +39,7 @@ photogrammetry; intrinsics from telemetry are a prior its bundle adjustments ref
 (`VideoTelemetry.intrinsics`, `rdc.sfm.video_cameras`): a rounded 35 mm equivalent, or one
 meant against the frame's width, is a few percent off.
 
-`python -m rdc.media.telemetry SOURCE --out OUT.csv` writes a source's records as a CSV
+`python -m rdc.cli.telemetry SOURCE --out OUT.csv` writes a source's records as a CSV
 (`rdc.cli.telemetry`).
 """
 
@@ -57,9 +57,7 @@ import pandas as pd
 from scipy.spatial.transform import Rotation
 
 from rdc.errors import RdcError
-from rdc.media import anafi
 from rdc.media.cameras import check_model_name, param_count
-from rdc.media.dji_srt import SrtCues, read_srt, srt_for
 from rdc.media.gps import gps_to_system
 from rdc.media.metadata import (
     QUATERNION_COLUMNS,
@@ -67,8 +65,11 @@ from rdc.media.metadata import (
     metadata_csv_for,
     read_metadata_csv,
 )
-from rdc.media.mp4_boxes import Movie, Mp4Error, Track, read_movie
-from rdc.media.parrot_metadata import (
+from rdc.media.probe import VideoInfo
+from rdc.media.telemetry import pdraw
+from rdc.media.telemetry.dji_srt import SrtCues, read_srt, srt_for
+from rdc.media.telemetry.mp4 import Movie, Mp4Error, Track, read_movie
+from rdc.media.telemetry.parrot import (
     MIME_PROTO,
     RecordArrays,
     RecordError,
@@ -78,7 +79,6 @@ from rdc.media.parrot_metadata import (
     is_parrot_mime,
     session_metadata,
 )
-from rdc.media.probe import VideoInfo
 
 logger = logging.getLogger(__name__)
 
@@ -598,7 +598,7 @@ def telemetry_metadata(
     if telemetry.source == "parrot" and len(with_records) and not valid[with_records].all():
         # Records without a fix: positions from the speed, pinned to the fixes (as PDrAW's).
         enu = np.nan_to_num(speed[with_records][:, [1, 0, 2]] * np.array([1.0, 1.0, -1.0]))
-        filled = anafi.fill_positions(
+        filled = pdraw.fill_positions(
             xyz[with_records], valid[with_records], enu, frame_times[with_records]
         )
         xyz[with_records] = filled
@@ -686,7 +686,7 @@ def _try_source(
         if nw is None:
             return None
         try:
-            table = anafi.read_anafi_metadata(nw, video, system)
+            table = pdraw.read_anafi_metadata(nw, video, system)
         except RdcError as error:
             logger.warning(
                 "%s: no Anafi metadata (%s); treated as a generic video",
@@ -746,7 +746,7 @@ TELEMETRY_COLUMNS = (
     "vfov_deg",
     "focal_length_35mm",
 )
-"""The columns of `python -m rdc.media.telemetry`'s CSV (`telemetry_table`)."""
+"""The columns of `python -m rdc.cli.telemetry`'s CSV (`telemetry_table`)."""
 
 
 def telemetry_table(telemetry: Telemetry, size: tuple[int, int] | None = None) -> pd.DataFrame:
@@ -822,10 +822,3 @@ def _video_size(path: Path) -> tuple[int, int] | None:
     except RdcError:
         return None
     return info.width, info.height
-
-
-if __name__ == "__main__":
-    from rdc.cli import run
-    from rdc.cli.telemetry import main
-
-    run(main)
