@@ -15,13 +15,13 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from rdc.cli import telemetry as telemetry_cli
+from rdc.cli.telemetry import TELEMETRY_COLUMNS
 from rdc.errors import RdcError
 from rdc.media.gps import gps_to_system
 from rdc.media.mp4_writer import add_metadata_track
 from rdc.media.probe import probe_video
 from rdc.media.telemetry.parrot import MIME_V3, encode_v3
 from rdc.media.telemetry.sources import (
-    TELEMETRY_COLUMNS,
     Telemetry,
     frames_from_telemetry,
     gimbal_quaternions,

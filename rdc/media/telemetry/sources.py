@@ -39,8 +39,7 @@ photogrammetry; intrinsics from telemetry are a prior its bundle adjustments ref
 (`VideoTelemetry.intrinsics`, `rdc.sfm.video_cameras`): a rounded 35 mm equivalent, or one
 meant against the frame's width, is a few percent off.
 
-`python -m rdc.cli.telemetry SOURCE --out OUT.csv` writes a source's records as a CSV
-(`rdc.cli.telemetry`).
+`python -m rdc.cli.telemetry SOURCE --out OUT.csv` writes a source's records as a CSV.
 """
 
 from __future__ import annotations
@@ -726,99 +725,3 @@ def _origin(from_telemetry: bool, calibration: tuple[str, tuple[float, ...]] | N
     if calibration is not None:
         return "calibration"
     return "telemetry" if from_telemetry else "guess"
-
-
-# --------------------------------------------------------------------------- the CSV
-
-
-TELEMETRY_COLUMNS = (
-    "record",
-    "time_s",
-    "latitude",
-    "longitude",
-    "altitude_m",
-    "location_valid",
-    *QUATERNION_COLUMNS,
-    "gimbal_yaw_deg",
-    "gimbal_pitch_deg",
-    "gimbal_roll_deg",
-    "hfov_deg",
-    "vfov_deg",
-    "focal_length_35mm",
-)
-"""The columns of `python -m rdc.cli.telemetry`'s CSV (`telemetry_table`)."""
-
-
-def telemetry_table(telemetry: Telemetry, size: tuple[int, int] | None = None) -> pd.DataFrame:
-    """One row per record (`TELEMETRY_COLUMNS`; NaN where unknown). With the video's `size`
-    (width, height), the fields of view of a 35 mm equivalent focal length are given too."""
-    hfov, vfov = telemetry.hfov_deg.copy(), telemetry.vfov_deg.copy()
-    if size is not None:
-        w, h = size
-        f_px = telemetry.focal_35mm * math.hypot(w, h) / FULL_FRAME_DIAGONAL_MM
-        from_focal = ~np.isfinite(hfov) & np.isfinite(f_px)
-        hfov[from_focal] = np.degrees(2 * np.arctan(w / (2 * f_px[from_focal])))
-        vfov[from_focal] = np.degrees(2 * np.arctan(h / (2 * f_px[from_focal])))
-    table = pd.DataFrame(
-        {
-            "record": telemetry.number,
-            "time_s": telemetry.time_s,
-            "latitude": telemetry.latitude,
-            "longitude": telemetry.longitude,
-            "altitude_m": telemetry.altitude_m,
-            "location_valid": telemetry.location_valid.astype(int),
-        }
-    )
-    for i, column in enumerate(QUATERNION_COLUMNS):
-        table[column] = telemetry.quat[:, i]
-    for i, column in enumerate(("gimbal_yaw_deg", "gimbal_pitch_deg", "gimbal_roll_deg")):
-        table[column] = telemetry.gimbal_deg[:, i]
-    table["hfov_deg"], table["vfov_deg"] = hfov, vfov
-    table["focal_length_35mm"] = telemetry.focal_35mm
-    return table[list(TELEMETRY_COLUMNS)]
-
-
-FORMATS = ("auto", "parrot-mp4", "parrot-record", "srt")
-"""The values of the telemetry command's `--format`."""
-
-
-def read_source(path: Path | str, fmt: str = "auto") -> tuple[Telemetry, tuple[int, int] | None]:
-    """The telemetry of a video (its Parrot track, else its SRT sidecar), an SRT file or a
-    raw Parrot record file, and the video's size when `path` is a video."""
-    path = Path(path)
-    if not path.is_file():
-        raise RdcError("no such file", path=path, fix="give a video, an SRT file or a record")
-    if fmt == "auto":
-        suffix = path.suffix.lower()
-        fmt = "srt" if suffix == ".srt" else "parrot-mp4" if suffix in (".mp4", ".mov") else ""
-        if not fmt:
-            fmt = "parrot-record" if path.stat().st_size < 4096 else "parrot-mp4"
-    if fmt == "srt":
-        return read_srt_telemetry(path), None
-    if fmt == "parrot-record":
-        return read_parrot_record_file(path), None
-    if fmt != "parrot-mp4":
-        raise RdcError(f"unknown format {fmt!r}", fix=f"use one of {', '.join(FORMATS)}")
-    movie = read_movie(path)
-    size = _video_size(path)
-    telemetry = read_parrot_track(path, movie)
-    if telemetry is not None:
-        return telemetry, size
-    srt = srt_for(path)
-    if srt is not None:
-        return read_srt_telemetry(srt), size
-    raise RdcError(
-        "no Parrot metadata track in this video, and no SRT file beside it",
-        path=path,
-        fix="give a Parrot video, a DJI .SRT file, or --format parrot-record with a record",
-    )
-
-
-def _video_size(path: Path) -> tuple[int, int] | None:
-    from rdc.media.probe import probe_video
-
-    try:
-        info = probe_video(path)
-    except RdcError:
-        return None
-    return info.width, info.height
