@@ -3,8 +3,8 @@
 From the noisy GPS positions and attitudes of `rdc.synthetic.videos.metadata_rows` (the
 same values the metadata CSV holds), write one of:
 
-- `parrot`: a Parrot metadata track in the MP4 itself (`rdc.media.mp4_writer`): one v3
-  record (`rdc.media.telemetry.parrot.encode_v3`) per frame at the frame's presentation
+- `parrot`: a Parrot metadata track in the MP4 itself (`rdc.synthetic.mp4_writer`): one v3
+  record (`rdc.synthetic.parrot_writer.encode_v3`) per frame at the frame's presentation
   time, with the position as WGS84 latitude and longitude and the system z as altitude,
   the frame quaternion, the NED speed, the fields of view of the camera and a timestamp
   extension; the session's maker, model and field of view as `moov/meta` keys;
@@ -28,10 +28,11 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.spatial.transform import Rotation
 
-from rdc.media.mp4_writer import add_metadata_track
 from rdc.media.telemetry.mp4 import read_movie
-from rdc.media.telemetry.parrot import MIME_V3, encode_v3
+from rdc.media.telemetry.parrot import MIME_V3
 from rdc.synthetic.cameras import SyntheticCamera
+from rdc.synthetic.mp4_writer import add_metadata_track
+from rdc.synthetic.parrot_writer import encode_v3
 from rdc.synthetic.pictures import system_to_wgs84
 
 F64 = NDArray[np.float64]

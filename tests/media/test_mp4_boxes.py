@@ -9,9 +9,9 @@ import av
 import numpy as np
 import pytest
 
-from rdc.media.mp4_writer import add_metadata_track, box, full_box
 from rdc.media.probe import probe_video
 from rdc.media.telemetry.mp4 import Mp4Error, read_movie, read_samples
+from rdc.synthetic.mp4_writer import add_metadata_track, box, full_box
 from tests.media.helpers import write_video
 
 MIME = "application/octet-stream;type=com.example.test"

@@ -15,10 +15,10 @@ from rdc.media.telemetry.parrot import (
     RecordError,
     decode_record,
     decode_records,
-    encode_v3,
     parse_iso6709,
     session_metadata,
 )
+from rdc.synthetic.parrot_writer import encode_v3
 
 # The packed v3 record of libvideo-metadata's `tests/vmeta_test_v3.c` (`packed_meta`): the
 # base, a timestamp, an automation, a thermal and a LFIC extension, as the library writes

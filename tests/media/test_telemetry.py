@@ -18,15 +18,16 @@ from rdc.cli import telemetry as telemetry_cli
 from rdc.cli.telemetry import TELEMETRY_COLUMNS
 from rdc.errors import RdcError
 from rdc.media.gps import gps_to_system
-from rdc.media.mp4_writer import add_metadata_track
 from rdc.media.probe import probe_video
-from rdc.media.telemetry.parrot import MIME_V3, encode_v3
+from rdc.media.telemetry.parrot import MIME_V3
 from rdc.media.telemetry.sources import (
     Telemetry,
     frames_from_telemetry,
     gimbal_quaternions,
     read_telemetry,
 )
+from rdc.synthetic.mp4_writer import add_metadata_track
+from rdc.synthetic.parrot_writer import encode_v3
 from rdc.synthetic.telemetry import frame_times_s
 from tests.media.helpers import write_video
 from tests.media.test_parrot_metadata import OFFICIAL_V3

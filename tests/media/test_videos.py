@@ -403,8 +403,9 @@ def test_drone_telemetry_through_step_3(tmp_path: Path, caplog: pytest.LogCaptur
 
     import pyproj
 
-    from rdc.media.mp4_writer import add_metadata_track
-    from rdc.media.telemetry.parrot import MIME_V3, encode_v3
+    from rdc.media.telemetry.parrot import MIME_V3
+    from rdc.synthetic.mp4_writer import add_metadata_track
+    from rdc.synthetic.parrot_writer import encode_v3
     from rdc.synthetic.telemetry import frame_times_s
 
     videos = tmp_path / "Input/Videos"
