@@ -2,7 +2,7 @@
 
 Two sites:
 
-- `--scene DIR`, a synthetic scene (`python -m rdc.synthetic --preset medium
+- `--scene DIR`, a synthetic scene (`python -m rdc.cli.synthetic --preset medium
   --out DIR`, the reference for this benchmark): its whole lidar (every scan,
   in the world frame of its truth), an occlusion mesh made from it as step 9
   makes it (radius normals, voxel subsampling and trimmed Poisson at
@@ -338,7 +338,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument(
         "--scene",
         type=Path,
-        help="a synthetic scene folder (python -m rdc.synthetic --preset medium --out DIR); "
+        help="a synthetic scene folder (python -m rdc.cli.synthetic --preset medium --out DIR); "
         "default: the procedural site",
     )
     parser.add_argument(

@@ -68,7 +68,7 @@ def _run_module(module: str, *args: str | Path | int) -> tuple[int, str, str]:
 def tiny_scene(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """The tiny synthetic scene (seed 0), `DIR` holding `Input/` and `truth/`; read-only.
 
-    Generated once per session with `python -m rdc.synthetic --preset tiny`. With
+    Generated once per session with `python -m rdc.cli.synthetic --preset tiny`. With
     the environment variable RDC_SYNTHETIC_CACHE set to a folder, the scene is
     kept there across runs, keyed by preset, seed and a hash of the generator's
     source.
@@ -80,7 +80,7 @@ def tiny_scene(tmp_path_factory: pytest.TempPathFactory) -> Path:
     out = Path(cache) / key if cache else tmp_path_factory.mktemp("synthetic") / key
     if not (out / "truth" / "scene.json").is_file():
         args = ("--preset", "tiny", "--seed", SYNTHETIC_SEED, "--out", out)
-        status, _, stderr = _run_module("rdc.synthetic", *args)
+        status, _, stderr = _run_module("rdc.cli.synthetic", *args)
         if status != 0:
             pytest.fail(f"generating the tiny scene failed:\n{stderr[-4000:]}")
     return out

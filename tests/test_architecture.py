@@ -168,6 +168,49 @@ def test_no_import_cycle_goes_through_the_engine_the_pipelines_or_the_report() -
     assert guarded == [], f"import cycles of rdc: {found}"
 
 
+def test_no_import_cycle_in_rdc() -> None:
+    """None at all: the last one, the telemetry command (`rdc.cli.telemetry`) and the
+    telemetry readers (`rdc.media.telemetry`, which ran the command), went with the
+    readers' package."""
+    assert cycles() == []
+    assert "rdc.cli.telemetry" not in closure("rdc.media.telemetry.sources")
+
+
+def _is_main_guard(node: ast.stmt) -> bool:
+    """`if __name__ == "__main__":` at a module's top."""
+    test = node.test if isinstance(node, ast.If) else None
+    return (
+        isinstance(test, ast.Compare)
+        and isinstance(test.left, ast.Name)
+        and test.left.id == "__name__"
+        and any(isinstance(c, ast.Constant) and c.value == "__main__" for c in test.comparators)
+    )
+
+
+def test_the_command_lines_are_in_rdc_cli() -> None:
+    """Every `python -m` command line of rdc is a module of `rdc.cli`, and the library
+    imports none of them: no `__main__.py` or `if __name__ == "__main__"` elsewhere."""
+    outside = sorted(
+        module
+        for module, path in modules().items()
+        if not _within(module, "rdc.cli")
+        and (
+            path.name == "__main__.py"
+            or any(_is_main_guard(node) for node in ast.parse(path.read_text()).body)
+        )
+    )
+    assert outside == []
+    assert any(
+        _is_main_guard(n) for n in ast.parse(modules()["rdc.cli.telemetry"].read_text()).body
+    )
+    importers = {
+        module: sorted(m for m in imports(module) if _within(m, "rdc.cli"))
+        for module in modules()
+        if not _within(module, "rdc.cli")
+    }
+    assert {module: found for module, found in importers.items() if found} == {}
+
+
 def test_the_report_and_the_tables_do_not_reach_the_drivers() -> None:
     """The report reads the pipelines' tables (`rdc.pipelines.tables`), never the code that
     runs them; the tables import neither (they name their steps by dotted path)."""

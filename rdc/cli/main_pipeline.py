@@ -45,7 +45,7 @@ def build_parser() -> argparse.ArgumentParser:
         choices=("csv", "parrot", "srt", "mixed"),
         default="csv",
         help="How the demo's videos carry their GPS and attitude: metadata CSVs, Parrot metadata "
-        "tracks, DJI SRT sidecars (positions only), or a mix (`python -m rdc.synthetic "
+        "tracks, DJI SRT sidecars (positions only), or a mix (`python -m rdc.cli.synthetic "
         "--telemetry`).",
     )
     return parser

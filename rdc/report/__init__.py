@@ -1,7 +1,7 @@
 """The run's report: one HTML page a person looks at, `Converted_output/report/index.html`.
 
 Written at the end of every run of the three pipeline scripts (`write_run_report`, which
-never raises) and by `python -m rdc.report` for an existing run. It is self-contained:
+never raises) and by `python -m rdc.cli.report` for an existing run. It is self-contained:
 no script, no font or style from the network; its plots (matplotlib, Agg) and frames are
 PNG files beside it. Sections, one module each:
 

@@ -49,7 +49,7 @@ def section(ctx: ReportContext) -> Markup:
         found = demo_scores(ctx)
         if found is None:
             return paragraph(
-                "Not a demo: no truth to score against (python -m rdc.report --truth DIR "
+                "Not a demo: no truth to score against (python -m rdc.cli.report --truth DIR "
                 "scores a synthetic scene's dataset)."
             )
         scores, path = found

@@ -1,6 +1,6 @@
 """Synthetic scenes with known truth: the test bed, the demo and the benchmark.
 
-`python -m rdc.synthetic --preset {tiny,small,medium} --seed N --out DIR [--preview PNG_DIR]`
+`python -m rdc.cli.synthetic --preset {tiny,small,medium} --seed N --out DIR [--preview PNG_DIR]`
 writes a complete input folder and its truth (`generate`):
 
 ```
@@ -42,7 +42,7 @@ holds, besides `system` and `centroid`:
   and the lidar outlier rate;
 - `preset`, `seed`, `site_m`, `world_from_scene_translation` (internal frame).
 
-`python -m rdc.synthetic.evaluate --truth DIR/truth --dataset CONVERTED` scores a
+`python -m rdc.cli.synthetic_evaluate --truth DIR/truth --dataset CONVERTED` scores a
 converted dataset (`evaluate`); `write_dataset_from_truth` writes the dataset a
 perfect pipeline would give (optionally downscaled), for tests.
 """

@@ -1,6 +1,6 @@
 """Score a converted dataset against a synthetic scene's truth.
 
-`python -m rdc.synthetic.evaluate --truth DIR/truth --dataset CONVERTED_DATASET`
+`python -m rdc.cli.synthetic_evaluate --truth DIR/truth --dataset CONVERTED_DATASET`
 prints one JSON object: `{"videos": {"<WxH>/<stem>": metrics}, "overall": metrics}`.
 
 Depth metrics, over the pixels where the dataset has a finite depth ("GT") and
@@ -28,14 +28,10 @@ video with depth that has no folder in the dataset is listed in
 
 from __future__ import annotations
 
-import argparse
 import csv
-import json
 import logging
 import math
 import re
-import sys
-from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -43,10 +39,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from rdc.cli import entry_point, run
 from rdc.errors import RdcError
 from rdc.frames import camera_centre, rotation_angle_deg
-from rdc.logs import setup_logging
 from rdc.synthetic.alignment import align_rotations, umeyama
 from rdc.synthetic.dataset_from_truth import block_min
 from rdc.synthetic.truth import SceneTruth, VideoTruth, load_truth
@@ -339,45 +333,3 @@ def evaluate(truth_dir: Path | str, dataset_dir: Path | str) -> dict[str, Any]:
         "missing_videos": missing,
         "overall": overall,
     }
-
-
-def build_parser() -> argparse.ArgumentParser:
-    """The evaluator's command line."""
-    parser = argparse.ArgumentParser(
-        prog="python -m rdc.synthetic.evaluate",
-        description="Score a converted dataset against a synthetic scene's truth; print JSON.",
-    )
-    parser.add_argument("--truth", type=Path, required=True, help="DIR/truth of the scene")
-    parser.add_argument(
-        "--dataset",
-        type=Path,
-        required=True,
-        help="converted dataset folder (holding <WxH>/<stem>/)",
-    )
-    parser.add_argument("--output", type=Path, default=None, help="also write the JSON here")
-    parser.add_argument(
-        "-v",
-        "--verbose",
-        action="count",
-        default=0,
-        help="progress by default, -v details, -vv everything",
-    )
-    return parser
-
-
-@entry_point
-def main(argv: Sequence[str] | None = None) -> int:
-    """Print the metrics as one JSON object."""
-    args = build_parser().parse_args(argv)
-    setup_logging(args.verbose)
-    text = json.dumps(evaluate(args.truth, args.dataset), indent=2)
-    if args.output is not None:
-        from rdc.fsutil import write_text_atomic
-
-        write_text_atomic(args.output, text + "\n")
-    sys.stdout.write(text + "\n")
-    return 0
-
-
-if __name__ == "__main__":
-    run(main)

@@ -7,25 +7,20 @@ name: `Individual_pictures/<path under Input/Pictures>` with the pictures'
 truth, `<stem>_<frame:05d>.<ext>` (any folder) with the video frames' truth;
 other images are ignored.
 
-`python -m rdc.synthetic.model_errors --truth DIR/truth --model MODEL` prints a
+`python -m rdc.cli.synthetic_model_errors --truth DIR/truth --model MODEL` prints a
 JSON object: images compared, median and max centre error (metres), median
 rotation error (degrees).
 """
 
 from __future__ import annotations
 
-import argparse
-import json
 import re
-import sys
-from collections.abc import Sequence
 from pathlib import Path, PurePosixPath
 from typing import Any
 
 import numpy as np
 import pycolmap
 
-from rdc.cli import entry_point, run
 from rdc.frames import camera_centre, rotation_angle_deg
 from rdc.layout import INDIVIDUAL_PICTURES
 from rdc.synthetic.truth import frame_stem, load_truth
@@ -82,20 +77,3 @@ def model_errors(truth_dir: Path | str, model: Path | str) -> dict[str, Any]:
         "centre_error_max_m": float(np.max(centre_errors)),
         "rotation_error_median_deg": float(np.median(rotation_errors)),
     }
-
-
-@entry_point
-def main(argv: Sequence[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(
-        prog="python -m rdc.synthetic.model_errors",
-        description="Camera errors of a world-frame COLMAP model against a synthetic truth.",
-    )
-    parser.add_argument("--truth", type=Path, required=True, help="DIR/truth of the scene")
-    parser.add_argument("--model", type=Path, required=True, help="the COLMAP model folder")
-    args = parser.parse_args(argv)
-    sys.stdout.write(json.dumps(model_errors(args.truth, args.model), indent=2) + "\n")
-    return 0
-
-
-if __name__ == "__main__":
-    run(main)

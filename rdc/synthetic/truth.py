@@ -153,6 +153,6 @@ def load_truth(truth_dir: Path | str) -> SceneTruth:
         raise RdcError(
             "not the truth folder of a synthetic scene (no scene.json)",
             path=root,
-            fix="give DIR/truth of `python -m rdc.synthetic --out DIR`",
+            fix="give DIR/truth of `python -m rdc.cli.synthetic --out DIR`",
         )
     return SceneTruth(root=root, scene=json.loads(path.read_text()))

@@ -69,7 +69,7 @@ def test_tiny_scene_report_in_chromium(  # type: ignore[no-untyped-def]
     # the command line's, with the log's warnings, beside (the fixture stays as it is)
     out = tmp_path / "report"
     command = [
-        sys.executable, "-m", "rdc.report", "--workspace", str(run.workspace),
+        sys.executable, "-m", "rdc.cli.report", "--workspace", str(run.workspace),
         "--raw_output_folder", str(run.raw), "--converted_output_folder", str(run.converted),
         "--input_folder", str(run.input), "--log", str(run.root / "main.log"), "--out", str(out),
         "--truth", str(tiny_scene / "truth"),
@@ -78,7 +78,7 @@ def test_tiny_scene_report_in_chromium(  # type: ignore[no-untyped-def]
     done = subprocess.run(command, cwd=PROJECT_ROOT, capture_output=True, text=True, timeout=300)
     seconds = time.monotonic() - started
     assert done.returncode == 0, done.stderr[-2000:]
-    print(f"python -m rdc.report on the tiny scene: {seconds:.1f} s")  # BENCHMARKS.md's row
+    print(f"python -m rdc.cli.report on the tiny scene: {seconds:.1f} s")  # BENCHMARKS.md's row
     check = open_page(out / "index.html", height=1100)
     screenshot = tmp_path / "tiny_report.png"
     screenshot.write_bytes(check.screenshot_png)

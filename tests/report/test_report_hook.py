@@ -1,5 +1,5 @@
 """The report written at the end of a run (`rdc.pipelines.driver.run_steps`), and
-`python -m rdc.report`."""
+`python -m rdc.cli.report`."""
 
 from __future__ import annotations
 
@@ -10,11 +10,11 @@ from pathlib import Path
 import pytest
 from report_run import write_small_run
 
+from rdc.cli.report import main
 from rdc.errors import RdcError
 from rdc.layout import Layout
 from rdc.options import PipelineOptions
 from rdc.pipelines.driver import run_steps
-from rdc.report.__main__ import main
 from rdc.steps import Context, Step, StepRunner
 
 

@@ -70,13 +70,13 @@ def test_the_truth_itself_scores_perfect(tiny_scene: Path, perfect_dataset: Path
 
 def test_cli_prints_one_json_object(tiny_scene: Path, perfect_dataset: Path) -> None:
     status, stdout, stderr = run_module(
-        "rdc.synthetic.evaluate", "--truth", tiny_scene / "truth", "--dataset", perfect_dataset
+        "rdc.cli.synthetic_evaluate", "--truth", tiny_scene / "truth", "--dataset", perfect_dataset
     )
     assert status == 0, stderr
     result = json.loads(stdout)
     assert result["overall"]["abs_rel_mean"] == 0.0
     status, _, stderr = run_module(
-        "rdc.synthetic.evaluate", "--truth", perfect_dataset, "--dataset", perfect_dataset
+        "rdc.cli.synthetic_evaluate", "--truth", perfect_dataset, "--dataset", perfect_dataset
     )
     assert status == 2 and "scene.json" in stderr
 

@@ -211,16 +211,16 @@ def test_cli_leaves_an_existing_scene_alone_and_refuses_other_folders(
     tiny_scene: Path, tmp_path: Path
 ) -> None:
     before = (tiny_scene / "truth" / "scene.json").stat().st_mtime_ns
-    status, _, stderr = run_module("rdc.synthetic", "--preset", "tiny", "--out", tiny_scene)
+    status, _, stderr = run_module("rdc.cli.synthetic", "--preset", "tiny", "--out", tiny_scene)
     assert status == 0, stderr
     assert (tiny_scene / "truth" / "scene.json").stat().st_mtime_ns == before
     other = tmp_path / "not_a_scene"
     other.mkdir()
     (other / "keep.txt").write_text("mine")
-    status, _, stderr = run_module("rdc.synthetic", "--preset", "tiny", "--out", other)
+    status, _, stderr = run_module("rdc.cli.synthetic", "--preset", "tiny", "--out", other)
     assert status == 2 and "error:" in stderr
     assert (other / "keep.txt").read_text() == "mine"
-    status, _, stderr = run_module("rdc.synthetic", "--preset", "huge", "--out", other)
+    status, _, stderr = run_module("rdc.cli.synthetic", "--preset", "huge", "--out", other)
     assert status == 2
 
 
@@ -244,7 +244,7 @@ def test_generation_is_deterministic(tiny_scene: Path, tmp_path: Path) -> None:
     """A second run of the same preset and seed gives the same bytes; with --preview."""
     out = tmp_path / "again"
     status, _, stderr = run_module(
-        "rdc.synthetic",
+        "rdc.cli.synthetic",
         "--preset",
         "tiny",
         "--seed",

@@ -144,7 +144,7 @@ def test_the_telemetry_of_each_video_and_the_scene_identity(tmp_path: Path) -> N
 
 
 def test_the_cli_refuses_an_unknown_telemetry(tmp_path: Path) -> None:
-    status, _, err = run_module("rdc.synthetic", "--out", tmp_path / "x", "--telemetry", "gps")
+    status, _, err = run_module("rdc.cli.synthetic", "--out", tmp_path / "x", "--telemetry", "gps")
     assert status == 2 and "invalid choice: 'gps'" in err
 
 
@@ -152,7 +152,7 @@ def test_the_cli_refuses_an_unknown_telemetry(tmp_path: Path) -> None:
 def test_the_tiny_scene_with_mixed_telemetry(tmp_path: Path) -> None:
     out = tmp_path / "tiny"
     status, _, err = run_module(
-        "rdc.synthetic", "--preset", "tiny", "--out", out, "--telemetry", "mixed"
+        "rdc.cli.synthetic", "--preset", "tiny", "--out", out, "--telemetry", "mixed"
     )
     assert status == 0, err
     scene = json.loads((out / "truth" / "scene.json").read_text())

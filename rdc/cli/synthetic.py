@@ -1,4 +1,4 @@
-"""`python -m rdc.synthetic --preset tiny --seed 0 --out DIR [--preview DIR]`."""
+"""`python -m rdc.cli.synthetic --preset tiny --seed 0 --out DIR [--preview DIR]`."""
 
 from __future__ import annotations
 
@@ -18,7 +18,7 @@ logger = logging.getLogger("rdc.synthetic")
 def build_parser() -> argparse.ArgumentParser:
     """The command line of the generator."""
     parser = argparse.ArgumentParser(
-        prog="python -m rdc.synthetic",
+        prog="python -m rdc.cli.synthetic",
         description="Generate a synthetic scene: DIR/Input (lidar, pictures, videos with "
         "metadata) and DIR/truth (poses and depth of every video frame).",
     )

@@ -1,4 +1,4 @@
-"""`python -m rdc.report`: the report of an existing run (see `rdc.report`)."""
+"""`python -m rdc.cli.report`: the report of an existing run (see `rdc.report`)."""
 
 from __future__ import annotations
 
@@ -15,7 +15,7 @@ from rdc.logs import setup_logging
 def build_parser() -> argparse.ArgumentParser:
     """The report's command line."""
     parser = argparse.ArgumentParser(
-        prog="python -m rdc.report",
+        prog="python -m rdc.cli.report",
         description="Write the HTML report of a pipeline run from its folders.",
     )
     parser.add_argument("--workspace", type=Path, required=True, metavar="W")
@@ -41,7 +41,8 @@ def build_parser() -> argparse.ArgumentParser:
     )
     parser.add_argument(
         "--truth", type=Path, default=None, metavar="DIR",
-        help="a synthetic scene's truth (DIR/truth of python -m rdc.synthetic): score the dataset",
+        help="a synthetic scene's truth (DIR/truth of python -m rdc.cli.synthetic): "
+        "score the dataset",
     )  # fmt: skip
     parser.add_argument(
         "-v",
