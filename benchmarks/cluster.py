@@ -34,7 +34,8 @@ import time
 from pathlib import Path
 from typing import Any
 
-PROJECT_ROOT = Path(__file__).resolve().parents[1]
+from _common import PROJECT_ROOT
+
 FLAGS = ("--total_frames", "40")
 MODES: dict[str, tuple[str, ...]] = {
     "in_process": (),

@@ -23,18 +23,15 @@ import json
 import os
 import shutil
 import sys
-import tempfile
 from pathlib import Path
 from typing import Any
 
-PROJECT_ROOT = Path(__file__).resolve().parents[1]
-if str(PROJECT_ROOT) not in sys.path:  # run from a checkout without installing rdc
-    sys.path.insert(0, str(PROJECT_ROOT))
+from _common import add_names_option, add_scene_options, names_of, work_folder
 
-from rdc.demo import run_demo, step_times  # noqa: E402
-from rdc.memory import configure_memory  # noqa: E402
-from rdc.options import MatchMethod, PipelineOptions, default_of  # noqa: E402
-from rdc.synthetic.generate import generate  # noqa: E402
+from rdc.demo import run_demo, step_times
+from rdc.memory import configure_memory
+from rdc.options import MatchMethod, PipelineOptions, default_of
+from rdc.synthetic.generate import generate
 
 VARIANTS: dict[str, dict[str, Any]] = {
     "defaults": {},
@@ -86,20 +83,12 @@ def run_variant(out: Path, name: str, preset: str, seed: int) -> dict[str, Any]:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--preset", choices=("tiny", "small"), default="tiny")
-    parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--out", type=Path, default=None, help="keep every variant's demo here")
-    parser.add_argument(
-        "--variants", default=",".join(VARIANTS), help="comma-separated, of " + ", ".join(VARIANTS)
-    )
+    add_scene_options(parser, "tiny", "keep every variant's demo here")
+    add_names_option(parser, "--variants", list(VARIANTS))
     args = parser.parse_args()
-    names = [n for n in args.variants.split(",") if n]
-    unknown = [n for n in names if n not in VARIANTS]
-    if unknown:
-        parser.error(f"unknown variant(s) {', '.join(unknown)}: use {', '.join(VARIANTS)}")
+    names = names_of(parser, args.variants, list(VARIANTS), "variant")
     configure_memory()
-    with contextlib.ExitStack() as stack:
-        out = args.out or Path(stack.enter_context(tempfile.TemporaryDirectory(prefix="rdc_d_")))
+    with work_folder(args.out, "rdc_d_") as out:
         with contextlib.redirect_stdout(sys.stderr):
             generate(out / "scene", args.preset, args.seed)
         variants: dict[str, Any] = {}

@@ -21,7 +21,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import resource
 import sys
 import tempfile
 import time
@@ -31,12 +30,9 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from _common import max_rss_mb
 
-PROJECT_ROOT = Path(__file__).resolve().parents[1]
-if str(PROJECT_ROOT) not in sys.path:  # run from a checkout without installing rdc
-    sys.path.insert(0, str(PROJECT_ROOT))
-
-from rdc.options import DenseMethod, PipelineOptions, default_of  # noqa: E402
+from rdc.options import DenseMethod, PipelineOptions, default_of
 
 HEIGHT_M = 6.0
 
@@ -71,7 +67,7 @@ def _run(root: str, method: str, max_image_size: int) -> dict[str, Any]:
     started, cpu = time.perf_counter(), time.process_time()
     ply, _ = run_densification(Context(options, layout))
     wall, cpu = time.perf_counter() - started, time.process_time() - cpu
-    peak_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    peak_mb = max_rss_mb()
     xyz = read_ply(ply).xyz.astype(np.float64)
     rec = pycolmap.Reconstruction(layout.workspace.georef_full)
     images = rec.num_reg_images()

@@ -23,20 +23,16 @@ from __future__ import annotations
 import argparse
 import contextlib
 import json
-import resource
 import sys
-import tempfile
 import time
 from pathlib import Path
 from typing import Any
 
-PROJECT_ROOT = Path(__file__).resolve().parents[1]
-if str(PROJECT_ROOT) not in sys.path:  # run from a checkout without installing rdc
-    sys.path.insert(0, str(PROJECT_ROOT))
+from _common import add_scene_options, total_cpu_s, work_folder
 
-from rdc.demo import run_demo, step_times  # noqa: E402
-from rdc.memory import configure_memory  # noqa: E402
-from rdc.options import PipelineOptions  # noqa: E402
+from rdc.demo import run_demo, step_times
+from rdc.memory import configure_memory
+from rdc.options import PipelineOptions
 
 TARGETS = {
     "localized_share": (">=", 0.95),
@@ -45,12 +41,6 @@ TARGETS = {
     "ate_rmse_m": ("<=", 0.10),
     "pipeline_s": ("<=", 20 * 60),
 }
-
-
-def _cpu_s() -> float:
-    own = resource.getrusage(resource.RUSAGE_SELF)
-    children = resource.getrusage(resource.RUSAGE_CHILDREN)
-    return own.ru_utime + own.ru_stime + children.ru_utime + children.ru_stime
 
 
 def _met(value: float | None, rule: tuple[str, float]) -> bool | None:
@@ -62,7 +52,7 @@ def _met(value: float | None, rule: tuple[str, float]) -> bool | None:
 
 def benchmark(out: Path, preset: str, seed: int, log: Path | None = None) -> dict[str, Any]:
     memory = configure_memory()  # as the scripts do (rdc.cli.entry_point)
-    cpu_before = _cpu_s()
+    cpu_before = total_cpu_s()
     started = time.perf_counter()
     with contextlib.redirect_stdout(sys.stderr):  # the run's summary; stdout is the JSON
         result = run_demo(out, PipelineOptions(log=log), preset=preset, seed=seed)
@@ -86,7 +76,7 @@ def benchmark(out: Path, preset: str, seed: int, log: Path | None = None) -> dic
         "generation_s": round(result.generation_s, 1),
         **figures,
         "pipeline_cpu_s": pipeline_cpu_s,
-        "total_cpu_s": round(_cpu_s() - cpu_before, 1),
+        "total_cpu_s": round(total_cpu_s() - cpu_before, 1),
         "total_s": round(time.perf_counter() - started, 1),
         "memory_configured": memory,
         "frames_in_truth": overall["frames_in_truth"],
@@ -114,16 +104,11 @@ def benchmark(out: Path, preset: str, seed: int, log: Path | None = None) -> dic
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--preset", choices=("tiny", "small"), default="small")
-    parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--out", type=Path, default=None, help="keep everything in this folder")
+    add_scene_options(parser, "small", "keep everything in this folder")
     parser.add_argument("--log", type=Path, default=None, help="the pipeline's full log")
     args = parser.parse_args()
-    if args.out is not None:
-        report = benchmark(args.out, args.preset, args.seed, args.log)
-    else:
-        with tempfile.TemporaryDirectory(prefix="rdc_e2e_") as tmp:
-            report = benchmark(Path(tmp), args.preset, args.seed, args.log)
+    with work_folder(args.out, "rdc_e2e_") as out:
+        report = benchmark(out, args.preset, args.seed, args.log)
     print(json.dumps(report, indent=2))
 
 

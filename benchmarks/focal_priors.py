@@ -22,20 +22,17 @@ import argparse
 import contextlib
 import json
 import sys
-import tempfile
 from pathlib import Path
 from typing import Any
 
-PROJECT_ROOT = Path(__file__).resolve().parents[1]
-if str(PROJECT_ROOT) not in sys.path:  # run from a checkout without installing rdc
-    sys.path.insert(0, str(PROJECT_ROOT))
+from _common import add_names_option, add_scene_options, names_of, work_folder
 
-from rdc.demo import run_demo  # noqa: E402
-from rdc.memory import configure_memory  # noqa: E402
-from rdc.options import PipelineOptions  # noqa: E402
-from rdc.pipelines.driver import layout_of  # noqa: E402
-from rdc.sfm.video_cameras import read_changes  # noqa: E402
-from rdc.synthetic.telemetry import SrtFocal  # noqa: E402
+from rdc.demo import run_demo
+from rdc.memory import configure_memory
+from rdc.options import PipelineOptions
+from rdc.pipelines.driver import layout_of
+from rdc.sfm.video_cameras import read_changes
+from rdc.synthetic.telemetry import SrtFocal
 
 CASES = {
     "exact": SrtFocal("diagonal", 0.0),
@@ -90,20 +87,12 @@ def run_case(root: Path, name: str, preset: str, seed: int) -> dict[str, Any]:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--preset", choices=("tiny", "small"), default="tiny")
-    parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--out", type=Path, default=None, help="keep every case's demo here")
-    parser.add_argument(
-        "--cases", default=",".join(CASES), help="comma-separated, of " + ", ".join(CASES)
-    )
+    add_scene_options(parser, "tiny", "keep every case's demo here")
+    add_names_option(parser, "--cases", list(CASES))
     args = parser.parse_args()
-    names = [n for n in args.cases.split(",") if n]
-    unknown = [n for n in names if n not in CASES]
-    if unknown:
-        parser.error(f"unknown case(s) {', '.join(unknown)}: use {', '.join(CASES)}")
+    names = names_of(parser, args.cases, list(CASES), "case")
     configure_memory()
-    with contextlib.ExitStack() as stack:
-        out = args.out or Path(stack.enter_context(tempfile.TemporaryDirectory(prefix="rdc_f_")))
+    with work_folder(args.out, "rdc_f_") as out:
         report = {
             "preset": args.preset,
             "seed": args.seed,

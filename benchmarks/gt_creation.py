@@ -42,10 +42,8 @@ import hashlib
 import json
 import multiprocessing
 import os
-import resource
 import sys
 import tempfile
-import threading
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -54,20 +52,17 @@ from typing import Any
 
 import numpy as np
 import pycolmap
+from _common import MemorySampler, children_cpu_s
 
-PROJECT_ROOT = Path(__file__).resolve().parents[1]
-if str(PROJECT_ROOT) not in sys.path:  # run from a checkout without installing rdc
-    sys.path.insert(0, str(PROJECT_ROOT))
-
-from rdc.cli import entry_point  # noqa: E402
-from rdc.errors import RdcError  # noqa: E402
-from rdc.gt.demo_scene import (  # noqa: E402
+from rdc.cli import entry_point
+from rdc.errors import RdcError
+from rdc.gt.demo_scene import (
     box_triangles,
     look_at,
     sample_surface,
     terrain_triangles,
 )
-from rdc.gt.ground_truth import (  # noqa: E402
+from rdc.gt.ground_truth import (
     CameraSpec,
     FrameJob,
     GroundTruthOptions,
@@ -77,14 +72,14 @@ from rdc.gt.ground_truth import (  # noqa: E402
     default_workers,
     init_worker,
 )
-from rdc.gt.mesh_io import TriangleMesh, read_mesh, write_mesh  # noqa: E402
-from rdc.gt.occlusion_mesh import poisson_occlusion_mesh  # noqa: E402
-from rdc.gt.splats import create_splats  # noqa: E402
-from rdc.lidar.filtering import voxel_means  # noqa: E402
-from rdc.lidar.io import read_las  # noqa: E402
-from rdc.lidar.normals import estimate_normals  # noqa: E402
-from rdc.options import default_of  # noqa: E402
-from rdc.synthetic.truth import SceneTruth, load_truth  # noqa: E402
+from rdc.gt.mesh_io import TriangleMesh, read_mesh, write_mesh
+from rdc.gt.occlusion_mesh import poisson_occlusion_mesh
+from rdc.gt.splats import create_splats
+from rdc.lidar.filtering import voxel_means
+from rdc.lidar.io import read_las
+from rdc.lidar.normals import estimate_normals
+from rdc.options import default_of
+from rdc.synthetic.truth import SceneTruth, load_truth
 
 SITE_M = 300.0
 GRID = 700  # 699^2 x 2 = 977k terrain triangles
@@ -258,56 +253,7 @@ def scene_site(
     return Site(xyz, occluders, scene_jobs(truth, frames), info)
 
 
-class MemorySampler:
-    """Peak of the summed VmRSS of this process and its children, sampled in a thread."""
-
-    def __init__(self, period_s: float = 0.05):
-        self.period_s = period_s
-        self.peak_kb = 0
-        self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._run, daemon=True)
-
-    @staticmethod
-    def _rss_kb(pid: int) -> int:
-        try:
-            with open(f"/proc/{pid}/status") as status:
-                for line in status:
-                    if line.startswith("VmRSS:"):
-                        return int(line.split()[1])
-        except OSError:
-            pass
-        return 0
-
-    def _tree(self) -> list[int]:
-        pids = [os.getpid()]
-        try:
-            children = Path(f"/proc/{os.getpid()}/task/{os.getpid()}/children").read_text()
-            pids += [int(p) for p in children.split()]
-        except OSError:
-            pass
-        return pids
-
-    def _run(self) -> None:
-        while not self._stop.is_set():
-            self.peak_kb = max(self.peak_kb, sum(self._rss_kb(p) for p in self._tree()))
-            time.sleep(self.period_s)
-
-    def __enter__(self) -> MemorySampler:
-        self._thread.start()
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        self._stop.set()
-        self._thread.join()
-
-
 _RENDERER: list[GroundTruthRenderer] = []
-
-
-def children_cpu_s() -> float:
-    """User + system CPU seconds of the (waited-for) child processes so far."""
-    usage = resource.getrusage(resource.RUSAGE_CHILDREN)
-    return usage.ru_utime + usage.ru_stime
 
 
 def _raycast_only(job: FrameJob) -> int:

@@ -38,8 +38,7 @@ from pathlib import Path
 
 import av
 import numpy as np
-
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+from _common import median
 
 from rdc.media.extraction import extract_frames
 from rdc.media.probe import VideoInfo, probe_video
@@ -123,7 +122,7 @@ def sampling_benchmark(n_frames: int, n_clusters: int, repeats: int) -> dict[str
         "frames": n_frames,
         "clusters": n_clusters,
         "kept_frames": kept,
-        "seconds_median": round(statistics.median(times), 3),
+        "seconds_median": median(times, 3),
         "seconds_all": [round(s, 3) for s in times],
         "target_seconds": 10.0,
     }
@@ -184,11 +183,11 @@ def telemetry_benchmark(work: Path, records: int, repeats: int) -> dict[str, obj
         out[name] = {
             "file_mb": round(size / 1e6, 1),
             "frames_with_position": positions,
-            "read_seconds_median": round(statistics.median(reads), 3),
-            "place_seconds_median": round(statistics.median(places), 3),
-            "seconds_median": round(statistics.median(total), 3),
+            "read_seconds_median": median(reads, 3),
+            "place_seconds_median": median(places, 3),
+            "seconds_median": median(total, 3),
             "seconds_all": [round(s, 3) for s in total],
-            "cpu_seconds_median": round(statistics.median(cpus), 3),
+            "cpu_seconds_median": median(cpus, 3),
         }
     out["writing_the_parrot_track_seconds"] = round(written_parrot, 2)
     out["target_seconds"] = 2.0

@@ -34,7 +34,6 @@ import os
 import re
 import resource
 import shutil
-import statistics
 import subprocess
 import sys
 import tempfile
@@ -43,10 +42,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-
-PROJECT_ROOT = Path(__file__).resolve().parents[1]
-if str(PROJECT_ROOT) not in sys.path:
-    sys.path.insert(0, str(PROJECT_ROOT))
+from _common import PROJECT_ROOT, cpu_s, median, peak_rss_mb
 
 ORIGIN = np.array([651_000.0, 6_862_000.0, 40.0])  # Lambert-93, metres
 TARGET_LAS2PLY_POINTS_PER_S = 5e6
@@ -96,26 +92,6 @@ def write_las(path: Path, xyz: np.ndarray, colors: np.ndarray) -> None:
     las.red, las.green, las.blue = colors[:, 0], colors[:, 1], colors[:, 2]
     las.intensity = (np.arange(len(xyz)) % 4096).astype(np.uint16)
     las.write(path)
-
-
-def _peak_mb() -> float:
-    """Peak resident memory of this process (MB).
-
-    `VmHWM` from /proc, since `ru_maxrss` survives `exec` and would report the
-    parent's peak; `ru_maxrss` elsewhere.
-    """
-    try:
-        for line in Path("/proc/self/status").read_text().splitlines():
-            if line.startswith("VmHWM:"):
-                return float(line.split()[1]) / 1024.0
-    except OSError:
-        pass
-    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
-
-
-def _cpu_s() -> float:
-    usage = resource.getrusage(resource.RUSAGE_SELF)
-    return usage.ru_utime + usage.ru_stime
 
 
 def _defaults() -> dict[str, Any]:
@@ -212,8 +188,8 @@ def run_stage(stage: str, folder: Path, system: str, pcl: str | None = None) -> 
     from rdc.lidar.normals import estimate_normals
 
     defaults = _defaults()
-    baseline = _peak_mb()
-    cpu_start = _cpu_s()
+    baseline = peak_rss_mb()
+    cpu_start = cpu_s()
     extra: dict[str, Any]
     if stage == "las2ply":
         start = time.perf_counter()
@@ -227,7 +203,7 @@ def run_stage(stage: str, folder: Path, system: str, pcl: str | None = None) -> 
         if stage == "pcl_sor":
             assert pcl is not None
             return _pcl_sor(folder, xyz, pcl, defaults["sor_k"], defaults["sor_std"])
-        cpu_start = _cpu_s()
+        cpu_start = cpu_s()
         start = time.perf_counter()
         if stage == "sor":
             sor = statistical_outliers(xyz, k=defaults["sor_k"], std_ratio=defaults["sor_std"])
@@ -246,9 +222,9 @@ def run_stage(stage: str, folder: Path, system: str, pcl: str | None = None) -> 
     return {
         "points": n,
         "seconds": round(seconds, 3),
-        "cpu_seconds": round(_cpu_s() - cpu_start, 3),
+        "cpu_seconds": round(cpu_s() - cpu_start, 3),
         "points_per_s": round(n / seconds),
-        "peak_rss_mb": round(_peak_mb(), 1),
+        "peak_rss_mb": round(peak_rss_mb(), 1),
         "import_rss_mb": round(baseline, 1),
         **extra,
     }
@@ -273,7 +249,7 @@ def _median_of(runs: list[dict[str, Any]]) -> dict[str, Any]:
     """The run of median time, with every run's seconds."""
     ordered = sorted(runs, key=lambda r: r["seconds"])
     chosen = dict(ordered[(len(ordered) - 1) // 2])
-    chosen["seconds"] = round(statistics.median(r["seconds"] for r in runs), 3)
+    chosen["seconds"] = median((r["seconds"] for r in runs), 3)
     chosen["runs_s"] = [r["seconds"] for r in runs]
     return chosen
 

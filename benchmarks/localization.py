@@ -23,7 +23,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import resource
 import shutil
 import subprocess
 import sys
@@ -32,12 +31,9 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from _common import PROJECT_ROOT, children_cpu_s
 
-PROJECT_ROOT = Path(__file__).resolve().parents[1]
-if str(PROJECT_ROOT) not in sys.path:  # run from a checkout without installing rdc
-    sys.path.insert(0, str(PROJECT_ROOT))
-
-from rdc.synthetic.model_errors import _key, camera_centre, true_poses  # noqa: E402
+from rdc.synthetic.model_errors import _key, camera_centre, true_poses
 
 DEMO_FLAGS: tuple[str, ...] = ()
 """`rdc.demo`'s options, which the prepared steps ran with: the defaults."""
@@ -50,11 +46,6 @@ MODES = {
 """Step 6's options per mode: `own_size` is `nearby` with SIFT on every frame at its own
 size, where the default doubles frames below 1280 pixels first (COLMAP's first octave
 -1, the original's)."""
-
-
-def _children_cpu_s() -> float:
-    usage = resource.getrusage(resource.RUSAGE_CHILDREN)
-    return usage.ru_utime + usage.ru_stime
 
 
 def pipeline(workspace_root: Path, demo: Path, *extra: str) -> subprocess.CompletedProcess[str]:
@@ -135,12 +126,12 @@ def _summary(errors: list[float]) -> dict[str, Any]:
 
 
 def run_mode(demo: Path, root: Path, mode: str) -> dict[str, Any]:
-    cpu_before, started = _children_cpu_s(), time.perf_counter()
+    cpu_before, started = children_cpu_s(), time.perf_counter()
     pipeline(
         root, demo, "--resume_work", "--begin_step", "6", "--skip_step", *LATER_STEPS,
         *MODES[mode], "--log", str(root / "step6.log"),
     )  # fmt: skip
-    wall_s, cpu_s = time.perf_counter() - started, _children_cpu_s() - cpu_before
+    wall_s, cpu_s = time.perf_counter() - started, children_cpu_s() - cpu_before
     profile_path = root / "workspace" / ".rdc" / "profiles" / "video_localization.json"
     profile = json.loads(profile_path.read_text()) if profile_path.is_file() else None
     return {

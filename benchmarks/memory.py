@@ -21,13 +21,12 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import statistics
 import subprocess
 import sys
 from pathlib import Path
 from typing import Any
 
-PROJECT_ROOT = Path(__file__).resolve().parents[1]
+from _common import PROJECT_ROOT, median
 
 FRESH_MEMORY = """
 import json, time
@@ -100,13 +99,13 @@ def main() -> int:
     for setting, seconds in report["fresh_memory"].items():
         report["fresh_memory"][setting] = {
             "seconds": [round(s, 3) for s in seconds],
-            "median_s": round(statistics.median(seconds), 3),
+            "median_s": median(seconds, 3),
         }
     for setting, runs in report["step_9"].items():
         report["step_9"][setting] = {
             "runs": [{k: round(v, 2) for k, v in r.items()} for r in runs],
-            "median_wall_s": round(statistics.median(r["wall_s"] for r in runs), 1),
-            "median_cpu_s": round(statistics.median(r["cpu_s"] for r in runs), 1),
+            "median_wall_s": median((r["wall_s"] for r in runs), 1),
+            "median_cpu_s": median((r["cpu_s"] for r in runs), 1),
         }
     print(json.dumps(report, indent=2))
     return 0

@@ -32,13 +32,11 @@ import time
 from pathlib import Path
 from typing import Any
 
-PROJECT_ROOT = Path(__file__).resolve().parents[1]
-if str(PROJECT_ROOT) not in sys.path:  # run from a checkout without installing rdc
-    sys.path.insert(0, str(PROJECT_ROOT))
+from _common import PROJECT_ROOT
 
-from rdc.sfm.models import read_model  # noqa: E402
-from rdc.sfm.thorough import biggest_model  # noqa: E402
-from rdc.synthetic.model_errors import model_errors  # noqa: E402
+from rdc.sfm.models import read_model
+from rdc.sfm.thorough import biggest_model
+from rdc.synthetic.model_errors import model_errors
 
 TARGETS = {"localized_share": 0.95, "abs_rel_median": 0.01, "ate_rmse_m": 0.05}
 

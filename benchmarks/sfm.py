@@ -48,35 +48,30 @@ import json
 import logging
 import shutil
 import sqlite3
-import statistics
 import sys
-import tempfile
 import time
-from collections.abc import Callable
 from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
-PROJECT_ROOT = Path(__file__).resolve().parents[1]
-if str(PROJECT_ROOT) not in sys.path:  # run from a checkout without installing rdc
-    sys.path.insert(0, str(PROJECT_ROOT))
+from _common import add_scene_options, median_s, work_folder
 
-from rdc.demo import DemoFolders, demo_options, step_times  # noqa: E402
-from rdc.layout import Layout  # noqa: E402
-from rdc.options import PipelineOptions  # noqa: E402
-from rdc.pipelines.main import run_pipeline  # noqa: E402
-from rdc.sfm.backend import (  # noqa: E402
+from rdc.demo import DemoFolders, demo_options, step_times
+from rdc.layout import Layout
+from rdc.options import PipelineOptions
+from rdc.pipelines.main import run_pipeline
+from rdc.sfm.backend import (
     ExhaustivePairing,
     ExtractionOptions,
     MatchingOptions,
     PhotogrammetryBackend,
 )
-from rdc.sfm.colmap_backend import ColmapBackend  # noqa: E402
-from rdc.sfm.profile import SfmProfile  # noqa: E402
-from rdc.sfm.pycolmap_backend import PycolmapBackend  # noqa: E402
-from rdc.synthetic.generate import generate  # noqa: E402
-from rdc.synthetic.model_errors import model_errors  # noqa: E402
-from rdc.synthetic.truth import load_truth  # noqa: E402
+from rdc.sfm.colmap_backend import ColmapBackend
+from rdc.sfm.profile import SfmProfile
+from rdc.sfm.pycolmap_backend import PycolmapBackend
+from rdc.synthetic.generate import generate
+from rdc.synthetic.model_errors import model_errors
+from rdc.synthetic.truth import load_truth
 
 LAST_STEP = 6
 
@@ -171,16 +166,6 @@ def profile_of(layout: Layout, step_key: str) -> dict[str, Any] | None:
     return SfmProfile.read(path).to_json() if path.is_file() else None
 
 
-def _median_s(action: Callable[[int], None], repeats: int) -> dict[str, Any]:
-    """Median seconds of `repeats` calls of `action(run_index)`, and every run's."""
-    runs = []
-    for run in range(repeats):
-        started = time.perf_counter()
-        action(run)
-        runs.append(round(time.perf_counter() - started, 2))
-    return {"s": round(statistics.median(runs), 2), "runs_s": runs}
-
-
 def _verified(database: Path) -> dict[str, int]:
     with contextlib.closing(sqlite3.connect(database)) as db:
         pairs, inliers = db.execute(
@@ -231,13 +216,13 @@ def matching_benchmark(
     report: dict[str, Any] = {"pictures": len(names), "repeats": repeats}
     for backend in backends:
         extract = functools.partial(_extract, backend, image_root, names, work, features)
-        report[backend.name] = {"extraction": _median_s(extract, repeats)}
+        report[backend.name] = {"extraction": median_s(extract, repeats)}
     for backend in backends:
         for guided in (False, True):
             copy = work / f"match_{backend.name}_{guided}.db"
             match = functools.partial(_match, backend, features, copy, guided)
             key = "exhaustive_guided" if guided else "exhaustive"
-            report[backend.name][key] = {**_median_s(match, repeats), **_verified(copy)}
+            report[backend.name][key] = {**median_s(match, repeats), **_verified(copy)}
             copy.unlink()
     ratios: dict[str, float] = {}
     for name, timed in ((b.name, report[b.name]) for b in backends):
@@ -289,9 +274,7 @@ def benchmark(
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--preset", choices=("tiny", "small"), default="small")
-    parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--out", type=Path, default=None, help="keep everything in this folder")
+    add_scene_options(parser, "small", "keep everything in this folder")
     parser.add_argument(
         "--colmap",
         default=shutil.which("colmap"),
@@ -304,11 +287,8 @@ def main() -> None:
     args = parser.parse_args()
     colmap = None if args.colmap in (None, "none") else args.colmap
     run = (args.preset, args.seed, colmap, args.repeats, not args.no_matching)
-    if args.out is not None:
-        report = benchmark(args.out, *run)
-    else:
-        with tempfile.TemporaryDirectory(prefix="rdc_sfm_") as tmp:
-            report = benchmark(Path(tmp), *run)
+    with work_folder(args.out, "rdc_sfm_") as out:
+        report = benchmark(out, *run)
     print(json.dumps(report, indent=2))
 
 

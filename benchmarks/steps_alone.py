@@ -20,25 +20,15 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import resource
-import statistics
 import subprocess
 import sys
 import time
 from pathlib import Path
 from typing import Any
 
-PROJECT_ROOT = Path(__file__).resolve().parents[1]
-if str(PROJECT_ROOT) not in sys.path:  # run from a checkout without installing rdc
-    sys.path.insert(0, str(PROJECT_ROOT))
-
+from _common import PROJECT_ROOT, children_cpu_s, median
 
 LAST_STEP = 11
-
-
-def _children_cpu_s() -> float:
-    usage = resource.getrusage(resource.RUSAGE_CHILDREN)
-    return usage.ru_utime + usage.ru_stime
 
 
 def run_step(demo: Path, step: int) -> dict[str, Any]:
@@ -54,9 +44,9 @@ def run_step(demo: Path, step: int) -> dict[str, Any]:
         *(["--skip_step", *later] if later else []),
     ]  # fmt: skip
     env = {**os.environ, "PYTHONPATH": str(PROJECT_ROOT)}
-    cpu_before, started = _children_cpu_s(), time.perf_counter()
+    cpu_before, started = children_cpu_s(), time.perf_counter()
     result = subprocess.run(command, env=env, capture_output=True, text=True)
-    wall_s, cpu_s = time.perf_counter() - started, _children_cpu_s() - cpu_before
+    wall_s, cpu_s = time.perf_counter() - started, children_cpu_s() - cpu_before
     if result.returncode != 0:
         sys.exit(f"step {step} failed on {demo}:\n{result.stderr[-3000:]}")
     return {"wall_s": round(wall_s, 1), "cpu_s": round(cpu_s, 1)}
@@ -79,7 +69,7 @@ def main() -> None:
         runs = [run_step(args.demo, step) for _ in range(args.runs)]
         report["steps"][str(step)] = {
             "runs": runs,
-            "median_wall_s": round(statistics.median(r["wall_s"] for r in runs), 1),
+            "median_wall_s": median((r["wall_s"] for r in runs), 1),
         }
     print(json.dumps(report, indent=1))
 

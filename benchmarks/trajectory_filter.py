@@ -21,24 +21,20 @@ from __future__ import annotations
 
 import argparse
 import json
-import sys
 from pathlib import Path
 from typing import Any
 
+import _common  # noqa: F401  (rdc importable from a checkout)
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-PROJECT_ROOT = Path(__file__).resolve().parents[1]
-if str(PROJECT_ROOT) not in sys.path:  # run from a checkout without installing rdc
-    sys.path.insert(0, str(PROJECT_ROOT))
-
-from rdc.layout import Layout  # noqa: E402
-from rdc.media.metadata import read_video_metadata  # noqa: E402
-from rdc.sfm.models import read_model  # noqa: E402
-from rdc.sfm.trajectory import FilterSettings, filter_trajectory  # noqa: E402
-from rdc.sfm.video_model import extract_video  # noqa: E402
-from rdc.synthetic import truth as truth_files  # noqa: E402
-from rdc.synthetic.alignment import align_rotations, umeyama  # noqa: E402
+from rdc.layout import Layout
+from rdc.media.metadata import read_video_metadata
+from rdc.sfm.models import read_model
+from rdc.sfm.trajectory import FilterSettings, filter_trajectory
+from rdc.sfm.video_model import extract_video
+from rdc.synthetic import truth as truth_files
+from rdc.synthetic.alignment import align_rotations, umeyama
 
 
 def _localized(model_dir: Path, metadata_csv: Path) -> tuple[Any, np.ndarray, np.ndarray]:

@@ -19,20 +19,16 @@ import argparse
 import json
 import shutil
 import sqlite3
-import sys
 import tempfile
 import time
 from pathlib import Path
 from typing import Any
 
+import _common  # noqa: F401  (rdc importable from a checkout)
 import pycolmap
 
-PROJECT_ROOT = Path(__file__).resolve().parents[1]
-if str(PROJECT_ROOT) not in sys.path:  # run from a checkout without installing rdc
-    sys.path.insert(0, str(PROJECT_ROOT))
-
-from rdc.sfm.backend import MatchingOptions  # noqa: E402
-from rdc.sfm.pycolmap_backend import MIN_RANSAC_TRIALS, verification_options  # noqa: E402
+from rdc.sfm.backend import MatchingOptions
+from rdc.sfm.pycolmap_backend import MIN_RANSAC_TRIALS, verification_options
 
 PYCOLMAP_MIN_TRIALS = pycolmap.TwoViewGeometryOptions().ransac.min_num_trials
 
