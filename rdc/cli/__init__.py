@@ -1,5 +1,11 @@
 """Command-line entry points. Each module has `build_parser()` and `main(argv) -> int`.
 
+Every command line of rdc is here: the scripts' (run by the thin ones at the repository's
+root) and those run as `python -m rdc.cli.NAME`: `synthetic` (a synthetic scene),
+`synthetic_evaluate` and `synthetic_model_errors` (a run scored against its truth),
+`report` (the report of an existing run), `telemetry` (a drone video's telemetry as a
+CSV). The library imports none of them.
+
 Every `main` is wrapped by `entry_point`, which makes memory cheap to get
 (`rdc.memory`) and turns an `RdcError` into a one-line message on stderr and exit status
 2, without a traceback. A command line

@@ -13,15 +13,19 @@ from pathlib import Path
 from rdc.cli import entry_point, run
 
 
-@entry_point
-def main(argv: Sequence[str] | None = None) -> int:
+def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="python -m rdc.cli.synthetic_model_errors",
         description="Camera errors of a world-frame COLMAP model against a synthetic truth.",
     )
     parser.add_argument("--truth", type=Path, required=True, help="DIR/truth of the scene")
     parser.add_argument("--model", type=Path, required=True, help="the COLMAP model folder")
-    args = parser.parse_args(argv)
+    return parser
+
+
+@entry_point
+def main(argv: Sequence[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
     from rdc.synthetic.model_errors import model_errors
 
     sys.stdout.write(json.dumps(model_errors(args.truth, args.model), indent=2) + "\n")
