@@ -9,16 +9,16 @@ import struct
 import numpy as np
 import pytest
 
-from rdc.media.parrot_metadata import (
+from rdc.media.telemetry.parrot import (
     MIME_PROTO,
     MIME_V1,
     RecordError,
     decode_record,
     decode_records,
-    encode_v3,
     parse_iso6709,
     session_metadata,
 )
+from rdc.synthetic.parrot_writer import encode_v3
 
 # The packed v3 record of libvideo-metadata's `tests/vmeta_test_v3.c` (`packed_meta`): the
 # base, a timestamp, an automation, a thermal and a LFIC extension, as the library writes

@@ -15,18 +15,19 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from rdc.cli import telemetry as telemetry_cli
+from rdc.cli.telemetry import TELEMETRY_COLUMNS
 from rdc.errors import RdcError
 from rdc.media.gps import gps_to_system
-from rdc.media.mp4_writer import add_metadata_track
-from rdc.media.parrot_metadata import MIME_V3, encode_v3
 from rdc.media.probe import probe_video
-from rdc.media.telemetry import (
-    TELEMETRY_COLUMNS,
+from rdc.media.telemetry.parrot import MIME_V3
+from rdc.media.telemetry.sources import (
     Telemetry,
     frames_from_telemetry,
     gimbal_quaternions,
     read_telemetry,
 )
+from rdc.synthetic.mp4_writer import add_metadata_track
+from rdc.synthetic.parrot_writer import encode_v3
 from rdc.synthetic.telemetry import frame_times_s
 from tests.media.helpers import write_video
 from tests.media.test_parrot_metadata import OFFICIAL_V3
@@ -226,7 +227,7 @@ def test_a_calibration_file_gives_the_camera(tmp_path: Path) -> None:
 
 def _command(*args: str | Path) -> subprocess.CompletedProcess[str]:
     return subprocess.run(
-        [sys.executable, "-m", "rdc.media.telemetry", *map(str, args)],
+        [sys.executable, "-m", "rdc.cli.telemetry", *map(str, args)],
         cwd=PROJECT_ROOT,
         capture_output=True,
         text=True,
