@@ -92,9 +92,15 @@ def test_cloud_registrator_matches_rdcs_registration_on_the_tiny_scene(
     # Measured 2026-12-17 on two runs of the fixture (4528 and 4578 points): 0.003 and 0.055
     # mm, 1e-5 and 8e-5 deg (largest 0.02 and 0.55 mm) on rdc's pyramid; with its own voxel
     # (0.3 % finer) 16 and 33 mm, 0.026 and 0.062 deg: this sparse cloud's registration moves
-    # by centimetres with the voxel, which is why step 8 gives CloudRegistrator rdc's. In a
-    # CI run of 2026-12-17 the points' largest displacement was 10.6 mm (translation and
-    # rotation within the bounds below): the fixture's cloud differs from run to run.
+    # by centimetres with the voxel, which is why step 8 gives CloudRegistrator rdc's.
+    # The points' largest displacement: CloudRegistrator works on float32 points, rdc on
+    # float64, and this sparse cloud's optimum jumps by millimetres when a few pairs cross
+    # the robust loss's cutoff. On a fixture of 2026-12-25 (4651 points) CloudRegistrator
+    # was 1.7 mm from rdc (finest level 74.6 % inliers against 74.7 %), and rdc itself moved
+    # 0.02, 0.03, 0.09 and 1.8 mm with 8 micrometres of noise on its points (float32's step
+    # at 100 m; four draws), while its start (1 cm, 0.01 deg off) and its iteration limit
+    # (50 to 120) moved it by nothing. A CI fixture of 2026-12-17 gave 10.6 mm; the bound
+    # is 2.5 times that, with the translation and rotation held within 1 cm and 0.05 deg.
     assert found["translation_m"] < 0.01 and found["rotation_deg"] < 0.05
     assert found["largest_m"] < 0.025 and found["scale"] < 1e-4
     assert alone["translation_m"] < 0.1 and alone["rotation_deg"] < 0.25
