@@ -27,8 +27,8 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+from rdc.markers import StepReport
 from rdc.options import PipelineOptions, default_of
-from rdc.steps import StepReport
 
 if TYPE_CHECKING:
     from rdc.synthetic.telemetry import SrtFocal

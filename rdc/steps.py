@@ -33,12 +33,8 @@ built yet has `None` and stops the run with a message saying so.
 
 from __future__ import annotations
 
-import dataclasses
-import hashlib
 import importlib
-import json
 import logging
-import os
 import time
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
@@ -48,13 +44,34 @@ from typing import Any, Generic, TypeVar
 from rdc.errors import NotBuiltError, RdcError
 from rdc.fsutil import write_text_atomic
 from rdc.layout import Layout, RunState
+from rdc.markers import (
+    Marker,
+    StepReport,
+    UnitTracker,
+    digest,
+    inputs_fingerprint,
+    recorded_pipeline,
+    write_pipeline_record,
+)
 from rdc.options import PipelineOptions
-from rdc.step_options import StepOptions, jsonable
+from rdc.step_options import StepOptions
 
 logger = logging.getLogger(__name__)
 
-MARKER_VERSION = 1
-PIPELINE_RECORD_VERSION = 1
+__all__ = [
+    "Context",
+    "Marker",
+    "Step",
+    "StepFunction",
+    "StepReport",
+    "StepRunner",
+    "UnitTracker",
+    "context_for",
+    "format_steps",
+    "recorded_pipeline",
+    "write_pipeline_record",
+]
+"""The engine's names, and those of `rdc.markers` it hands out (the markers it writes)."""
 
 
 OptionsT = TypeVar("OptionsT", bound=StepOptions, covariant=True)
@@ -134,179 +151,12 @@ class Step:
         return function
 
 
-# --------------------------------------------------------------------------- markers
-
-
-def folder_fingerprint(root: Path) -> str:
-    """A digest of every file's relative path, size and modification time under `root`."""
-    digest = hashlib.sha256()
-    if root.exists():
-        for dirpath, dirnames, filenames in os.walk(root):
-            dirnames.sort()
-            for name in sorted(filenames):
-                path = Path(dirpath) / name
-                stat = path.stat()
-                rel = path.relative_to(root).as_posix()
-                digest.update(f"{rel}\0{stat.st_size}\0{stat.st_mtime_ns}\n".encode())
-    return digest.hexdigest()
-
-
-def _digest(text: str) -> str:
-    return hashlib.sha256(text.encode()).hexdigest()
-
-
-def inputs_fingerprint(root: Path, folders: Sequence[str]) -> str:
-    """A digest of `folder_fingerprint` of each of `folders` under `root` ("" for none)."""
-    if not folders:
-        return ""
-    return _digest("\n".join(f"{f}:{folder_fingerprint(root / f)}" for f in folders))
-
-
-@dataclass
-class Marker:
-    step: int
-    key: str
-    options: dict[str, Any]
-    inputs: str
-    upstream: str
-    outputs: list[str]
-    started: float
-    duration_s: float
-    version: int = MARKER_VERSION
-
-    def dumps(self) -> str:
-        return json.dumps(dataclasses.asdict(self), indent=2, sort_keys=True) + "\n"
-
-    @classmethod
-    def load(cls, path: Path) -> Marker | None:
-        """The marker at `path`, or None if absent or unreadable (then the step is redone)."""
-        try:
-            data = json.loads(path.read_text())
-            if data.get("version") != MARKER_VERSION:
-                return None
-            return cls(**data)
-        except (OSError, ValueError, TypeError):
-            return None
-
-
 def _differences(old: dict[str, Any], new: dict[str, Any]) -> list[str]:
     return [
         f"{name}: {old.get(name)!r} -> {new.get(name)!r}"
         for name in sorted(set(old) | set(new))
         if old.get(name) != new.get(name)
     ]
-
-
-@dataclass
-class StepReport:
-    number: int
-    title: str
-    status: str  # "done", "skipped", "already done"
-    duration_s: float = 0.0
-    reason: str = ""
-
-
-@dataclass
-class UnitTracker:
-    """Resume bookkeeping of the units (videos) of one step.
-
-    Usage, inside a step:
-
-        units = ctx.units(step)
-        for video in videos:
-            if units.is_done(video.stem, options=..., outputs=[...]):
-                continue
-            ...  # work, written atomically
-            units.mark_done(video.stem, outputs=[...])
-    """
-
-    folder: Path
-    resume: bool
-    upstream: str
-    options: dict[str, Any]
-    keep_done: bool = False
-    """Keep a unit done before with the same options although an earlier step changed
-    (`--add_new_videos`: the videos already there are not redone); its marker is then
-    re-stamped on the current earlier steps."""
-
-    def _path(self, unit: str) -> Path:
-        safe = unit.replace(os.sep, "__")
-        return self.folder / f"{safe}.json"
-
-    def is_done(self, unit: str, extra_options: dict[str, Any] | None = None) -> bool:
-        """True when resuming and `unit` finished before with the same options and upstream."""
-        options = {**self.options, **jsonable(extra_options or {})}
-        marker = Marker.load(self._path(unit))
-        if not self.resume or marker is None:
-            self._path(unit).unlink(missing_ok=True)
-            return False
-        kept = self.keep_done and marker.options == options
-        if marker.options != options or (marker.upstream != self.upstream and not kept):
-            logger.info("redoing %s: its options or an earlier step changed", unit)
-            self._path(unit).unlink(missing_ok=True)
-            return False
-        if not all(Path(p).exists() for p in marker.outputs):
-            logger.info("redoing %s: some of its outputs are missing", unit)
-            self._path(unit).unlink(missing_ok=True)
-            return False
-        if marker.upstream != self.upstream:
-            logger.info("%s done before, kept (--add_new_videos)", unit)
-            marker.upstream = self.upstream
-            write_text_atomic(self._path(unit), marker.dumps())
-        else:
-            logger.info("%s already done, skipped", unit)
-        return True
-
-    def mark_done(
-        self,
-        unit: str,
-        outputs: Iterable[Path] = (),
-        extra_options: dict[str, Any] | None = None,
-        started: float | None = None,
-    ) -> None:
-        now = time.time()
-        marker = Marker(
-            step=-1,
-            key=unit,
-            options={**self.options, **jsonable(extra_options or {})},
-            inputs="",
-            upstream=self.upstream,
-            outputs=[str(p) for p in outputs],
-            started=started if started is not None else now,
-            duration_s=now - started if started is not None else 0.0,
-        )
-        write_text_atomic(self._path(unit), marker.dumps())
-
-
-def write_pipeline_record(state_folder: Path, pipeline: str, steps: Sequence[Step]) -> None:
-    """Record in `state_folder` that `pipeline` ran there, with its steps' markers' names
-    (`RunState.pipeline_record`, written atomically; left untouched when it says so already)."""
-    record = {
-        "pipeline": pipeline,
-        "steps": [step.marker_name for step in steps],
-        "version": PIPELINE_RECORD_VERSION,
-    }
-    text = json.dumps(record, indent=2, sort_keys=True) + "\n"
-    path = RunState(state_folder).pipeline_record
-    try:
-        if path.read_text() == text:
-            return
-    except OSError:
-        pass
-    write_text_atomic(path, text)
-
-
-def recorded_pipeline(state_folder: Path) -> str | None:
-    """The name of the pipeline that ran last in `state_folder` (`write_pipeline_record`);
-    None when there is no record (a workspace of an earlier version) or it is unreadable."""
-    try:
-        record = json.loads(RunState(state_folder).pipeline_record.read_text())
-    except (OSError, ValueError):
-        return None
-    if not isinstance(record, dict) or record.get("version") != PIPELINE_RECORD_VERSION:
-        return None
-    name = record.get("pipeline")
-    return name if isinstance(name, str) and name else None
 
 
 @dataclass
@@ -334,20 +184,20 @@ class StepRunner:
     def marker_path(self, step: Step) -> Path:
         return RunState(self.state_folder).marker(step.marker_name)
 
-    def _upstream_digest(self, step: Step) -> str:
+    def _upstreamdigest(self, step: Step) -> str:
         parts = []
         for earlier in self.steps:
             if earlier.number >= step.number:
                 break
             path = self.marker_path(earlier)
-            parts.append(f"{earlier.number}:{_digest(path.read_text()) if path.exists() else '-'}")
-        return _digest("\n".join(parts))
+            parts.append(f"{earlier.number}:{digest(path.read_text()) if path.exists() else '-'}")
+        return digest("\n".join(parts))
 
     def unit_tracker(self, step: Step, ctx: Context[StepOptions]) -> UnitTracker:
         return UnitTracker(
             folder=RunState(self.state_folder).units(step.marker_name),
             resume=ctx.resume,
-            upstream=self._upstream_digest(step),
+            upstream=self._upstreamdigest(step),
             options=ctx.options.snapshot(),
             keep_done=ctx.keep_done,
         )
@@ -356,7 +206,7 @@ class StepRunner:
         """Make `step`'s marker (when there) say it was done after the current earlier steps."""
         path = self.marker_path(step)
         marker = Marker.load(path)
-        upstream = self._upstream_digest(step)
+        upstream = self._upstreamdigest(step)
         if marker is not None and marker.upstream != upstream:
             marker.upstream = upstream
             write_text_atomic(path, marker.dumps())
@@ -370,7 +220,7 @@ class StepRunner:
             return "options changed (" + "; ".join(changed) + ")"
         if marker.inputs != inputs_fingerprint(ctx.layout.input.root, step.reads_input):
             return f"the input folder changed ({', '.join(step.reads_input)})"
-        if marker.upstream != self._upstream_digest(step):
+        if marker.upstream != self._upstreamdigest(step):
             return "an earlier step was redone"
         missing = [p for p in marker.outputs if not Path(p).exists()]
         if missing:
@@ -429,7 +279,7 @@ class StepRunner:
             if options.resume_work and marker is not None:
                 logger.info("step %d (%s): redone, %s", step.number, step.title, why)
             logger.info("step %d: %s", step.number, step.title)
-            upstream = self._upstream_digest(step)
+            upstream = self._upstreamdigest(step)
             marker_path.unlink(missing_ok=True)
             started = time.time()
             outputs = function(ctx)

@@ -10,15 +10,17 @@ from __future__ import annotations
 import datetime
 import logging
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from pathlib import Path
+from typing import Protocol
 
 from rdc.fsutil import atomic_path
 from rdc.layout import Layout
+from rdc.markers import StepReport
+from rdc.pipelines.tables import Step
 from rdc.report import occlusion, registration, run, scores, videos
 from rdc.report.context import ReportContext, RunInfo
 from rdc.report.html import Markup, Section, esc, missing, page, paragraph, table
-from rdc.steps import StepRunner
 
 logger = logging.getLogger(__name__)
 
@@ -119,8 +121,21 @@ def write_report_safely(
     return path
 
 
+class FinishedRun(Protocol):
+    """What the report reads of the runner that just ran (`rdc.steps.StepRunner`)."""
+
+    @property
+    def steps(self) -> Sequence[Step]: ...
+
+    @property
+    def state_folder(self) -> Path: ...
+
+    @property
+    def reports(self) -> Sequence[StepReport]: ...
+
+
 def write_run_report(
-    layout: Layout, runner: StepRunner, log: Path | None, error: BaseException | None = None
+    layout: Layout, runner: FinishedRun, log: Path | None, error: BaseException | None = None
 ) -> Path | None:
     """The pipeline scripts' hook, at the end of a run (`error`: what stopped it)."""
     info = RunInfo(

@@ -10,7 +10,8 @@ from typing import Any
 import numpy as np
 
 from rdc.layout import Layout
-from rdc.steps import Step, StepReport
+from rdc.markers import StepReport
+from rdc.pipelines.tables import Step
 
 
 @dataclass(frozen=True)

@@ -13,10 +13,10 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from rdc.layout import RunState
-from rdc.pipelines.tables import MAIN, NO_LIDAR, PIPELINES, Pipeline, pipeline_of
+from rdc.markers import Marker, StepReport, recorded_pipeline
+from rdc.pipelines.tables import MAIN, NO_LIDAR, PIPELINES, Pipeline, Step, pipeline_of
 from rdc.report.context import ReportContext
 from rdc.report.html import Markup, join, missing, paragraph, table, tag
-from rdc.steps import Marker, Step, StepReport, recorded_pipeline
 
 
 def main_steps(ctx: ReportContext) -> tuple[str, Sequence[Step]]:
