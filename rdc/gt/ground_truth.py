@@ -120,6 +120,18 @@ class GroundTruthOptions:
     """Low mantissa bits zeroed in written occlusion maps (12: < 5e-4 relative, 3x faster gzip)."""
 
 
+def ground_truth_settings(
+    max_occlusion_depth: float, eth3d_splat_radius: float
+) -> GroundTruthOptions:
+    """The renderer's settings from `--max_occlusion_depth` and `--eth3d_splat_radius` (the
+    tolerance and the boundary band)."""
+    return GroundTruthOptions(
+        max_occlusion_depth_m=max_occlusion_depth,
+        tolerance_m=eth3d_splat_radius,
+        boundary_radius_m=eth3d_splat_radius,
+    )
+
+
 @dataclass(frozen=True)
 class CameraSpec:
     """A COLMAP camera as plain values (what a worker process receives)."""

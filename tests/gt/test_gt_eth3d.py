@@ -46,7 +46,7 @@ from rdc.layout import Layout
 from rdc.lidar.cloud import PointCloud
 from rdc.lidar.io import read_ply, write_ply
 from rdc.lidar.meshlab import create_project
-from rdc.lidar.registration import run_registration
+from rdc.lidar.step import run_lidar_registration
 from rdc.options import NormalsMethod, PipelineOptions, RegistrationMethod
 from rdc.pipelines import PIPELINE_STEPS, step_context
 from rdc.runner import ExternalProgramError
@@ -508,7 +508,7 @@ def test_step_8_runs_icp_scan_aligner_and_keeps_its_result(tmp_path: Path) -> No
     create_project(workspace.lidar_mlp, [scan])
     write_ply(workspace.georef_dense_ply, PointCloud(xyz=_plane()[::7]))
 
-    run_registration(step_context("lidar_registration", options, layout))
+    run_lidar_registration(step_context("lidar_registration", options, layout))
 
     (entry,) = calls(log, "ICPScanAligner")
     args = argv_of(entry)

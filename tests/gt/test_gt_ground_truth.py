@@ -23,8 +23,8 @@ from rdc.gt.ground_truth import (
     build_renderer,
     create_ground_truth,
     frame_jobs,
+    ground_truth_settings,
 )
-from rdc.gt.step import ground_truth_settings
 from tests.gt.conftest import DEFAULTS, SceneWithOccluders
 
 # tolerance and band 0.01 m

@@ -10,7 +10,7 @@ import numpy as np
 import pycolmap
 import pytest
 
-import rdc.gt.step as gt_step
+import rdc.gt.occluders as occluders
 from rdc.gt.demo_scene import DemoScene, make_scene, render_truth
 from rdc.gt.ground_truth import CameraSpec, FrameJob
 from rdc.gt.inspection import (
@@ -28,7 +28,7 @@ from rdc.layout import Layout
 from rdc.lidar.cloud import PointCloud
 from rdc.lidar.io import write_ply
 from rdc.lidar.meshlab import create_project
-from rdc.lidar.registration import run_registration
+from rdc.lidar.step import run_lidar_registration
 from rdc.options import NormalsMethod, PipelineOptions, RegistrationMethod
 from rdc.pipelines import step_context
 
@@ -217,9 +217,9 @@ def test_steps_write_inspection_images_only_when_asked(
 ) -> None:
     options, layout, scene = _workspace(tmp_path, inspect)
     # the scene's true surface as the occlusion mesh: Poisson meshing takes seconds
-    monkeypatch.setattr(gt_step, "poisson_occlusion_mesh", lambda *args: scene.mesh)
+    monkeypatch.setattr(occluders, "poisson_occlusion_mesh", lambda *args: scene.mesh)
     folder = layout.workspace.root / "inspection"
-    run_registration(step_context("lidar_registration", options, layout))
+    run_lidar_registration(step_context("lidar_registration", options, layout))
     assert folder.exists() == inspect
     run_occlusion_mesh(step_context("occlusion_mesh", options, layout))
     run_ground_truth(step_context("ground_truth", options, layout))

@@ -91,7 +91,7 @@ def test_voxel_subsample_averages_each_voxel() -> None:
 
 
 def test_viewpoints_from_visibility_orient_towards_the_cameras() -> None:
-    from rdc.gt.step import lidar_viewpoints, mean_viewpoints
+    from rdc.gt.occluders import lidar_viewpoints, mean_viewpoints
 
     centres = np.array([[0.0, 0, 10], [2, 0, 10], [100, 100, 100]])
     visibility = Visibility.from_lists([[0, 1], [2], [], [0, 7]])
