@@ -138,7 +138,7 @@ def test_held_back_pictures_are_added_with_their_ground_truth(
 ) -> None:
     """On the shared workspace (conftest: the main pipeline, splats made, without
     flight_02 and the 4 pictures of `TINY_HELD_BACK_PICTURES`), copied."""
-    from rdc.dataset.step import DOWNSCALE
+    from rdc.dataset.conversion import DOWNSCALE
     from rdc.frames import camera_centre
     from rdc.sfm.models import images_by_name, read_model
     from rdc.synthetic.truth import load_truth

@@ -1,4 +1,5 @@
-"""Step 11: convert every video with ground truth, then write the evaluation list.
+"""Step 11's work: convert every video with ground truth, then write the evaluation list
+(`convert_workspace`; the step's function is `rdc.dataset.step.run_conversion`).
 
 How the videos are found (`find_conversion_units`): every `<WxH>/<stem>/final` model
 under `Raw_output/models` (the clone of the video reconstructions), or else under
@@ -20,6 +21,9 @@ ground truth in `Raw_output/ground_truth_depth/<folder>` is converted like a vid
 
 Each video is one resume unit. Depth maps are downscaled by `DOWNSCALE` as in the original's
 pipeline; the evaluation list uses `EvaluationListOptions`' defaults.
+
+`picture_localization.py`'s step 5 converts the new pictures' folders alone
+(`convert_picture_folders`).
 """
 
 from __future__ import annotations
@@ -29,14 +33,17 @@ import os
 from collections.abc import Collection
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from rdc.dataset.convert import ConversionOptions, VideoSources, convert_video
 from rdc.dataset.evaluation_list import EvaluationListOptions, construct_evaluation_metadata
 from rdc.errors import RdcError
 from rdc.layout import INDIVIDUAL_PICTURES, Layout
-from rdc.step_options import ConversionStepOptions
-from rdc.steps import Context
 from rdc.video_status import read_not_localized
+
+if TYPE_CHECKING:
+    from rdc.markers import UnitTracker
+    from rdc.step_options import ConversionStepOptions
 
 logger = logging.getLogger(__name__)
 
@@ -190,23 +197,24 @@ def convert_unit_task(argument: tuple[ConversionUnit, int | None]) -> None:
     convert_unit(unit, threads)
 
 
-def run(ctx: Context[ConversionStepOptions]) -> list[Path]:
-    """Step 11: convert every unit (resumable per video), on `--workers`/`--scheduler`'s
-    cluster or in this process, then the evaluation list. A video that fails leaves the
-    others converted and the step fails naming it (and its worker)."""
+def convert_workspace(
+    layout: Layout, options: ConversionStepOptions, tracker: UnitTracker | None = None
+) -> list[Path]:
+    """Step 11: convert every unit (`tracker` skips and records those done, one per video),
+    on `--workers`/`--scheduler`'s cluster or in this process, then the evaluation list. A
+    video that fails leaves the others converted and the step fails naming it (and its
+    worker)."""
     from rdc.cluster import executor_for, unit_threads
 
-    layout = ctx.layout
-    units = find_conversion_units(layout, pictures=ctx.options.gt_images)
+    units = find_conversion_units(layout, pictures=options.gt_images)
     if not units:
         raise RdcError(
             "no video with ground truth to convert",
             path=layout.raw.ground_truth_depth,
             fix="create the ground truth first (step 10)",
         )
-    tracker = ctx.units()
     extra = {"downscale": DOWNSCALE}
-    executor = executor_for(ctx.options.workers, ctx.options.scheduler)
+    executor = executor_for(options.workers, options.scheduler)
     threads = unit_threads(executor)
     outputs: list[Path] = []
     todo: list[ConversionUnit] = []
@@ -238,4 +246,23 @@ def run(ctx: Context[ConversionStepOptions]) -> list[Path]:
             fix="see the log; --resume_work redoes only the videos that failed",
         )
     outputs += construct_evaluation_metadata(layout.converted.dataset, EvaluationListOptions())
+    return outputs
+
+
+def convert_picture_folders(layout: Layout, folders: Collection[str]) -> list[Path]:
+    """`picture_localization.py`'s step 5: the picture folders `folders` (those of the new
+    pictures) converted as step 11 converts pictures, in this process; the evaluation list
+    is left as it is."""
+    units = picture_units(layout, registration_matrix(layout), folders)
+    missing = set(folders) - {unit.sources.final_model.parent.name for unit in units}
+    if missing:
+        raise RdcError(
+            f"no model or no ground truth for the new pictures of {', '.join(sorted(missing))}",
+            path=layout.raw.ground_truth_depth,
+            fix="run step 4 (ground truth) again",
+        )
+    outputs: list[Path] = []
+    for unit in units:
+        convert_unit(unit)
+        outputs += [unit.dataset_folder, unit.visualization]
     return outputs

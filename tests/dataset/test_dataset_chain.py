@@ -27,7 +27,8 @@ from rdc.cli import EXIT_USER_ERROR
 from rdc.cli import construct_evaluation_metadata as cem_cli
 from rdc.cli import convert_dataset as convert_cli
 from rdc.cli import split_dataset as split_cli
-from rdc.dataset.step import find_conversion_units, run
+from rdc.dataset.conversion import find_conversion_units
+from rdc.dataset.step import run_conversion
 from rdc.options import PipelineOptions
 from rdc.pipelines import PIPELINE_STEPS
 from rdc.steps import StepRunner
@@ -173,7 +174,7 @@ def test_step_11_converts_every_video_and_resumes(tiny_scene: TinyScene) -> None
     assert units[0].sources.interpolated_frames_list == tiny_scene.interpolated_list
 
     step = dataclasses.replace(
-        next(s for s in PIPELINE_STEPS if s.number == 11), implementation=run
+        next(s for s in PIPELINE_STEPS if s.number == 11), implementation=run_conversion
     )
     runner = StepRunner([step], layout.workspace.state)
     options = PipelineOptions(resume_work=True)
