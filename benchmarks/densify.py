@@ -61,7 +61,7 @@ def _run(root: str, method: str, max_image_size: int) -> dict[str, Any]:
 
     from rdc.layout import Layout
     from rdc.lidar.io import read_ply
-    from rdc.sfm.densify import run_densification
+    from rdc.sfm.step import run_densification
     from rdc.steps import Context
     from tests.sfm.test_cpu_mvs import surface_z
 

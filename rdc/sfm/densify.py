@@ -43,7 +43,6 @@ from rdc.sfm.cpu_mvs import MvsSettings, dense_cloud
 from rdc.sfm.models import read_model
 from rdc.sfm.native_log import native_output_to_log
 from rdc.step_options import DensificationStepOptions, RebuildStepOptions
-from rdc.steps import Context
 
 logger = logging.getLogger(__name__)
 
@@ -190,27 +189,6 @@ def mvs_settings(
         max_reproj_error=options.dense_max_reproj_error,
         min_depth=options.stereo_min_depth,
         max_depth=options.stereo_max_depth,
-    )
-
-
-def run_densification(ctx: Context[DensificationStepOptions]) -> list[Path]:
-    """Step 7 of `main_pipeline.py` (module docstring): the cloud that places the lidar."""
-    return _run(ctx, ground_truth=False)
-
-
-def run_densification_as_ground_truth(ctx: Context[DensificationStepOptions]) -> list[Path]:
-    """Step 7 of `main_pipeline_no_lidar.py`: the cloud that will be the ground truth."""
-    return _run(ctx, ground_truth=True)
-
-
-def _run(ctx: Context[DensificationStepOptions], *, ground_truth: bool) -> list[Path]:
-    options = ctx.options
-    return densify(
-        ctx.layout.workspace,
-        options.colmap,
-        (options.stereo_min_depth, options.stereo_max_depth),
-        method=options.dense_method,
-        mvs=mvs_settings(options, ground_truth=ground_truth),
     )
 
 

@@ -70,6 +70,7 @@ from rdc.database import keep_only_images
 from rdc.errors import RdcError
 from rdc.fsutil import atomic_path, write_text_atomic
 from rdc.layout import RawOutput, VideoFolder, VideoWorkspace, Workspace
+from rdc.markers import UnitTracker
 from rdc.media.add_frames import add_frames_to_database
 from rdc.media.extraction import extract_frames
 from rdc.media.lists import read_list
@@ -110,7 +111,6 @@ from rdc.sfm.video_pairs import (
     registered_views,
 )
 from rdc.step_options import LocalizationStepOptions
-from rdc.steps import Context, UnitTracker
 from rdc.video_status import write_not_localized
 
 logger = logging.getLogger(__name__)
@@ -576,11 +576,6 @@ def video_positions(metadata: pd.DataFrame) -> dict[str, np.ndarray]:
     return dict(
         zip(rows["image_path"], rows[["x", "y", "z"]].to_numpy(dtype=np.float64), strict=True)
     )
-
-
-def run_video_localization(ctx: Context[LocalizationStepOptions]) -> list[Path]:
-    """Step 6 (module docstring), a unit (resumable) per video."""
-    return localize_videos(ctx.layout.workspace, ctx.layout.raw, ctx.options, ctx.units())
 
 
 @dataclass(frozen=True)

@@ -49,9 +49,8 @@ from rdc.sfm.backend import (
 from rdc.sfm.models import images_by_name, model_format, read_model, write_model
 from rdc.sfm.pairs import database_priors
 from rdc.sfm.pycolmap_backend import images_without_features
-from rdc.sfm.thorough import backend_for, matching_of, workspace_vocab_tree
+from rdc.sfm.thorough import matching_of, workspace_vocab_tree
 from rdc.step_options import NewPicturesRegistrationStepOptions
-from rdc.steps import Context
 
 logger = logging.getLogger(__name__)
 
@@ -216,12 +215,3 @@ def register_new_pictures(
     write_model(merged, workspace.georef_full)
     logger.info("%d of %d new pictures registered", len(registered), len(new))
     return registered
-
-
-def run(ctx: Context[NewPicturesRegistrationStepOptions]) -> list[Path]:
-    """Step 2 of `picture_localization.py` (module docstring)."""
-    workspace = ctx.layout.workspace
-    register_new_pictures(
-        ctx.options, workspace, backend_for(ctx.options.colmap), read_new_pictures(workspace)
-    )
-    return [workspace.georef_extended, workspace.georef_full]

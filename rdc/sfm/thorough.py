@@ -1,6 +1,7 @@
 """Steps 4 and 5: the thorough photogrammetry and its georegistration.
 
-Step 4 (`run_thorough`): features of the individual pictures and of the video
+Step 4 (`thorough_photogrammetry`, the step's function
+`rdc.sfm.step.run_thorough_photogrammetry`): features of the individual pictures and of the video
 frames sampled for the thorough scan (`video_frames_for_thorough_scan.txt`),
 into `scan_thorough.db` whose rows steps 2 and 3 reserved; matching by
 `--match_method`; incremental mapping into `Thorough/<n>` (several models with
@@ -10,9 +11,10 @@ gives are held: intrinsics from telemetry are refined with the pictures' cameras
 `Thorough/video_cameras.json` gives each video camera's prior and refined values, gated
 by `--max_focal_change` (`rdc.sfm.video_cameras`).
 
-Step 5 (`run_georegistration`): the biggest model aligned onto the GPS positions
-of `georef.txt` (RANSAC, 5 m, as the original's model_aligner call), written to
-`Thorough/georef` and as the first `Thorough/georef_full`.
+Step 5 (`georegister_thorough`, the step's function `rdc.sfm.step.run_georegistration`):
+the biggest model aligned onto the GPS positions of `georef.txt` (RANSAC, 5 m, as the
+original's model_aligner call), written to `Thorough/georef` and as the first
+`Thorough/georef_full`.
 """
 
 from __future__ import annotations
@@ -61,8 +63,7 @@ from rdc.sfm.video_cameras import (
     video_cameras,
     write_changes,
 )
-from rdc.step_options import GeoregistrationStepOptions, SfmStepOptions, ThoroughStepOptions
-from rdc.steps import Context
+from rdc.step_options import SfmStepOptions, ThoroughStepOptions
 
 logger = logging.getLogger(__name__)
 
@@ -201,11 +202,6 @@ def matching_of(method: MatchMethod, with_position: int, images: int) -> MatchMe
 def prior_positions(database: Path, names: list[str]) -> dict[str, np.ndarray]:
     """name -> position prior (world frame) of the images of `names` that have one."""
     return {name: prior.position for name, prior in database_priors(database, names).items()}
-
-
-def run_thorough(ctx: Context[ThoroughStepOptions]) -> list[Path]:
-    """Step 4 (module docstring)."""
-    return [thorough_photogrammetry(ctx.layout.workspace, ctx.options)]
 
 
 def thorough_photogrammetry(workspace: Workspace, options: ThoroughStepOptions) -> Path:
@@ -480,11 +476,6 @@ def frame_orientations(table: pd.DataFrame) -> dict[str, np.ndarray]:
         for name, q in zip(table["image_path"][valid], quaternions[valid], strict=True):
             orientations[name] = cam_from_world_from_ned_quat(q)
     return orientations
-
-
-def run_georegistration(ctx: Context[GeoregistrationStepOptions]) -> list[Path]:
-    """Step 5 (module docstring)."""
-    return georegister_thorough(ctx.layout.workspace)
 
 
 def georegister_thorough(workspace: Workspace) -> list[Path]:

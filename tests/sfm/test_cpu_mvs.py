@@ -26,8 +26,8 @@ from rdc.sfm.cpu_mvs import (
     median_of_maps,
     smooth_map,
 )
-from rdc.sfm.densify import run_densification
 from rdc.sfm.models import write_model
+from rdc.sfm.step import run_densification
 from rdc.steps import Context
 from tests.sfm.rendered_scene import PLANES, RenderedScene, render_scene
 
@@ -300,7 +300,7 @@ def test_the_clouds_settings_default_to_its_use() -> None:
     (lidar_step,) = (s for s in PIPELINE_STEPS if s.number == 7)
     (without,) = (s for s in NO_LIDAR_STEPS if s.number == 7)
     assert lidar_step.resolve().__name__ == "run_densification"
-    assert without.resolve().__name__ == "run_densification_as_ground_truth"
+    assert without.resolve().__name__ == "run_no_lidar_densification"
     assert without.key == lidar_step.key and without.options is lidar_step.options
 
 

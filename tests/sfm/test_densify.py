@@ -22,10 +22,10 @@ from rdc.sfm.colmap_backend import supports_patch_match
 from rdc.sfm.densify import (
     MAX_IMAGE_SIZE,
     patch_match_options,
-    run_densification,
     sparse_cloud,
 )
 from rdc.sfm.models import write_model
+from rdc.sfm.step import run_densification
 from rdc.steps import Context
 
 

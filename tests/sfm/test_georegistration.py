@@ -131,7 +131,7 @@ def test_step_5_reads_the_full_metadata_where_full_metadata_puts_it(
     from rdc.options import PipelineOptions
     from rdc.pipelines import step_context
     from rdc.sfm.models import read_model, write_model
-    from rdc.sfm.thorough import run_georegistration
+    from rdc.sfm.step import run_georegistration
 
     rng = np.random.default_rng(0)
     rec, centres = _scene(rng)
