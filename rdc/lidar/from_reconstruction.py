@@ -37,8 +37,6 @@ from rdc.lidar.meshlab import create_project
 
 if TYPE_CHECKING:
     from rdc.layout import Workspace
-    from rdc.step_options import ReconstructionCloudStepOptions
-    from rdc.steps import Context
 
 logger = logging.getLogger(__name__)
 
@@ -201,17 +199,3 @@ def log_scale(check: ScaleCheck | None) -> None:
         check.extent_m,
         100 * check.relative_precision,
     )
-
-
-def run(ctx: Context[ReconstructionCloudStepOptions]) -> list[Path]:
-    """Step 8 without lidar: clean the reconstruction's cloud, identity registration."""
-    workspace = ctx.layout.workspace
-    prepared = prepare_reconstruction_cloud(
-        workspace.georef_dense_ply,
-        workspace.reconstruction_cloud,
-        workspace.aligned_mlp,
-        workspace.matrix_thorough,
-        ctx.options.SOR,
-    )
-    log_scale(check_georegistration(workspace))
-    return prepared.outputs

@@ -19,6 +19,8 @@ original registers, the reconstruction having fewer points), and `aligned.mlp`,
 The registration reports its residual and inlier fraction and fails loudly when
 they are implausible. With `--inspect_dataset`, the thorough model's frames are
 drawn with the registered lidar (`rdc.gt.inspection`, `Workspace/inspection/1_registration`).
+
+The step's function is `rdc.lidar.step.run_lidar_registration`.
 """
 
 from __future__ import annotations
@@ -50,7 +52,6 @@ from rdc.lidar.pcl_util import SimpleRegistration
 from rdc.lidar.project_cloud import load_project_cloud
 from rdc.options import RegistrationMethod
 from rdc.step_options import RegistrationStepOptions
-from rdc.steps import Context
 
 logger = logging.getLogger(__name__)
 
@@ -246,19 +247,6 @@ def register_interactive(workspace: Workspace) -> np.ndarray:
     scale = check_similarity(matrix, path)
     logger.info("registration matrix from %s (scale %.5f)", path, scale)
     return matrix
-
-
-def run_registration(ctx: Context[RegistrationStepOptions]) -> list[Path]:
-    """Step 8; with `--inspect_dataset`, its inspection images."""
-    opts, layout = ctx.options, ctx.layout
-    outputs = register_reconstruction(layout.workspace, opts)
-    if opts.inspect_dataset:
-        from rdc.gt.inspection import inspect_registration
-        from rdc.gt.step import ground_truth_settings
-
-        settings = ground_truth_settings(opts.max_occlusion_depth, opts.eth3d_splat_radius)
-        inspect_registration(layout, settings)
-    return outputs
 
 
 def register_reconstruction(workspace: Workspace, options: RegistrationStepOptions) -> list[Path]:

@@ -1,6 +1,14 @@
-"""Step 1 of the pipeline: `Input/Lidar` -> `Workspace/Lidar` PLY files, centroid, `lidar.mlp`.
+"""The lidar's steps: adapters between the step runner (`rdc.steps`) and `rdc.lidar`.
 
-A thin adapter between the step runner (`rdc.steps`) and `rdc.lidar.prepare`.
+Each takes the step's `Context` and calls the library with the workspace's paths and the
+step's options:
+
+- step 1, `run_lidar_preparation`: `Input/Lidar` -> `Workspace/Lidar` PLY files, centroid,
+  `lidar.mlp` (`rdc.lidar.prepare`);
+- step 8, `run_lidar_registration`: the reconstruction registered onto the lidar,
+  `matrix_thorough.txt` and `aligned.mlp` (`rdc.lidar.registration`);
+- step 8 of `main_pipeline_no_lidar.py`, `run_reconstruction_cloud`: the reconstruction's
+  own cloud, cleaned, in place of the lidar (`rdc.lidar.from_reconstruction`).
 """
 
 from __future__ import annotations
@@ -8,16 +16,27 @@ from __future__ import annotations
 from pathlib import Path
 from typing import TYPE_CHECKING
 
+from rdc.lidar.from_reconstruction import (
+    check_georegistration,
+    log_scale,
+    prepare_reconstruction_cloud,
+)
 from rdc.lidar.pcl_util import CLOUD_SOR, check_programs
 from rdc.lidar.prepare import PrepareOptions, find_lidar_inputs, prepare_lidar
+from rdc.lidar.registration import register_reconstruction
 
 if TYPE_CHECKING:
-    from rdc.step_options import LidarStepOptions
+    from rdc.step_options import (
+        LidarStepOptions,
+        ReconstructionCloudStepOptions,
+        RegistrationStepOptions,
+    )
     from rdc.steps import Context
 
 
-def run(context: Context[LidarStepOptions]) -> list[Path]:
-    """Prepare every cloud of the input's `Lidar` folder; return the main paths written."""
+def run_lidar_preparation(context: Context[LidarStepOptions]) -> list[Path]:
+    """Step 1: prepare every cloud of the input's `Lidar` folder; return the main paths
+    written."""
     options = context.options
     layout = context.layout
     if options.pcl_util is not None and options.SOR is not None:
@@ -43,3 +62,31 @@ def run(context: Context[LidarStepOptions]) -> list[Path]:
         *prepared.converted.ply_paths,
         *prepared.cleaned,
     ]
+
+
+def run_lidar_registration(ctx: Context[RegistrationStepOptions]) -> list[Path]:
+    """Step 8 (`rdc.lidar.registration`); with `--inspect_dataset`, its inspection images."""
+    opts, layout = ctx.options, ctx.layout
+    outputs = register_reconstruction(layout.workspace, opts)
+    if opts.inspect_dataset:
+        from rdc.gt.ground_truth import ground_truth_settings
+        from rdc.gt.inspection import inspect_registration
+
+        settings = ground_truth_settings(opts.max_occlusion_depth, opts.eth3d_splat_radius)
+        inspect_registration(layout, settings)
+    return outputs
+
+
+def run_reconstruction_cloud(ctx: Context[ReconstructionCloudStepOptions]) -> list[Path]:
+    """Step 8 without lidar (`rdc.lidar.from_reconstruction`): clean the reconstruction's
+    cloud, identity registration."""
+    workspace = ctx.layout.workspace
+    prepared = prepare_reconstruction_cloud(
+        workspace.georef_dense_ply,
+        workspace.reconstruction_cloud,
+        workspace.aligned_mlp,
+        workspace.matrix_thorough,
+        ctx.options.SOR,
+    )
+    log_scale(check_georegistration(workspace))
+    return prepared.outputs

@@ -20,11 +20,11 @@ from rdc.lidar.from_reconstruction import (
     ScaleCheck,
     log_scale,
     prepare_reconstruction_cloud,
-    run,
 )
 from rdc.lidar.io import read_ply, write_ply
 from rdc.lidar.meshlab import read_project, read_transform
 from rdc.lidar.project_cloud import load_project_cloud
+from rdc.lidar.step import run_reconstruction_cloud
 from rdc.options import PipelineOptions
 from rdc.pipelines import NO_LIDAR_STEPS, PIPELINE_STEPS, pipeline_steps, step_context
 from rdc.steps import StepRunner
@@ -100,7 +100,9 @@ def test_step_writes_where_steps_9_and_10_read(
     cloud, is_outlier = _surface_with_outliers()
     write_ply(workspace.georef_dense_ply, cloud)
     with caplog.at_level(logging.WARNING):
-        outputs = run(step_context(_STEP_8, PipelineOptions(SOR=(10.0, 3.0)), layout))
+        outputs = run_reconstruction_cloud(
+            step_context(_STEP_8, PipelineOptions(SOR=(10.0, 3.0)), layout)
+        )
     filtered = workspace.reconstruction_cloud
     assert outputs == [filtered, workspace.aligned_mlp, workspace.matrix_thorough]
     assert len(load_project_cloud(workspace.aligned_mlp).xyz) == int((~is_outlier).sum())
@@ -145,13 +147,13 @@ def test_no_lidar_steps_replace_steps_1_and_8_and_fuse_step_7_as_ground_truth() 
     assert by_number[8].key == "reconstruction_cloud" and by_number[8].options.recorded_names() == {
         "SOR"
     }
-    assert by_number[8].resolve() is run
+    assert by_number[8].resolve() is run_reconstruction_cloud
     main = {s.number: s for s in PIPELINE_STEPS}
     for number in (2, 3, 4, 5, 6, 9, 10, 11):
         assert by_number[number] is main[number]
     # step 7 is the same step, its cloud fused as the ground truth (`--dense_fusion_stride`)
     assert by_number[7] == replace(
-        main[7], implementation="rdc.sfm.densify:run_densification_as_ground_truth"
+        main[7], implementation="rdc.sfm.step:run_no_lidar_densification"
     )
 
 

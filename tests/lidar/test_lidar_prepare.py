@@ -99,7 +99,7 @@ def test_empty_lidar_folder(tmp_path: Path) -> None:
 
 def test_pipeline_step_one(tmp_path: Path) -> None:
     from rdc.layout import Layout
-    from rdc.lidar.step import run
+    from rdc.lidar.step import run_lidar_preparation
     from rdc.options import PipelineOptions
     from rdc.pipelines import step_context
 
@@ -109,7 +109,7 @@ def test_pipeline_step_one(tmp_path: Path) -> None:
     )
     layout.input.lidar.mkdir(parents=True)
     write_las(layout.input.lidar / "cloud.las", ORIGIN + scene, crs="EPSG:2154")
-    written = run(step_context("lidar_preparation", PipelineOptions(), layout))
+    written = run_lidar_preparation(step_context("lidar_preparation", PipelineOptions(), layout))
     assert layout.workspace.lidar_mlp in written
     assert all(p.exists() for p in written)
     assert (layout.workspace.lidar / "cloud_filtered.ply").is_file()

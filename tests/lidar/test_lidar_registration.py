@@ -14,7 +14,8 @@ from rdc.layout import Layout
 from rdc.lidar.cloud import PointCloud
 from rdc.lidar.io import write_ply
 from rdc.lidar.meshlab import create_project, read_project
-from rdc.lidar.registration import check_similarity, run_registration
+from rdc.lidar.registration import check_similarity
+from rdc.lidar.step import run_lidar_registration
 from rdc.options import PipelineOptions, RegistrationMethod
 from rdc.steps import Context
 from tests.lidar.lidar_scene import perturbation, textured_scene
@@ -61,7 +62,7 @@ def _errors(found: np.ndarray, truth: np.ndarray) -> tuple[float, float, float]:
 def test_simple_recovers_a_similarity(tmp_path: Path) -> None:
     truth = _similarity(1.01, 0.6, (0.4, -0.3, 0.2))
     layout = _scene(tmp_path, truth)
-    outputs = run_registration(Context(PipelineOptions(SOR=(10, 3)), layout))
+    outputs = run_lidar_registration(Context(PipelineOptions(SOR=(10, 3)), layout))
     found = np.loadtxt(layout.workspace.matrix_thorough)
     displacement, rotation_deg, scale_error = _errors(found, truth)
     assert displacement < 0.02 and rotation_deg < 0.1 and scale_error < 5e-4
@@ -79,7 +80,7 @@ def test_a_cloud_larger_than_the_icp_takes_is_registered_from_a_sample(
     layout = _scene(tmp_path, truth)
     monkeypatch.setattr(registration, "MAX_REGISTRATION_POINTS", 5_000)
     with caplog.at_level(logging.INFO, logger="rdc.lidar.registration"):
-        run_registration(Context(PipelineOptions(SOR=(10, 3)), layout))
+        run_lidar_registration(Context(PipelineOptions(SOR=(10, 3)), layout))
     assert "5000 of its 20200 points used" in caplog.text
     displacement, rotation_deg, scale_error = _errors(
         np.loadtxt(layout.workspace.matrix_thorough), truth
@@ -100,7 +101,7 @@ def test_eth3d_recovers_a_rigid_offset(tmp_path: Path) -> None:
     truth = _similarity(1.0, 0.3, (0.2, 0.1, -0.1))
     layout = _scene(tmp_path, truth)
     options = PipelineOptions(registration_method=RegistrationMethod.ETH3D)
-    run_registration(Context(options, layout))
+    run_lidar_registration(Context(options, layout))
     displacement, rotation_deg, _ = _errors(np.loadtxt(layout.workspace.matrix_thorough), truth)
     assert displacement < 0.03 and rotation_deg < 0.1
 
@@ -111,7 +112,7 @@ def test_unrelated_clouds_fail_loudly(tmp_path: Path) -> None:
     noise = rng.uniform(0, 40, (5000, 3))
     write_ply(layout.workspace.georef_dense_ply, PointCloud(noise.astype(np.float32)))
     with pytest.raises(RdcError, match="implausible from every start") as raised:
-        run_registration(Context(PipelineOptions(), layout))
+        run_lidar_registration(Context(PipelineOptions(), layout))
     assert "upstream, no georeferenced model" in str(raised.value)
     assert not layout.workspace.matrix_thorough.exists()
 
@@ -123,7 +124,7 @@ def test_a_start_far_off_is_tried_again_from_shifted_starts(
     truth = _similarity(1.0, 0.0, (0.0, 0.0, 8.0))
     layout = _scene(tmp_path, truth)
     caplog.set_level(logging.INFO, logger="rdc.lidar.registration")
-    run_registration(Context(PipelineOptions(SOR=(10, 3)), layout))
+    run_lidar_registration(Context(PipelineOptions(SOR=(10, 3)), layout))
     displacement, rotation_deg, _ = _errors(np.loadtxt(layout.workspace.matrix_thorough), truth)
     assert displacement < 0.02 and rotation_deg < 0.1
     assert "another start" in caplog.text
@@ -134,15 +135,15 @@ def test_interactive_uses_a_valid_matrix_and_refuses_others(tmp_path: Path) -> N
     layout = _scene(tmp_path, truth)
     options = PipelineOptions(registration_method=RegistrationMethod.INTERACTIVE)
     with pytest.raises(RdcError, match="no registration matrix"):
-        run_registration(Context(options, layout))  # not a terminal: no prompt
+        run_lidar_registration(Context(options, layout))  # not a terminal: no prompt
     np.savetxt(layout.workspace.matrix_thorough, truth)
-    run_registration(Context(options, layout))
+    run_lidar_registration(Context(options, layout))
     np.testing.assert_allclose(np.loadtxt(layout.workspace.matrix_thorough), truth, atol=1e-12)
     sheared = truth.copy()
     sheared[0, 1] += 0.1
     np.savetxt(layout.workspace.matrix_thorough, sheared)
     with pytest.raises(RdcError, match="not a similarity"):
-        run_registration(Context(options, layout))
+        run_lidar_registration(Context(options, layout))
 
 
 def test_similarity_checks(tmp_path: Path) -> None:

@@ -39,7 +39,7 @@ from rdc.lidar.pcl_util import (
     create_vis_file,
     find_program,
 )
-from rdc.lidar.registration import run_registration
+from rdc.lidar.step import run_lidar_registration
 from rdc.options import PipelineOptions
 from rdc.pipelines import step_context
 from rdc.steps import Context
@@ -244,7 +244,7 @@ def test_step_8_runs_cloud_sor_and_cloud_registrator(
     layout = _scene(tmp_path, truth)
     caplog.set_level(logging.DEBUG, logger="rdc.external")
     options = PipelineOptions(SOR=(10, 3), pcl_util=pcl_util_build)
-    run_registration(step_context("lidar_registration", options, layout))
+    run_lidar_registration(step_context("lidar_registration", options, layout))
     found = np.loadtxt(layout.workspace.matrix_thorough)
     displacement, rotation_deg, scale_error = _errors(found, truth)
     assert displacement < 0.02 and rotation_deg < 0.1 and scale_error < 5e-4
@@ -313,7 +313,7 @@ def _stand_in(folder: Path, *names: str) -> Path:
 
 def test_each_step_stops_on_its_missing_program(tmp_path: Path) -> None:
     from rdc.gt.step import run_occlusion_mesh
-    from rdc.lidar.step import run as run_lidar_preparation
+    from rdc.lidar.step import run_lidar_preparation
 
     layout = _scene(tmp_path / "scene", _similarity(1.0, 0.1, (0.1, 0.0, 0.0)))
     (layout.input.lidar).mkdir(parents=True, exist_ok=True)
@@ -326,9 +326,9 @@ def test_each_step_stops_on_its_missing_program(tmp_path: Path) -> None:
     with pytest.raises(RdcError, match=r"CloudSOR is not in the --pcl_util folder"):
         run_lidar_preparation(context("lidar_preparation", empty))
     with pytest.raises(RdcError, match=r"CloudSOR is not in the --pcl_util folder"):
-        run_registration(context("lidar_registration", empty))
+        run_lidar_registration(context("lidar_registration", empty))
     with pytest.raises(RdcError, match=r"CloudRegistrator is not in the --pcl_util folder"):
-        run_registration(context("lidar_registration", only_sor))
+        run_lidar_registration(context("lidar_registration", only_sor))
     with pytest.raises(RdcError, match=r"CreateVisFile is not in the --pcl_util folder"):
         run_occlusion_mesh(context("occlusion_mesh", only_sor))
     assert not layout.workspace.matrix_thorough.exists()
