@@ -37,6 +37,7 @@ from rdc.database import CameraRow, ImageRow, existing_images, max_ids, write_ro
 from rdc.errors import RdcError
 from rdc.fsutil import atomic_path
 from rdc.layout import INDIVIDUAL_PICTURES, RunState, Workspace
+from rdc.markers import Marker
 from rdc.media.centroid import workspace_centroid
 from rdc.media.gps import check_system
 from rdc.media.lists import georef_lines, list_text
@@ -55,7 +56,6 @@ from rdc.pipelines.tables import step_named
 from rdc.sfm.backend import ExtractionOptions
 from rdc.sfm.thorough import backend_for
 from rdc.step_options import NewPicturesStepOptions
-from rdc.steps import Context, Marker
 
 logger = logging.getLogger(__name__)
 
@@ -141,17 +141,19 @@ def _cameras(
     return cameras, camera_ids, new_cameras
 
 
-def run(ctx: Context[NewPicturesStepOptions]) -> list[Path]:
-    """Step 1 of `picture_localization.py` (module docstring)."""
-    options, workspace, source = ctx.options, ctx.layout.workspace, ctx.layout.input
+def add_new_pictures(
+    workspace: Workspace, source: Path, options: NewPicturesStepOptions
+) -> list[Path]:
+    """Step 1 of `picture_localization.py` (module docstring): the new pictures of `source`
+    (`Input/Pictures`) into `workspace`; the paths written."""
     known = existing_images(workspace.thorough_db)
-    names = picture_names(source.pictures, pic_ext=options.pic_ext, raw_ext=options.raw_ext)
+    names = picture_names(source, pic_ext=options.pic_ext, raw_ext=options.raw_ext)
     new = [name for name in names if name not in known]
     if not new:
         raise RdcError(
             f"no new pictures: the {len(names)} pictures of the input are all in the workspace "
             "already",
-            path=source.pictures,
+            path=source,
             fix="put the new pictures in Input/Pictures/<folder>/ (one folder per camera); to "
             "redo the later steps for the pictures added last, pass --begin_step 2",
         )
@@ -167,7 +169,7 @@ def run(ctx: Context[NewPicturesStepOptions]) -> list[Path]:
             )
         )
         pictures, skipped = copy_pictures(
-            source.pictures,
+            source,
             staging / INDIVIDUAL_PICTURES,
             pic_ext=options.pic_ext,
             raw_ext=options.raw_ext,
@@ -176,7 +178,7 @@ def run(ctx: Context[NewPicturesStepOptions]) -> list[Path]:
         if not pictures:
             raise RdcError(
                 f"none of the {len(new)} new pictures can be read",
-                path=skipped[0].source if skipped else source.pictures,
+                path=skipped[0].source if skipped else source,
                 fix="replace them by good copies (the warning above says what is wrong with each)",
             )
         write_skipped_list(workspace.unreadable_pictures, skipped)

@@ -21,6 +21,7 @@ import logging
 import shutil
 import warnings
 from collections.abc import Container, Sequence
+from contextlib import ExitStack
 from dataclasses import dataclass, replace
 from pathlib import Path, PurePosixPath
 
@@ -29,13 +30,17 @@ import pandas as pd
 from PIL import Image
 from tqdm import tqdm
 
-from rdc.database import CameraRow
+from rdc.database import CameraRow, ImageRow, write_rows
 from rdc.errors import RdcError
-from rdc.fsutil import write_text_atomic
-from rdc.layout import INDIVIDUAL_PICTURES
+from rdc.fsutil import atomic_path, write_text_atomic
+from rdc.layout import INDIVIDUAL_PICTURES, Workspace
 from rdc.media.cameras import default_camera
+from rdc.media.centroid import first_valid, workspace_centroid
 from rdc.media.exif import ExifInfo, read_exif
-from rdc.media.gps import gps_to_system
+from rdc.media.gps import check_system, gps_to_system
+from rdc.media.lists import georef_lines, list_text
+from rdc.media.sky import generate_sky_masks
+from rdc.step_options import PicturesStepOptions
 
 logger = logging.getLogger(__name__)
 
@@ -394,3 +399,72 @@ def pictures_table(
         }
     )
     return table
+
+
+# --------------------------------------------------------------------------- step 2
+
+
+def prepare_pictures(
+    pictures_folder: Path, videos_folder: Path, workspace: Workspace, options: PicturesStepOptions
+) -> list[Path]:
+    """Step 2: the pictures of `pictures_folder` (`Input/Pictures`) into the image root,
+    their cameras and rows in a new `scan_thorough.db`, their GPS in `georef.txt` and
+    `pictures_metadata.csv`, sky masks; the paths written.
+
+    Pictures that cannot be decoded are skipped with a warning and listed in
+    `unreadable_pictures.txt` (the summary counts them); the step stops only when they
+    leave fewer than 2 images and no video (in `videos_folder`, `Input/Videos`)."""
+    check_system(options.system)
+    with ExitStack() as stack:
+        folder = stack.enter_context(atomic_path(workspace.individual_pictures))
+        folder.mkdir()
+        pictures, skipped = copy_pictures(
+            pictures_folder, folder, pic_ext=options.pic_ext, raw_ext=options.raw_ext
+        )
+        check_enough_pictures(
+            pictures, skipped, other_images=_has_videos(videos_folder, options.vid_ext)
+        )
+        cameras, _ = folder_cameras(pictures, options.generic_model)
+        xyz = gps_positions(pictures, options.system)
+        centroid = workspace_centroid(workspace, first_valid(xyz))
+        camera_ids = {name: i + 1 for i, name in enumerate(sorted(cameras))}
+        table = pictures_table(pictures, cameras, xyz, centroid, camera_ids)
+
+        database = stack.enter_context(atomic_path(workspace.thorough_db))
+        positions = table[["x", "y", "z"]].to_numpy(dtype=np.float64)
+        rows = [
+            ImageRow(int(i), str(name), int(c), tuple(p) if np.isfinite(p).all() else None)
+            for i, name, c, p in zip(
+                table["db_id"], table["image_path"], table["camera_id"], positions, strict=True
+            )
+        ]
+        write_rows(database, {camera_ids[k]: v for k, v in cameras.items()}, rows)
+
+        georef = stack.enter_context(atomic_path(workspace.georef_txt))
+        georef.write_text(list_text(georef_lines(table["image_path"].tolist(), positions)))
+        listing = stack.enter_context(atomic_path(workspace.pictures_metadata))
+        table.to_csv(listing, index=False, float_format="%.10g")
+    logger.info(
+        "%d pictures in %d cameras, %d georeferenced",
+        len(pictures),
+        len(cameras),
+        int(table["location_valid"].sum()),
+    )
+    images = [workspace.colmap_img_root / name for name in table["image_path"]]
+    generate_sky_masks(images, workspace.colmap_img_root, workspace.masks, overwrite=True)
+    listed = write_skipped_list(workspace.unreadable_pictures, skipped)
+    return [
+        workspace.individual_pictures,
+        workspace.thorough_db,
+        workspace.georef_txt,
+        workspace.pictures_metadata,
+        *([listed] if listed is not None else []),
+    ]
+
+
+def _has_videos(folder: Path, vid_ext: Sequence[str]) -> bool:
+    """Whether `folder` holds a video (whose frames join the pictures in step 4)."""
+    wanted = {e.lower() for e in vid_ext}
+    return folder.is_dir() and any(
+        p.suffix.lower() in wanted and p.is_file() for p in folder.rglob("*")
+    )

@@ -14,7 +14,7 @@ from rdc.errors import RdcError
 from rdc.layout import Layout
 from rdc.lidar.centroid import write_centroid
 from rdc.media import new_pictures
-from rdc.media.step import run_pictures
+from rdc.media.step import run_new_pictures, run_pictures
 from rdc.options import PipelineOptions
 from rdc.pipelines import PICTURE_LOCALIZATION_STEPS, PIPELINE_STEPS, step_context, step_named
 from rdc.steps import Context, Marker, StepRunner
@@ -48,7 +48,7 @@ def test_new_pictures_join_their_folders_camera_or_get_their_own(tmp_path: Path)
     write_jpeg(pictures / "drone/grid/03.jpg", (80, 60), gps=GPS, seed=3)
     write_jpeg(pictures / "drone/orbit/01.jpg", (64, 48), seed=4)
 
-    outputs = new_pictures.run(ctx)
+    outputs = run_new_pictures(ctx)
 
     added = ["Individual_pictures/drone/grid/03.jpg", "Individual_pictures/drone/orbit/01.jpg"]
     assert ws.new_pictures_list in outputs
@@ -78,7 +78,7 @@ def test_new_pictures_join_their_folders_camera_or_get_their_own(tmp_path: Path)
     # Run again: nothing new, nothing touched.
     state = _state(ctx)
     with pytest.raises(RdcError, match="no new pictures") as error:
-        new_pictures.run(ctx)
+        run_new_pictures(ctx)
     assert "--begin_step 2" in str(error.value)
     assert _state(ctx) == state
 
@@ -88,7 +88,7 @@ def test_a_new_picture_of_another_size_in_a_known_folder_is_refused(tmp_path: Pa
     state = _state(ctx)
     write_jpeg(ctx.layout.input.pictures / "drone/grid/03.jpg", (64, 48), seed=3)
     with pytest.raises(RdcError, match=r"grid/03\.jpg: this new picture is 64x48 .* 80x60"):
-        new_pictures.run(ctx)
+        run_new_pictures(ctx)
     ws = ctx.layout.workspace
     assert _state(ctx) == state
     assert not (ws.colmap_img_root / "Individual_pictures/drone/grid/03.jpg").exists()
