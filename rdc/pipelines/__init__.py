@@ -4,7 +4,7 @@
   names below are its own, re-exported;
 - `driver`: what the drivers share (the folders checked first, the summary, the report);
 - `main`: `main_pipeline.py` and `main_pipeline_no_lidar.py` (`run_pipeline`);
-- `pictures`: `picture_localization.py` (`run_picture_localization`) and its steps 3 to 5.
+- `pictures`: `picture_localization.py` (`run_picture_localization`).
 
 The engine that runs a table's steps is `rdc.steps`. This package imports its tables only:
 importing it (or `rdc.pipelines.tables`, as the report does) imports no driver.

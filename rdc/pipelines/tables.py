@@ -1,7 +1,9 @@
 """The pipelines' step tables: the steps each of the three scripts runs, in their order.
 
-Data only. A row names its step's function by dotted path (`"rdc.lidar.step:run"`), which
-the engine (`rdc.steps`) imports when the step runs: this module imports no stage package
+Data only. A row names its step's function by dotted path
+(`"rdc.lidar.step:run_lidar_preparation"`: `rdc/<package>/step.py:run_<key>`, named as
+docs/architecture.md says), which the engine (`rdc.steps`) imports when the step runs: this
+module imports no stage package
 and none of the drivers (`rdc.pipelines.main`, `rdc.pipelines.pictures`), so that the
 report, `--show_steps` and a step looking up another step's marker can read it at no cost.
 
@@ -13,7 +15,7 @@ A pipeline has a name, recorded in the workspace when it runs (`StepRunner.pipel
 - `pictures`: `picture_localization.py`, new pictures added to a finished workspace
   (`PICTURE_LOCALIZATION_STEPS`), with markers of its own.
 
-A new step: its function in its stage package, its row here.
+A new step: its function in its stage package's `step.py`, its row here.
 """
 
 from __future__ import annotations
@@ -35,7 +37,7 @@ PIPELINE_STEPS: tuple[Step, ...] = (
         1,
         "lidar_preparation",
         "Lidar point cloud preparation",
-        "rdc.lidar.step:run",
+        "rdc.lidar.step:run_lidar_preparation",
         options=so.LidarStepOptions,
         reads_input=("Lidar",),
         kept_when_adding_videos=True,
@@ -64,7 +66,7 @@ PIPELINE_STEPS: tuple[Step, ...] = (
         4,
         "thorough_photogrammetry",
         "First thorough photogrammetry",
-        "rdc.sfm.thorough:run_thorough",
+        "rdc.sfm.step:run_thorough_photogrammetry",
         options=so.ThoroughStepOptions,
         kept_when_adding_videos=True,
         built_by="issue 6",
@@ -73,7 +75,7 @@ PIPELINE_STEPS: tuple[Step, ...] = (
         5,
         "georegistration",
         "Alignment of the photogrammetric reconstruction with GPS",
-        "rdc.sfm.thorough:run_georegistration",
+        "rdc.sfm.step:run_georegistration",
         options=so.GeoregistrationStepOptions,
         kept_when_adding_videos=True,
         built_by="issue 6",
@@ -82,7 +84,7 @@ PIPELINE_STEPS: tuple[Step, ...] = (
         6,
         "video_localization",
         "Video localization with respect to the reconstruction",
-        "rdc.sfm.localization:run_video_localization",
+        "rdc.sfm.step:run_video_localization",
         options=so.LocalizationStepOptions,
         substeps=(
             "Full video extraction",
@@ -97,7 +99,7 @@ PIPELINE_STEPS: tuple[Step, ...] = (
         7,
         "densification",
         "Full reconstruction point cloud densification",
-        "rdc.sfm.densify:run_densification",
+        "rdc.sfm.step:run_densification",
         options=so.DensificationStepOptions,
         built_by="issue 7",
     ),
@@ -105,7 +107,7 @@ PIPELINE_STEPS: tuple[Step, ...] = (
         8,
         "lidar_registration",
         "Alignment of the photogrammetric reconstruction with the lidar point cloud",
-        "rdc.lidar.registration:run_registration",
+        "rdc.lidar.step:run_lidar_registration",
         options=so.RegistrationStepOptions,
         kept_when_adding_videos=True,
         built_by="issue 7",
@@ -131,7 +133,7 @@ PIPELINE_STEPS: tuple[Step, ...] = (
         11,
         "conversion",
         "Dataset conversion, visualization and evaluation list",
-        "rdc.dataset.step:run",
+        "rdc.dataset.step:run_conversion",
         options=so.ConversionStepOptions,
         substeps=("Convert to the KITTI-like dataset", "Visualization video"),
         built_by="issue 8",
@@ -142,16 +144,14 @@ PIPELINE_STEPS: tuple[Step, ...] = (
 def _no_lidar_step(step: Step) -> Step:
     """`step` as `main_pipeline_no_lidar.py` runs it."""
     if step.number == 7:  # its cloud will be the ground truth (`--dense_fusion_stride`)
-        return dataclasses.replace(
-            step, implementation="rdc.sfm.densify:run_densification_as_ground_truth"
-        )
+        return dataclasses.replace(step, implementation="rdc.sfm.step:run_no_lidar_densification")
     if step.number != 8:
         return step
     return Step(
         8,
         "reconstruction_cloud",
         "Reconstruction point cloud cleaning, as the ground truth in place of a lidar scan",
-        "rdc.lidar.from_reconstruction:run",
+        "rdc.lidar.step:run_reconstruction_cloud",
         options=so.ReconstructionCloudStepOptions,
         substeps=(
             "Statistical outlier removal (--SOR) of the dense (CUDA) or sparse cloud",
@@ -176,7 +176,7 @@ PICTURE_LOCALIZATION_STEPS: tuple[Step, ...] = (
         1,
         "new_pictures",
         "New pictures preparation: copy, cameras, GPS, database rows, sky masks, features",
-        "rdc.media.new_pictures:run",
+        "rdc.media.step:run_new_pictures",
         options=so.NewPicturesStepOptions,
         reads_input=("Pictures",),
     ),
@@ -184,28 +184,28 @@ PICTURE_LOCALIZATION_STEPS: tuple[Step, ...] = (
         2,
         "registration",
         "Registration of the new pictures in the georeferenced model, bundle adjustment",
-        "rdc.sfm.new_pictures:run",
+        "rdc.sfm.step:run_new_pictures_registration",
         options=so.NewPicturesRegistrationStepOptions,
     ),
     Step(
         3,
         "occlusion_mesh",
         "Densification and occlusion mesh rebuilt with the new pictures (--rebuild_occlusion_mesh)",
-        "rdc.pipelines.pictures:run_rebuild",
+        "rdc.gt.step:run_new_pictures_occlusion_mesh",
         options=so.RebuildStepOptions,
     ),
     Step(
         4,
         "ground_truth",
         "Ground truth of the new pictures",
-        "rdc.pipelines.pictures:run_ground_truth",
+        "rdc.gt.step:run_new_pictures_ground_truth",
         options=so.PicturesGroundTruthStepOptions,
     ),
     Step(
         5,
         "conversion",
         "Conversion of the new pictures' folders into the dataset",
-        "rdc.pipelines.pictures:run_conversion",
+        "rdc.dataset.step:run_new_pictures_conversion",
         options=so.ConversionStepOptions,
     ),
 )
