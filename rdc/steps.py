@@ -6,13 +6,13 @@ this module knows none of the stage packages.
 A step is a function of a `Context` (options + layout). It writes its outputs
 through `rdc.fsutil.atomic_path`, so what is on disk is either complete or
 absent. When it returns, the runner records a *marker*,
-`Workspace/.rdc/steps/<NN>_<key>.json` (`rdc.layout.RunState`), holding the options the
-step depends on, a fingerprint of its inputs, a digest of the markers of the steps before
-it, the time taken and the outputs it reported. The marker is written atomically and
-removed before a step starts, so a step killed mid-way has no marker. A runner given its
-pipeline's name records that name, atomically too, in `Workspace/.rdc/pipeline.json` with
-the first marker it writes (or the first step it finds done): the report reads there
-which pipeline's steps the markers are of.
+`Workspace/.rdc/steps/<NN>_<key>.json` (`rdc.layout.RunState`, `rdc.markers.Marker`),
+holding the options the step depends on, a fingerprint of its inputs, a digest of the
+markers of the steps before it, the time taken and the outputs it reported. The marker is
+written atomically and removed before a step starts, so a step killed mid-way has no
+marker. A runner given its pipeline's name records that name, atomically too, in
+`Workspace/.rdc/pipeline.json` with the first marker it writes (or the first step it finds
+done): the report reads there which pipeline's steps the markers are of.
 
 With `--resume_work`, a step is skipped when its marker is there with the same
 options, the same inputs, the same earlier steps, and its outputs still exist;
@@ -26,7 +26,8 @@ them, so that a later `--resume_work` does not redo them because step 3 added vi
 Units done before are kept even though an earlier step changed (`UnitTracker.keep_done`):
 the videos already localized keep their models, ground truth and dataset.
 
-Implementations are named by dotted path (`"rdc.lidar.step:run"` in a table) and imported
+Implementations are named by dotted path (`"rdc.lidar.step:run_lidar_preparation"` in a
+table) and imported
 only when the step runs: `--show_steps` stays instant, and a stage that is not
 built yet has `None` and stops the run with a message saying so.
 """
@@ -134,6 +135,19 @@ class Step:
     @property
     def is_built(self) -> bool:
         return self.implementation is not None
+
+    @property
+    def function_path(self) -> str:
+        """Where the step's function is, from the repository's root
+        (`"rdc/sfm/step.py:run_thorough_photogrammetry"`); "" while it is not built."""
+        impl = self.implementation
+        if impl is None:
+            return ""
+        if callable(impl):
+            module_name, function_name = impl.__module__, impl.__qualname__
+        else:
+            module_name, _, function_name = impl.partition(":")
+        return f"{module_name.replace('.', '/')}.py:{function_name}"
 
     def resolve(self) -> StepFunction:
         impl = self.implementation
@@ -301,12 +315,15 @@ class StepRunner:
         return self.reports
 
 
-def format_steps(steps: Sequence[Step]) -> str:
-    """The `--show_steps` listing."""
+def format_steps(steps: Sequence[Step], *, functions: bool = False) -> str:
+    """The `--show_steps` listing; with `functions` (`--show_steps -v`), each step's key
+    (its marker's name) and where its function is (`Step.function_path`)."""
     lines = ["Steps:"]
     for step in steps:
         flag = "" if step.is_built else "   (not built yet)"
         lines.append(f"{step.number:>3}) {step.title}{flag}")
+        if functions:
+            lines.append(f"       {step.marker_name}: {step.function_path or '-'}")
         lines.extend(f"       {chr(ord('a') + i)}. {sub}" for i, sub in enumerate(step.substeps))
     return "\n".join(lines)
 

@@ -34,7 +34,7 @@ def open_run(options: PipelineOptions, steps: Sequence[Step], *, lidar: bool) ->
     """What every script does first: list the steps (None: nothing more to do) or check
     the folders, before any work."""
     if options.show_steps:
-        print(format_steps(steps))
+        print(format_steps(steps, functions=options.verbose > 0))
         return None
     setup_logging(-1 if options.quiet else options.verbose, options.log)
     layout = layout_of(options)
