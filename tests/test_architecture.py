@@ -144,7 +144,8 @@ def test_the_import_reader_sees_every_kind_of_import() -> None:
 
 def test_the_engine_knows_no_stage_package() -> None:
     """`rdc.steps` runs steps it is given: it imports none of the packages the steps or the
-    pipelines live in, and names none of their functions (`"rdc.lidar.step:run"`)."""
+    pipelines live in, and names none of their functions
+    (`"rdc.lidar.step:run_lidar_preparation"`)."""
     imported = sorted(m for m in imports("rdc.steps") if _within_any(m, STAGE_PACKAGES))
     assert imported == []
     path = modules()["rdc.steps"]
@@ -187,3 +188,88 @@ def test_only_the_scripts_import_the_drivers() -> None:
         if not _within_any(module, ("rdc.cli", "rdc.demo", *DRIVERS))
     }
     assert {module: found for module, found in callers.items() if found} == {}
+
+
+STEP_PACKAGES = ("rdc.media", "rdc.lidar", "rdc.sfm", "rdc.gt", "rdc.dataset")
+"""The stage packages whose `step.py` holds steps' functions."""
+
+
+def _may_import_the_engine(module: str) -> bool:
+    """The engine itself, the pipelines (`rdc.pipelines.*`) and the steps' adapters
+    (`rdc.<package>.step`)."""
+    return (
+        module == "rdc.steps"
+        or _within(module, "rdc.pipelines")
+        or any(module == f"{package}.step" for package in STEP_PACKAGES)
+    )
+
+
+def test_only_the_pipelines_and_the_steps_adapters_import_the_engine() -> None:
+    """A stage's library takes paths and options, never a `Context`: it does not import
+    `rdc.steps`, nor does the report or the ground (what they read of a run is in
+    `rdc.markers`)."""
+    importers = sorted(m for m in modules() if "rdc.steps" in imports(m))
+    assert [m for m in importers if not _may_import_the_engine(m)] == []
+    assert "rdc.steps" not in imports("rdc.markers")
+
+
+def _function_name(pipeline: str, key: str, implementation: str) -> str:
+    """What docs/architecture.md ("A step's code") names a step's function."""
+    from rdc.pipelines import PIPELINE_STEPS
+
+    if pipeline == "pictures":
+        return "run_" + (key if key.startswith("new_pictures") else f"new_pictures_{key}")
+    main = {step.key: step.implementation for step in PIPELINE_STEPS}
+    if pipeline == "no_lidar" and key in main and main[key] != implementation:
+        return f"run_no_lidar_{key}"
+    return f"run_{key}"
+
+
+def test_every_step_has_its_function_at_its_packages_step_py_named_for_its_key() -> None:
+    """Step N's code is found in one predictable place: `rdc/<package>/step.py:run_<key>`
+    (docs/architecture.md), a function that is there; and every `run_*` of a `step.py` is
+    a step's."""
+    from rdc.pipelines import PIPELINES
+
+    named: set[str] = set()
+    for pipeline in PIPELINES.values():
+        for step in pipeline.steps:
+            assert isinstance(step.implementation, str), (pipeline.name, step.number)
+            module, _, function = step.implementation.partition(":")
+            assert any(module == f"{package}.step" for package in STEP_PACKAGES), (
+                pipeline.name,
+                step.number,
+                step.implementation,
+            )
+            assert function == _function_name(pipeline.name, step.key, step.implementation), (
+                pipeline.name,
+                step.number,
+                step.implementation,
+            )
+            assert callable(step.resolve()), step.implementation
+            assert step.function_path == f"{module.replace('.', '/')}.py:{function}"
+            named.add(step.implementation)
+    defined = {
+        f"{package}.step:{node.name}"
+        for package in STEP_PACKAGES
+        for node in ast.parse(modules()[f"{package}.step"].read_text()).body
+        if isinstance(node, ast.FunctionDef) and node.name.startswith("run_")
+    }
+    assert defined == named
+
+
+def test_the_readme_names_every_steps_function() -> None:
+    """From the README's step table a newcomer finds step N's code: each step's
+    `rdc/<package>/step.py:run_<key>`, with a link to the file, or its function's name
+    beside a link to its `step.py`."""
+    from rdc.pipelines import MAIN, PIPELINES
+
+    readme = (ROOT / "README.md").read_text()
+    for step in MAIN.steps:
+        path = step.function_path.partition(":")[0]
+        assert f"[`{step.function_path}`]({path})" in readme, step.function_path
+    for pipeline in PIPELINES.values():
+        for step in pipeline.steps:
+            path, _, function = step.function_path.partition(":")
+            assert re.search(rf"[`:]{function}`", readme), step.function_path
+            assert f"({path})" in readme, step.function_path
