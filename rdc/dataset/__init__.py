@@ -5,7 +5,9 @@
 - `rdc.dataset.evaluation_list`: `test_files.txt`, `train_folders.txt`, `fpv.txt`
   (`construct_evaluation_metadata.py`).
 - `rdc.dataset.split`: SfmLearner-style training folders (`split_dataset.py`).
-- `rdc.dataset.step`: step 11 of the pipeline, all of the above for every video.
+- `rdc.dataset.conversion`: step 11's work, all of the above for every video (and
+  `picture_localization.py`'s step 5, for the new pictures' folders).
+- `rdc.dataset.step`: the steps' adapters, `run_conversion` and `run_new_pictures_conversion`.
 
 Formats: `docs/formats.md`, "Converted dataset".
 """

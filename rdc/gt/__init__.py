@@ -11,5 +11,10 @@ library code that runs on a CPU:
 - `occlusion_mesh`: Poisson occlusion mesh, trimmed where the lidar gives no support;
 - `splats`: ETH3D's splats for lidar points the mesh misses;
 - `raycast`, `spatial_index`, `ground_truth`: the ground-truth depth maps;
-- `step`: the pipeline's steps 9 (`run_occlusion_mesh`) and 10 (`run_ground_truth`).
+- `occluders`: step 9's work, the occlusion mesh and splats of a workspace, one function a
+  substep; `depth`: step 10's, every video's ground truth; `new_pictures`: that of
+  `picture_localization.py`'s new pictures;
+- `step`: the steps' adapters, 9 (`run_occlusion_mesh`), 10 (`run_ground_truth`) and
+  `picture_localization.py`'s 3 and 4 (`run_new_pictures_occlusion_mesh`,
+  `run_new_pictures_ground_truth`).
 """

@@ -13,7 +13,8 @@ Modules, by what they do:
 - `align_scans`: ICP alignment of the scans of a project (ETH3D ICPScanAligner's role).
 - `project_cloud`: a project merged into one PLY, with normals (NormalEstimator's role).
 - `neighbours`: chunked k-nearest-neighbour queries on a Morton-sorted cKDTree.
-- `prepare`: step 1 of the pipeline in one call; `step`: its adapter for the step runner.
+- `prepare`: step 1 of the pipeline in one call; `registration`: step 8.
+- `step`: the adapters of steps 1, 8 and the no-lidar step 8 for the step runner.
 - `from_reconstruction`: step 8 of `main_pipeline_no_lidar.py`, the reconstruction's cloud
   cleaned (SOR) in place of the lidar, with an identity registration.
 """

@@ -14,6 +14,7 @@
   (`add_video_to_db.py`); `model`: the inspection model of the metadata poses.
 - `extraction`: frames to `<stem>_<frame:05d>.jpg` with PyAV (or ffmpeg).
 - `sky`: sky masks (classical detector; `sky_network`: the torch network).
-- `videos`: `videos_to_colmap`, the whole of step 3; `step`: the pipeline steps
-  `run_pictures` (2) and `run_videos` (3).
+- `videos`: `videos_to_colmap`, the whole of step 3; `pictures.prepare_pictures`, step 2;
+  `new_pictures`, `picture_localization.py`'s step 1; `step`: their adapters
+  `run_pictures` (2), `run_videos` (3) and `run_new_pictures`.
 """

@@ -2,7 +2,7 @@
 
 A picture of `Input/Pictures` is new when its image name (`Individual_pictures/<folder>/
 <file>`, as step 2 names it) has no row in `scan_thorough.db`. The new pictures are
-prepared as step 2 prepares pictures (`rdc.media.step.run_pictures`): copied (RAW
+prepared as step 2 prepares pictures (`rdc.media.pictures.prepare_pictures`): copied (RAW
 developed) into `COLMAP_img_root/Individual_pictures`, their EXIF GPS converted to the
 world frame (the main run's `--system`, read from its step-2 marker, minus the
 workspace's centroid), one database row each with its pose prior, their rows added to

@@ -13,6 +13,8 @@ Each picture is decoded in full once, here, before it is copied: one that cannot
 truncated or corrupt file, a RAW file LibRaw cannot develop) is skipped, as COLMAP skips
 an image it cannot read, with a warning naming the input file; the caller decides whether
 enough remain (`SkippedPicture`, `write_skipped_list`).
+
+`prepare_pictures` is the whole of step 2 (its adapter: `rdc.media.step.run_pictures`).
 """
 
 from __future__ import annotations
