@@ -14,7 +14,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from rdc.synthetic.presets import FlightStyle, Preset, VideoSpec
-from rdc.synthetic.scene import Scene
+from rdc.synthetic.scene import Scene, Terrain
 
 logger = logging.getLogger(__name__)
 
@@ -33,6 +33,8 @@ class Flight:
     """(N, 3, 3) rotations."""
     centres: F64
     """(N, 3) camera centres, metres."""
+    path: VideoPath | None = None
+    """A video's flight at any time (`VideoPath.at`); None for other poses."""
 
 
 def look_at(centres: F64, targets: F64, roll_rad: F64 | float = 0.0) -> F64:
@@ -52,21 +54,40 @@ def look_at(centres: F64, targets: F64, roll_rad: F64 | float = 0.0) -> F64:
     return np.stack([x, y, forward], axis=1)
 
 
+@dataclass(frozen=True)
+class SmoothSignal:
+    """A smooth random signal of time: a sum of `k` sinusoids per dimension."""
+
+    periods: F64
+    """(k, dims) seconds."""
+    phases: F64
+    """(k, dims) radians."""
+    amps: F64
+    """(k, dims)."""
+
+    @classmethod
+    def draw(
+        cls, rng: np.random.Generator, sigma: float, period_s: tuple[float, float], dims: int
+    ) -> SmoothSignal:
+        """Random periods in `period_s`, phases and amplitudes: std about `sigma`."""
+        k = 4
+        periods = rng.uniform(*period_s, size=(k, dims))
+        phases = rng.uniform(0, 2 * np.pi, size=(k, dims))
+        amps = rng.uniform(0.5, 1.0, size=(k, dims))
+        amps *= sigma * np.sqrt(2.0) / np.sqrt((amps**2).sum(axis=0, keepdims=True))
+        return cls(periods, phases, amps)
+
+    def __call__(self, times_s: F64) -> F64:
+        """(N, dims) values at `times_s` (N,)."""
+        arg = 2 * np.pi * times_s[:, None, None] / self.periods[None] + self.phases[None]
+        return np.asarray((self.amps[None] * np.sin(arg)).sum(axis=1))
+
+
 def smooth_signal(
     rng: np.random.Generator, times_s: F64, sigma: float, period_s: tuple[float, float], dims: int
 ) -> F64:
     """A smooth random signal (N, dims): a sum of sinusoids of random periods, std about `sigma`."""
-    k = 4
-    periods = rng.uniform(*period_s, size=(k, dims))
-    phases = rng.uniform(0, 2 * np.pi, size=(k, dims))
-    amps = rng.uniform(0.5, 1.0, size=(k, dims))
-    amps *= sigma * np.sqrt(2.0) / np.sqrt((amps**2).sum(axis=0, keepdims=True))
-    arg = 2 * np.pi * times_s[:, None, None] / periods[None] + phases[None]
-    return np.asarray((amps[None] * np.sin(arg)).sum(axis=1))
-
-
-def _ground(scene: Scene, xy: F64) -> F64:
-    return scene.terrain.height(xy[..., 0], xy[..., 1])
+    return SmoothSignal.draw(rng, sigma, period_s, dims)(times_s)
 
 
 def _poi(scene: Scene, rng: np.random.Generator) -> F64:
@@ -74,24 +95,132 @@ def _poi(scene: Scene, rng: np.random.Generator) -> F64:
     return np.array(pois[int(rng.integers(len(pois)))], dtype=np.float64)
 
 
+SMOOTHING_FRAMES = 15
+"""A pass's altitude follows the ground averaged over +-15 frames (+-0.5 s at 30 fps)."""
+
+
+@dataclass(frozen=True)
+class _Orbit:
+    """An arc around `poi` at a constant angular rate, looking at it."""
+
+    poi: F64
+    radius: float
+    altitude: float
+    rate: float
+    """rad/s, signed."""
+    start_angle: float
+    duration_s: float
+    target_noise: SmoothSignal
+
+    def centres_targets(self, times: F64, frames: bool) -> tuple[F64, F64]:
+        angle = self.start_angle + self.rate * times
+        xy = self.poi[:2] + self.radius * np.column_stack([np.cos(angle), np.sin(angle)])
+        z = self.poi[2] + self.altitude + 1.5 * np.sin(times / self.duration_s * np.pi)
+        targets = np.tile(self.poi, (len(times), 1)) + self.target_noise(times)
+        return np.column_stack([xy, z]), targets
+
+
+@dataclass(frozen=True)
+class _Pass:
+    """A straight pass (with a smooth curve) at a height above the ground averaged over
+    +-`SMOOTHING_FRAMES`, looking ahead along the track."""
+
+    terrain: Terrain
+    fps: float
+    last_s: float
+    """The last frame's time: the ground average and the heading look no further."""
+    start: F64
+    direction: F64
+    speed: float
+    curve: SmoothSignal
+    altitude: float
+    ahead: float
+    target_noise: SmoothSignal
+
+    def _xy(self, times: F64) -> F64:
+        s = self.speed * times
+        return self.start + s[:, None] * self.direction + self.curve(times)
+
+    def _ground(self, xy: F64) -> F64:
+        return self.terrain.height(xy[..., 0], xy[..., 1])
+
+    def centres_targets(self, times: F64, frames: bool) -> tuple[F64, F64]:
+        xy = self._xy(times)
+        step = 1.0 / self.fps
+        if frames:  # every frame: a moving average and central differences over the frames
+            ground = self._ground(xy)
+            width = 2 * SMOOTHING_FRAMES + 1
+            z = np.convolve(
+                np.pad(ground, SMOOTHING_FRAMES, mode="edge"), np.ones(width) / width, "valid"
+            )
+            heading = np.gradient(xy, axis=0)
+        else:  # any time: the same over the times one frame step apart, clipped to the video
+            offsets = np.arange(-SMOOTHING_FRAMES, SMOOTHING_FRAMES + 1) * step
+            around = np.clip(times[:, None] + offsets, 0.0, self.last_s)
+            z = self._ground(self._xy(around.ravel())).reshape(around.shape).mean(axis=1)
+            inside = np.clip(times, 0.0, self.last_s)
+            after = self._xy(np.minimum(inside + step, self.last_s))
+            heading = after - self._xy(np.maximum(inside - step, 0.0))
+        centres = np.column_stack([xy, z + self.altitude])
+        heading /= np.linalg.norm(heading, axis=1, keepdims=True)
+        target_xy = xy + self.ahead * heading
+        targets = np.column_stack([target_xy, self._ground(target_xy)])
+        return centres, targets + self.target_noise(times)
+
+
+@dataclass(frozen=True)
+class VideoPath:
+    """A video's flight as a function of time (seconds from its first frame), scene frame.
+
+    `frames()` gives the poses at the frame times (`Flight`, the truth); `at(times)` the
+    same analytic flight at any time (a rolling shutter's rows, an exposure, a telemetry
+    clock off the video's), its ground average and heading taken over the same one frame
+    steps, so that the two agree at the frame times to rounding.
+    """
+
+    n: int
+    fps: float
+    wobble: SmoothSignal
+    roll: SmoothSignal
+    shape: _Orbit | _Pass
+
+    def frame_times(self) -> F64:
+        """(n,) seconds."""
+        return np.arange(self.n) / self.fps
+
+    def _poses(self, times: F64, frames: bool) -> tuple[F64, F64]:
+        centres, targets = self.shape.centres_targets(times, frames)
+        centres = centres + self.wobble(times)
+        roll = np.radians(self.roll(times)[:, 0])
+        return look_at(centres, targets, roll), centres
+
+    def frames(self) -> Flight:
+        """The poses of the `n` frames."""
+        rotations, centres = self._poses(self.frame_times(), frames=True)
+        return Flight(rotations, centres, self)
+
+    def at(self, times_s: F64) -> tuple[F64, F64]:
+        """`cam_from_world` (N, 3, 3) and centres (N, 3) at `times_s` (N,), any time."""
+        return self._poses(np.asarray(times_s, dtype=np.float64).reshape(-1), frames=False)
+
+
 def _draw_video_path(
     spec: VideoSpec, preset: Preset, scene: Scene, rng: np.random.Generator
 ) -> Flight:
     n = round(spec.duration_s * preset.fps)
-    times = np.arange(n) / preset.fps
     half = preset.site_m / 2
-    wobble = smooth_signal(rng, times, 0.4, (3.0, 9.0), 3)
+    wobble = SmoothSignal.draw(rng, 0.4, (3.0, 9.0), 3)
+    shape: _Orbit | _Pass
     if spec.style is FlightStyle.ORBIT:
         poi = _poi(scene, rng)
         radius = float(rng.uniform(0.18, 0.3) * preset.site_m)
         altitude = float(rng.uniform(10.0, 18.0))
         speed = float(rng.uniform(3.0, 5.0))
         start_angle = float(rng.uniform(0, 2 * np.pi))
-        angle = start_angle + rng.choice([-1.0, 1.0]) * speed / radius * times
-        xy = poi[:2] + radius * np.column_stack([np.cos(angle), np.sin(angle)])
-        z = poi[2] + altitude + 1.5 * np.sin(times / max(spec.duration_s, 1.0) * np.pi)
-        centres = np.column_stack([xy, z]) + wobble
-        targets = np.tile(poi, (n, 1)) + smooth_signal(rng, times, 1.0, (4.0, 12.0), 3)
+        rate = rng.choice([-1.0, 1.0]) * speed / radius
+        target_noise = SmoothSignal.draw(rng, 1.0, (4.0, 12.0), 3)
+        duration = max(spec.duration_s, 1.0)
+        shape = _Orbit(poi, radius, altitude, rate, start_angle, duration, target_noise)
     else:
         low = spec.style is FlightStyle.LOW_PASS
         heading = float(rng.uniform(0, 2 * np.pi))
@@ -100,22 +229,18 @@ def _draw_video_path(
         length = speed * spec.duration_s
         lateral = np.array([-direction[1], direction[0]]) * rng.uniform(-0.15, 0.15) * half
         start = -direction * length / 2 + lateral
-        s = speed * times
-        curve = smooth_signal(rng, times, 1.5, (8.0, 20.0), 2)
-        xy = start + s[:, None] * direction + curve
+        curve = SmoothSignal.draw(rng, 1.5, (8.0, 20.0), 2)
         altitude = float(rng.uniform(5.5, 8.5) if low else rng.uniform(18.0, 26.0))
-        ground = _ground(scene, xy)
-        z = np.convolve(np.pad(ground, 15, mode="edge"), np.ones(31) / 31, mode="valid") + altitude
-        centres = np.column_stack([xy, z]) + wobble
         pitch = np.radians(rng.uniform(18.0, 30.0) if low else rng.uniform(38.0, 52.0))
         ahead = altitude / np.tan(pitch)
-        heading_xy = np.gradient(xy, axis=0)
-        heading_xy /= np.linalg.norm(heading_xy, axis=1, keepdims=True)
-        target_xy = xy + ahead * heading_xy
-        targets = np.column_stack([target_xy, _ground(scene, target_xy)])
-        targets += smooth_signal(rng, times, 0.8, (4.0, 10.0), 3)
-    roll = np.radians(smooth_signal(rng, times, 1.5, (3.0, 8.0), 1)[:, 0])
-    return Flight(look_at(centres, targets, roll), centres)
+        target_noise = SmoothSignal.draw(rng, 0.8, (4.0, 10.0), 3)
+        last_s = (n - 1) / preset.fps
+        shape = _Pass(
+            scene.terrain, preset.fps, last_s, start, direction, speed, curve, altitude, ahead,
+            target_noise,
+        )  # fmt: skip
+    roll = SmoothSignal.draw(rng, 1.5, (3.0, 8.0), 1)
+    return VideoPath(n, preset.fps, wobble, roll, shape).frames()
 
 
 def _clearance_ok(path: Flight, cast: CastFunction) -> bool:
