@@ -234,3 +234,29 @@ class Renderer:
         rgb = np.clip(colour * 255.0 + 0.5, 0, 255).astype(np.uint8)
         shape = (camera.height, camera.width)
         return View(rgb=rgb.reshape(*shape, 3), depth_m=depth.reshape(shape))
+
+    def render_rows(
+        self, camera: SyntheticCamera, rotations: F64, centres: F64
+    ) -> tuple[F32, F32, F32]:
+        """Render `camera` with a pose per image row: `cam_from_world` (H, 3, 3) and centres
+        (H, 3), mesh frame (a rolling shutter's rows, each at its time).
+
+        Returns the colour (H*W, 3) before quantization (0..1, albedo times light), the
+        z-depth (H*W,) and the rays' world directions (H*W, 3, z-depth 1), row-major.
+        """
+        rays, norms = self.camera_rays(camera)
+        h, w = camera.height, camera.width
+        r = np.asarray(rotations, dtype=np.float32)
+        # world direction = R^T @ ray for each row's R
+        directions = np.matmul(rays.reshape(h, w, 3), r).reshape(-1, 3)
+        origins = np.repeat(np.asarray(centres, dtype=np.float32), w, axis=0)
+        prim, depth = self.caster.cast(origins, directions)
+        hit = prim >= 0
+        colour = np.empty((len(prim), 3), dtype=np.float32)
+        colour[~hit] = sky(directions[~hit])
+        idx = np.flatnonzero(hit)
+        d = directions[idx]
+        points = origins[idx] + depth[idx, None] * d
+        footprint = depth[idx] * np.float32(1.0 / camera.focal_px)
+        colour[idx] = self.surface_colour(prim[idx], points, d, footprint, norms[idx])
+        return colour, depth, directions

@@ -21,6 +21,7 @@ from numpy.typing import NDArray
 from PIL import Image
 
 from rdc.synthetic.cameras import SyntheticCamera
+from rdc.synthetic.capture import FrameExposure, render_exposed
 from rdc.synthetic.mesh import Mesh
 from rdc.synthetic.render import Renderer
 from rdc.synthetic.texture import TextureBank
@@ -49,6 +50,8 @@ class RenderJob:
     jpeg_quality: int = 93
     exif: bytes = b""
     return_rgb: bool = True
+    exposure: FrameExposure | None = None
+    """A real capture's frame (`rdc.synthetic.capture`): rendered by `WorkerPool.exposed`."""
 
 
 def _init_worker() -> None:
@@ -69,6 +72,14 @@ def _run_frame(job: RenderJob) -> NDArray[np.uint8] | None:
             job.jpeg_path, format="JPEG", quality=job.jpeg_quality, exif=job.exif
         )
     return view.rgb if job.return_rgb else None
+
+
+def _run_exposed(job: RenderJob) -> tuple[NDArray[np.uint8], int]:
+    assert job.exposure is not None
+    rgb, depth, samples = render_exposed(_renderer(), job.camera, job.exposure)
+    if job.depth_path is not None:
+        np.save(job.depth_path, depth)
+    return rgb, samples
 
 
 def _run_cast(args: tuple[F64, F32]) -> tuple[NDArray[np.int32], F32]:
@@ -146,6 +157,14 @@ class WorkerPool:
             yield from map(_run_frame, jobs)
         else:
             yield from self._pool.imap(_run_frame, jobs, chunksize=2)
+
+    def exposed(self, jobs: Iterable[RenderJob]) -> Iterator[tuple[NDArray[np.uint8], int]]:
+        """Run jobs of real-capture frames (`RenderJob.exposure`); yield their images and
+        blur sub-sample counts in the jobs' order."""
+        if self._pool is None:
+            yield from map(_run_exposed, jobs)
+        else:
+            yield from self._pool.imap(_run_exposed, jobs, chunksize=2)
 
     def cast(self, origins: F64, directions: F64) -> F32:
         """Hit distances (inf when missed) of rays from `origins` ((3,) or (N, 3))."""
