@@ -18,6 +18,7 @@ DIR/truth/
   <stem>/<stem>_<frame:05d>.npy  float32 z-depth, metres, inf on sky, full resolution
                                (not for the no_groundtruth video)
   <stem>/cam_from_world.txt    `frame qw qx qy qz tx ty tz`, world frame
+  <stem>/capture.txt           a real capture only: `frame time_s gain_r gain_g gain_b samples`
   pictures.txt                 `<path under Input/Pictures> qw qx qy qz tx ty tz`, world frame
   mesh.ply                     the scene's triangles, world frame (float32), face `material`
   lidar/<scan>_outliers.npy    int64 indices (LAS point order) of the simulated outliers
@@ -29,7 +30,8 @@ holds, besides `system` and `centroid`:
 
 - `videos[stem]`: `path` and `metadata` (relative to `Input`), `camera_model`,
   `camera_params`, `width`, `height`, `fps`, `frames`, `depth` (truth depth
-  written), `no_groundtruth`, `style`;
+  written), `no_groundtruth`, `style`; with a real capture, `capture` (`readout_s`,
+  `exposure_s`, the video's `telemetry_offset_s` and `altitude_bias_m`);
 - `pictures[folder]`: the leaf folder's camera (`camera_model`, `camera_params`,
   `width`, `height`) and `images`;
 - `lidar[k]`: `path`, `points`, `outliers` (file) and `outlier_count`,
@@ -40,6 +42,8 @@ holds, besides `system` and `centroid`:
   registers scan 2 onto scan 1 should recover `true_from_written_world`;
 - `noise`: the sigmas of GPS (metres), attitude (degrees), lidar range (metres)
   and the lidar outlier rate;
+- `capture`: a real capture's settings (`rdc.synthetic.capture.Capture`), absent for the
+  ideal one;
 - `preset`, `seed`, `site_m`, `world_from_scene_translation` (internal frame).
 
 `python -m rdc.cli.synthetic_evaluate --truth DIR/truth --dataset CONVERTED` scores a
@@ -54,6 +58,7 @@ from typing import TYPE_CHECKING, Any
 if TYPE_CHECKING:
     from pathlib import Path
 
+    from rdc.synthetic.capture import Capture
     from rdc.synthetic.presets import Preset
     from rdc.synthetic.telemetry import SrtFocal
 
@@ -69,6 +74,7 @@ def generate(
     overwrite: bool = False,
     telemetry: str = "csv",
     srt_focal: SrtFocal | None = None,
+    capture: Capture | None = None,
 ) -> Path:
     """See `rdc.synthetic.generate.generate`."""
     from rdc.synthetic.generate import generate as _generate
@@ -82,6 +88,7 @@ def generate(
         overwrite=overwrite,
         telemetry=telemetry,
         srt_focal=srt_focal or SrtFocal(),
+        capture=capture,
     )
 
 

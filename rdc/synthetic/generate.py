@@ -20,6 +20,7 @@ from rdc.frames import translation_from_centre
 from rdc.fsutil import atomic_path
 from rdc.synthetic import truth as truth_files
 from rdc.synthetic.cameras import SyntheticCamera, picture_camera, video_camera
+from rdc.synthetic.capture import Capture, FrameExposure, VideoCapture
 from rdc.synthetic.lidar import LidarScan, ScanPlan, las_centroid, simulate_scan, write_las
 from rdc.synthetic.pictures import exif_bytes, system_to_wgs84
 from rdc.synthetic.presets import Preset, VideoSpec, get_preset
@@ -77,6 +78,7 @@ def generate(
     overwrite: bool = False,
     telemetry: str = "csv",
     srt_focal: SrtFocal = EXACT_SRT_FOCAL,
+    capture: Capture | None = None,
 ) -> Path:
     """Write the scene of `preset` and `seed` into `out_dir` (`Input/` and `truth/`).
 
@@ -88,13 +90,18 @@ def generate(
     track in each MP4), `srt` (a DJI per-frame SRT sidecar, positions only) or `mixed`
     (the videos take Parrot, DJI 1 Hz SRT with gimbal angles, DJI per-frame SRT and CSV
     in turn). `srt_focal` says how a per-frame SRT writes its `focal_len`: by which 35 mm
-    convention and how far off, as real drones write it (`SrtFocal`).
+    convention and how far off, as real drones write it (`SrtFocal`). `capture` says how
+    the videos are captured (`rdc.synthetic.capture.Capture`: rolling shutter, motion
+    blur, exposure drift, telemetry clock offset, altitude bias); the ideal one by default,
+    whose output is the same, bit for bit, as without one.
     """
     out = Path(out_dir)
     p = get_preset(preset) if isinstance(preset, str) else preset
+    capture = capture or Capture.ideal()
     if telemetry not in TELEMETRY:
         raise RdcError(f"unknown telemetry {telemetry!r}", fix=f"use one of {', '.join(TELEMETRY)}")
-    if _already_there(out, p, seed, overwrite, telemetry, srt_focal):
+    biased = _check_capture(p, capture)
+    if _already_there(out, p, seed, overwrite, telemetry, srt_focal, capture):
         logger.info("%s already holds the %s scene of seed %d; nothing to do", out, p.name, seed)
         return out
     started = time.perf_counter()
@@ -111,7 +118,17 @@ def generate(
         kinds = _telemetry_kinds(p, telemetry)
         for spec in p.videos:
             videos_info[spec.stem] = _write_video(
-                tmp, p, seed, spec, scene, pool, frames, kinds.get(spec.stem, "csv"), srt_focal
+                tmp,
+                p,
+                seed,
+                spec,
+                scene,
+                pool,
+                frames,
+                kinds.get(spec.stem, "csv"),
+                srt_focal,
+                capture,
+                capture.altitude_bias_m if spec.stem == biased else 0.0,
             )
         truth_files.write_mesh_ply(
             tmp / "truth" / truth_files.MESH_PLY,
@@ -140,6 +157,8 @@ def generate(
                 "lidar_outlier_rate": p.outlier_rate,
             },
         }
+        if not capture.is_ideal:  # the ideal capture's scene.json is as without one
+            summary["capture"] = capture.to_json()
         (tmp / "truth" / truth_files.SCENE_JSON).write_text(json.dumps(summary, indent=2) + "\n")
     logger.info(
         "%s scene (seed %d) written to %s in %.1f s",
@@ -149,6 +168,28 @@ def generate(
         time.perf_counter() - started,
     )
     return out
+
+
+def _check_capture(preset: Preset, capture: Capture) -> str | None:
+    """The stem of the video whose altitude `capture` biases (None without telemetry);
+    `RdcError` when the capture does not fit the preset."""
+    step = 1.0 / preset.fps
+    for name in ("readout_s", "exposure_s"):
+        if getattr(capture, name) > step:
+            raise RdcError(
+                f"a {name.removesuffix('_s')} of {getattr(capture, name)} s is longer than "
+                f"a frame at {preset.fps} fps",
+                fix=f"give at most {step:.4f} s",
+            )
+    with_metadata = [spec.stem for spec in preset.videos if spec.metadata]
+    if capture.altitude_bias_video is None:
+        return with_metadata[0] if with_metadata else None
+    if capture.altitude_bias_video not in with_metadata:
+        raise RdcError(
+            f"no video {capture.altitude_bias_video!r} with telemetry in the {preset.name} preset",
+            fix=f"choose one of {', '.join(with_metadata) or '(none)'}",
+        )
+    return capture.altitude_bias_video
 
 
 def _telemetry_kinds(preset: Preset, telemetry: str) -> dict[str, str]:
@@ -166,27 +207,33 @@ def _already_there(
     overwrite: bool,
     telemetry: str = "csv",
     srt_focal: SrtFocal = EXACT_SRT_FOCAL,
+    capture: Capture | None = None,
 ) -> bool:
+    capture = capture or Capture.ideal()
     scene_json = out / "truth" / truth_files.SCENE_JSON
     if scene_json.is_file():
         try:
             info = json.loads(scene_json.read_text())
         except json.JSONDecodeError:
             info = {}
+        there = info.get("capture")
+        there_capture = _capture_of(there) if isinstance(there, dict) else Capture.ideal()
         same = (
             info.get("format"),
             info.get("preset"),
             info.get("seed"),
             info.get("telemetry", "csv"),
             info.get("srt_focal", EXACT_SRT_FOCAL.to_json()),
-        ) == (FORMAT, preset.name, seed, telemetry, srt_focal.to_json())
+            there_capture,
+        ) == (FORMAT, preset.name, seed, telemetry, srt_focal.to_json(), capture)
         if same and not overwrite:
             return True
         if not overwrite:
             raise RdcError(
                 f"holds another synthetic scene ({info.get('preset')}, seed {info.get('seed')}, "
                 f"telemetry {info.get('telemetry', 'csv')}, "
-                f"SRT focal length {info.get('srt_focal', EXACT_SRT_FOCAL.to_json())})",
+                f"SRT focal length {info.get('srt_focal', EXACT_SRT_FOCAL.to_json())}, "
+                f"{'capture ' + str(there) if there else 'ideal capture'})",
                 path=out,
                 fix="pass --overwrite to replace it, or choose another --out",
             )
@@ -198,6 +245,14 @@ def _already_there(
             fix="choose an empty or new --out folder (or --overwrite to replace it)",
         )
     return False
+
+
+def _capture_of(data: dict[str, Any]) -> Capture | None:
+    """The `Capture` of scene.json's `capture` (None: unreadable)."""
+    try:
+        return Capture.from_json(data)
+    except (TypeError, ValueError):
+        return None
 
 
 def _scan_plans(preset: Preset) -> list[ScanPlan]:
@@ -353,8 +408,11 @@ def _write_video(
     frames: _Frames,
     telemetry: str = "csv",
     srt_focal: SrtFocal = EXACT_SRT_FOCAL,
+    capture: Capture | None = None,
+    altitude_bias_m: float = 0.0,
 ) -> dict[str, Any]:
     started = time.perf_counter()
+    capture = capture or Capture.ideal()
     rng = rng_for(seed, "video", spec.stem)
     camera: SyntheticCamera = video_camera(
         preset.video_size, preset.video_hfov_deg, spec.focal_scale
@@ -364,7 +422,14 @@ def _write_video(
         return pool.cast(origins, directions)
 
     flight = video_path(spec, preset, scene, rng, cast)
+    assert flight.path is not None
     n = len(flight.centres)
+    times_s = flight.path.frame_times()
+    drawn = (
+        None
+        if capture.is_ideal
+        else VideoCapture.draw(capture, rng_for(seed, "capture", spec.stem))
+    )
     relative = (
         f"Videos/no_groundtruth/{spec.stem}.mp4"
         if spec.no_groundtruth
@@ -375,6 +440,7 @@ def _write_video(
     truth_dir = root / "truth" / spec.stem
     truth_dir.mkdir()
     with_depth = not spec.no_groundtruth
+    gains = np.ones((n, 3)) if drawn is None else drawn.gains(capture, times_s)
     jobs = [
         RenderJob(
             camera,
@@ -383,17 +449,35 @@ def _write_video(
             depth_path=str(truth_dir / f"{truth_files.frame_stem(spec.stem, i + 1)}.npy")
             if with_depth
             else None,
+            exposure=None
+            if capture.renders_ideal
+            else FrameExposure(
+                flight.path,
+                float(times_s[i]),
+                capture.readout_s,
+                capture.exposure_s,
+                (float(gains[i, 0]), float(gains[i, 1]), float(gains[i, 2])),
+            ),
         )
         for i in range(n)
     ]
+    samples: list[int] = []
     writer = SceneVideoWriter(video_file, camera.width, camera.height, preset.fps, preset.crf)
     try:
         with tqdm(total=n, desc=spec.stem, unit="frame", disable=None) as progress:
             for start in range(0, n, BATCH_FRAMES):
-                for rgb in pool.frames(jobs[start : start + BATCH_FRAMES]):
-                    assert rgb is not None
-                    writer.write(rgb)
-                    progress.update()
+                batch = jobs[start : start + BATCH_FRAMES]
+                if capture.renders_ideal:
+                    for rgb in pool.frames(batch):
+                        assert rgb is not None
+                        writer.write(rgb)
+                        samples.append(1)
+                        progress.update()
+                else:
+                    for rgb, k in pool.exposed(batch):
+                        writer.write(rgb)
+                        samples.append(k)
+                        progress.update()
     finally:
         writer.close()
     decoded = count_decoded_frames(video_file)
@@ -406,12 +490,21 @@ def _write_video(
         flight.cam_from_world,
         translation_from_centre(flight.cam_from_world, centres_world),
     )
+    offset_s = 0.0 if drawn is None else drawn.telemetry_offset_s
     metadata = None
     if spec.metadata:
+        # The telemetry of frame i, stamped t_i, holds the drone's state at t_i + offset.
+        seen_r, seen_centres = flight.cam_from_world, flight.centres
+        if offset_s != 0.0:
+            seen_r, seen_centres = flight.path.at(times_s + offset_s)
+        true_system = seen_centres + frames.world_from_scene + frames.centroid
+        measured = true_system
+        if altitude_bias_m != 0.0:
+            measured = true_system + np.array([0.0, 0.0, altitude_bias_m])
         rows = metadata_rows(
             camera,
-            flight.cam_from_world,
-            centres_world + frames.centroid,
+            seen_r,
+            measured,
             preset.fps,
             preset.gps_noise_m,
             preset.orientation_noise_deg,
@@ -423,11 +516,10 @@ def _write_video(
             telemetry,
             rows,
             camera,
-            centres_world + frames.centroid,
+            true_system,
             srt_focal,
         )
-    logger.info("video %s: %d frames in %.1f s", spec.stem, n, time.perf_counter() - started)
-    return {
+    info: dict[str, Any] = {
         "path": relative,
         "metadata": metadata,
         "telemetry": telemetry if spec.metadata else None,
@@ -438,6 +530,25 @@ def _write_video(
         "frames": n,
         **camera.to_json(),
     }
+    if drawn is not None:
+        truth_files.write_capture_frames(
+            truth_dir / truth_files.CAPTURE_TXT, times_s, gains, samples
+        )
+        info["capture"] = {
+            "readout_s": capture.readout_s,
+            "exposure_s": capture.exposure_s,
+            "telemetry_offset_s": offset_s if spec.metadata else None,
+            "altitude_bias_m": altitude_bias_m,
+            "frames": truth_files.CAPTURE_TXT,
+        }
+    logger.info(
+        "video %s: %d frames in %.1f s%s",
+        spec.stem,
+        n,
+        time.perf_counter() - started,
+        "" if capture.renders_ideal else f" (motion blur: {np.mean(samples):.1f} samples a frame)",
+    )
+    return info
 
 
 def _write_telemetry(

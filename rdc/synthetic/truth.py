@@ -21,6 +21,7 @@ SCENE_JSON = "scene.json"
 MESH_PLY = "mesh.ply"
 PICTURES_TXT = "pictures.txt"
 POSES_TXT = "cam_from_world.txt"
+CAPTURE_TXT = "capture.txt"
 
 
 def frame_stem(stem: str, frame: int) -> str:
@@ -35,6 +36,15 @@ def write_poses(path: Path, names: list[str], cam_from_world_r: F64, cam_from_wo
     for name, qi, ti in zip(names, q, cam_from_world_t, strict=True):
         values = " ".join(repr(float(v)) for v in (*qi, *ti))
         lines.append(f"{name} {values}\n")
+    path.write_text("".join(lines))
+
+
+def write_capture_frames(path: Path, times_s: F64, gains: F64, samples: list[int]) -> None:
+    """A real capture's frames (`rdc.synthetic.capture`): `frame time_s gain_r gain_g gain_b
+    samples` (the frame's time, its red, green and blue gains, its blur's sub-samples)."""
+    lines = ["# frame time_s gain_r gain_g gain_b samples\n"]
+    for i, (t, g, k) in enumerate(zip(times_s, gains, samples, strict=True)):
+        lines.append(f"{i + 1} {float(t)!r} {float(g[0])!r} {float(g[1])!r} {float(g[2])!r} {k}\n")
     path.write_text("".join(lines))
 
 
