@@ -10,17 +10,43 @@ from pathlib import Path
 
 from rdc.cli import entry_point, run
 from rdc.logs import setup_logging
+from rdc.option_rules import CheckedParser, Number, Rule
+from rdc.synthetic.capture import CAPTURES, Capture
 from rdc.synthetic.presets import PRESETS
 
 logger = logging.getLogger("rdc.synthetic")
 
+RULES: dict[str, Rule] = {
+    "readout_s": Number(minimum=0.0, maximum=0.1),
+    "exposure_s": Number(minimum=0.0, maximum=0.1),
+    "exposure_drift": Number(minimum=0.0, maximum=0.5),
+    "white_balance_drift": Number(minimum=0.0, maximum=0.5),
+    "telemetry_offset_s": Number(minimum=-5.0, maximum=5.0),
+    "altitude_bias_m": Number(minimum=-100.0, maximum=100.0),
+}
+"""What the capture options' values may be (`rdc.option_rules`), checked when parsed (the
+bounds of `rdc.synthetic.capture.Capture`; a readout or an exposure longer than a frame is
+refused when the scene's frame rate is known)."""
+
+CAPTURE_OPTIONS = (
+    "readout_s",
+    "exposure_s",
+    "exposure_drift",
+    "white_balance_drift",
+    "telemetry_offset_s",
+    "altitude_bias_m",
+    "altitude_bias_video",
+)
+"""The options that override a field of `--capture` (`Capture`'s fields, same names)."""
+
 
 def build_parser() -> argparse.ArgumentParser:
     """The command line of the generator."""
-    parser = argparse.ArgumentParser(
+    parser = CheckedParser(
         prog="python -m rdc.cli.synthetic",
         description="Generate a synthetic scene: DIR/Input (lidar, pictures, videos with "
         "metadata) and DIR/truth (poses and depth of every video frame).",
+        rules=RULES,
     )
     parser.add_argument(
         "--preset",
@@ -68,6 +94,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="a per-frame SRT's focal_len off by this share (0.05: 5 %% long), as a drone's "
         "nominal lens value is",
     )
+    add_capture_options(parser)
     parser.add_argument(
         "-v",
         "--verbose",
@@ -77,6 +104,80 @@ def build_parser() -> argparse.ArgumentParser:
     )
     parser.add_argument("--log", type=Path, default=None, help="also log everything to this file")
     return parser
+
+
+def add_capture_options(parser: argparse.ArgumentParser) -> None:
+    """`--capture` and the options that override its fields (docs/synthetic.md, "Real
+    captures")."""
+    group = parser.add_argument_group(
+        "Capture", "how the videos are captured: the ideal camera, or a real one's effects"
+    )
+    group.add_argument(
+        "--capture",
+        choices=sorted(CAPTURES),
+        default="ideal",
+        help="ideal (the default: every row at the frame's time, no blur, constant exposure, "
+        "exact telemetry clock and altitude) or real (a DJI-class 4K drone's: 30 ms "
+        "rolling-shutter readout, 1/100 s exposure, +-18 %% exposure and +-3 %% white-balance "
+        "drift, telemetry 0.12-0.20 s late, 4 m altitude bias on one video); the options "
+        "below override one effect",
+    )
+    group.add_argument(
+        "--readout_s",
+        type=float,
+        default=None,
+        metavar="S",
+        help="rolling-shutter readout time, top row to bottom row, seconds (0: global shutter)",
+    )
+    group.add_argument(
+        "--exposure_s",
+        type=float,
+        default=None,
+        metavar="S",
+        help="exposure time, seconds: motion blur over it (0: none)",
+    )
+    group.add_argument(
+        "--exposure_drift",
+        type=float,
+        default=None,
+        metavar="A",
+        help="amplitude of the slow exposure gain drift (0.18: within +-18 %%)",
+    )
+    group.add_argument(
+        "--white_balance_drift",
+        type=float,
+        default=None,
+        metavar="A",
+        help="amplitude of the slow red and blue gain drift against green",
+    )
+    group.add_argument(
+        "--telemetry_offset_s",
+        type=float,
+        default=None,
+        metavar="S",
+        help="the telemetry's clock this late on the video's (every video; the telemetry of a "
+        "frame holds the state S seconds after it)",
+    )
+    group.add_argument(
+        "--altitude_bias_m",
+        type=float,
+        default=None,
+        metavar="M",
+        help="added to the telemetry altitude of one video (metres)",
+    )
+    group.add_argument(
+        "--altitude_bias_video",
+        default=None,
+        metavar="STEM",
+        help="the video whose altitude is biased (default: the first with telemetry)",
+    )
+
+
+def capture_from_args(args: argparse.Namespace) -> Capture:
+    """The `Capture` of `--capture` with the overrides given."""
+    return CAPTURES[args.capture].with_overrides(
+        **{name: getattr(args, name) for name in CAPTURE_OPTIONS}
+    )
 
 
 @entry_point
@@ -97,6 +198,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         overwrite=args.overwrite,
         telemetry=args.telemetry,
         srt_focal=SrtFocal(args.srt_focal_convention, args.srt_focal_error),
+        capture=capture_from_args(args),
     )
     if args.preview is not None:
         write_preview(out, args.preview)
