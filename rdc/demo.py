@@ -111,12 +111,15 @@ def run_demo(
     seed: int = 0,
     telemetry: str = "csv",
     srt_focal: SrtFocal | None = None,
+    capture: str = "ideal",
 ) -> DemoResult:
     """Generate the scene (once), run the pipeline on it, score it; see the module docstring.
     `srt_focal`: how the scene's per-frame SRT files write their focal length
-    (`rdc.synthetic.telemetry.SrtFocal`; exact by default)."""
+    (`rdc.synthetic.telemetry.SrtFocal`; exact by default); `capture`: how its videos are
+    captured (`rdc.synthetic.capture.CAPTURES`: `ideal` or `real`)."""
     from rdc.pipelines.main import run_pipeline
     from rdc.sfm.profile import cpu_seconds
+    from rdc.synthetic.capture import CAPTURES
     from rdc.synthetic.evaluate import evaluate
     from rdc.synthetic.generate import generate
     from rdc.synthetic.telemetry import EXACT_SRT_FOCAL
@@ -124,9 +127,15 @@ def run_demo(
     folders = DemoFolders(Path(root).resolve())
     options = demo_options(base or PipelineOptions(), folders)
     started = time.perf_counter()
-    print(f"demo: the {preset} synthetic scene (seed {seed}) in {folders.scene}", flush=True)
+    how = "" if capture == "ideal" else f", {capture} capture"
+    print(f"demo: the {preset} synthetic scene (seed {seed}{how}) in {folders.scene}", flush=True)
     generate(
-        folders.scene, preset, seed, telemetry=telemetry, srt_focal=srt_focal or EXACT_SRT_FOCAL
+        folders.scene,
+        preset,
+        seed,
+        telemetry=telemetry,
+        srt_focal=srt_focal or EXACT_SRT_FOCAL,
+        capture=CAPTURES[capture],
     )
     generation_s = time.perf_counter() - started
 
@@ -136,6 +145,7 @@ def run_demo(
 
     scores = evaluate(folders.truth, folders.converted_output / "dataset")
     scores["preset"], scores["seed"], scores["telemetry"] = preset, seed, telemetry
+    scores["capture"] = capture
     folders.scores.write_text(json.dumps(scores, indent=2) + "\n")
     from rdc.pipelines.driver import layout_of
     from rdc.report import write_report_safely
@@ -159,16 +169,21 @@ def format_scores(scores: dict[str, Any]) -> str:
     rows = [*scores["videos"].items(), ("overall", scores["overall"])]
     header = (
         f"{'':<22} {'localized':>11} {'with depth':>11} {'density':>8} {'median':>8} "
-        f"{'outliers':>9} {'ATE':>9}"
+        f"{'outliers':>9} {'ATE':>9} {'scale':>8}"
     )
-    lines = ["", "Scores against the truth (depth: |rel| error; outliers: > 5 % off):", header]
+    lines = [
+        "",
+        "Scores against the truth (depth: |rel| error; outliers: > 5 % off; scale: the "
+        "trajectory's |scale - 1|):",
+        header,
+    ]
     for name, m in rows:
         localized = f"{m['frames_localized']}/{m['frames_in_truth']}"
         with_depth = f"{m['frames_with_depth']}/{m['frames_in_truth']}"
         lines.append(
             f"{name:<22} {localized:>11} {with_depth:>11} {_percent(m['density']):>8} "
             f"{_percent(m['abs_rel_median']):>8} {_percent(m['outlier_rate']):>9} "
-            f"{_number(m['ate_rmse_m'], 'm'):>9}"
+            f"{_number(m['ate_rmse_m'], 'm'):>9} {_percent(m.get('scale_error')):>8}"
         )
     return "\n".join(lines)
 

@@ -48,6 +48,14 @@ def build_parser() -> argparse.ArgumentParser:
         "tracks, DJI SRT sidecars (positions only), or a mix (`python -m rdc.cli.synthetic "
         "--telemetry`).",
     )
+    demo.add_argument(
+        "--demo_capture",
+        choices=("ideal", "real"),
+        default="ideal",
+        help="How the demo's videos are captured: ideal, or as a real drone does (rolling "
+        "shutter, motion blur, exposure and white-balance drift, telemetry clock offset, "
+        "altitude bias; `python -m rdc.cli.synthetic --capture`, docs/synthetic.md).",
+    )
     return parser
 
 
@@ -64,6 +72,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             preset=args.demo_preset,
             seed=args.demo_seed,
             telemetry=args.demo_telemetry,
+            capture=args.demo_capture,
         )
         return 0
     run_pipeline(options, lidar=True)
