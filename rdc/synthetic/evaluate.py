@@ -19,9 +19,11 @@ compared with the truth downscaled the same way (block minimum of finite values)
 Pose metrics from `poses.txt` (`first_cam_from_cam_i`): the camera centres are
 aligned to the true ones by a similarity (Umeyama): `ate_rmse_m` (metres of the
 truth), `scale` (applied to the dataset's positions to match the truth, 1 for a
-metric trajectory); the orientations by the rotation that best maps the first
+metric trajectory) and `scale_error` = |scale - 1| (the share by which the trajectory is
+too long or too short); the orientations by the rotation that best maps the first
 camera's frame to the world: `rotation_error_median_deg`. "overall" pools the
-pixels and frames of every video (`scale`: the median of the videos'). A truth
+pixels and frames of every video (`scale`: the median of the videos', `scale_error`: the
+median of the videos' scale errors, `scale_error_max` the largest). A truth
 video with depth that has no folder in the dataset is listed in
 `missing_videos`, reported under its stem, and counts as empty in "overall".
 """
@@ -170,13 +172,26 @@ def pose_errors(true_r: F64, true_t: F64, first_cam_from_cam: F64) -> PoseErrors
     return PoseErrors(((aligned - true_centres) ** 2).sum(axis=1), rotation, sim.scale)
 
 
+def _scale_error(scale: float | None) -> float | None:
+    return None if scale is None else abs(float(scale) - 1.0)
+
+
 def _pose_metrics(errors: PoseErrors | None, scale: float | None = None) -> dict[str, Any]:
+    """`ate_rmse_m`, `rotation_error_median_deg`, `scale` (`scale` when given, else the
+    alignment's) and `scale_error` (|scale - 1|)."""
     if errors is None:
-        return {"ate_rmse_m": None, "rotation_error_median_deg": None, "scale": scale}
+        return {
+            "ate_rmse_m": None,
+            "rotation_error_median_deg": None,
+            "scale": scale,
+            "scale_error": _scale_error(scale),
+        }
+    scale = errors.scale if scale is None else scale
     return {
         "ate_rmse_m": float(np.sqrt(errors.centre_sq_m2.mean())),
         "rotation_error_median_deg": float(np.median(errors.rotation_deg)),
-        "scale": errors.scale if scale is None else scale,
+        "scale": scale,
+        "scale_error": _scale_error(scale),
     }
 
 
@@ -326,6 +341,9 @@ def evaluate(truth_dir: Path | str, dataset_dir: Path | str) -> dict[str, Any]:
         **total.metrics(),
         **_pose_metrics(overall_poses, float(np.median(scales)) if scales else None),
     }
+    scale_errors = [abs(s - 1.0) for s in scales]
+    overall["scale_error"] = float(np.median(scale_errors)) if scale_errors else None
+    overall["scale_error_max"] = max(scale_errors) if scale_errors else None
     return {
         "truth": str(truth_dir),
         "dataset": str(dataset_dir),
