@@ -127,5 +127,8 @@ def test_scores_are_printed_per_video_and_overall() -> None:
     lines = text.splitlines()
     assert lines[-2].startswith("320x240/flight_01") and lines[-1].startswith("overall")
     assert "90/90" in lines[-1] and "0.87 %" in lines[-1] and "0.011 m" in lines[-1]
+    assert "scale" in lines[-3] and lines[-1].endswith(" -")  # no scale_error: none shown
+    scaled = format_scores({"videos": {}, "overall": {**metrics, "scale_error": 0.0123}})
+    assert scaled.splitlines()[-1].endswith("1.23 %")
     missing = {**metrics, "ate_rmse_m": None, "density": None}
     assert " - " in format_scores({"videos": {}, "overall": missing})

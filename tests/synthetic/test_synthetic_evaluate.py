@@ -152,6 +152,7 @@ def test_a_perturbed_copy_gets_the_right_numbers(tiny_scene: Path, tmp_path: Pat
     assert m["gt_on_sky_rate"] == pytest.approx(on_sky / judged, rel=1e-12)
     assert 0.0 < m["outlier_rate"] < 0.2
     assert m["scale"] == pytest.approx(0.5, rel=2e-3)
+    assert m["scale_error"] == pytest.approx(abs(m["scale"] - 1.0), abs=1e-12)
     assert m["ate_rmse_m"] == pytest.approx(0.1, rel=0.1)
     assert m["rotation_error_median_deg"] == pytest.approx(2.0, abs=0.1)
     untouched = result["videos"]["320x240/flight_02"]
@@ -159,6 +160,10 @@ def test_a_perturbed_copy_gets_the_right_numbers(tiny_scene: Path, tmp_path: Pat
     overall = result["overall"]
     assert overall["frames_localized"] == 179
     assert 0 < overall["abs_rel_mean"] < m["abs_rel_mean"]
+    # the videos' scale errors, 0.5 and 0: their median, their largest
+    assert overall["scale_error"] == pytest.approx(m["scale_error"] / 2, abs=1e-9)
+    assert overall["scale_error_max"] == m["scale_error"]
+    assert untouched["scale_error"] < 1e-9
 
 
 def test_missing_frames_lower_the_density(tiny_scene: Path, tmp_path: Path) -> None:
