@@ -294,3 +294,14 @@ def test_the_cli_builds_the_capture_and_refuses_bad_values(
             parser.parse_args(["--out", "x", option, value])
         assert stopped.value.code == 2
         assert f"option {option}: must be >= 0 and <= " in capsys.readouterr().err
+
+
+def test_the_demo_takes_a_capture(capsys: pytest.CaptureFixture[str]) -> None:
+    from rdc.cli.main_pipeline import build_parser
+
+    parser = build_parser()
+    assert parser.parse_args(["--demo", "d"]).demo_capture == "ideal"
+    assert parser.parse_args(["--demo", "d", "--demo_capture", "real"]).demo_capture == "real"
+    with pytest.raises(SystemExit):
+        parser.parse_args(["--demo", "d", "--demo_capture", "blurry"])
+    assert "invalid choice: 'blurry'" in capsys.readouterr().err
