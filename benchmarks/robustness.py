@@ -7,11 +7,13 @@ default options, then reports per scene:
 
 - the thorough model: its registered share and, after georegistration, the median
   centre and rotation errors of its images against the truth;
-- the frames localized (share of the truth's), the median absolute relative depth
-  error, the outlier rate, the density and the ATE of the converted dataset;
+- the frames localized and those with depth (shares of the truth's), the median
+  absolute relative depth error, the outlier rate, the density, the ATE and the
+  trajectory's scale (and its error) of the converted dataset;
 - the exit status, the wall time and, when it failed, the last line of its error;
-- whether the scene passes: at least 95 % of frames localized, median abs rel at
-  most 1 %, ATE at most 5 cm.
+- whether the scene passes: at least 95 % of frames localized, 98 % with depth (issue
+  35: the trajectory filter keeps right frames), median abs rel at most 1 %, ATE at
+  most 5 cm.
 
 Prints one JSON object: the scenes, and how many passed.
 
@@ -38,7 +40,12 @@ from rdc.sfm.models import read_model
 from rdc.sfm.thorough import biggest_model
 from rdc.synthetic.model_errors import model_errors
 
-TARGETS = {"localized_share": 0.95, "abs_rel_median": 0.01, "ate_rmse_m": 0.05}
+TARGETS = {
+    "localized_share": 0.95,
+    "depth_share": 0.98,
+    "abs_rel_median": 0.01,
+    "ate_rmse_m": 0.05,
+}
 
 
 def seeds(text: str) -> list[int]:
@@ -95,14 +102,18 @@ def run_scene(out: Path, preset: str, seed: int) -> dict[str, Any]:
         overall = json.loads(scores.read_text())["overall"]
         scene.update(
             localized_share=overall["frames_localized"] / overall["frames_in_truth"],
+            depth_share=overall["frames_with_depth"] / overall["frames_in_truth"],
             abs_rel_median=overall["abs_rel_median"],
             outlier_rate=overall["outlier_rate"],
             density=overall["density"],
             ate_rmse_m=overall["ate_rmse_m"],
+            scale=overall.get("scale"),
+            scale_error=overall.get("scale_error"),
         )
     scene["passed"] = bool(
         result.returncode == 0
         and scene.get("localized_share", 0) >= TARGETS["localized_share"]
+        and scene.get("depth_share", 0) >= TARGETS["depth_share"]
         and (scene.get("abs_rel_median") or 1) <= TARGETS["abs_rel_median"]
         and (scene.get("ate_rmse_m") or 1) <= TARGETS["ate_rmse_m"]
     )
