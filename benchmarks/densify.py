@@ -55,8 +55,8 @@ def _run(root: str, method: str, max_image_size: int) -> dict[str, Any]:
     """Step 7 on the scene in `root` (in a worker process): time, memory, the cloud's scores."""
     import pycolmap
 
+    from rdc.formats.cloud_io import read_ply
     from rdc.layout import Layout
-    from rdc.lidar.io import read_ply
     from rdc.sfm.step import run_densification
     from rdc.steps import Context
     from tests.sfm.test_cpu_mvs import surface_z

@@ -56,6 +56,7 @@ from _common import MemorySampler, children_cpu_s
 
 from rdc.cli import entry_point
 from rdc.errors import RdcError
+from rdc.formats.cloud_io import read_las
 from rdc.gt.demo_scene import (
     box_triangles,
     look_at,
@@ -76,7 +77,6 @@ from rdc.gt.mesh_io import TriangleMesh, read_mesh, write_mesh
 from rdc.gt.occlusion_mesh import poisson_occlusion_mesh
 from rdc.gt.splats import create_splats
 from rdc.lidar.filtering import voxel_means
-from rdc.lidar.io import read_las
 from rdc.lidar.normals import estimate_normals
 from rdc.options import default_of
 from rdc.synthetic.truth import SceneTruth, load_truth

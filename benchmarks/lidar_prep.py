@@ -182,8 +182,8 @@ def _pcl_sor(folder: Path, xyz: np.ndarray, executable: str, k: int, std: float)
 
 def run_stage(stage: str, folder: Path, system: str, pcl: str | None = None) -> dict[str, Any]:
     """One stage, timed, in this process (called in a fresh subprocess)."""
+    from rdc.formats.cloud_io import read_ply
     from rdc.lidar.filtering import statistical_outliers
-    from rdc.lidar.io import read_ply
     from rdc.lidar.las2ply import las_to_ply
     from rdc.lidar.normals import estimate_normals
 

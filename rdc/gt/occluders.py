@@ -45,6 +45,8 @@ import pycolmap
 from scipy.spatial import cKDTree
 
 from rdc.errors import RdcError
+from rdc.formats.cloud import PointCloud
+from rdc.formats.cloud_io import read_ply, write_ply
 from rdc.gt.distance import MeshDistance
 from rdc.gt.eth3d import Eth3d, eth3d_normals, eth3d_splats
 from rdc.gt.mesh_io import TriangleMesh, read_mesh, write_mesh
@@ -56,9 +58,7 @@ from rdc.gt.occlusion_mesh import (
 from rdc.gt.splats import create_splats, reconstruction_splats
 from rdc.gt.vis import Visibility, read_vis, transfer_visibility, write_vis
 from rdc.layout import Workspace
-from rdc.lidar.cloud import PointCloud, sample_rows
-from rdc.lidar.filtering import voxel_means
-from rdc.lidar.io import read_ply, write_ply
+from rdc.lidar.filtering import sample_rows, voxel_means
 from rdc.lidar.normals import estimate_normals
 from rdc.lidar.pcl_util import CREATE_VIS_FILE, check_programs, create_vis_file
 from rdc.lidar.project_cloud import load_project_cloud

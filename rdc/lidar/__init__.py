@@ -1,12 +1,11 @@
 """Lidar preparation: LAS/LAZ/PLY input, centring, cleaning, normals, MeshLab projects, ICP.
 
-Modules, by what they do:
+Modules, by what they do (the clouds' files and their type are in `rdc.formats`):
 
-- `io`: read LAS/LAZ (laspy) and PLY (plyfile), write PLY (atomically).
 - `crs`: the lidar file's CRS against `--system`.
 - `centroid`: the centroid file and the float32 precision check.
 - `las2ply`: clouds -> centred float32 PLY files sharing one centroid (step 1).
-- `filtering`: statistical outlier removal, voxel subsampling.
+- `filtering`: statistical outlier removal, voxel subsampling, a fixed sample of rows.
 - `normals`: PCA normals by radius or k neighbours, oriented.
 - `meshlab`: `.mlp` projects (read, write, create, add, transform, remove).
 - `icp`: robust multi-scale point-to-plane ICP, rigid or Sim3.

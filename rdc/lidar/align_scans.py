@@ -23,8 +23,8 @@ from pathlib import Path
 import numpy as np
 
 from rdc.errors import RdcError
+from rdc.formats.cloud_io import read_cloud
 from rdc.lidar.icp import IcpOptions, IcpResult, apply_transform, estimate_spacing, icp
-from rdc.lidar.io import read_cloud
 from rdc.lidar.meshlab import read_project, set_transforms, write_project
 
 logger = logging.getLogger(__name__)

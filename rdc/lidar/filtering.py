@@ -1,4 +1,4 @@
-"""Statistical outlier removal and voxel subsampling.
+"""Statistical outlier removal, voxel subsampling and a fixed random sample of rows.
 
 Statistical outlier removal (SOR) follows PCL's `StatisticalOutlierRemoval`
 (the original's `CloudSOR --knn K --std S`): for every point, the mean distance to
@@ -23,7 +23,7 @@ from enum import StrEnum
 
 import numpy as np
 
-from rdc.lidar.cloud import PointCloud
+from rdc.formats.cloud import PointCloud
 from rdc.lidar.neighbours import build_sorted_tree, iter_self_knn
 
 logger = logging.getLogger(__name__)
@@ -241,3 +241,12 @@ def voxel_subsample(
         "voxel subsampling at %g m (%s): %d -> %d points", voxel_size_m, mode, len(cloud), len(kept)
     )
     return kept
+
+
+def sample_rows(count: int, most: int, seed: int = 0) -> np.ndarray:
+    """Sorted indices of at most `most` of `count` rows, the same for the same arguments: all
+    of them when there are no more, else a uniform random choice (a dense cloud thinned for
+    work whose cost grows with its points and whose result does not need them all)."""
+    if count <= most:
+        return np.arange(count)
+    return np.sort(np.random.default_rng(seed).choice(count, size=most, replace=False))

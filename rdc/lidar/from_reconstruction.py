@@ -30,9 +30,9 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from rdc.errors import RdcError
+from rdc.formats.cloud_io import read_ply, write_ply
 from rdc.fsutil import atomic_path
 from rdc.lidar.filtering import remove_statistical_outliers
-from rdc.lidar.io import read_ply, write_ply
 from rdc.lidar.meshlab import create_project
 
 if TYPE_CHECKING:

@@ -31,14 +31,7 @@ import numpy.typing as npt
 import pyproj
 
 from rdc.errors import RdcError
-from rdc.lidar.centroid import (
-    PRECISION_TOLERANCE_M,
-    centroid_path_for,
-    check_centred_precision,
-    write_centroid,
-)
-from rdc.lidar.crs import CrsReport, check_cloud_crs, crs_label, parse_system, read_file_crs
-from rdc.lidar.io import (
+from rdc.formats.cloud_io import (
     CLOUD_SUFFIXES,
     LAS_SUFFIXES,
     LasFile,
@@ -49,6 +42,13 @@ from rdc.lidar.io import (
     write_ply,
     write_ply_record,
 )
+from rdc.lidar.centroid import (
+    PRECISION_TOLERANCE_M,
+    centroid_path_for,
+    check_centred_precision,
+    write_centroid,
+)
+from rdc.lidar.crs import CrsReport, check_cloud_crs, crs_label, parse_system, read_file_crs
 
 logger = logging.getLogger(__name__)
 

@@ -18,8 +18,8 @@ import numpy as np
 import numpy.typing as npt
 
 from rdc.errors import RdcError
-from rdc.lidar.cloud import PointCloud
-from rdc.lidar.io import read_cloud, write_ply
+from rdc.formats.cloud import PointCloud
+from rdc.formats.cloud_io import read_cloud, write_ply
 from rdc.lidar.meshlab import read_project
 from rdc.lidar.normals import NormalsMethod, estimate_normals
 

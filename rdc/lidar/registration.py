@@ -33,14 +33,13 @@ from pathlib import Path
 import numpy as np
 
 from rdc.errors import RdcError
+from rdc.formats.cloud_io import read_ply
 from rdc.frames import similarity_scale
 from rdc.fsutil import atomic_path
 from rdc.layout import Workspace
 from rdc.lidar.align_scans import align_scans
-from rdc.lidar.cloud import sample_rows
-from rdc.lidar.filtering import remove_statistical_outliers
+from rdc.lidar.filtering import remove_statistical_outliers, sample_rows
 from rdc.lidar.icp import IcpOptions, IcpResult, icp
-from rdc.lidar.io import read_ply
 from rdc.lidar.meshlab import (
     add_meshes,
     read_project,

@@ -55,8 +55,8 @@ import pycolmap
 from numpy.typing import NDArray
 
 from rdc.errors import RdcError
+from rdc.formats.cloud import PointCloud
 from rdc.gt.vis import Visibility
-from rdc.lidar.cloud import PointCloud
 
 logger = logging.getLogger(__name__)
 

@@ -32,11 +32,11 @@ import numpy as np
 import pycolmap
 
 from rdc.errors import RdcError
+from rdc.formats.cloud import PointCloud
+from rdc.formats.cloud_io import write_ply
 from rdc.fsutil import atomic_path
 from rdc.gt.vis import Visibility, write_vis
 from rdc.layout import Workspace
-from rdc.lidar.cloud import PointCloud
-from rdc.lidar.io import write_ply
 from rdc.options import DenseMethod
 from rdc.sfm.colmap_backend import ColmapBackend, supports_patch_match
 from rdc.sfm.cpu_mvs import MvsSettings, dense_cloud

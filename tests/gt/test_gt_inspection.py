@@ -11,6 +11,8 @@ import pycolmap
 import pytest
 
 import rdc.gt.occluders as occluders
+from rdc.formats.cloud import PointCloud
+from rdc.formats.cloud_io import write_ply
 from rdc.gt.demo_scene import DemoScene, make_scene, render_truth
 from rdc.gt.ground_truth import CameraSpec, FrameJob
 from rdc.gt.inspection import (
@@ -25,8 +27,6 @@ from rdc.gt.mesh_io import TriangleMesh
 from rdc.gt.step import run_ground_truth, run_occlusion_mesh
 from rdc.gt.vis import Visibility, write_vis
 from rdc.layout import Layout
-from rdc.lidar.cloud import PointCloud
-from rdc.lidar.io import write_ply
 from rdc.lidar.meshlab import create_project
 from rdc.lidar.step import run_lidar_registration
 from rdc.options import NormalsMethod, PipelineOptions, RegistrationMethod

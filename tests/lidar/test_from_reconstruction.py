@@ -14,14 +14,14 @@ import pytest
 
 from rdc.dataset.io import registration_scale
 from rdc.errors import RdcError
+from rdc.formats.cloud import PointCloud
+from rdc.formats.cloud_io import read_ply, write_ply
 from rdc.layout import Layout
-from rdc.lidar.cloud import PointCloud
 from rdc.lidar.from_reconstruction import (
     ScaleCheck,
     log_scale,
     prepare_reconstruction_cloud,
 )
-from rdc.lidar.io import read_ply, write_ply
 from rdc.lidar.meshlab import read_project, read_transform
 from rdc.lidar.project_cloud import load_project_cloud
 from rdc.lidar.step import run_reconstruction_cloud

@@ -7,7 +7,7 @@ from lidar_scene import textured_scene
 from scipy.spatial import cKDTree
 from scipy.spatial.distance import cdist
 
-from rdc.lidar.cloud import PointCloud
+from rdc.formats.cloud import PointCloud
 from rdc.lidar.filtering import (
     VoxelMode,
     mean_neighbour_distances,

@@ -10,9 +10,9 @@ from lidar_scene import write_las
 from plyfile import PlyData, PlyElement
 
 from rdc.errors import RdcError
-from rdc.lidar import io as lidar_io
-from rdc.lidar.cloud import PointCloud
-from rdc.lidar.io import (
+from rdc.formats import cloud_io as lidar_io
+from rdc.formats.cloud import PointCloud
+from rdc.formats.cloud_io import (
     cloud_ply_dtype,
     ply_dtype,
     read_cloud,

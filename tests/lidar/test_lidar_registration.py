@@ -10,9 +10,9 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from rdc.errors import RdcError
+from rdc.formats.cloud import PointCloud
+from rdc.formats.cloud_io import write_ply
 from rdc.layout import Layout
-from rdc.lidar.cloud import PointCloud
-from rdc.lidar.io import write_ply
 from rdc.lidar.meshlab import create_project, read_project
 from rdc.lidar.registration import check_similarity
 from rdc.lidar.step import run_lidar_registration
@@ -89,7 +89,7 @@ def test_a_cloud_larger_than_the_icp_takes_is_registered_from_a_sample(
 
 
 def test_sample_rows_are_all_or_a_fixed_sorted_choice() -> None:
-    from rdc.lidar.cloud import sample_rows
+    from rdc.lidar.filtering import sample_rows
 
     np.testing.assert_array_equal(sample_rows(5, 10), np.arange(5))
     rows = sample_rows(1000, 100)

@@ -20,12 +20,12 @@ from plyfile import PlyData
 from scipy.spatial import cKDTree
 
 from rdc.errors import RdcError
+from rdc.formats.cloud import PointCloud
+from rdc.formats.cloud_io import read_ply, write_ply
 from rdc.gt.occlusion_mesh import write_oriented_points
 from rdc.gt.vis import Visibility, read_vis, transfer_visibility, write_vis
-from rdc.lidar.cloud import PointCloud
 from rdc.lidar.filtering import remove_statistical_outliers, statistical_outliers, voxel_means
 from rdc.lidar.icp import IcpOptions, estimate_spacing, icp
-from rdc.lidar.io import read_ply, write_ply
 from rdc.lidar.las2ply import las_to_ply
 from rdc.lidar.meshlab import read_transform
 from rdc.lidar.normals import estimate_normals

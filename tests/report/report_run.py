@@ -21,9 +21,9 @@ import numpy as np
 import pycolmap
 
 from rdc.depth_maps import write_depth_gz
+from rdc.formats.cloud import PointCloud
+from rdc.formats.cloud_io import write_ply
 from rdc.layout import Layout
-from rdc.lidar.cloud import PointCloud
-from rdc.lidar.io import write_ply
 from rdc.lidar.meshlab import create_project
 from rdc.pipelines import PIPELINE_STEPS
 from rdc.steps import Marker

@@ -12,10 +12,10 @@ import pycolmap
 import pytest
 
 from rdc.errors import RdcError
+from rdc.formats.cloud import PointCloud
+from rdc.formats.cloud_io import read_ply
 from rdc.gt.vis import Visibility, read_vis
 from rdc.layout import Layout
-from rdc.lidar.cloud import PointCloud
-from rdc.lidar.io import read_ply
 from rdc.options import DenseMethod, PipelineOptions, default_of
 from rdc.sfm import densify
 from rdc.sfm.colmap_backend import supports_patch_match

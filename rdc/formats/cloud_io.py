@@ -23,8 +23,8 @@ import numpy as np
 from plyfile import PlyData, PlyElement
 
 from rdc.errors import RdcError
+from rdc.formats.cloud import PointCloud
 from rdc.fsutil import atomic_path
-from rdc.lidar.cloud import PointCloud
 
 logger = logging.getLogger(__name__)
 

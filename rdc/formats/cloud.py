@@ -1,4 +1,4 @@
-"""The in-memory point cloud shared by the lidar modules."""
+"""The in-memory point cloud the stages hand each other (read and written by `cloud_io`)."""
 
 from __future__ import annotations
 
@@ -99,12 +99,3 @@ class PointCloud:
             intensity=stack([c.intensity for c in clouds]),
             normals=stack([c.normals for c in clouds]),
         )
-
-
-def sample_rows(count: int, most: int, seed: int = 0) -> np.ndarray:
-    """Sorted indices of at most `most` of `count` rows, the same for the same arguments: all
-    of them when there are no more, else a uniform random choice (a dense cloud thinned for
-    work whose cost grows with its points and whose result does not need them all)."""
-    if count <= most:
-        return np.arange(count)
-    return np.sort(np.random.default_rng(seed).choice(count, size=most, replace=False))

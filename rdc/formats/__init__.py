@@ -1,0 +1,9 @@
+"""The files the stages hand each other: their readers, writers and plain data containers.
+
+Below every stage package (docs/architecture.md): a module here imports only the ground
+(`rdc.errors`, `rdc.fsutil`, ...) and other modules of `rdc.formats`, never a stage, so that
+any stage may read what another wrote without importing it. An algorithm stays in its stage.
+
+- `cloud`: `PointCloud`, points and their optional attributes.
+- `cloud_io`: LAS/LAZ (laspy) and PLY (plyfile) clouds read, PLY written (atomically).
+"""
