@@ -21,9 +21,9 @@ from scipy.spatial import cKDTree
 from scipy.spatial.transform import Rotation
 
 from rdc.formats.cloud_io import read_ply
+from rdc.formats.vis import read_vis
 from rdc.gt.mesh_io import read_mesh
 from rdc.gt.step import run_occlusion_mesh
-from rdc.gt.vis import read_vis
 from rdc.layout import Layout
 from rdc.lidar.pcl_util import CloudRegistrator, SimpleRegistration
 from rdc.lidar.registration import rdc_registration

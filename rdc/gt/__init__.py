@@ -6,14 +6,14 @@ library code that runs on a CPU:
 
 - `camera`: exact COLMAP projection of points and per-pixel rays, every model;
 - `mesh_io`: triangle meshes and their PLY files;
-- `vis`: COLMAP's binary `.vis` visibility files and visibility transfer;
 - `distance`: exact point-to-mesh distances;
 - `occlusion_mesh`: Poisson occlusion mesh, trimmed where the lidar gives no support;
 - `splats`: ETH3D's splats for lidar points the mesh misses;
 - `raycast`, `spatial_index`, `ground_truth`: the ground-truth depth maps;
 - `occluders`: step 9's work, the occlusion mesh and splats of a workspace, one function a
-  substep; `depth`: step 10's, every video's ground truth; `new_pictures`: that of
-  `picture_localization.py`'s new pictures;
+  substep (`transfer_visibility`: the original's `CreateVisFile`); `depth`: step 10's,
+  every video's ground truth; `new_pictures`: that of `picture_localization.py`'s new
+  pictures;
 - `step`: the steps' adapters, 9 (`run_occlusion_mesh`), 10 (`run_ground_truth`) and
   `picture_localization.py`'s 3 and 4 (`run_new_pictures_occlusion_mesh`,
   `run_new_pictures_ground_truth`).

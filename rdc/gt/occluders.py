@@ -47,6 +47,7 @@ from scipy.spatial import cKDTree
 from rdc.errors import RdcError
 from rdc.formats.cloud import PointCloud
 from rdc.formats.cloud_io import read_ply, write_ply
+from rdc.formats.vis import Visibility, read_vis, write_vis
 from rdc.gt.distance import MeshDistance
 from rdc.gt.eth3d import Eth3d, eth3d_normals, eth3d_splats
 from rdc.gt.mesh_io import TriangleMesh, read_mesh, write_mesh
@@ -56,7 +57,6 @@ from rdc.gt.occlusion_mesh import (
     write_oriented_points,
 )
 from rdc.gt.splats import create_splats, reconstruction_splats
-from rdc.gt.vis import Visibility, read_vis, transfer_visibility, write_vis
 from rdc.layout import Workspace
 from rdc.lidar.filtering import sample_rows, voxel_means
 from rdc.lidar.normals import estimate_normals
@@ -241,6 +241,23 @@ def lidar_normals(
         PointCloud(xyz=xyz, colors=cloud.colors, intensity=cloud.intensity, normals=normals),
     )
     return normals
+
+
+def transfer_visibility(
+    source_xyz: np.ndarray, source: Visibility, target_xyz: np.ndarray
+) -> tuple[Visibility, np.ndarray]:
+    """Give each target point the visibility of its nearest source point (`CreateVisFile`).
+
+    Both clouds in the same frame (metres). Returns the target's visibility and
+    (M,) float64 distance from each target point to the source point it took it from.
+    """
+    if len(source_xyz) != len(source):
+        raise ValueError(f"{len(source_xyz)} source points but {len(source)} visibility rows.")
+    if len(source_xyz) == 0:
+        raise RdcError("the reconstructed cloud is empty: no visibility to transfer")
+    tree = cKDTree(np.asarray(source_xyz, dtype=np.float64))
+    distance, nearest = tree.query(np.asarray(target_xyz, dtype=np.float64), k=1, workers=-1)
+    return source.take(nearest), distance
 
 
 def lidar_visibility(

@@ -225,7 +225,7 @@ def create_vis_file(
 ) -> tuple[np.ndarray, np.ndarray]:
     """`CreateVisFile`: `output_cloud` (fused.ply) and its `.vis`; returns the cloud it wrote
     ((M, 3) float64 positions, (M, 3) float32 normals), its `.vis` read and checked."""
-    from rdc.gt.vis import read_vis
+    from rdc.formats.vis import read_vis
 
     exe = find_program(build, CREATE_VIS_FILE)
     run_program(

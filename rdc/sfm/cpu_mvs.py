@@ -31,7 +31,7 @@ Three passes over the registered images of a model, one reference image at a tim
    the cloud covers the same surfaces with fewer points).
 
 Image indices are positions among the model's registered images sorted by image id,
-as in `.vis` files (`rdc.gt.vis`).
+as in `.vis` files (`rdc.formats.vis`).
 """
 
 from __future__ import annotations
@@ -56,7 +56,7 @@ from numpy.typing import NDArray
 
 from rdc.errors import RdcError
 from rdc.formats.cloud import PointCloud
-from rdc.gt.vis import Visibility
+from rdc.formats.vis import Visibility
 
 logger = logging.getLogger(__name__)
 

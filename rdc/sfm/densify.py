@@ -34,8 +34,8 @@ import pycolmap
 from rdc.errors import RdcError
 from rdc.formats.cloud import PointCloud
 from rdc.formats.cloud_io import write_ply
+from rdc.formats.vis import Visibility, write_vis
 from rdc.fsutil import atomic_path
-from rdc.gt.vis import Visibility, write_vis
 from rdc.layout import Workspace
 from rdc.options import DenseMethod
 from rdc.sfm.colmap_backend import ColmapBackend, supports_patch_match

@@ -13,6 +13,7 @@ import pytest
 import rdc.gt.occluders as occluders
 from rdc.formats.cloud import PointCloud
 from rdc.formats.cloud_io import write_ply
+from rdc.formats.vis import Visibility, write_vis
 from rdc.gt.demo_scene import DemoScene, make_scene, render_truth
 from rdc.gt.ground_truth import CameraSpec, FrameJob
 from rdc.gt.inspection import (
@@ -25,7 +26,6 @@ from rdc.gt.inspection import (
 )
 from rdc.gt.mesh_io import TriangleMesh
 from rdc.gt.step import run_ground_truth, run_occlusion_mesh
-from rdc.gt.vis import Visibility, write_vis
 from rdc.layout import Layout
 from rdc.lidar.meshlab import create_project
 from rdc.lidar.step import run_lidar_registration

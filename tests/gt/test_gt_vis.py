@@ -9,7 +9,8 @@ import numpy as np
 import pytest
 
 from rdc.errors import RdcError
-from rdc.gt.vis import Visibility, read_vis, transfer_visibility, write_vis
+from rdc.formats.vis import Visibility, read_vis, write_vis
+from rdc.gt.occluders import transfer_visibility
 from rdc.lidar.filtering import voxel_means
 
 

@@ -22,8 +22,9 @@ from scipy.spatial import cKDTree
 from rdc.errors import RdcError
 from rdc.formats.cloud import PointCloud
 from rdc.formats.cloud_io import read_ply, write_ply
+from rdc.formats.vis import Visibility, read_vis, write_vis
+from rdc.gt.occluders import transfer_visibility
 from rdc.gt.occlusion_mesh import write_oriented_points
-from rdc.gt.vis import Visibility, read_vis, transfer_visibility, write_vis
 from rdc.lidar.filtering import remove_statistical_outliers, statistical_outliers, voxel_means
 from rdc.lidar.icp import IcpOptions, estimate_spacing, icp
 from rdc.lidar.las2ply import las_to_ply

@@ -480,8 +480,8 @@ def _colmap_has_cgal() -> bool:
 def _dense_folder(tmp_path: Path) -> Path:
     """A dense workspace of a 20 m x 20 m plane seen by 3 cameras above it (every point seen
     by all): `fused.ply` with normals, `fused.ply.vis`, `sparse/`."""
+    from rdc.formats.vis import Visibility, write_vis
     from rdc.gt.occlusion_mesh import write_oriented_points
-    from rdc.gt.vis import Visibility, write_vis
 
     dense = tmp_path / "dense"
     x, y = np.meshgrid(np.linspace(-10, 10, 41), np.linspace(-10, 10, 41))

@@ -14,7 +14,7 @@ from scipy.spatial import cKDTree
 
 from rdc.errors import RdcError
 from rdc.formats.cloud_io import read_ply
-from rdc.gt.vis import read_vis
+from rdc.formats.vis import read_vis
 from rdc.layout import Layout
 from rdc.options import DenseMethod, PipelineOptions, full_parser
 from rdc.sfm.cpu_mvs import (

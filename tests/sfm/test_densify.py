@@ -14,7 +14,7 @@ import pytest
 from rdc.errors import RdcError
 from rdc.formats.cloud import PointCloud
 from rdc.formats.cloud_io import read_ply
-from rdc.gt.vis import Visibility, read_vis
+from rdc.formats.vis import Visibility, read_vis
 from rdc.layout import Layout
 from rdc.options import DenseMethod, PipelineOptions, default_of
 from rdc.sfm import densify

@@ -1,4 +1,4 @@
-"""COLMAP's binary `.vis` files, and visibility transfer (the original's `CreateVisFile`).
+"""COLMAP's binary `.vis` files and their in-memory visibility (`Visibility`).
 
 A `.vis` file sits beside a PLY cloud (`fused.ply.vis`) and lists, for each of
 its points in order, the images that see it. Little-endian, as COLMAP's
@@ -26,7 +26,6 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-from scipy.spatial import cKDTree
 
 from rdc.errors import RdcError
 from rdc.fsutil import atomic_path
@@ -159,20 +158,3 @@ def write_vis(path: Path | str, visibility: Visibility) -> Path:
             stream.write(out.tobytes())
     logger.debug("wrote visibility of %d points to %s", n, path)
     return path
-
-
-def transfer_visibility(
-    source_xyz: np.ndarray, source: Visibility, target_xyz: np.ndarray
-) -> tuple[Visibility, np.ndarray]:
-    """Give each target point the visibility of its nearest source point (`CreateVisFile`).
-
-    Both clouds in the same frame (metres). Returns the target's visibility and
-    (M,) float64 distance from each target point to the source point it took it from.
-    """
-    if len(source_xyz) != len(source):
-        raise ValueError(f"{len(source_xyz)} source points but {len(source)} visibility rows.")
-    if len(source_xyz) == 0:
-        raise RdcError("the reconstructed cloud is empty: no visibility to transfer")
-    tree = cKDTree(np.asarray(source_xyz, dtype=np.float64))
-    distance, nearest = tree.query(np.asarray(target_xyz, dtype=np.float64), k=1, workers=-1)
-    return source.take(nearest), distance
