@@ -57,6 +57,7 @@ from _common import MemorySampler, children_cpu_s
 from rdc.cli import entry_point
 from rdc.errors import RdcError
 from rdc.formats.cloud_io import read_las
+from rdc.formats.mesh import TriangleMesh, read_mesh, write_mesh
 from rdc.gt.demo_scene import (
     box_triangles,
     look_at,
@@ -73,7 +74,6 @@ from rdc.gt.ground_truth import (
     default_workers,
     init_worker,
 )
-from rdc.gt.mesh_io import TriangleMesh, read_mesh, write_mesh
 from rdc.gt.occlusion_mesh import poisson_occlusion_mesh
 from rdc.gt.splats import create_splats
 from rdc.lidar.filtering import voxel_means

@@ -21,8 +21,8 @@ from scipy.spatial import cKDTree
 from scipy.spatial.transform import Rotation
 
 from rdc.formats.cloud_io import read_ply
+from rdc.formats.mesh import read_mesh
 from rdc.formats.vis import read_vis
-from rdc.gt.mesh_io import read_mesh
 from rdc.gt.step import run_occlusion_mesh
 from rdc.layout import Layout
 from rdc.lidar.pcl_util import CloudRegistrator, SimpleRegistration

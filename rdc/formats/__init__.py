@@ -7,4 +7,5 @@ any stage may read what another wrote without importing it. An algorithm stays i
 - `cloud`: `PointCloud`, points and their optional attributes.
 - `cloud_io`: LAS/LAZ (laspy) and PLY (plyfile) clouds read, PLY written (atomically).
 - `vis`: COLMAP's binary `.vis` files (the images that see each point of a cloud).
+- `mesh`: `TriangleMesh` and its PLY files (the occlusion mesh, the splats).
 """

@@ -2,10 +2,10 @@
 
 What ETH3D's `NormalEstimator`, the original's `CreateVisFile`, COLMAP's
 `delaunay_mesher` and ETH3D's `SplatCreator` and `GroundTruthCreator` did, as
-library code that runs on a CPU:
+library code that runs on a CPU (the meshes' and the `.vis` files' formats are in
+`rdc.formats`):
 
 - `camera`: exact COLMAP projection of points and per-pixel rays, every model;
-- `mesh_io`: triangle meshes and their PLY files;
 - `distance`: exact point-to-mesh distances;
 - `occlusion_mesh`: Poisson occlusion mesh, trimmed where the lidar gives no support;
 - `splats`: ETH3D's splats for lidar points the mesh misses;

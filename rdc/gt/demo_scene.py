@@ -18,8 +18,8 @@ import embreex.rtcore_scene as embree_scene
 import numpy as np
 import pycolmap
 
+from rdc.formats.mesh import TriangleMesh
 from rdc.gt.camera import camera_rays
-from rdc.gt.mesh_io import TriangleMesh
 
 
 def look_at(centre: np.ndarray, target: np.ndarray, up: np.ndarray | None = None) -> np.ndarray:

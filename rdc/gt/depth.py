@@ -23,6 +23,7 @@ import pycolmap
 
 from rdc.dataset.io import registration_scale
 from rdc.errors import RdcError
+from rdc.formats.mesh import TriangleMesh
 from rdc.gt.eth3d import Eth3d, Eth3dGroundTruth
 from rdc.gt.ground_truth import (
     FrameJob,
@@ -32,7 +33,6 @@ from rdc.gt.ground_truth import (
     frame_jobs,
     ground_truth_settings,
 )
-from rdc.gt.mesh_io import TriangleMesh
 from rdc.gt.occluders import occluders
 from rdc.layout import INDIVIDUAL_PICTURES, Layout, RawOutput, Workspace
 from rdc.lidar.project_cloud import load_project_cloud

@@ -17,7 +17,7 @@ import logging
 import numpy as np
 from scipy.spatial import cKDTree
 
-from rdc.gt.mesh_io import TriangleMesh
+from rdc.formats.mesh import TriangleMesh
 
 logger = logging.getLogger(__name__)
 

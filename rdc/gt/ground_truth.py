@@ -64,9 +64,9 @@ from tqdm import tqdm
 
 from rdc.depth_maps import truncate_mantissa, write_depth_gz
 from rdc.errors import RdcError
+from rdc.formats.mesh import TriangleMesh
 from rdc.gt.boundary import boundary_mask
 from rdc.gt.camera import CameraRays, camera_key, camera_rays, point_pixels, rescaled_camera
-from rdc.gt.mesh_io import TriangleMesh
 from rdc.gt.raycast import OcclusionScene
 from rdc.gt.spatial_index import BlockIndex, Frustum
 

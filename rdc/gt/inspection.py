@@ -52,6 +52,7 @@ import numpy as np
 import pycolmap
 from numpy.typing import NDArray
 
+from rdc.formats.mesh import TriangleMesh
 from rdc.fsutil import atomic_path
 from rdc.gt.camera import rescaled_camera
 from rdc.gt.ground_truth import (
@@ -60,7 +61,6 @@ from rdc.gt.ground_truth import (
     GroundTruthRenderer,
     frame_jobs,
 )
-from rdc.gt.mesh_io import TriangleMesh
 from rdc.gt.raycast import OcclusionScene
 from rdc.gt.spatial_index import BlockIndex
 

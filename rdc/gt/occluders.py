@@ -47,10 +47,10 @@ from scipy.spatial import cKDTree
 from rdc.errors import RdcError
 from rdc.formats.cloud import PointCloud
 from rdc.formats.cloud_io import read_ply, write_ply
+from rdc.formats.mesh import TriangleMesh, read_mesh, write_mesh
 from rdc.formats.vis import Visibility, read_vis, write_vis
 from rdc.gt.distance import MeshDistance
 from rdc.gt.eth3d import Eth3d, eth3d_normals, eth3d_splats
-from rdc.gt.mesh_io import TriangleMesh, read_mesh, write_mesh
 from rdc.gt.occlusion_mesh import (
     delaunay_occlusion_mesh,
     poisson_occlusion_mesh,

@@ -16,8 +16,8 @@ import embreex.mesh_construction as embree_mesh
 import embreex.rtcore_scene as embree_scene
 import numpy as np
 
+from rdc.formats.mesh import TriangleMesh
 from rdc.gt.camera import CameraRays
-from rdc.gt.mesh_io import TriangleMesh
 
 logger = logging.getLogger(__name__)
 

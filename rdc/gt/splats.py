@@ -25,8 +25,8 @@ import logging
 import numpy as np
 from scipy.spatial import cKDTree
 
+from rdc.formats.mesh import TriangleMesh
 from rdc.gt.distance import MeshDistance
-from rdc.gt.mesh_io import TriangleMesh
 
 logger = logging.getLogger(__name__)
 

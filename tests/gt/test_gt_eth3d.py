@@ -31,6 +31,7 @@ from rdc.depth_maps import read_depth_map
 from rdc.errors import RdcError
 from rdc.formats.cloud import PointCloud
 from rdc.formats.cloud_io import read_ply, write_ply
+from rdc.formats.mesh import TriangleMesh, read_mesh, write_mesh
 from rdc.gt.eth3d import (
     Eth3d,
     eth3d_normals,
@@ -42,7 +43,6 @@ from rdc.gt.eth3d import (
     write_text_state,
 )
 from rdc.gt.ground_truth import frame_jobs
-from rdc.gt.mesh_io import TriangleMesh, read_mesh, write_mesh
 from rdc.gt.step import run_ground_truth, run_occlusion_mesh
 from rdc.layout import Layout
 from rdc.lidar.meshlab import create_project

@@ -13,6 +13,7 @@ import pytest
 import rdc.gt.occluders as occluders
 from rdc.formats.cloud import PointCloud
 from rdc.formats.cloud_io import write_ply
+from rdc.formats.mesh import TriangleMesh
 from rdc.formats.vis import Visibility, write_vis
 from rdc.gt.demo_scene import DemoScene, make_scene, render_truth
 from rdc.gt.ground_truth import CameraSpec, FrameJob
@@ -24,7 +25,6 @@ from rdc.gt.inspection import (
     sample_evenly,
     subsample_points,
 )
-from rdc.gt.mesh_io import TriangleMesh
 from rdc.gt.step import run_ground_truth, run_occlusion_mesh
 from rdc.layout import Layout
 from rdc.lidar.meshlab import create_project

@@ -10,7 +10,7 @@ import pytest
 from plyfile import PlyData, PlyElement
 
 from rdc.errors import RdcError
-from rdc.gt.mesh_io import TriangleMesh, read_mesh, write_mesh
+from rdc.formats.mesh import TriangleMesh, read_mesh, write_mesh
 from rdc.gt.occlusion_mesh import poisson_depth, poisson_occlusion_mesh, trim_unsupported
 from rdc.gt.raycast import OcclusionScene
 

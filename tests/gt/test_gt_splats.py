@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from rdc.formats.mesh import TriangleMesh
 from rdc.gt.distance import MeshDistance, closest_points_on_triangles, point_triangle_distances
-from rdc.gt.mesh_io import TriangleMesh
 from rdc.gt.splats import (
     create_splats,
     reconstruction_splats,

@@ -11,7 +11,7 @@ from scipy.spatial import cKDTree
 from scipy.spatial.transform import Rotation
 
 from rdc.formats.cloud_io import read_ply
-from rdc.gt.mesh_io import read_mesh
+from rdc.formats.mesh import read_mesh
 from rdc.lidar.filtering import statistical_outliers
 from rdc.lidar.las2ply import las_to_ply
 from rdc.lidar.meshlab import read_project
