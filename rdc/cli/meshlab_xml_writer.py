@@ -21,7 +21,7 @@ from pathlib import Path
 from rdc.cli import entry_point
 from rdc.cli._common import VERBOSITY_RULES, add_verbosity, parser
 from rdc.errors import RdcError
-from rdc.lidar.meshlab import (
+from rdc.formats.meshlab import (
     add_meshes,
     create_project,
     read_project,

@@ -8,4 +8,6 @@ any stage may read what another wrote without importing it. An algorithm stays i
 - `cloud_io`: LAS/LAZ (laspy) and PLY (plyfile) clouds read, PLY written (atomically).
 - `vis`: COLMAP's binary `.vis` files (the images that see each point of a cloud).
 - `mesh`: `TriangleMesh` and its PLY files (the occlusion mesh, the splats).
+- `meshlab`: MeshLab projects (`.mlp`: read, write, create, add, transform, remove), the
+  4x4 transform files, and a project's clouds placed in its frame (`load_project_cloud`).
 """

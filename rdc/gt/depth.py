@@ -24,6 +24,7 @@ import pycolmap
 from rdc.dataset.io import registration_scale
 from rdc.errors import RdcError
 from rdc.formats.mesh import TriangleMesh
+from rdc.formats.meshlab import load_project_cloud
 from rdc.gt.eth3d import Eth3d, Eth3dGroundTruth
 from rdc.gt.ground_truth import (
     FrameJob,
@@ -35,7 +36,6 @@ from rdc.gt.ground_truth import (
 )
 from rdc.gt.occluders import occluders
 from rdc.layout import INDIVIDUAL_PICTURES, Layout, RawOutput, Workspace
-from rdc.lidar.project_cloud import load_project_cloud
 from rdc.sfm.models import poses_only_model, write_model
 
 if TYPE_CHECKING:

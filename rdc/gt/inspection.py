@@ -401,7 +401,7 @@ def _scale(workspace: Workspace) -> float:
 
 
 def _lidar(workspace: Workspace, scale: float, options: InspectionOptions) -> np.ndarray:
-    from rdc.lidar.project_cloud import load_project_cloud
+    from rdc.formats.meshlab import load_project_cloud
 
     xyz = load_project_cloud(workspace.aligned_mlp).xyz
     return subsample_points(xyz, options.max_points, options.seed).astype(np.float64) * scale

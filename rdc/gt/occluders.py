@@ -48,6 +48,7 @@ from rdc.errors import RdcError
 from rdc.formats.cloud import PointCloud
 from rdc.formats.cloud_io import read_ply, write_ply
 from rdc.formats.mesh import TriangleMesh, read_mesh, write_mesh
+from rdc.formats.meshlab import load_project_cloud
 from rdc.formats.vis import Visibility, read_vis, write_vis
 from rdc.gt.distance import MeshDistance
 from rdc.gt.eth3d import Eth3d, eth3d_normals, eth3d_splats
@@ -61,7 +62,6 @@ from rdc.layout import Workspace
 from rdc.lidar.filtering import sample_rows, voxel_means
 from rdc.lidar.normals import estimate_normals
 from rdc.lidar.pcl_util import CREATE_VIS_FILE, check_programs, create_vis_file
-from rdc.lidar.project_cloud import load_project_cloud
 from rdc.sfm.colmap_backend import supports_delaunay_meshing
 from rdc.sfm.densify import sparse_cloud
 from rdc.sfm.models import read_model

@@ -7,7 +7,6 @@ Modules, by what they do (the clouds' files and their type are in `rdc.formats`)
 - `las2ply`: clouds -> centred float32 PLY files sharing one centroid (step 1).
 - `filtering`: statistical outlier removal, voxel subsampling, a fixed sample of rows.
 - `normals`: PCA normals by radius or k neighbours, oriented.
-- `meshlab`: `.mlp` projects (read, write, create, add, transform, remove).
 - `icp`: robust multi-scale point-to-plane ICP, rigid or Sim3.
 - `align_scans`: ICP alignment of the scans of a project (ETH3D ICPScanAligner's role).
 - `project_cloud`: a project merged into one PLY, with normals (NormalEstimator's role).

@@ -24,8 +24,8 @@ import numpy as np
 
 from rdc.errors import RdcError
 from rdc.formats.cloud_io import read_cloud
+from rdc.formats.meshlab import read_project, set_transforms, write_project
 from rdc.lidar.icp import IcpOptions, IcpResult, apply_transform, estimate_spacing, icp
-from rdc.lidar.meshlab import read_project, set_transforms, write_project
 
 logger = logging.getLogger(__name__)
 

@@ -31,9 +31,9 @@ import numpy as np
 
 from rdc.errors import RdcError
 from rdc.formats.cloud_io import read_ply, write_ply
+from rdc.formats.meshlab import create_project
 from rdc.fsutil import atomic_path
 from rdc.lidar.filtering import remove_statistical_outliers
-from rdc.lidar.meshlab import create_project
 
 if TYPE_CHECKING:
     from rdc.layout import Workspace

@@ -38,10 +38,9 @@ import numpy as np
 from rdc.errors import RdcError
 from rdc.formats.cloud import PointCloud
 from rdc.formats.cloud_io import read_ply, write_ply
+from rdc.formats.meshlab import load_project_cloud, read_project, read_transform
 from rdc.fsutil import atomic_path
 from rdc.lidar.icp import IcpOptions, IcpResult, estimate_spacing
-from rdc.lidar.meshlab import read_project, read_transform
-from rdc.lidar.project_cloud import load_project_cloud
 from rdc.runner import find_built_program, run_program
 
 logger = logging.getLogger(__name__)

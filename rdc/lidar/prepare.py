@@ -23,11 +23,11 @@ from pathlib import Path
 
 from rdc.errors import RdcError
 from rdc.formats.cloud_io import CLOUD_SUFFIXES, LAS_SUFFIXES, read_ply, write_ply
+from rdc.formats.meshlab import create_project
 from rdc.lidar.align_scans import ScanAlignment, align_scans
 from rdc.lidar.centroid import write_centroid
 from rdc.lidar.filtering import SorResult, remove_statistical_outliers, voxel_subsample
 from rdc.lidar.las2ply import Las2PlyResult, las_to_ply
-from rdc.lidar.meshlab import create_project
 from rdc.lidar.pcl_util import cloud_sor
 
 logger = logging.getLogger(__name__)

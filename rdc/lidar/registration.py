@@ -34,21 +34,21 @@ import numpy as np
 
 from rdc.errors import RdcError
 from rdc.formats.cloud_io import read_ply
+from rdc.formats.meshlab import (
+    add_meshes,
+    load_project_cloud,
+    read_project,
+    read_transform,
+    transform_project,
+    write_project,
+)
 from rdc.frames import similarity_scale
 from rdc.fsutil import atomic_path
 from rdc.layout import Workspace
 from rdc.lidar.align_scans import align_scans
 from rdc.lidar.filtering import remove_statistical_outliers, sample_rows
 from rdc.lidar.icp import IcpOptions, IcpResult, icp
-from rdc.lidar.meshlab import (
-    add_meshes,
-    read_project,
-    read_transform,
-    transform_project,
-    write_project,
-)
 from rdc.lidar.pcl_util import SimpleRegistration
-from rdc.lidar.project_cloud import load_project_cloud
 from rdc.options import RegistrationMethod
 from rdc.step_options import RegistrationStepOptions
 

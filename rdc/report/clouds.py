@@ -88,7 +88,7 @@ def lidar_points(ctx: ReportContext, max_points: int) -> F64 | None:
 
 
 def _lidar_points(ctx: ReportContext, max_points: int) -> F64 | None:
-    from rdc.lidar.meshlab import read_project
+    from rdc.formats.meshlab import read_project
 
     workspace = ctx.layout.workspace
     after = np.eye(4)

@@ -58,7 +58,7 @@ def inputs_part(ctx: ReportContext) -> Markup:
     workspace = ctx.layout.workspace
     rows: list[list[object]] = []
     if workspace.lidar_mlp.is_file():
-        from rdc.lidar.meshlab import read_project
+        from rdc.formats.meshlab import read_project
 
         for item in read_project(workspace.lidar_mlp).meshes:
             points = (

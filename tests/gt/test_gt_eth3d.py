@@ -32,6 +32,7 @@ from rdc.errors import RdcError
 from rdc.formats.cloud import PointCloud
 from rdc.formats.cloud_io import read_ply, write_ply
 from rdc.formats.mesh import TriangleMesh, read_mesh, write_mesh
+from rdc.formats.meshlab import create_project
 from rdc.gt.eth3d import (
     Eth3d,
     eth3d_normals,
@@ -45,7 +46,6 @@ from rdc.gt.eth3d import (
 from rdc.gt.ground_truth import frame_jobs
 from rdc.gt.step import run_ground_truth, run_occlusion_mesh
 from rdc.layout import Layout
-from rdc.lidar.meshlab import create_project
 from rdc.lidar.step import run_lidar_registration
 from rdc.options import NormalsMethod, PipelineOptions, RegistrationMethod
 from rdc.pipelines import PIPELINE_STEPS, step_context

@@ -14,6 +14,7 @@ import rdc.gt.occluders as occluders
 from rdc.formats.cloud import PointCloud
 from rdc.formats.cloud_io import write_ply
 from rdc.formats.mesh import TriangleMesh
+from rdc.formats.meshlab import create_project
 from rdc.formats.vis import Visibility, write_vis
 from rdc.gt.demo_scene import DemoScene, make_scene, render_truth
 from rdc.gt.ground_truth import CameraSpec, FrameJob
@@ -27,7 +28,6 @@ from rdc.gt.inspection import (
 )
 from rdc.gt.step import run_ground_truth, run_occlusion_mesh
 from rdc.layout import Layout
-from rdc.lidar.meshlab import create_project
 from rdc.lidar.step import run_lidar_registration
 from rdc.options import NormalsMethod, PipelineOptions, RegistrationMethod
 from rdc.pipelines import step_context

@@ -12,11 +12,11 @@ from rdc.depth_maps import read_depth_map
 from rdc.formats.cloud import PointCloud
 from rdc.formats.cloud_io import write_ply
 from rdc.formats.mesh import read_mesh
+from rdc.formats.meshlab import create_project
 from rdc.formats.vis import Visibility, read_vis, write_vis
 from rdc.gt.demo_scene import make_scene, render_truth
 from rdc.gt.step import run_ground_truth, run_occlusion_mesh
 from rdc.layout import Layout
-from rdc.lidar.meshlab import create_project
 from rdc.options import NormalsMethod, PipelineOptions
 from rdc.pipelines import step_context
 

@@ -16,14 +16,13 @@ from rdc.dataset.io import registration_scale
 from rdc.errors import RdcError
 from rdc.formats.cloud import PointCloud
 from rdc.formats.cloud_io import read_ply, write_ply
+from rdc.formats.meshlab import load_project_cloud, read_project, read_transform
 from rdc.layout import Layout
 from rdc.lidar.from_reconstruction import (
     ScaleCheck,
     log_scale,
     prepare_reconstruction_cloud,
 )
-from rdc.lidar.meshlab import read_project, read_transform
-from rdc.lidar.project_cloud import load_project_cloud
 from rdc.lidar.step import run_reconstruction_cloud
 from rdc.options import PipelineOptions
 from rdc.pipelines import NO_LIDAR_STEPS, PIPELINE_STEPS, pipeline_steps, step_context

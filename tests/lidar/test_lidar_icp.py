@@ -13,9 +13,9 @@ from rdc.cli.align_scans import main as align_main
 from rdc.errors import RdcError
 from rdc.formats.cloud import PointCloud
 from rdc.formats.cloud_io import write_ply
+from rdc.formats.meshlab import create_project, read_project
 from rdc.lidar.align_scans import align_scans
 from rdc.lidar.icp import IcpOptions, RobustLoss, apply_transform, icp
-from rdc.lidar.meshlab import create_project, read_project
 
 NOISE_M = 0.015
 

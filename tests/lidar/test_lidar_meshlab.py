@@ -11,7 +11,7 @@ import pytest
 from rdc.cli import EXIT_USER_ERROR
 from rdc.cli.meshlab_xml_writer import main as mxw_main
 from rdc.errors import RdcError
-from rdc.lidar.meshlab import (
+from rdc.formats.meshlab import (
     add_meshes,
     create_project,
     read_project,

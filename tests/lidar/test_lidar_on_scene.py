@@ -12,9 +12,9 @@ from scipy.spatial.transform import Rotation
 
 from rdc.formats.cloud_io import read_ply
 from rdc.formats.mesh import read_mesh
+from rdc.formats.meshlab import read_project
 from rdc.lidar.filtering import statistical_outliers
 from rdc.lidar.las2ply import las_to_ply
-from rdc.lidar.meshlab import read_project
 from rdc.lidar.normals import estimate_normals
 from rdc.lidar.prepare import PrepareOptions, find_lidar_inputs, prepare_lidar
 

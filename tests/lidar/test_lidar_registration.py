@@ -12,8 +12,8 @@ from scipy.spatial.transform import Rotation
 from rdc.errors import RdcError
 from rdc.formats.cloud import PointCloud
 from rdc.formats.cloud_io import write_ply
+from rdc.formats.meshlab import create_project, read_project
 from rdc.layout import Layout
-from rdc.lidar.meshlab import create_project, read_project
 from rdc.lidar.registration import check_similarity
 from rdc.lidar.step import run_lidar_registration
 from rdc.options import PipelineOptions, RegistrationMethod

@@ -22,13 +22,13 @@ from scipy.spatial import cKDTree
 from rdc.errors import RdcError
 from rdc.formats.cloud import PointCloud
 from rdc.formats.cloud_io import read_ply, write_ply
+from rdc.formats.meshlab import read_transform
 from rdc.formats.vis import Visibility, read_vis, write_vis
 from rdc.gt.occluders import transfer_visibility
 from rdc.gt.occlusion_mesh import write_oriented_points
 from rdc.lidar.filtering import remove_statistical_outliers, statistical_outliers, voxel_means
 from rdc.lidar.icp import IcpOptions, estimate_spacing, icp
 from rdc.lidar.las2ply import las_to_ply
-from rdc.lidar.meshlab import read_transform
 from rdc.lidar.normals import estimate_normals
 from rdc.lidar.pcl_util import (
     CLOUD_REGISTRATOR,

@@ -23,8 +23,8 @@ import pycolmap
 from rdc.depth_maps import write_depth_gz
 from rdc.formats.cloud import PointCloud
 from rdc.formats.cloud_io import write_ply
+from rdc.formats.meshlab import create_project
 from rdc.layout import Layout
-from rdc.lidar.meshlab import create_project
 from rdc.pipelines import PIPELINE_STEPS
 from rdc.steps import Marker
 

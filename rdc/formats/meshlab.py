@@ -26,6 +26,10 @@ The operations of the original's `meshlab_xml_writer.py`: `create_project`,
 `add_meshes` (at a start index), `transform_project` (left-multiply every
 matrix, optionally by the inverse) and `remove_mesh`. Reading keeps a
 `RasterGroup` and extra mesh attributes; writing is atomic.
+
+The project's clouds: `load_project_cloud` reads every scan of a project, each placed by
+its matrix (`placed_cloud`, `transform_cloud`), as one `PointCloud` in the project's
+frame (the lidar of `aligned.mlp` for steps 9 and 10).
 """
 
 from __future__ import annotations
@@ -41,6 +45,8 @@ import numpy as np
 import numpy.typing as npt
 
 from rdc.errors import RdcError
+from rdc.formats.cloud import PointCloud
+from rdc.formats.cloud_io import read_cloud
 from rdc.fsutil import write_text_atomic
 
 logger = logging.getLogger(__name__)
@@ -289,3 +295,44 @@ def read_transform(path: Path | str) -> np.ndarray:
         raise RdcError(
             f"not a 4x4 transform: {error}", path=path, fix="write 4 rows of 4 numbers"
         ) from error
+
+
+def transform_cloud(cloud: PointCloud, project_from_mesh: np.ndarray) -> PointCloud:
+    """`cloud` mapped by a 4 x 4 similarity or affine transform (positions float32).
+
+    Normals are mapped with the inverse transpose and re-normalised, so a
+    transform holding a scale (a similarity) keeps them right.
+    """
+    matrix = np.asarray(project_from_mesh, dtype=np.float64)
+    linear, offset = matrix[:3, :3], matrix[:3, 3]
+    identity = np.allclose(matrix, np.eye(4))
+    xyz = cloud.xyz if identity else cloud.xyz.astype(np.float64) @ linear.T + offset
+    normals = cloud.normals
+    if normals is not None and not identity:
+        mapped = normals.astype(np.float64) @ np.linalg.inv(linear)  # (A^-T n) as rows
+        length = np.linalg.norm(mapped, axis=1, keepdims=True)
+        normals = (mapped / np.where(length > 0, length, 1.0)).astype(np.float32)
+    return PointCloud(
+        xyz=np.asarray(xyz, dtype=np.float32),
+        colors=cloud.colors,
+        intensity=cloud.intensity,
+        normals=normals,
+    )
+
+
+def placed_cloud(path: Path | str, project_from_mesh: np.ndarray) -> PointCloud:
+    """The cloud of one mesh file in the project frame."""
+    return transform_cloud(read_cloud(path), project_from_mesh)
+
+
+def load_project_cloud(mlp_path: Path | str) -> PointCloud:
+    """Every scan of the MeshLab project `mlp_path`, placed in its frame and stacked."""
+    project = read_project(mlp_path)
+    if not project.meshes:
+        raise RdcError("the MeshLab project lists no scan", path=mlp_path)
+    clouds = []
+    for item in project.meshes:
+        cloud = placed_cloud(item.path, item.project_from_mesh)
+        logger.info("%s: %d points", item.path.name, len(cloud.xyz))
+        clouds.append(cloud)
+    return clouds[0] if len(clouds) == 1 else PointCloud.concatenate(clouds)
