@@ -17,7 +17,7 @@ from pathlib import Path
 
 from rdc.cli import entry_point
 from rdc.cli._common import add_verbosity, parser
-from rdc.lidar.centroid import read_centroid
+from rdc.formats.centroid import read_centroid
 from rdc.lidar.las2ply import las_to_ply
 from rdc.lidar.prepare import clean_cloud
 from rdc.logs import setup_logging

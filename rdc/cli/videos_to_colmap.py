@@ -184,7 +184,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 def _centroid_provider(path: Path | None) -> Callable[[np.ndarray | None], np.ndarray | None]:
     """The file's centroid; without one, the first valid GPS position (the original's rule)."""
-    from rdc.lidar.centroid import read_centroid
+    from rdc.formats.centroid import read_centroid
 
     fixed = read_centroid(path) if path is not None else None
 

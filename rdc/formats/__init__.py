@@ -10,4 +10,7 @@ any stage may read what another wrote without importing it. An algorithm stays i
 - `mesh`: `TriangleMesh` and its PLY files (the occlusion mesh, the splats).
 - `meshlab`: MeshLab projects (`.mlp`: read, write, create, add, transform, remove), the
   4x4 transform files, and a project's clouds placed in its frame (`load_project_cloud`).
+- `centroid`: the centroid file (`<cloud>_centroid.txt`, `gps_centroid.txt`) and the float32
+  precision it buys.
+- `crs`: `--system` and the CRS a lidar file declares, checked against it.
 """

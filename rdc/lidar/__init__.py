@@ -2,8 +2,6 @@
 
 Modules, by what they do (the clouds' files and their type are in `rdc.formats`):
 
-- `crs`: the lidar file's CRS against `--system`.
-- `centroid`: the centroid file and the float32 precision check.
 - `las2ply`: clouds -> centred float32 PLY files sharing one centroid (step 1).
 - `filtering`: statistical outlier removal, voxel subsampling, a fixed sample of rows.
 - `normals`: PCA normals by radius or k neighbours, oriented.

@@ -15,7 +15,7 @@ PLY files are already centred): their points pass through unchanged, only
 rewritten in the pipeline's PLY layout; their centroid file holds the shared
 centroid (zero when only PLY files are given and no centroid).
 
-Nothing is written before every input's CRS has been checked (`rdc.lidar.crs`)
+Nothing is written before every input's CRS has been checked (`rdc.formats.crs`)
 against its header's bounds; each output is written atomically.
 """
 
@@ -31,6 +31,12 @@ import numpy.typing as npt
 import pyproj
 
 from rdc.errors import RdcError
+from rdc.formats.centroid import (
+    PRECISION_TOLERANCE_M,
+    centroid_path_for,
+    check_centred_precision,
+    write_centroid,
+)
 from rdc.formats.cloud_io import (
     CLOUD_SUFFIXES,
     LAS_SUFFIXES,
@@ -42,13 +48,7 @@ from rdc.formats.cloud_io import (
     write_ply,
     write_ply_record,
 )
-from rdc.lidar.centroid import (
-    PRECISION_TOLERANCE_M,
-    centroid_path_for,
-    check_centred_precision,
-    write_centroid,
-)
-from rdc.lidar.crs import CrsReport, check_cloud_crs, crs_label, parse_system, read_file_crs
+from rdc.formats.crs import CrsReport, check_cloud_crs, crs_label, parse_system, read_file_crs
 
 logger = logging.getLogger(__name__)
 
@@ -289,7 +289,7 @@ def las_to_ply(
         output_folder: where `<stem>.ply` and `<stem>_centroid.txt` are written
             (created if needed).
         system: the pipeline's CRS (`--system`, e.g. `"epsg:2154"`); see
-            `rdc.lidar.crs` for how the files' own CRSs are checked against it.
+            `rdc.formats.crs` for how the files' own CRSs are checked against it.
         centroid: (3,) system coordinates to centre on; default: the first
             LAS/LAZ cloud's float64 mean (zero if there is none).
         ignore_file_crs: take the files' coordinates as `system` whatever CRS

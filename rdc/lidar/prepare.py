@@ -22,10 +22,10 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from rdc.errors import RdcError
+from rdc.formats.centroid import write_centroid
 from rdc.formats.cloud_io import CLOUD_SUFFIXES, LAS_SUFFIXES, read_ply, write_ply
 from rdc.formats.meshlab import create_project
 from rdc.lidar.align_scans import ScanAlignment, align_scans
-from rdc.lidar.centroid import write_centroid
 from rdc.lidar.filtering import SorResult, remove_statistical_outliers, voxel_subsample
 from rdc.lidar.las2ply import Las2PlyResult, las_to_ply
 from rdc.lidar.pcl_util import cloud_sor

@@ -14,8 +14,8 @@ from pathlib import Path
 import numpy as np
 import numpy.typing as npt
 
+from rdc.formats.centroid import read_centroid, write_centroid
 from rdc.layout import Workspace
-from rdc.lidar.centroid import read_centroid, write_centroid
 
 logger = logging.getLogger(__name__)
 

@@ -13,7 +13,7 @@ import numpy as np
 import numpy.typing as npt
 import pyproj
 
-from rdc.lidar.crs import horizontal_crs, parse_system
+from rdc.formats.crs import horizontal_crs, parse_system
 
 FloatArray = npt.NDArray[np.float64]
 

@@ -13,9 +13,9 @@ from lidar_scene import write_las
 from rdc.cli import EXIT_USER_ERROR
 from rdc.cli.las2ply import main as las2ply_main
 from rdc.errors import RdcError
+from rdc.formats.centroid import check_centred_precision, read_centroid
 from rdc.formats.cloud import PointCloud
 from rdc.formats.cloud_io import read_ply, write_ply
-from rdc.lidar.centroid import check_centred_precision, read_centroid
 from rdc.lidar.las2ply import las_to_ply
 
 

@@ -9,9 +9,9 @@ import pytest
 from lidar_scene import perturbation, textured_scene, write_las
 
 from rdc.errors import RdcError
+from rdc.formats.centroid import read_centroid
 from rdc.formats.cloud_io import read_ply
 from rdc.formats.meshlab import read_project
-from rdc.lidar.centroid import read_centroid
 from rdc.lidar.icp import apply_transform
 from rdc.lidar.normals import NormalsMethod
 from rdc.lidar.prepare import PrepareOptions, find_lidar_inputs, prepare_lidar

@@ -11,8 +11,8 @@ import pytest
 
 from rdc.database import existing_images
 from rdc.errors import RdcError
+from rdc.formats.centroid import write_centroid
 from rdc.layout import Layout
-from rdc.lidar.centroid import write_centroid
 from rdc.media import new_pictures
 from rdc.media.step import run_new_pictures, run_pictures
 from rdc.options import PipelineOptions

@@ -16,8 +16,8 @@ from PIL import Image
 
 from rdc.database import existing_images
 from rdc.errors import RdcError
+from rdc.formats.centroid import write_centroid
 from rdc.layout import Layout
-from rdc.lidar.centroid import write_centroid
 from rdc.media.step import run_pictures
 from rdc.options import PipelineOptions
 from rdc.pipelines import step_context

@@ -14,9 +14,9 @@ import pytest
 from scipy.spatial import cKDTree
 
 from rdc.database import existing_images
+from rdc.formats.centroid import write_centroid
 from rdc.frames import cam_from_world_from_ned_quat, camera_centre, rotation_angle_deg
 from rdc.layout import Layout
-from rdc.lidar.centroid import write_centroid
 from rdc.media.sky import detect_sky_classical
 from rdc.media.step import run_pictures, run_videos
 from rdc.options import PipelineOptions

@@ -362,8 +362,8 @@ def test_scripts(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
 
 
 def test_pipeline_steps_2_and_3(tmp_path: Path) -> None:
+    from rdc.formats.centroid import write_centroid
     from rdc.layout import Layout
-    from rdc.lidar.centroid import write_centroid
     from rdc.media.step import run_pictures, run_videos
     from rdc.options import PipelineOptions
     from rdc.pipelines import step_context

@@ -1,5 +1,8 @@
 """The coordinate reference system of a lidar file, checked against `--system`.
 
+`parse_system` and `horizontal_crs` are also what GPS positions are converted with
+(`rdc.media.gps`).
+
 The pipeline works in one projected CRS in metres (`--system`, e.g.
 `epsg:2154`): x east, y north, z up. A lidar file may carry its own CRS (a WKT
 or GeoTIFF VLR, read by laspy's `parse_crs`). The rules, in order:
