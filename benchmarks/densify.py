@@ -38,8 +38,8 @@ HEIGHT_M = 6.0
 
 
 def _scene(root: Path, width: int, height: int) -> None:
+    from rdc.formats.colmap_model import write_model
     from rdc.layout import Layout
-    from rdc.sfm.models import write_model
     from tests.sfm.rendered_scene import render_scene
     from tests.sfm.test_cpu_mvs import true_model
 

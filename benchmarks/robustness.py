@@ -34,7 +34,7 @@ from typing import Any
 
 from _common import PROJECT_ROOT
 
-from rdc.sfm.models import read_model
+from rdc.formats.colmap_model import read_model
 from rdc.sfm.thorough import biggest_model
 from rdc.synthetic.model_errors import model_errors
 

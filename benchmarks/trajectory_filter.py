@@ -28,9 +28,9 @@ import _common  # noqa: F401  (rdc importable from a checkout)
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from rdc.formats.colmap_model import read_model
 from rdc.layout import Layout
 from rdc.media.metadata import read_video_metadata
-from rdc.sfm.models import read_model
 from rdc.sfm.trajectory import FilterSettings, filter_trajectory
 from rdc.sfm.video_model import extract_video
 from rdc.synthetic import truth as truth_files

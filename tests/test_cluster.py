@@ -256,9 +256,9 @@ def _check_against_in_process(
     tiny_scene: Path, reference: PartialWorkspace, run: PartialWorkspace
 ) -> dict[str, Any]:
     """The run's dataset has the in-process run's files and, within noise, its scores."""
+    from rdc.formats.colmap_model import read_model
     from rdc.layout import Layout
     from rdc.sfm.localization import merge_lowfps_models, videos_to_localize
-    from rdc.sfm.models import read_model
     from rdc.synthetic.evaluate import evaluate
 
     dataset, expected = run.converted / "dataset", reference.converted / "dataset"

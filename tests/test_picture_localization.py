@@ -137,8 +137,8 @@ def _model_picture_centre_errors(
     rec: Any, matrix: np.ndarray, names: list[str], rotations: np.ndarray, translations: np.ndarray
 ) -> list[float]:
     """How far (m) the model's own pictures are from the truth, through `matrix`."""
+    from rdc.formats.colmap_model import images_by_name
     from rdc.frames import camera_centre
-    from rdc.sfm.models import images_by_name
 
     prefix = "Individual_pictures/"
     errors = []
@@ -159,8 +159,8 @@ def test_held_back_pictures_are_added_with_their_ground_truth(
     """On the shared workspace (conftest: the main pipeline, splats made, without
     flight_02 and the 4 pictures of `TINY_HELD_BACK_PICTURES`), copied."""
     from rdc.dataset.conversion import DOWNSCALE
+    from rdc.formats.colmap_model import images_by_name, read_model
     from rdc.frames import camera_centre
-    from rdc.sfm.models import images_by_name, read_model
     from rdc.synthetic.truth import load_truth
 
     partial = tiny_partial_workspace.copy(tmp_path)

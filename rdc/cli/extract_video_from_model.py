@@ -8,9 +8,9 @@ from pathlib import Path
 
 from rdc.cli import entry_point
 from rdc.cli._common import add_verbosity, parser
+from rdc.formats.colmap_model import read_model, write_model
 from rdc.logs import setup_logging
 from rdc.option_rules import ExistingFile, ExistingFolder, Rule, output_folder
-from rdc.sfm.models import read_model, write_model
 from rdc.sfm.video_model import extract_video, read_frames_in_time_order
 
 RULES: dict[str, Rule] = {

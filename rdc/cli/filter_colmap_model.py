@@ -9,10 +9,10 @@ from pathlib import Path
 
 from rdc.cli import entry_point
 from rdc.cli._common import add_verbosity, parser
+from rdc.formats.colmap_model import check_model_file_name, read_model, write_model_file
 from rdc.fsutil import write_text_atomic
 from rdc.logs import setup_logging
 from rdc.option_rules import ExistingFile, Rule, count, non_negative, output_file, positive
-from rdc.sfm.models import check_model_file_name, read_model, write_model_file
 from rdc.sfm.trajectory import FilterSettings
 from rdc.sfm.video_model import filter_video_model, read_frames_in_time_order
 

@@ -13,10 +13,10 @@ import pycolmap
 from rdc.cli import entry_point
 from rdc.cli._common import add_verbosity, parser
 from rdc.errors import RdcError
+from rdc.formats.colmap_model import check_model_file_name, read_model, write_model_file
 from rdc.logs import setup_logging
 from rdc.option_rules import ExistingFile, Rule, count, output_file, positive
 from rdc.sfm.cameras import rescale_cameras
-from rdc.sfm.models import check_model_file_name, read_model, write_model_file
 
 RULES: dict[str, Rule] = {
     "input_cameras_colmap": ExistingFile(),

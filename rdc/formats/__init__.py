@@ -13,4 +13,6 @@ any stage may read what another wrote without importing it. An algorithm stays i
 - `centroid`: the centroid file (`<cloud>_centroid.txt`, `gps_centroid.txt`) and the float32
   precision it buys.
 - `crs`: `--system` and the CRS a lidar file declares, checked against it.
+- `colmap_model`: COLMAP models (pycolmap `Reconstruction`s) read and written, and the
+  models made from another's images (`poses_only_model`, `copy_image`).
 """

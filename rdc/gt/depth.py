@@ -23,6 +23,7 @@ import pycolmap
 
 from rdc.dataset.io import registration_scale
 from rdc.errors import RdcError
+from rdc.formats.colmap_model import poses_only_model, write_model
 from rdc.formats.mesh import TriangleMesh
 from rdc.formats.meshlab import load_project_cloud
 from rdc.gt.eth3d import Eth3d, Eth3dGroundTruth
@@ -36,7 +37,6 @@ from rdc.gt.ground_truth import (
 )
 from rdc.gt.occluders import occluders
 from rdc.layout import INDIVIDUAL_PICTURES, Layout, RawOutput, Workspace
-from rdc.sfm.models import poses_only_model, write_model
 
 if TYPE_CHECKING:
     from rdc.markers import UnitTracker

@@ -18,11 +18,17 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from rdc.errors import RdcError
+from rdc.formats.colmap_model import (
+    images_by_name,
+    model_format,
+    poses_only_model,
+    read_model,
+    write_model,
+)
 from rdc.fsutil import atomic_path
 from rdc.gt.depth import metric_renderer, picture_folder, write_ground_truth
 from rdc.gt.ground_truth import frame_jobs
 from rdc.layout import Layout, Workspace
-from rdc.sfm.models import images_by_name, model_format, poses_only_model, read_model, write_model
 from rdc.sfm.new_pictures import read_new_pictures
 
 if TYPE_CHECKING:

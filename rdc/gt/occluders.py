@@ -47,6 +47,7 @@ from scipy.spatial import cKDTree
 from rdc.errors import RdcError
 from rdc.formats.cloud import PointCloud
 from rdc.formats.cloud_io import read_ply, write_ply
+from rdc.formats.colmap_model import read_model
 from rdc.formats.mesh import TriangleMesh, read_mesh, write_mesh
 from rdc.formats.meshlab import load_project_cloud
 from rdc.formats.vis import Visibility, read_vis, write_vis
@@ -64,7 +65,6 @@ from rdc.lidar.normals import estimate_normals
 from rdc.lidar.pcl_util import CREATE_VIS_FILE, check_programs, create_vis_file
 from rdc.sfm.colmap_backend import supports_delaunay_meshing
 from rdc.sfm.densify import sparse_cloud
-from rdc.sfm.models import read_model
 
 if TYPE_CHECKING:
     from rdc.step_options import OcclusionStepOptions

@@ -42,7 +42,7 @@ def steps_kept_when_adding_videos(layout: Layout, steps: Sequence[Step]) -> froz
     """`--add_new_videos`: the steps kept as done (`Step.kept_when_adding_videos`), after
     checking the workspace has what they made. The lidar registration (step 8) is kept only
     when there is one; otherwise it runs."""
-    from rdc.sfm.models import model_format
+    from rdc.formats.colmap_model import model_format
 
     workspace = layout.workspace
     fix = (

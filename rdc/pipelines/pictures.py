@@ -37,11 +37,11 @@ from __future__ import annotations
 import logging
 
 from rdc.errors import RdcError
+from rdc.formats.colmap_model import model_format
 from rdc.layout import Layout
 from rdc.options import PipelineOptions
 from rdc.pipelines.driver import open_run, run_steps
 from rdc.pipelines.tables import PICTURES
-from rdc.sfm.models import model_format
 from rdc.steps import StepReport, StepRunner
 
 logger = logging.getLogger(__name__)

@@ -19,7 +19,7 @@ import numpy as np
 import pycolmap
 
 from rdc.errors import RdcError
-from rdc.sfm.models import copy_image
+from rdc.formats.colmap_model import copy_image
 
 logger = logging.getLogger(__name__)
 

@@ -7,7 +7,7 @@ path, an image root (image names are relative to it), model folders.
 
 Operations that only reshape models (alignment to GPS positions, merging,
 extracting a video) work on `pycolmap.Reconstruction` objects whatever the
-backend, in `rdc.sfm.align` and `rdc.sfm.models`.
+backend, in `rdc.sfm.align` and `rdc.formats.colmap_model`.
 """
 
 from __future__ import annotations
@@ -21,7 +21,7 @@ from typing import Protocol
 import pycolmap
 
 from rdc.errors import RdcError
-from rdc.sfm.models import write_model
+from rdc.formats.colmap_model import write_model
 
 logger = logging.getLogger(__name__)
 

@@ -50,6 +50,7 @@ import numpy as np
 import pycolmap
 
 from rdc.errors import RdcError
+from rdc.formats.colmap_model import images_by_name, read_model, write_model
 from rdc.fsutil import atomic_path
 from rdc.runner import run_program
 from rdc.sfm.backend import (
@@ -74,7 +75,6 @@ from rdc.sfm.colmap_database import (
     prepare_for_colmap3,
     write_prior_positions,
 )
-from rdc.sfm.models import images_by_name, read_model, write_model
 from rdc.sfm.pycolmap_backend import (
     PycolmapBackend,
     _complete_masks,

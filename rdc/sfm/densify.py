@@ -34,13 +34,13 @@ import pycolmap
 from rdc.errors import RdcError
 from rdc.formats.cloud import PointCloud
 from rdc.formats.cloud_io import write_ply
+from rdc.formats.colmap_model import read_model
 from rdc.formats.vis import Visibility, write_vis
 from rdc.fsutil import atomic_path
 from rdc.layout import Workspace
 from rdc.options import DenseMethod
 from rdc.sfm.colmap_backend import ColmapBackend, supports_patch_match
 from rdc.sfm.cpu_mvs import MvsSettings, dense_cloud
-from rdc.sfm.models import read_model
 from rdc.sfm.native_log import native_output_to_log
 from rdc.step_options import DensificationStepOptions, RebuildStepOptions
 

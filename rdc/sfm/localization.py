@@ -68,6 +68,7 @@ from PIL import Image
 
 from rdc.database import keep_only_images
 from rdc.errors import RdcError
+from rdc.formats.colmap_model import read_model, write_model
 from rdc.fsutil import atomic_path, write_text_atomic
 from rdc.layout import RawOutput, VideoFolder, VideoWorkspace, Workspace
 from rdc.markers import UnitTracker
@@ -90,7 +91,6 @@ from rdc.sfm.backend import (
     first_octave,
 )
 from rdc.sfm.look_ahead import FeaturesAhead, LookAhead
-from rdc.sfm.models import read_model, write_model
 from rdc.sfm.pairs import database_priors, write_pairs
 from rdc.sfm.profile import ProfiledBackend, SfmProfile
 from rdc.sfm.pycolmap_backend import PycolmapBackend

@@ -37,6 +37,7 @@ from pathlib import Path
 import pycolmap
 
 from rdc.errors import RdcError
+from rdc.formats.colmap_model import images_by_name, model_format, read_model, write_model
 from rdc.fsutil import atomic_path
 from rdc.layout import Workspace
 from rdc.media.lists import list_text, read_list
@@ -52,7 +53,6 @@ from rdc.sfm.backend import (
     SpatialPairing,
     VocabTreePairing,
 )
-from rdc.sfm.models import images_by_name, model_format, read_model, write_model
 from rdc.sfm.pairs import database_priors
 from rdc.sfm.pycolmap_backend import images_without_features
 from rdc.sfm.thorough import matching_of, workspace_vocab_tree

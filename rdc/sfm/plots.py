@@ -12,8 +12,8 @@ import numpy as np
 import pandas as pd
 import pycolmap
 
+from rdc.formats.colmap_model import images_by_name
 from rdc.fsutil import atomic_path
-from rdc.sfm.models import images_by_name
 from rdc.sfm.video_model import FilterReport
 
 

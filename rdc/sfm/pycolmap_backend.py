@@ -23,6 +23,7 @@ import pycolmap
 from PIL import Image
 
 from rdc.database import position_uncertainty, sqlite_connection
+from rdc.formats.colmap_model import read_model, write_model
 from rdc.fsutil import atomic_path
 from rdc.sfm.backend import (
     FAST_GLOBAL_GROWTH,
@@ -41,7 +42,6 @@ from rdc.sfm.backend import (
     tree_words,
     write_mapped_models,
 )
-from rdc.sfm.models import read_model, write_model
 from rdc.sfm.native_log import native_output_to_log
 from rdc.sfm.opencv_sift import SiftSettings, extract_into_database
 

@@ -30,6 +30,7 @@ import pandas as pd
 import pycolmap
 
 from rdc.errors import RdcError
+from rdc.formats.colmap_model import model_format, read_model, write_model
 from rdc.frames import cam_from_world_from_ned_quat
 from rdc.fsutil import atomic_path
 from rdc.layout import Workspace
@@ -49,7 +50,6 @@ from rdc.sfm.backend import (
     VocabTreePairing,
 )
 from rdc.sfm.initial_pair import picture_pairs_by_inliers
-from rdc.sfm.models import model_format, read_model, write_model
 from rdc.sfm.pairs import database_priors, prior_pairs, sequence_pairs, write_pairs
 from rdc.sfm.profile import ProfiledBackend
 from rdc.sfm.pycolmap_backend import PycolmapBackend

@@ -36,11 +36,11 @@ import pandas as pd
 import pycolmap
 
 from rdc.errors import RdcError
+from rdc.formats.colmap_model import read_model
 from rdc.fsutil import write_text_atomic
 from rdc.layout import VIDEOS
 from rdc.media.videos import intrinsics_origin
 from rdc.sfm.backend import BundleOptions, PhotogrammetryBackend
-from rdc.sfm.models import read_model
 
 logger = logging.getLogger(__name__)
 

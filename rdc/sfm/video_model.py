@@ -20,8 +20,8 @@ import pandas as pd
 import pycolmap
 
 from rdc.errors import RdcError
+from rdc.formats.colmap_model import images_by_name, poses_only_model
 from rdc.media import metadata as media_metadata
-from rdc.sfm.models import images_by_name, poses_only_model
 from rdc.sfm.trajectory import FilterSettings, filter_trajectory
 
 logger = logging.getLogger(__name__)

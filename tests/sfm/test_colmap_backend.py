@@ -18,6 +18,7 @@ import pytest
 
 from rdc.database import CameraRow, ImageRow, write_rows
 from rdc.errors import RdcError
+from rdc.formats.colmap_model import images_by_name, read_model, write_model
 from rdc.sfm.backend import (
     FAST_GLOBAL_GROWTH,
     BundleOptions,
@@ -31,7 +32,6 @@ from rdc.sfm.backend import (
     VocabTreePairing,
 )
 from rdc.sfm.colmap_backend import ColmapBackend, supports_delaunay_meshing, vocab_tree_kind
-from rdc.sfm.models import images_by_name, read_model, write_model
 from rdc.sfm.pycolmap_backend import PycolmapBackend, images_without_features
 from tests.sfm.rendered_scene import RenderedScene, render_scene
 from tests.sfm.test_pycolmap_backend import _centres, _sim3_residual, _synthetic

@@ -14,6 +14,7 @@ from scipy.spatial import cKDTree
 
 from rdc.errors import RdcError
 from rdc.formats.cloud_io import read_ply
+from rdc.formats.colmap_model import write_model
 from rdc.formats.vis import read_vis
 from rdc.layout import Layout
 from rdc.options import DenseMethod, PipelineOptions, full_parser
@@ -26,7 +27,6 @@ from rdc.sfm.cpu_mvs import (
     median_of_maps,
     smooth_map,
 )
-from rdc.sfm.models import write_model
 from rdc.sfm.step import run_densification
 from rdc.steps import Context
 from tests.sfm.rendered_scene import PLANES, RenderedScene, render_scene

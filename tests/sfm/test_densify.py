@@ -14,6 +14,7 @@ import pytest
 from rdc.errors import RdcError
 from rdc.formats.cloud import PointCloud
 from rdc.formats.cloud_io import read_ply
+from rdc.formats.colmap_model import write_model
 from rdc.formats.vis import Visibility, read_vis
 from rdc.layout import Layout
 from rdc.options import DenseMethod, PipelineOptions, default_of
@@ -24,7 +25,6 @@ from rdc.sfm.densify import (
     patch_match_options,
     sparse_cloud,
 )
-from rdc.sfm.models import write_model
 from rdc.sfm.step import run_densification
 from rdc.steps import Context
 

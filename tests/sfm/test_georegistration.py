@@ -125,12 +125,12 @@ def test_step_5_reads_the_full_metadata_where_full_metadata_puts_it(
 ) -> None:
     import pandas as pd
 
+    from rdc.formats.colmap_model import read_model, write_model
     from rdc.frames import ned_quat_from_cam_from_world
     from rdc.layout import Layout
     from rdc.media.metadata import QUATERNION_COLUMNS
     from rdc.options import PipelineOptions
     from rdc.pipelines import step_context
-    from rdc.sfm.models import read_model, write_model
     from rdc.sfm.step import run_georegistration
 
     rng = np.random.default_rng(0)

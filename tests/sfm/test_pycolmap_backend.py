@@ -9,6 +9,7 @@ import numpy as np
 import pycolmap
 import pytest
 
+from rdc.formats.colmap_model import images_by_name, read_model, write_model
 from rdc.sfm.backend import (
     FAST_GLOBAL_GROWTH,
     BundleOptions,
@@ -19,7 +20,6 @@ from rdc.sfm.backend import (
     SequentialPairing,
     first_octave,
 )
-from rdc.sfm.models import images_by_name, read_model, write_model
 from rdc.sfm.pycolmap_backend import (
     PycolmapBackend,
     ensure_descriptors,
@@ -326,7 +326,7 @@ def test_rows_given_empty_features_are_extracted_later(tmp_path: Path) -> None:
 
 
 def test_copying_an_image_whose_frame_id_is_taken_gives_it_a_new_one() -> None:
-    from rdc.sfm.models import copy_image
+    from rdc.formats.colmap_model import copy_image
 
     rec = pycolmap.synthesize_dataset(
         pycolmap.SyntheticDatasetOptions(num_frames_per_rig=3, num_points3D=20)

@@ -9,10 +9,10 @@ import pycolmap
 import pytest
 
 from rdc.errors import RdcError
+from rdc.formats.colmap_model import read_model
 from rdc.layout import Layout
 from rdc.options import PipelineOptions
 from rdc.sfm.backend import MatchingOptions
-from rdc.sfm.models import read_model
 from rdc.sfm.pycolmap_backend import PycolmapBackend
 from rdc.sfm.quality import Gate
 from rdc.sfm.thorough import ThoroughMapping

@@ -11,11 +11,11 @@ import pycolmap
 import pytest
 
 from rdc.errors import RdcError
+from rdc.formats.colmap_model import read_model
 from rdc.layout import Layout, Workspace
 from rdc.options import PipelineOptions
 from rdc.pipelines.driver import summary
 from rdc.sfm.backend import MatchingOptions
-from rdc.sfm.models import read_model
 from rdc.sfm.pycolmap_backend import PycolmapBackend
 from rdc.sfm.thorough import ThoroughMapping, record_video_cameras
 from rdc.sfm.video_cameras import (

@@ -13,8 +13,8 @@ from rdc.cli import EXIT_USER_ERROR
 from rdc.cli import extract_video_from_model as extract_cli
 from rdc.cli import filter_colmap_model as filter_cli
 from rdc.cli import resize_colmap_cameras as resize_cli
+from rdc.formats.colmap_model import images_by_name
 from rdc.sfm.cameras import rescale_cameras
-from rdc.sfm.models import images_by_name
 from tests.sfm.video_fixtures import VideoModel
 
 
