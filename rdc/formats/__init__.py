@@ -15,4 +15,5 @@ any stage may read what another wrote without importing it. An algorithm stays i
 - `crs`: `--system` and the CRS a lidar file declares, checked against it.
 - `colmap_model`: COLMAP models (pycolmap `Reconstruction`s) read and written, and the
   models made from another's images (`poses_only_model`, `copy_image`).
+- `lists`: image lists (one name a line) and georeference lists (`georef.txt`).
 """

@@ -157,7 +157,7 @@ class ScaleCheck:
 def check_georegistration(workspace: Workspace) -> ScaleCheck | None:
     """The georegistered model's cameras against `georef.txt`; None without a model or GPS."""
     from rdc.formats.colmap_model import read_model
-    from rdc.sfm.align import read_georef
+    from rdc.formats.lists import read_georef
 
     model = workspace.georef_full if workspace.georef_full.exists() else workspace.georef
     if not workspace.georef_txt.is_file() or not model.exists():

@@ -193,7 +193,7 @@ def register_simple(
 def georegistration_figures(workspace: Workspace) -> str:
     """What the georeferenced model says of itself against its GPS positions, for a message."""
     from rdc.formats.colmap_model import read_model
-    from rdc.sfm.align import read_georef
+    from rdc.formats.lists import read_georef
     from rdc.sfm.quality import model_quality, problems
 
     if not workspace.georef.is_dir() or not workspace.georef_txt.is_file():

@@ -8,7 +8,7 @@
   Parrot MP4's metadata track, a DJI SRT sidecar, PDrAW's vmeta-extract, or nothing for a
   generic video; `cameras`: COLMAP camera models.
 - `sampling`: the spatially optimal subset of frames for the thorough scan, the
-  low-fps frames and the localization chunks; `lists`: the list files.
+  low-fps frames and the localization chunks (their list files: `rdc.formats.lists`).
 - `database`, `add_frames`: the COLMAP database rows reserved for every frame
   (`add_video_to_db.py`); `model`: the inspection model of the metadata poses.
 - `extraction`: frames to `<stem>_<frame:05d>.jpg` with PyAV (or ffmpeg).

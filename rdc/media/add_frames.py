@@ -17,8 +17,8 @@ import numpy as np
 
 from rdc.database import CameraRow, add_reserved_rows, check_database
 from rdc.errors import RdcError
+from rdc.formats.lists import read_list
 from rdc.fsutil import atomic_path
-from rdc.media.lists import read_list
 from rdc.media.metadata import POSITION_COLUMNS, read_video_metadata
 
 logger = logging.getLogger(__name__)

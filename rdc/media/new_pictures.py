@@ -35,12 +35,12 @@ import pycolmap
 
 from rdc.database import CameraRow, ImageRow, existing_images, max_ids, write_rows
 from rdc.errors import RdcError
+from rdc.formats.lists import georef_lines, list_text
 from rdc.fsutil import atomic_path
 from rdc.layout import INDIVIDUAL_PICTURES, RunState, Workspace
 from rdc.markers import Marker
 from rdc.media.centroid import workspace_centroid
 from rdc.media.gps import check_system
-from rdc.media.lists import georef_lines, list_text
 from rdc.media.pictures import (
     Picture,
     copy_pictures,

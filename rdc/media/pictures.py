@@ -34,13 +34,13 @@ from tqdm import tqdm
 
 from rdc.database import CameraRow, ImageRow, write_rows
 from rdc.errors import RdcError
+from rdc.formats.lists import georef_lines, list_text
 from rdc.fsutil import atomic_path, write_text_atomic
 from rdc.layout import INDIVIDUAL_PICTURES, Workspace
 from rdc.media.cameras import default_camera
 from rdc.media.centroid import first_valid, workspace_centroid
 from rdc.media.exif import ExifInfo, read_exif
 from rdc.media.gps import check_system, gps_to_system
-from rdc.media.lists import georef_lines, list_text
 from rdc.media.sky import generate_sky_masks
 from rdc.step_options import PicturesStepOptions
 

@@ -63,12 +63,12 @@ from rdc.database import (
     write_rows,
 )
 from rdc.errors import RdcError
+from rdc.formats.lists import georef_lines, list_text, read_list
 from rdc.fsutil import atomic_path
 from rdc.layout import VIDEOS, VideoFolder, frame_name, resolution_name
 from rdc.media.cameras import square_pixels
 from rdc.media.extraction import extract_frames
 from rdc.media.gps import check_system
-from rdc.media.lists import georef_lines, list_text, read_list
 from rdc.media.metadata import (
     POSITION_COLUMNS,
     QUATERNION_COLUMNS,

@@ -13,7 +13,6 @@
 from __future__ import annotations
 
 import logging
-from pathlib import Path
 
 import numpy as np
 import pycolmap
@@ -22,24 +21,6 @@ from rdc.errors import RdcError
 from rdc.formats.colmap_model import copy_image
 
 logger = logging.getLogger(__name__)
-
-
-def read_georef(path: Path) -> dict[str, np.ndarray]:
-    """`georef.txt`: one `image_name x y z` a line (world frame, metres)."""
-    references: dict[str, np.ndarray] = {}
-    for number, line in enumerate(Path(path).read_text().splitlines(), start=1):
-        if not line.strip() or line.startswith("#"):
-            continue
-        parts = line.rsplit(maxsplit=3)
-        try:
-            references[parts[0]] = np.array([float(v) for v in parts[1:]], dtype=np.float64)
-        except (ValueError, IndexError) as error:
-            raise RdcError(
-                f"line {number} is not 'name x y z': {line!r}",
-                path=path,
-                fix="re-run step 3, which writes this file",
-            ) from error
-    return references
 
 
 def georegister(

@@ -69,12 +69,12 @@ from PIL import Image
 from rdc.database import keep_only_images
 from rdc.errors import RdcError
 from rdc.formats.colmap_model import read_model, write_model
+from rdc.formats.lists import read_list
 from rdc.fsutil import atomic_path, write_text_atomic
 from rdc.layout import RawOutput, VideoFolder, VideoWorkspace, Workspace
 from rdc.markers import UnitTracker
 from rdc.media.add_frames import add_frames_to_database
 from rdc.media.extraction import extract_frames
-from rdc.media.lists import read_list
 from rdc.media.metadata import read_video_metadata
 from rdc.media.sky import generate_sky_masks
 from rdc.options import SiftExtractor, VideoMatching

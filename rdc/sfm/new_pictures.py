@@ -38,9 +38,9 @@ import pycolmap
 
 from rdc.errors import RdcError
 from rdc.formats.colmap_model import images_by_name, model_format, read_model, write_model
+from rdc.formats.lists import list_text, read_list
 from rdc.fsutil import atomic_path
 from rdc.layout import Workspace
-from rdc.media.lists import list_text, read_list
 from rdc.options import MatchMethod
 from rdc.sfm.align import merge_models
 from rdc.sfm.backend import (

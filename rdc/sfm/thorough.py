@@ -31,12 +31,13 @@ import pycolmap
 
 from rdc.errors import RdcError
 from rdc.formats.colmap_model import model_format, read_model, write_model
+from rdc.formats.lists import read_georef
 from rdc.frames import cam_from_world_from_ned_quat
 from rdc.fsutil import atomic_path
 from rdc.layout import Workspace
 from rdc.media.metadata import QUATERNION_COLUMNS, read_video_metadata
 from rdc.options import FocalGate, GlobalAdjustment, MatchMethod
-from rdc.sfm.align import georegister, read_georef
+from rdc.sfm.align import georegister
 from rdc.sfm.backend import (
     BundleOptions,
     ExhaustivePairing,

@@ -14,8 +14,8 @@ from typing import Any
 import numpy as np
 import pytest
 
+from rdc.formats.lists import read_list, write_list
 from rdc.layout import RawOutput, Workspace
-from rdc.media.lists import read_list, write_list
 from rdc.options import PipelineOptions, VideoMatching
 from rdc.sfm import localization
 from rdc.sfm.localization import VideoLocalizer, videos_to_localize

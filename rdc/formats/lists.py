@@ -2,7 +2,8 @@
 
 An image list has one image name (relative to the image root) a line. A
 georeference list (`georef.txt`, COLMAP's `model_aligner --ref_images_path`)
-has `name x y z` a line, world frame (system minus centroid), metres.
+has `name x y z` a line, world frame (system minus centroid), metres: written from
+`georef_lines`, read by `read_georef`.
 """
 
 from __future__ import annotations
@@ -13,6 +14,7 @@ from pathlib import Path
 import numpy as np
 import numpy.typing as npt
 
+from rdc.errors import RdcError
 from rdc.fsutil import write_text_atomic
 
 
@@ -30,6 +32,24 @@ def georef_lines(names: Sequence[str], xyz_m: npt.ArrayLike) -> list[str]:
         for name, (x, y, z), k in zip(names, xyz, list(keep), strict=True)
         if k
     ]
+
+
+def read_georef(path: Path) -> dict[str, np.ndarray]:
+    """`georef.txt`: one `image_name x y z` a line (world frame, metres)."""
+    references: dict[str, np.ndarray] = {}
+    for number, line in enumerate(Path(path).read_text().splitlines(), start=1):
+        if not line.strip() or line.startswith("#"):
+            continue
+        parts = line.rsplit(maxsplit=3)
+        try:
+            references[parts[0]] = np.array([float(v) for v in parts[1:]], dtype=np.float64)
+        except (ValueError, IndexError) as error:
+            raise RdcError(
+                f"line {number} is not 'name x y z': {line!r}",
+                path=path,
+                fix="re-run step 3, which writes this file",
+            ) from error
+    return references
 
 
 def read_list(path: Path) -> list[str]:
