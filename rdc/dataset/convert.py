@@ -74,10 +74,10 @@ from rdc.dataset.io import (
     read_final_model,
     read_frame_list,
     read_frame_table,
-    registration_scale,
 )
 from rdc.dataset.visualization import VideoWriter
 from rdc.errors import RdcError
+from rdc.formats.registration_matrix import registration_scale
 from rdc.fsutil import atomic_path
 from rdc.layout import INDIVIDUAL_PICTURES, VIDEOS
 

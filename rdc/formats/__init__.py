@@ -16,4 +16,5 @@ any stage may read what another wrote without importing it. An algorithm stays i
 - `colmap_model`: COLMAP models (pycolmap `Reconstruction`s) read and written, and the
   models made from another's images (`poses_only_model`, `copy_image`).
 - `lists`: image lists (one name a line) and georeference lists (`georef.txt`).
+- `registration_matrix`: `matrix_thorough.txt`, the similarity step 8 found, and its scale.
 """

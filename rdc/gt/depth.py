@@ -21,11 +21,11 @@ from typing import TYPE_CHECKING
 
 import pycolmap
 
-from rdc.dataset.io import registration_scale
 from rdc.errors import RdcError
 from rdc.formats.colmap_model import poses_only_model, write_model
 from rdc.formats.mesh import TriangleMesh
 from rdc.formats.meshlab import load_project_cloud
+from rdc.formats.registration_matrix import registration_scale
 from rdc.gt.eth3d import Eth3d, Eth3dGroundTruth
 from rdc.gt.ground_truth import (
     FrameJob,

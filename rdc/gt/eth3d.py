@@ -76,11 +76,11 @@ import numpy as np
 import numpy.typing as npt
 from scipy.spatial.transform import Rotation
 
-from rdc.dataset.io import registration_scale
 from rdc.depth_maps import read_depth_map, write_depth_gz
 from rdc.errors import RdcError
 from rdc.formats.cloud_io import read_ply
 from rdc.formats.mesh import TriangleMesh, read_mesh, write_mesh
+from rdc.formats.registration_matrix import registration_scale
 from rdc.fsutil import atomic_path
 from rdc.gt.ground_truth import CameraSpec, FrameJob
 from rdc.lidar.normals import orient_normals

@@ -394,7 +394,7 @@ def _thorough_jobs(workspace: Workspace, scale: float) -> list[FrameJob]:
 
 
 def _scale(workspace: Workspace) -> float:
-    from rdc.dataset.io import registration_scale
+    from rdc.formats.registration_matrix import registration_scale
 
     matrix = workspace.matrix_thorough
     return registration_scale(matrix if matrix.is_file() else None)

@@ -12,11 +12,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from rdc.dataset.io import registration_scale
 from rdc.errors import RdcError
 from rdc.formats.cloud import PointCloud
 from rdc.formats.cloud_io import read_ply, write_ply
 from rdc.formats.meshlab import load_project_cloud, read_project, read_transform
+from rdc.formats.registration_matrix import registration_scale
 from rdc.layout import Layout
 from rdc.lidar.from_reconstruction import (
     ScaleCheck,
