@@ -31,7 +31,7 @@ def _files(*folders: Path) -> dict[str, bytes]:
 def test_a_video_added_to_a_finished_workspace(
     tiny_scene: Path, tiny_partial_workspace: PartialWorkspace, tmp_path: Path
 ) -> None:
-    from rdc.database import existing_images
+    from rdc.formats.database import existing_images
     from rdc.media.metadata import read_video_metadata
     from rdc.synthetic.evaluate import evaluate
 

@@ -8,8 +8,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from rdc.depth_maps import read_depth_map, truncate_mantissa, write_depth_gz
 from rdc.errors import RdcError
+from rdc.formats.depth_maps import read_depth_map, truncate_mantissa, write_depth_gz
 
 
 @pytest.fixture

@@ -354,7 +354,7 @@ def test_units_done_before_are_kept_when_adding_videos(setup) -> None:
 
 
 def test_adding_videos_needs_a_thorough_model_and_keeps_its_steps(tmp_path: Path) -> None:
-    from rdc.database import ensure_database
+    from rdc.formats.database import ensure_database
     from rdc.pipelines import NO_LIDAR_STEPS
     from rdc.pipelines.main import steps_kept_when_adding_videos
 

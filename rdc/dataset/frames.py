@@ -19,8 +19,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from rdc.dataset.visualization import UInt8Image, four_panels
-from rdc.depth_maps import read_depth_map
 from rdc.errors import RdcError
+from rdc.formats.depth_maps import read_depth_map
 from rdc.gt.boundary import sliding_extreme
 
 logger = logging.getLogger(__name__)

@@ -17,4 +17,8 @@ any stage may read what another wrote without importing it. An algorithm stays i
   models made from another's images (`poses_only_model`, `copy_image`).
 - `lists`: image lists (one name a line) and georeference lists (`georef.txt`).
 - `registration_matrix`: `matrix_thorough.txt`, the similarity step 8 found, and its scale.
+- `database`: the COLMAP database's rows (`scan_thorough.db`), reserved by the media for
+  every picture and frame, read and trimmed by the sfm.
+- `depth_maps`: the depth map files (ETH3D's: float32, gzip or raw), written by the gt,
+  read by the dataset and the report.
 """

@@ -76,9 +76,9 @@ import numpy as np
 import numpy.typing as npt
 from scipy.spatial.transform import Rotation
 
-from rdc.depth_maps import read_depth_map, write_depth_gz
 from rdc.errors import RdcError
 from rdc.formats.cloud_io import read_ply
+from rdc.formats.depth_maps import read_depth_map, write_depth_gz
 from rdc.formats.mesh import TriangleMesh, read_mesh, write_mesh
 from rdc.formats.registration_matrix import registration_scale
 from rdc.fsutil import atomic_path

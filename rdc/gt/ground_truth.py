@@ -62,8 +62,8 @@ import numpy as np
 import pycolmap
 from tqdm import tqdm
 
-from rdc.depth_maps import truncate_mantissa, write_depth_gz
 from rdc.errors import RdcError
+from rdc.formats.depth_maps import truncate_mantissa, write_depth_gz
 from rdc.formats.mesh import TriangleMesh
 from rdc.gt.boundary import boundary_mask
 from rdc.gt.camera import CameraRays, camera_key, camera_rays, point_pixels, rescaled_camera

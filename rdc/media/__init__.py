@@ -9,7 +9,7 @@
   generic video; `cameras`: COLMAP camera models.
 - `sampling`: the spatially optimal subset of frames for the thorough scan, the
   low-fps frames and the localization chunks (their list files: `rdc.formats.lists`).
-- `database`, `add_frames`: the COLMAP database rows reserved for every frame
+- `add_frames`: the COLMAP database rows (`rdc.formats.database`) reserved for every frame
   (`add_video_to_db.py`); `model`: the inspection model of the metadata poses.
 - `extraction`: frames to `<stem>_<frame:05d>.jpg` with PyAV (or ffmpeg).
 - `sky`: sky masks (classical detector; `sky_network`: the torch network).

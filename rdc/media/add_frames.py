@@ -15,8 +15,8 @@ from pathlib import Path
 
 import numpy as np
 
-from rdc.database import CameraRow, add_reserved_rows, check_database
 from rdc.errors import RdcError
+from rdc.formats.database import CameraRow, add_reserved_rows, check_database
 from rdc.formats.lists import read_list
 from rdc.fsutil import atomic_path
 from rdc.media.metadata import POSITION_COLUMNS, read_video_metadata

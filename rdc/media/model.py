@@ -17,7 +17,7 @@ import numpy as np
 import numpy.typing as npt
 import pycolmap
 
-from rdc.database import CameraRow
+from rdc.formats.database import CameraRow
 from rdc.frames import cam_from_world_from_ned_quat, matrix_to_quat_wxyz, translation_from_centre
 from rdc.fsutil import atomic_path
 

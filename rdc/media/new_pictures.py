@@ -33,8 +33,8 @@ import numpy as np
 import pandas as pd
 import pycolmap
 
-from rdc.database import CameraRow, ImageRow, existing_images, max_ids, write_rows
 from rdc.errors import RdcError
+from rdc.formats.database import CameraRow, ImageRow, existing_images, max_ids, write_rows
 from rdc.formats.lists import georef_lines, list_text
 from rdc.fsutil import atomic_path
 from rdc.layout import INDIVIDUAL_PICTURES, RunState, Workspace

@@ -32,8 +32,8 @@ import pandas as pd
 from PIL import Image
 from tqdm import tqdm
 
-from rdc.database import CameraRow, ImageRow, write_rows
 from rdc.errors import RdcError
+from rdc.formats.database import CameraRow, ImageRow, write_rows
 from rdc.formats.lists import georef_lines, list_text
 from rdc.fsutil import atomic_path, write_text_atomic
 from rdc.layout import INDIVIDUAL_PICTURES, Workspace

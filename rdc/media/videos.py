@@ -54,7 +54,8 @@ import pandas as pd
 from tqdm import tqdm
 
 from rdc.cluster import Executor, unit_threads
-from rdc.database import (
+from rdc.errors import RdcError
+from rdc.formats.database import (
     CameraRow,
     ImageRow,
     existing_images,
@@ -62,7 +63,6 @@ from rdc.database import (
     remove_images_under,
     write_rows,
 )
-from rdc.errors import RdcError
 from rdc.formats.lists import georef_lines, list_text, read_list
 from rdc.fsutil import atomic_path
 from rdc.layout import VIDEOS, VideoFolder, frame_name, resolution_name

@@ -66,7 +66,7 @@ def _dataset_share(folder: Path, image_path: str) -> float:
 
 def _raw_shares(video: VideoPaths, paths: list[str]) -> list[float]:
     from rdc.dataset.io import depth_file, read_final_model
-    from rdc.depth_maps import read_depth_map
+    from rdc.formats.depth_maps import read_depth_map
 
     cameras = {}
     if video.models.final_model.is_dir():

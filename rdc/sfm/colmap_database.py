@@ -31,8 +31,8 @@ from pathlib import Path
 import numpy as np
 import pycolmap
 
-from rdc.database import CAMERA_SENSOR, ensure_database, sqlite_connection
 from rdc.errors import RdcError
+from rdc.formats.database import CAMERA_SENSOR, ensure_database, sqlite_connection
 
 logger = logging.getLogger(__name__)
 

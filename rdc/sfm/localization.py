@@ -66,9 +66,9 @@ import pandas as pd
 import pycolmap
 from PIL import Image
 
-from rdc.database import keep_only_images
 from rdc.errors import RdcError
 from rdc.formats.colmap_model import read_model, write_model
+from rdc.formats.database import keep_only_images
 from rdc.formats.lists import read_list
 from rdc.fsutil import atomic_path, write_text_atomic
 from rdc.layout import RawOutput, VideoFolder, VideoWorkspace, Workspace

@@ -22,7 +22,7 @@ from contextlib import contextmanager
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
-from rdc.database import sqlite_connection
+from rdc.formats.database import sqlite_connection
 from rdc.fsutil import write_text_atomic
 from rdc.sfm.backend import (
     BundleOptions,

@@ -22,8 +22,8 @@ import numpy as np
 import pycolmap
 from PIL import Image
 
-from rdc.database import position_uncertainty, sqlite_connection
 from rdc.formats.colmap_model import read_model, write_model
+from rdc.formats.database import position_uncertainty, sqlite_connection
 from rdc.fsutil import atomic_path
 from rdc.sfm.backend import (
     FAST_GLOBAL_GROWTH,

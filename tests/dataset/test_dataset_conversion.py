@@ -35,8 +35,8 @@ from rdc.dataset.convert import (
     relative_poses,
 )
 from rdc.dataset.frames import block_min_depth, checked_block_min
-from rdc.depth_maps import read_depth_map
 from rdc.errors import RdcError
+from rdc.formats.depth_maps import read_depth_map
 
 
 def test_block_minimum_keeps_the_nearest_finite_depth() -> None:

@@ -27,10 +27,10 @@ import numpy as np
 import pycolmap
 import pytest
 
-from rdc.depth_maps import read_depth_map
 from rdc.errors import RdcError
 from rdc.formats.cloud import PointCloud
 from rdc.formats.cloud_io import read_ply, write_ply
+from rdc.formats.depth_maps import read_depth_map
 from rdc.formats.mesh import TriangleMesh, read_mesh, write_mesh
 from rdc.formats.meshlab import create_project
 from rdc.gt.eth3d import (

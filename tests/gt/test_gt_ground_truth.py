@@ -15,7 +15,7 @@ import numpy as np
 import pycolmap
 import pytest
 
-from rdc.depth_maps import read_depth_map
+from rdc.formats.depth_maps import read_depth_map
 from rdc.gt.demo_scene import LABELS, render_truth
 from rdc.gt.ground_truth import (
     FrameJob,

@@ -8,9 +8,9 @@ import numpy as np
 import pycolmap
 import pytest
 
-from rdc.depth_maps import read_depth_map
 from rdc.formats.cloud import PointCloud
 from rdc.formats.cloud_io import write_ply
+from rdc.formats.depth_maps import read_depth_map
 from rdc.formats.mesh import read_mesh
 from rdc.formats.meshlab import create_project
 from rdc.formats.vis import Visibility, read_vis, write_vis

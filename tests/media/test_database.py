@@ -10,7 +10,8 @@ import numpy as np
 import pycolmap
 import pytest
 
-from rdc.database import (
+from rdc.errors import RdcError
+from rdc.formats.database import (
     CameraRow,
     ImageRow,
     add_reserved_rows,
@@ -19,7 +20,6 @@ from rdc.database import (
     remove_images_under,
     write_rows,
 )
-from rdc.errors import RdcError
 
 CAMERA = CameraRow("PINHOLE", 96, 72, (80.0, 81.0, 48.0, 36.0))
 
@@ -106,7 +106,7 @@ def test_keep_only_images(tmp_path: Path) -> None:
 
 
 def test_the_priors_have_a_covariance_only_within_the_block(tmp_path: Path) -> None:
-    from rdc.database import position_uncertainty
+    from rdc.formats.database import position_uncertainty
 
     database = tmp_path / "priors.db"
     camera = CameraRow("PINHOLE", 64, 48, (50.0, 50.0, 32.0, 24.0))

@@ -9,9 +9,9 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from rdc.database import existing_images
 from rdc.errors import RdcError
 from rdc.formats.centroid import write_centroid
+from rdc.formats.database import existing_images
 from rdc.layout import Layout
 from rdc.media import new_pictures
 from rdc.media.step import run_new_pictures, run_pictures

@@ -14,9 +14,9 @@ import pyproj
 import pytest
 from PIL import Image
 
-from rdc.database import existing_images
 from rdc.errors import RdcError
 from rdc.formats.centroid import write_centroid
+from rdc.formats.database import existing_images
 from rdc.layout import Layout
 from rdc.media.step import run_pictures
 from rdc.options import PipelineOptions

@@ -13,8 +13,8 @@ import pycolmap
 import pytest
 from scipy.spatial import cKDTree
 
-from rdc.database import existing_images
 from rdc.formats.centroid import write_centroid
+from rdc.formats.database import existing_images
 from rdc.frames import cam_from_world_from_ned_quat, camera_centre, rotation_angle_deg
 from rdc.layout import Layout
 from rdc.media.sky import detect_sky_classical

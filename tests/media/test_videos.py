@@ -15,8 +15,8 @@ import pytest
 from rdc.cli import EXIT_USER_ERROR
 from rdc.cli import add_video_to_db as add_cli
 from rdc.cli import videos_to_colmap as vtc_cli
-from rdc.database import existing_images, max_ids, remove_images_under
 from rdc.errors import RdcError
+from rdc.formats.database import existing_images, max_ids, remove_images_under
 from rdc.frames import rotation_angle_deg
 from rdc.media.videos import VideoOptions, VideosResult, videos_to_colmap
 from tests.media.helpers import metadata_frame, write_jpeg, write_video
@@ -177,7 +177,7 @@ def test_save_space_and_include_lowfps(tmp_path: Path) -> None:
 def test_rerun_replaces_the_video_rows_and_keeps_the_others(tmp_path: Path) -> None:
     _scene(tmp_path)
     db = tmp_path / "ws/scan_thorough.db"
-    from rdc.database import CameraRow, ImageRow, write_rows
+    from rdc.formats.database import CameraRow, ImageRow, write_rows
 
     write_rows(db, {1: CameraRow("PINHOLE", 64, 48, (50.0, 50.0, 32.0, 24.0))},
                [ImageRow(1, "Individual_pictures/p.jpg", 1)])  # fmt: skip

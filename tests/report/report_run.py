@@ -20,9 +20,9 @@ from pathlib import Path
 import numpy as np
 import pycolmap
 
-from rdc.depth_maps import write_depth_gz
 from rdc.formats.cloud import PointCloud
 from rdc.formats.cloud_io import write_ply
+from rdc.formats.depth_maps import write_depth_gz
 from rdc.formats.meshlab import create_project
 from rdc.layout import Layout
 from rdc.pipelines import PIPELINE_STEPS

@@ -16,9 +16,9 @@ import numpy as np
 import pycolmap
 import pytest
 
-from rdc.database import CameraRow, ImageRow, write_rows
 from rdc.errors import RdcError
 from rdc.formats.colmap_model import images_by_name, read_model, write_model
+from rdc.formats.database import CameraRow, ImageRow, write_rows
 from rdc.sfm.backend import (
     FAST_GLOBAL_GROWTH,
     BundleOptions,

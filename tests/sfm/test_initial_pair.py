@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 import pycolmap
 
-from rdc.database import CameraRow, ImageRow, write_rows
+from rdc.formats.database import CameraRow, ImageRow, write_rows
 from rdc.sfm.initial_pair import picture_pairs_by_inliers
 
 

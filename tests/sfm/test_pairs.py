@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 import pycolmap
 
-from rdc.database import CameraRow, ImageRow, write_rows
+from rdc.formats.database import CameraRow, ImageRow, write_rows
 from rdc.options import MatchMethod
 from rdc.sfm.pairs import ImagePrior, database_priors, prior_pairs, sequence_pairs, write_pairs
 from rdc.sfm.thorough import matching_of
