@@ -25,7 +25,8 @@ programs the original's guide runs are run instead, with the guide's command lin
 The executables are looked for at the top of the `--eth3d` folder (where
 ETH3D's CMake build puts them, `dataset-pipeline/build/GroundTruthCreator`)
 and in its `bin/` subfolder; a missing or non-executable one is an `RdcError`
-that names it and the fix.
+that names it and the fix. `Eth3d`, which finds and runs them, and ICPScanAligner's
+command line are in the lidar stage (`rdc.lidar.eth3d`), whose step 8 runs it.
 
 Step 10 with ETH3D, per video (or picture folder):
 
@@ -83,9 +84,15 @@ from rdc.formats.mesh import TriangleMesh, read_mesh, write_mesh
 from rdc.formats.registration_matrix import registration_scale
 from rdc.fsutil import atomic_path
 from rdc.gt.ground_truth import CameraSpec, FrameJob
+from rdc.lidar.eth3d import (
+    GROUND_TRUTH_CREATOR,
+    NORMAL_ESTIMATOR,
+    SPLAT_CREATOR,
+    Eth3d,
+    PathLike,
+)
 from rdc.lidar.normals import orient_normals
 from rdc.options import NormalsMethod
-from rdc.runner import find_built_program, run_program
 
 if TYPE_CHECKING:
     from rdc.layout import Layout, Workspace
@@ -93,24 +100,10 @@ if TYPE_CHECKING:
 
 logger = logging.getLogger(__name__)
 
-NORMAL_ESTIMATOR = "NormalEstimator"
-ICP_SCAN_ALIGNER = "ICPScanAligner"
-SPLAT_CREATOR = "SplatCreator"
-GROUND_TRUTH_CREATOR = "GroundTruthCreator"
-PROGRAMS = (
-    NORMAL_ESTIMATOR,
-    ICP_SCAN_ALIGNER,
-    SPLAT_CREATOR,
-    GROUND_TRUTH_CREATOR,
-)
-NUMBER_OF_SCALES = 5
-"""ICPScanAligner's `--number_of_scales` in the original's guide."""
 MIN_IMAGES = 2
 """GroundTruthCreator stops (LOG(FATAL)) on a model with fewer images."""
 MAX_POINT_SHIFT_M = 0.01
 """NormalEstimator's points must be `aligned.mlp`'s, in order, within float32 rounding."""
-
-PathLike = str | os.PathLike[str]
 
 
 def _num(value: float) -> str:
@@ -120,65 +113,6 @@ def _num(value: float) -> str:
 
 def _flag(value: bool) -> str:
     return "1" if value else "0"
-
-
-# --------------------------------------------------------------------------- locating
-
-
-def find_program(build: PathLike, name: str) -> Path:
-    """The executable `name` in the ETH3D build folder `build` (top level, else `bin/`)."""
-    leave_out = "or leave --eth3d out to use rdc's own code"
-    return find_built_program(
-        build,
-        name,
-        owner="ETH3D's",
-        option="--eth3d",
-        folder_fix="give --eth3d the build folder of ETH3D's dataset-pipeline (e.g. "
-        f"../dataset-pipeline/build/), {leave_out}",
-        build_fix=f"build it (in dataset-pipeline/build: cmake .. && make {name}) and give "
-        f"--eth3d that build folder, {leave_out}",
-    )
-
-
-@dataclass(frozen=True)
-class Eth3d:
-    """ETH3D's build folder (`--eth3d`): finds and runs its programs."""
-
-    build: Path
-
-    @classmethod
-    def of(cls, build: Path | None) -> Eth3d:
-        """`--eth3d`'s build folder (given: the caller checks that it is)."""
-        if build is None:
-            raise ValueError("Eth3d.of needs the --eth3d build folder")
-        return cls(Path(build))
-
-    def program(self, name: str) -> Path:
-        return find_program(self.build, name)
-
-    def run(self, args: Sequence[PathLike], outputs: Sequence[Path] = ()) -> None:
-        """Run an argv built below; raise `RdcError` when an expected output is missing."""
-        name = Path(args[0]).name
-        run_program(
-            args,
-            fix=f"see {name}'s output in the --log file, or leave --eth3d out to use "
-            "rdc's own code",
-        )
-        for output in outputs:
-            if not output.exists():
-                raise RdcError(
-                    f"ETH3D's {name} succeeded but wrote nothing here",
-                    path=output,
-                    fix=f"see {name}'s output in the --log file",
-                )
-
-    def align_scans(
-        self, mlp_in: Path, mlp_out: Path, number_of_scales: int = NUMBER_OF_SCALES
-    ) -> None:
-        """ICPScanAligner on `mlp_in`, its result written (atomically) as `mlp_out`."""
-        exe = self.program(ICP_SCAN_ALIGNER)
-        with atomic_path(mlp_out) as tmp:
-            self.run(icp_scan_aligner_args(exe, mlp_in, tmp, number_of_scales), [tmp])
 
 
 # --------------------------------------------------------------------------- command lines
@@ -198,21 +132,6 @@ def normal_estimator_args(
     if method is NormalsMethod.NEIGHBOURS:
         return [*args, "--neighbor_count", str(int(neighbours))]
     return [*args, "--neighbor_radius", _num(radius_m)]
-
-
-def icp_scan_aligner_args(
-    exe: PathLike, mlp_in: PathLike, mlp_out: PathLike, number_of_scales: int = NUMBER_OF_SCALES
-) -> list[str]:
-    """`ICPScanAligner -i <mlp> -o <mlp> --number_of_scales 5` (guide step 11, option 1)."""
-    return [
-        os.fspath(exe),
-        "-i",
-        os.fspath(mlp_in),
-        "-o",
-        os.fspath(mlp_out),
-        "--number_of_scales",
-        str(int(number_of_scales)),
-    ]
 
 
 def splat_creator_args(

@@ -7,6 +7,7 @@ Modules, by what they do (the clouds' files and their type are in `rdc.formats`)
 - `normals`: PCA normals by radius or k neighbours, oriented.
 - `icp`: robust multi-scale point-to-plane ICP, rigid or Sim3.
 - `align_scans`: ICP alignment of the scans of a project (ETH3D ICPScanAligner's role).
+- `eth3d`: ETH3D's build folder (`--eth3d`): its programs found and run, ICPScanAligner.
 - `project_cloud`: a project merged into one PLY, with normals (NormalEstimator's role).
 - `neighbours`: chunked k-nearest-neighbour queries on a Morton-sorted cKDTree.
 - `prepare`: step 1 of the pipeline in one call; `registration`: step 8.

@@ -11,7 +11,7 @@ original registers, the reconstruction having fewer points), and `aligned.mlp`,
   `--pcl_util`, pcl_util's `CloudSOR` and `CloudRegistrator` do both (`rdc.lidar.pcl_util`);
 - `eth3d`: the reconstruction and the scans aligned together as one multi-scan
   rigid ICP (ETH3D's ICPScanAligner), the reconstruction fixed; with `--eth3d`,
-  ETH3D's `ICPScanAligner` itself (`rdc.gt.eth3d`);
+  ETH3D's `ICPScanAligner` itself (`rdc.lidar.eth3d`);
 - `interactive`: the matrix is made by the user (e.g. with CloudCompare) and
   saved as `matrix_thorough.txt`; it is validated (4x4, invertible, a
   similarity) before use.
@@ -216,7 +216,7 @@ def register_eth3d(workspace: Workspace, eth3d: Path | None = None) -> np.ndarra
     write_project(joint, joint_path)
     aligned_path = workspace.lidar_and_reconstruction_aligned_mlp
     if eth3d is not None:  # ETH3D's ICPScanAligner (it may move the reconstruction)
-        from rdc.gt.eth3d import Eth3d
+        from rdc.lidar.eth3d import Eth3d
 
         Eth3d.of(eth3d).align_scans(joint_path, aligned_path)
     else:

@@ -34,11 +34,8 @@ from rdc.formats.depth_maps import read_depth_map
 from rdc.formats.mesh import TriangleMesh, read_mesh, write_mesh
 from rdc.formats.meshlab import create_project
 from rdc.gt.eth3d import (
-    Eth3d,
     eth3d_normals,
-    find_program,
     ground_truth_creator_args,
-    icp_scan_aligner_args,
     normal_estimator_args,
     splat_creator_args,
     write_text_state,
@@ -46,6 +43,7 @@ from rdc.gt.eth3d import (
 from rdc.gt.ground_truth import frame_jobs
 from rdc.gt.step import run_ground_truth, run_occlusion_mesh
 from rdc.layout import Layout
+from rdc.lidar.eth3d import Eth3d, find_program, icp_scan_aligner_args
 from rdc.lidar.step import run_lidar_registration
 from rdc.options import NormalsMethod, PipelineOptions, RegistrationMethod
 from rdc.pipelines import PIPELINE_STEPS, step_context
