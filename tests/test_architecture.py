@@ -1,5 +1,6 @@
 """The import structure of rdc (docs/architecture.md): the engine below, the stage packages
-above it, the pipelines' tables and drivers on top, and no import circle through them.
+above it in one order, over the formats they share, the pipelines' tables and drivers on
+top, and no import circle through them.
 
 Imports are read from the source with `ast`, not by importing: absolute (`rdc.x`) and
 relative (`from . import x`) ones, at the top of a module and inside its functions (a lazy
@@ -316,3 +317,65 @@ def test_the_readme_names_every_steps_function() -> None:
             path, _, function = step.function_path.partition(":")
             assert re.search(rf"[`:]{function}`", readme), step.function_path
             assert f"({path})" in readme, step.function_path
+
+
+STAGE_ORDER = ("rdc.report", "rdc.dataset", "rdc.gt", "rdc.lidar", "rdc.sfm", "rdc.media")
+"""The stage packages, top down (docs/architecture.md): each imports only those after it,
+`rdc.formats` and the ground, none before it."""
+
+FORMATS = "rdc.formats"
+"""The files the stages hand each other, below every stage."""
+
+UPWARD = {
+    ("rdc.lidar.step", "rdc.gt.ground_truth"): "step 8's --inspect_dataset renders the "
+    "ground truth's inspection images with the gt's settings",
+    ("rdc.lidar.step", "rdc.gt.inspection"): "step 8's --inspect_dataset: the gt's renderer",
+    ("rdc.media.new_pictures", "rdc.sfm.backend"): "picture_localization.py's step 1 "
+    "extracts the new pictures' features inside its database transaction",
+    ("rdc.media.new_pictures", "rdc.sfm.thorough"): "the same: the backend of --colmap",
+}
+"""The imports that go up the order: each an algorithm of the stage above used by the stage
+below, which could go down only with that algorithm (docs/architecture.md)."""
+
+
+def _floor(module: str) -> int | None:
+    """The position of `module`'s stage package in `STAGE_ORDER` (0 on top), None outside."""
+    return next((i for i, p in enumerate(STAGE_ORDER) if _within(module, p)), None)
+
+
+def upward_imports() -> set[tuple[str, str]]:
+    """(module, imported) for every import of a stage module from a stage before its own."""
+    found = set()
+    for module in modules():
+        floor = _floor(module)
+        for target in imports(module) if floor is not None else ():
+            target_floor = _floor(target)
+            if target_floor is not None and target_floor < floor:
+                found.add((module, target))
+    return found
+
+
+def test_the_stage_packages_stand_in_one_downward_order() -> None:
+    """The media, the sfm, the lidar, the gt, the dataset and the report import each other
+    downwards only (`STAGE_ORDER`): what two stages share is a file, in `rdc.formats`, or an
+    algorithm of the lower one. The few imports that go up are listed, each with why."""
+    assert set(STAGE_ORDER) <= set(modules())
+    assert upward_imports() == set(UPWARD)
+    assert ("rdc.gt.occluders", "rdc.lidar.normals") not in upward_imports()  # downwards
+
+
+def test_the_formats_import_no_stage() -> None:
+    """`rdc.formats` is below every stage: its modules import, even lazily and through
+    others, only the ground and each other; and every stage reads its files there."""
+    above = (*STAGE_ORDER, "rdc.synthetic", "rdc.pipelines", "rdc.steps", "rdc.cli", "rdc.demo")
+    formats = [m for m in modules() if _within(m, FORMATS)]
+    assert len(formats) > 5
+    for module in formats:
+        reached = sorted(m for m in closure(module) if _within_any(m, above))
+        assert reached == [], (module, reached)
+    for package in STAGE_ORDER:
+        users = {t for m in modules() if _within(m, package) for t in imports(m)}
+        assert any(_within(t, FORMATS) for t in users), package
+    documented = (ROOT / "docs" / "architecture.md").read_text()
+    for module in (m for m in formats if m != FORMATS):
+        assert f"`{module.rpartition('.')[2]}`" in documented, f"{module}: docs/architecture.md"
