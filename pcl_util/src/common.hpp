@@ -106,7 +106,7 @@ void write_vis(const std::string& path, const Visibility& visibility);
 
 // One point per occupied cube of side `resolution`, the cubes aligned on the cloud's minimum
 // corner: the mean (double) of its points, in the order of the voxel keys
-// (z slowest, x fastest) -- as `rdc.gt.vis.voxel_subsample`. With `normals`, their per-voxel
+// (z slowest, x fastest) -- as `rdc.lidar.filtering.voxel_means`. With `normals`, their per-voxel
 // sum re-normalised (zero stays zero). `voxel_of` (optional) receives each point's voxel.
 struct Voxels {
   std::vector<Eigen::Vector3d> centroids;

@@ -8,7 +8,8 @@
 // file, by default --georef_dense with ".vis" added). The result is --output_cloud (binary
 // PLY of float32 x, y, z, nx, ny, nz) and --output_cloud.vis (COLMAP's binary .vis):
 // what COLMAP's delaunay_mesher reads as a dense workspace's fused.ply and fused.ply.vis.
-// The same as rdc's step 9 (`rdc.gt.vis.voxel_subsample`, `transfer_visibility`).
+// The same as rdc's step 9 (`rdc.lidar.filtering.voxel_means`,
+// `rdc.gt.occluders.transfer_visibility`).
 #include <algorithm>
 #include <cstdio>
 #include <iostream>
