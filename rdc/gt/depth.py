@@ -21,8 +21,11 @@ from typing import TYPE_CHECKING
 
 import pycolmap
 
-from rdc.dataset.io import registration_scale
 from rdc.errors import RdcError
+from rdc.formats.colmap_model import poses_only_model, write_model
+from rdc.formats.mesh import TriangleMesh
+from rdc.formats.meshlab import load_project_cloud
+from rdc.formats.registration_matrix import registration_scale
 from rdc.gt.eth3d import Eth3d, Eth3dGroundTruth
 from rdc.gt.ground_truth import (
     FrameJob,
@@ -32,11 +35,8 @@ from rdc.gt.ground_truth import (
     frame_jobs,
     ground_truth_settings,
 )
-from rdc.gt.mesh_io import TriangleMesh
 from rdc.gt.occluders import occluders
 from rdc.layout import INDIVIDUAL_PICTURES, Layout, RawOutput, Workspace
-from rdc.lidar.project_cloud import load_project_cloud
-from rdc.sfm.models import poses_only_model, write_model
 
 if TYPE_CHECKING:
     from rdc.markers import UnitTracker

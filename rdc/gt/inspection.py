@@ -52,6 +52,7 @@ import numpy as np
 import pycolmap
 from numpy.typing import NDArray
 
+from rdc.formats.mesh import TriangleMesh
 from rdc.fsutil import atomic_path
 from rdc.gt.camera import rescaled_camera
 from rdc.gt.ground_truth import (
@@ -60,7 +61,6 @@ from rdc.gt.ground_truth import (
     GroundTruthRenderer,
     frame_jobs,
 )
-from rdc.gt.mesh_io import TriangleMesh
 from rdc.gt.raycast import OcclusionScene
 from rdc.gt.spatial_index import BlockIndex
 
@@ -394,14 +394,14 @@ def _thorough_jobs(workspace: Workspace, scale: float) -> list[FrameJob]:
 
 
 def _scale(workspace: Workspace) -> float:
-    from rdc.dataset.io import registration_scale
+    from rdc.formats.registration_matrix import registration_scale
 
     matrix = workspace.matrix_thorough
     return registration_scale(matrix if matrix.is_file() else None)
 
 
 def _lidar(workspace: Workspace, scale: float, options: InspectionOptions) -> np.ndarray:
-    from rdc.lidar.project_cloud import load_project_cloud
+    from rdc.formats.meshlab import load_project_cloud
 
     xyz = load_project_cloud(workspace.aligned_mlp).xyz
     return subsample_points(xyz, options.max_points, options.seed).astype(np.float64) * scale

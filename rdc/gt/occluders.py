@@ -45,26 +45,26 @@ import pycolmap
 from scipy.spatial import cKDTree
 
 from rdc.errors import RdcError
+from rdc.formats.cloud import PointCloud
+from rdc.formats.cloud_io import read_ply, write_ply
+from rdc.formats.colmap_model import read_model
+from rdc.formats.mesh import TriangleMesh, read_mesh, write_mesh
+from rdc.formats.meshlab import load_project_cloud
+from rdc.formats.vis import Visibility, read_vis, write_vis
 from rdc.gt.distance import MeshDistance
 from rdc.gt.eth3d import Eth3d, eth3d_normals, eth3d_splats
-from rdc.gt.mesh_io import TriangleMesh, read_mesh, write_mesh
 from rdc.gt.occlusion_mesh import (
     delaunay_occlusion_mesh,
     poisson_occlusion_mesh,
     write_oriented_points,
 )
 from rdc.gt.splats import create_splats, reconstruction_splats
-from rdc.gt.vis import Visibility, read_vis, transfer_visibility, write_vis
 from rdc.layout import Workspace
-from rdc.lidar.cloud import PointCloud, sample_rows
-from rdc.lidar.filtering import voxel_means
-from rdc.lidar.io import read_ply, write_ply
+from rdc.lidar.filtering import sample_rows, voxel_means
 from rdc.lidar.normals import estimate_normals
 from rdc.lidar.pcl_util import CREATE_VIS_FILE, check_programs, create_vis_file
-from rdc.lidar.project_cloud import load_project_cloud
 from rdc.sfm.colmap_backend import supports_delaunay_meshing
 from rdc.sfm.densify import sparse_cloud
-from rdc.sfm.models import read_model
 
 if TYPE_CHECKING:
     from rdc.step_options import OcclusionStepOptions
@@ -241,6 +241,23 @@ def lidar_normals(
         PointCloud(xyz=xyz, colors=cloud.colors, intensity=cloud.intensity, normals=normals),
     )
     return normals
+
+
+def transfer_visibility(
+    source_xyz: np.ndarray, source: Visibility, target_xyz: np.ndarray
+) -> tuple[Visibility, np.ndarray]:
+    """Give each target point the visibility of its nearest source point (`CreateVisFile`).
+
+    Both clouds in the same frame (metres). Returns the target's visibility and
+    (M,) float64 distance from each target point to the source point it took it from.
+    """
+    if len(source_xyz) != len(source):
+        raise ValueError(f"{len(source_xyz)} source points but {len(source)} visibility rows.")
+    if len(source_xyz) == 0:
+        raise RdcError("the reconstructed cloud is empty: no visibility to transfer")
+    tree = cKDTree(np.asarray(source_xyz, dtype=np.float64))
+    distance, nearest = tree.query(np.asarray(target_xyz, dtype=np.float64), k=1, workers=-1)
+    return source.take(nearest), distance
 
 
 def lidar_visibility(

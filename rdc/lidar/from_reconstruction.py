@@ -30,10 +30,10 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from rdc.errors import RdcError
+from rdc.formats.cloud_io import read_ply, write_ply
+from rdc.formats.meshlab import create_project
 from rdc.fsutil import atomic_path
 from rdc.lidar.filtering import remove_statistical_outliers
-from rdc.lidar.io import read_ply, write_ply
-from rdc.lidar.meshlab import create_project
 
 if TYPE_CHECKING:
     from rdc.layout import Workspace
@@ -156,8 +156,8 @@ class ScaleCheck:
 
 def check_georegistration(workspace: Workspace) -> ScaleCheck | None:
     """The georegistered model's cameras against `georef.txt`; None without a model or GPS."""
-    from rdc.sfm.align import read_georef
-    from rdc.sfm.models import read_model
+    from rdc.formats.colmap_model import read_model
+    from rdc.formats.lists import read_georef
 
     model = workspace.georef_full if workspace.georef_full.exists() else workspace.georef
     if not workspace.georef_txt.is_file() or not model.exists():

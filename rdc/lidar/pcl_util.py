@@ -36,12 +36,11 @@ from pathlib import Path
 import numpy as np
 
 from rdc.errors import RdcError
+from rdc.formats.cloud import PointCloud
+from rdc.formats.cloud_io import read_ply, write_ply
+from rdc.formats.meshlab import load_project_cloud, read_project, read_transform
 from rdc.fsutil import atomic_path
-from rdc.lidar.cloud import PointCloud
 from rdc.lidar.icp import IcpOptions, IcpResult, estimate_spacing
-from rdc.lidar.io import read_ply, write_ply
-from rdc.lidar.meshlab import read_project, read_transform
-from rdc.lidar.project_cloud import load_project_cloud
 from rdc.runner import find_built_program, run_program
 
 logger = logging.getLogger(__name__)
@@ -225,7 +224,7 @@ def create_vis_file(
 ) -> tuple[np.ndarray, np.ndarray]:
     """`CreateVisFile`: `output_cloud` (fused.ply) and its `.vis`; returns the cloud it wrote
     ((M, 3) float64 positions, (M, 3) float32 normals), its `.vis` read and checked."""
-    from rdc.gt.vis import read_vis
+    from rdc.formats.vis import read_vis
 
     exe = find_program(build, CREATE_VIS_FILE)
     run_program(

@@ -11,7 +11,7 @@ original registers, the reconstruction having fewer points), and `aligned.mlp`,
   `--pcl_util`, pcl_util's `CloudSOR` and `CloudRegistrator` do both (`rdc.lidar.pcl_util`);
 - `eth3d`: the reconstruction and the scans aligned together as one multi-scan
   rigid ICP (ETH3D's ICPScanAligner), the reconstruction fixed; with `--eth3d`,
-  ETH3D's `ICPScanAligner` itself (`rdc.gt.eth3d`);
+  ETH3D's `ICPScanAligner` itself (`rdc.lidar.eth3d`);
 - `interactive`: the matrix is made by the user (e.g. with CloudCompare) and
   saved as `matrix_thorough.txt`; it is validated (4x4, invertible, a
   similarity) before use.
@@ -33,23 +33,22 @@ from pathlib import Path
 import numpy as np
 
 from rdc.errors import RdcError
-from rdc.frames import similarity_scale
-from rdc.fsutil import atomic_path
-from rdc.layout import Workspace
-from rdc.lidar.align_scans import align_scans
-from rdc.lidar.cloud import sample_rows
-from rdc.lidar.filtering import remove_statistical_outliers
-from rdc.lidar.icp import IcpOptions, IcpResult, icp
-from rdc.lidar.io import read_ply
-from rdc.lidar.meshlab import (
+from rdc.formats.cloud_io import read_ply
+from rdc.formats.meshlab import (
     add_meshes,
+    load_project_cloud,
     read_project,
     read_transform,
     transform_project,
     write_project,
 )
+from rdc.frames import similarity_scale
+from rdc.fsutil import atomic_path
+from rdc.layout import Workspace
+from rdc.lidar.align_scans import align_scans
+from rdc.lidar.filtering import remove_statistical_outliers, sample_rows
+from rdc.lidar.icp import IcpOptions, IcpResult, icp
 from rdc.lidar.pcl_util import SimpleRegistration
-from rdc.lidar.project_cloud import load_project_cloud
 from rdc.options import RegistrationMethod
 from rdc.step_options import RegistrationStepOptions
 
@@ -193,8 +192,8 @@ def register_simple(
 
 def georegistration_figures(workspace: Workspace) -> str:
     """What the georeferenced model says of itself against its GPS positions, for a message."""
-    from rdc.sfm.align import read_georef
-    from rdc.sfm.models import read_model
+    from rdc.formats.colmap_model import read_model
+    from rdc.formats.lists import read_georef
     from rdc.sfm.quality import model_quality, problems
 
     if not workspace.georef.is_dir() or not workspace.georef_txt.is_file():
@@ -217,7 +216,7 @@ def register_eth3d(workspace: Workspace, eth3d: Path | None = None) -> np.ndarra
     write_project(joint, joint_path)
     aligned_path = workspace.lidar_and_reconstruction_aligned_mlp
     if eth3d is not None:  # ETH3D's ICPScanAligner (it may move the reconstruction)
-        from rdc.gt.eth3d import Eth3d
+        from rdc.lidar.eth3d import Eth3d
 
         Eth3d.of(eth3d).align_scans(joint_path, aligned_path)
     else:

@@ -30,12 +30,14 @@ import pandas as pd
 import pycolmap
 
 from rdc.errors import RdcError
+from rdc.formats.colmap_model import model_format, read_model, write_model
+from rdc.formats.lists import read_georef
 from rdc.frames import cam_from_world_from_ned_quat
 from rdc.fsutil import atomic_path
 from rdc.layout import Workspace
 from rdc.media.metadata import QUATERNION_COLUMNS, read_video_metadata
 from rdc.options import FocalGate, GlobalAdjustment, MatchMethod
-from rdc.sfm.align import georegister, read_georef
+from rdc.sfm.align import georegister
 from rdc.sfm.backend import (
     BundleOptions,
     ExhaustivePairing,
@@ -49,7 +51,6 @@ from rdc.sfm.backend import (
     VocabTreePairing,
 )
 from rdc.sfm.initial_pair import picture_pairs_by_inliers
-from rdc.sfm.models import model_format, read_model, write_model
 from rdc.sfm.pairs import database_priors, prior_pairs, sequence_pairs, write_pairs
 from rdc.sfm.profile import ProfiledBackend
 from rdc.sfm.pycolmap_backend import PycolmapBackend

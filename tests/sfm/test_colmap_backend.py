@@ -16,8 +16,9 @@ import numpy as np
 import pycolmap
 import pytest
 
-from rdc.database import CameraRow, ImageRow, write_rows
 from rdc.errors import RdcError
+from rdc.formats.colmap_model import images_by_name, read_model, write_model
+from rdc.formats.database import CameraRow, ImageRow, write_rows
 from rdc.sfm.backend import (
     FAST_GLOBAL_GROWTH,
     BundleOptions,
@@ -31,7 +32,6 @@ from rdc.sfm.backend import (
     VocabTreePairing,
 )
 from rdc.sfm.colmap_backend import ColmapBackend, supports_delaunay_meshing, vocab_tree_kind
-from rdc.sfm.models import images_by_name, read_model, write_model
 from rdc.sfm.pycolmap_backend import PycolmapBackend, images_without_features
 from tests.sfm.rendered_scene import RenderedScene, render_scene
 from tests.sfm.test_pycolmap_backend import _centres, _sim3_residual, _synthetic
@@ -480,8 +480,8 @@ def _colmap_has_cgal() -> bool:
 def _dense_folder(tmp_path: Path) -> Path:
     """A dense workspace of a 20 m x 20 m plane seen by 3 cameras above it (every point seen
     by all): `fused.ply` with normals, `fused.ply.vis`, `sparse/`."""
+    from rdc.formats.vis import Visibility, write_vis
     from rdc.gt.occlusion_mesh import write_oriented_points
-    from rdc.gt.vis import Visibility, write_vis
 
     dense = tmp_path / "dense"
     x, y = np.meshgrid(np.linspace(-10, 10, 41), np.linspace(-10, 10, 41))
