@@ -654,13 +654,6 @@ class PipelineOptions:
         exclusive="cluster",
     )
 
-    @property
-    def effective_max_splat_size(self) -> float:
-        """`max_splat_size`, or 2.5 * `splat_threshold` when unset (the original's rule)."""
-        if self.max_splat_size is not None:
-            return self.max_splat_size
-        return 2.5 * self.splat_threshold
-
 
 FIELDS = {f.name: f for f in dataclasses.fields(PipelineOptions)}
 
@@ -741,6 +734,52 @@ def _flags(f: dataclasses.Field[Any]) -> tuple[str, ...]:
     return tuple(f.metadata.get("flags", (f"--{f.name}",)))
 
 
+def _add_option(
+    arg_group: argparse._ActionsContainer,
+    f: dataclasses.Field[Any],
+    exclusive: dict[str, argparse._MutuallyExclusiveGroup],
+    *,
+    flags: tuple[str, ...] | None = None,
+    help: str | None = None,
+    metavar: str | None = None,
+) -> None:
+    """Add the option of field `f` to `arg_group`, as its declaration says (`flags`, `help`
+    and `metavar` in place of the declaration's, where given)."""
+    meta = dict(f.metadata)
+    meta.pop("group")
+    meta.pop("flags", None)
+    flags = flags or _flags(f)
+    if help is not None:
+        meta["help"] = help
+    if metavar is not None:
+        meta["metavar"] = metavar
+    target: Any = arg_group
+    if "exclusive" in meta:
+        key = meta.pop("exclusive")
+        if key not in exclusive:
+            exclusive[key] = arg_group.add_mutually_exclusive_group()
+        target = exclusive[key]
+    default = default_of(f.name)
+    if meta.get("action") is None and default is True:
+        # on by default: --NAME stays (the original's command lines), --no_NAME is off
+        pair = arg_group.add_mutually_exclusive_group()
+        pair.add_argument(*flags, dest=f.name, default=True, action="store_true", **meta)
+        off = f"--no_{flags[0].removeprefix('--')}"
+        pair.add_argument(
+            off,
+            dest=f.name,
+            action="store_false",
+            default=argparse.SUPPRESS,  # the dest's default is the flag's above
+            help=f"Turn {flags[0]} off.",
+        )
+        return
+    if meta.get("action") is None and default is False:
+        meta["action"] = "store_true"
+    if isinstance(default, tuple):
+        default = list(default)
+    target.add_argument(*flags, dest=f.name, default=default, **meta)
+
+
 def add_option_groups(
     parser: argparse.ArgumentParser,
     groups: list[str],
@@ -755,37 +794,33 @@ def add_option_groups(
         arg_group = added[group] = parser.add_argument_group(title)
         exclusive: dict[str, argparse._MutuallyExclusiveGroup] = {}
         for f in dataclasses.fields(PipelineOptions):
-            if f.metadata["group"] != group or f.name in exclude:
-                continue
-            meta = dict(f.metadata)
-            meta.pop("group")
-            flags = meta.pop("flags", (f"--{f.name}",))
-            target: Any = arg_group
-            if "exclusive" in meta:
-                key = meta.pop("exclusive")
-                if key not in exclusive:
-                    exclusive[key] = arg_group.add_mutually_exclusive_group()
-                target = exclusive[key]
-            default = default_of(f.name)
-            if meta.get("action") is None and default is True:
-                # on by default: --NAME stays (the original's command lines), --no_NAME is off
-                pair = arg_group.add_mutually_exclusive_group()
-                pair.add_argument(*flags, dest=f.name, default=True, action="store_true", **meta)
-                off = f"--no_{flags[0].removeprefix('--')}"
-                pair.add_argument(
-                    off,
-                    dest=f.name,
-                    action="store_false",
-                    default=argparse.SUPPRESS,  # the dest's default is the flag's above
-                    help=f"Turn {flags[0]} off.",
-                )
-                continue
-            if meta.get("action") is None and default is False:
-                meta["action"] = "store_true"
-            if isinstance(default, tuple):
-                default = list(default)
-            target.add_argument(*flags, dest=f.name, default=default, **meta)
+            if f.metadata["group"] == group and f.name not in exclude:
+                _add_option(arg_group, f, exclusive)
     return added
+
+
+def add_options(
+    arg_group: argparse._ActionsContainer,
+    names: list[str],
+    *,
+    flags: dict[str, tuple[str, ...]] | None = None,
+    help: dict[str, str] | None = None,
+    metavar: dict[str, str] | None = None,
+) -> None:
+    """Add the pipeline's options `names` to `arg_group` (a script's parser, or one of its
+    groups), each as `add_option_groups` adds it: its type, choices and default
+    (`default_of`) from its declaration; its flags, help and metavar from `flags`, `help`
+    and `metavar` (`{name: ...}`) where a script says it otherwise."""
+    exclusive: dict[str, argparse._MutuallyExclusiveGroup] = {}
+    for name in names:
+        _add_option(
+            arg_group,
+            FIELDS[name],
+            exclusive,
+            flags=(flags or {}).get(name),
+            help=(help or {}).get(name),
+            metavar=(metavar or {}).get(name),
+        )
 
 
 def options_from_args(args: argparse.Namespace) -> PipelineOptions:

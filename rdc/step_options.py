@@ -41,9 +41,10 @@ from rdc.options import (
 _UNRECORDED = "unrecorded"
 
 
-def unrecorded(default: Any = dataclasses.MISSING) -> Any:
-    """A field the step reads that is not recorded in its marker (see the module)."""
-    return field(default=default, metadata={_UNRECORDED: True})
+def unrecorded() -> Any:
+    """A field the step reads that is not recorded in its marker (see the module); as every
+    field of a step's options, without a default: its value is the run's."""
+    return field(metadata={_UNRECORDED: True})
 
 
 def jsonable(value: Any) -> Any:
@@ -85,18 +86,13 @@ class StepOptions:
         return {name: jsonable(getattr(self, name)) for name in sorted(self.recorded_names())}
 
 
-def effective_max_splat_size(max_splat_size: float | None, splat_threshold: float) -> float:
-    """`--max_splat_size`, or 2.5 * `--splat_threshold` when unset (the original's rule)."""
-    return max_splat_size if max_splat_size is not None else 2.5 * splat_threshold
-
-
 @dataclass(frozen=True, kw_only=True, slots=True)
 class ClusterStepOptions(StepOptions):
     """What a step with units of work (steps 6, 10, 11) runs them on (`rdc.cluster`): how
     it runs, not what it makes, so not recorded (a unit gives the same outputs anywhere)."""
 
-    workers: int | None = unrecorded(None)
-    scheduler: str | None = unrecorded(None)
+    workers: int | None = unrecorded()
+    scheduler: str | None = unrecorded()
 
 
 # --------------------------------------------------------------------------- steps 1 to 3
@@ -193,9 +189,9 @@ class LocalizationStepOptions(SfmStepOptions):
     triangulate: bool
     save_space: bool
     ffmpeg: Path | None
-    workers: int | None = unrecorded(None)
+    workers: int | None = unrecorded()
     """As `ClusterStepOptions` (slots allow one base with fields)."""
-    scheduler: str | None = unrecorded(None)
+    scheduler: str | None = unrecorded()
 
 
 @dataclass(frozen=True, kw_only=True, slots=True)
@@ -262,7 +258,10 @@ class OcclusionStepOptions(InspectingStepOptions):
 
     @property
     def effective_max_splat_size(self) -> float:
-        return effective_max_splat_size(self.max_splat_size, self.splat_threshold)
+        """`--max_splat_size`, or 2.5 * `--splat_threshold` when unset (the original's rule)."""
+        if self.max_splat_size is not None:
+            return self.max_splat_size
+        return 2.5 * self.splat_threshold
 
 
 @dataclass(frozen=True, kw_only=True, slots=True)

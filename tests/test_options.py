@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import ast
 import dataclasses
 import importlib
 from collections.abc import Iterator
@@ -13,15 +14,18 @@ import pytest
 
 from rdc.option_rules import CheckedParser
 from rdc.options import (
+    FIELDS,
     MatchMethod,
     NormalsMethod,
     PipelineOptions,
     RegistrationMethod,
+    default_of,
     full_parser,
     new_images_parser,
     no_lidar_parser,
     options_from_args,
 )
+from rdc.step_options import OcclusionStepOptions
 
 # The original's defaults (its cli_utils.py and README). Executables and the vocabulary
 # tree are the documented exceptions (None: use the embedded library / build a tree).
@@ -172,7 +176,7 @@ def test_the_seeds_option_names_are_accepted(
     assert options.gt_images and options.splats and options.save_space
     assert options.output_width == 416
     assert options.colmap == colmap
-    assert options.effective_max_splat_size == pytest.approx(0.125)
+    assert OcclusionStepOptions.of(options).effective_max_splat_size == pytest.approx(0.125)
 
 
 def test_options_are_frozen_and_typed() -> None:
@@ -314,3 +318,86 @@ def test_a_script_returns_status_2_for_a_refused_option(
     assert main(["--depth_dir", ".", "--images_root_folder", ".", "--dataset_output_dir", "d",
                  "--final_model", ".", "--threads", "0"]) == 2  # fmt: skip
     assert "option --threads: must be >= 1, got 0" in capsys.readouterr().err
+
+
+# --- one tier of options: the pipeline's declarations hold every default ----------------------
+
+_OWN_DEFAULTS = {
+    # the photogrammetry backend's API (rdc.sfm.backend): COLMAP's options under COLMAP's
+    # defaults, for a caller outside the pipeline; every step passes the run's option
+    ("rdc/sfm/backend.py", "MatchingOptions", "max_num_matches"),
+    ("rdc/sfm/backend.py", "SequentialPairing", "vocab_tree"),
+    ("rdc/sfm/backend.py", "MappingOptions", "multiple_models"),
+    # what the report was given (None: not given), not an option's value
+    ("rdc/report/context.py", "ReportContext", "log"),
+    ("rdc/report/context.py", "ReportContext", "input_folder"),
+}
+
+
+def _is_dataclass(node: ast.ClassDef) -> bool:
+    for decorator in node.decorator_list:
+        target = decorator.func if isinstance(decorator, ast.Call) else decorator
+        name = target.attr if isinstance(target, ast.Attribute) else getattr(target, "id", "")
+        if name == "dataclass":
+            return True
+    return False
+
+
+def _declares_default(value: ast.expr | None) -> bool:
+    """Whether a field's right-hand side gives it a default (`field(...)`, `unrecorded()`
+    without `default`/`default_factory` give none)."""
+    if value is None:
+        return False
+    if isinstance(value, ast.Call) and getattr(value.func, "id", "") in ("field", "unrecorded"):
+        has_default = {k.arg for k in value.keywords} & {"default", "default_factory"}
+        return bool(has_default or value.args)
+    return True
+
+
+def test_no_dataclass_but_the_pipelines_options_declares_an_options_default() -> None:
+    """A dataclass of rdc with a field named as a pipeline option (`PipelineOptions`) gives
+    it no default: the value is the run's, or the caller's, and `rdc.options` holds the
+    only default (a copy drifts: step 3's own options once had 500 frames, the pipeline
+    100)."""
+    root = Path(__file__).resolve().parents[1]
+    found = []
+    for path in sorted((root / "rdc").rglob("*.py")):
+        relative = path.relative_to(root).as_posix()
+        if relative == "rdc/options.py":
+            continue
+        for node in ast.walk(ast.parse(path.read_text(), relative)):
+            if not (isinstance(node, ast.ClassDef) and _is_dataclass(node)):
+                continue
+            for statement in node.body:
+                if (
+                    isinstance(statement, ast.AnnAssign)
+                    and isinstance(statement.target, ast.Name)
+                    and statement.target.id in FIELDS
+                    and _declares_default(statement.value)
+                    and (relative, node.name, statement.target.id) not in _OWN_DEFAULTS
+                ):
+                    found.append(f"{relative}: {node.name}.{statement.target.id}")
+    assert not found, "defaults of the pipeline's options outside rdc/options.py: " + ", ".join(
+        found
+    )
+
+
+_SCRIPTS_OWN_DEFAULTS = {
+    # las2ply.py's cleaning is off unless asked for, and its CRS is the files' own
+    ("las2ply", "SOR"),
+    ("las2ply", "system"),
+}
+
+
+@pytest.mark.parametrize("script", SCRIPTS)
+def test_a_scripts_option_shared_with_the_pipeline_has_the_pipelines_default(
+    script: str,
+) -> None:
+    module = importlib.import_module(f"rdc.cli.{script}")
+    for name, parser in _parsers(module.build_parser(), script):
+        for dest in {action.dest for action in parser._actions} & set(FIELDS):
+            if (script, dest) in _SCRIPTS_OWN_DEFAULTS:
+                continue
+            default = parser.get_default(dest)
+            default = tuple(default) if isinstance(default, list) else default
+            assert default == default_of(dest), f"{name}: --{dest} defaults to {default!r}"

@@ -33,30 +33,6 @@ from rdc.lidar.pcl_util import cloud_sor
 logger = logging.getLogger(__name__)
 
 
-@dataclass(frozen=True, kw_only=True)
-class PrepareOptions:
-    """Options of lidar preparation (the original's "PointCloud preparation" group and `--system`).
-
-    Attributes:
-        system: the pipeline's CRS, e.g. `"epsg:2154"`.
-        sor: `(k, std_ratio)` of statistical outlier removal (the original's `--SOR 10 6`);
-            None skips it.
-        pointcloud_resolution_m: voxel side of the subsampling (`--pointcloud_resolution`);
-            None skips it.
-        number_of_scales: ICP pyramid levels for multi-scan alignment.
-        ignore_file_crs: take the files' coordinates as `system` whatever CRS they claim.
-        pcl_util: pcl_util's build folder (`--pcl_util`): its `CloudSOR` removes the
-            outliers (`rdc.lidar.pcl_util`); None: rdc's own SOR.
-    """
-
-    system: str | None = None
-    sor: tuple[int, float] | None = (10, 6.0)
-    pointcloud_resolution_m: float | None = None
-    number_of_scales: int = 5
-    ignore_file_crs: bool = False
-    pcl_util: Path | None = None
-
-
 @dataclass(frozen=True)
 class PreparedLidar:
     """What `prepare_lidar` wrote.
@@ -97,10 +73,11 @@ def clean_cloud(
     input_ply: Path | str,
     output_ply: Path | str,
     *,
-    sor: tuple[int, float] | None = (10, 6.0),
+    sor: tuple[int, float] | None,
     resolution_m: float | None = None,
 ) -> tuple[Path, SorResult | None]:
-    """SOR and/or voxel subsampling of one PLY file (the original's `CloudSOR`), atomically."""
+    """SOR (`sor`: `(k, std_ratio)`, None: none) and/or voxel subsampling of one PLY file (the
+    original's `CloudSOR`), atomically."""
     cloud = read_ply(input_ply)
     result = None
     if sor is not None:
@@ -116,47 +93,52 @@ def prepare_lidar(
     lidar_folder: Path | str,
     mlp_path: Path | str,
     *,
-    options: PrepareOptions | None = None,
+    system: str | None,
+    sor: tuple[int, float] | None,
+    pointcloud_resolution: float | None,
+    pcl_util: Path | None,
+    ignore_file_crs: bool = False,
     centroid_path: Path | str | None = None,
 ) -> PreparedLidar:
     """Convert, clean and gather the lidar clouds (see the module docstring).
 
-    `centroid_path`, when given, also receives the shared centroid (e.g. the
-    workspace's `centroid.txt`).
+    Args:
+        system: the pipeline's CRS (`--system`, e.g. `"epsg:2154"`); None: the first file's.
+        sor: `(k, std_ratio)` of statistical outlier removal (`--SOR`); None skips it.
+        pointcloud_resolution: voxel side of the subsampling, metres
+            (`--pointcloud_resolution`); None skips it.
+        pcl_util: pcl_util's build folder (`--pcl_util`): its `CloudSOR` removes the
+            outliers (`rdc.lidar.pcl_util`); None: rdc's own SOR.
+        ignore_file_crs: take the files' coordinates as `system` whatever CRS they claim.
+        centroid_path: when given, also receives the shared centroid (e.g. the
+            workspace's `centroid.txt`).
     """
-    options = options or PrepareOptions()
     lidar_folder = Path(lidar_folder)
     mlp_path = Path(mlp_path)
-    converted = las_to_ply(
-        inputs, lidar_folder, system=options.system, ignore_file_crs=options.ignore_file_crs
-    )
+    converted = las_to_ply(inputs, lidar_folder, system=system, ignore_file_crs=ignore_file_crs)
     if centroid_path is not None:
         write_centroid(centroid_path, converted.centroid)
     cleaned: list[Path] = []
     for ply in converted.ply_paths:
         current = ply
-        if options.sor is not None and options.pcl_util is not None:  # pcl_util's CloudSOR
-            k, std = options.sor
-            current = cloud_sor(
-                options.pcl_util, ply, ply.with_name(f"{ply.stem}_filtered.ply"), k, std
-            )
-        elif options.sor is not None:
-            current, _ = clean_cloud(
-                ply, ply.with_name(f"{ply.stem}_filtered.ply"), sor=options.sor
-            )
-        if options.pointcloud_resolution_m is not None:
+        if sor is not None and pcl_util is not None:  # pcl_util's CloudSOR
+            k, std = sor
+            current = cloud_sor(pcl_util, ply, ply.with_name(f"{ply.stem}_filtered.ply"), k, std)
+        elif sor is not None:
+            current, _ = clean_cloud(ply, ply.with_name(f"{ply.stem}_filtered.ply"), sor=sor)
+        if pointcloud_resolution is not None:
             current, _ = clean_cloud(
                 current,
                 ply.with_name(f"{ply.stem}_subsampled.ply"),
                 sor=None,
-                resolution_m=options.pointcloud_resolution_m,
+                resolution_m=pointcloud_resolution,
             )
         cleaned.append(current)
     alignments = None
     if len(cleaned) > 1:
         unaligned = mlp_path.with_name(f"{mlp_path.stem}_unaligned.mlp")
         create_project(unaligned, cleaned)
-        alignments = align_scans(unaligned, mlp_path, number_of_scales=options.number_of_scales)
+        alignments = align_scans(unaligned, mlp_path)
     else:
         create_project(mlp_path, cleaned)
     return PreparedLidar(

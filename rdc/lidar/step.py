@@ -22,7 +22,7 @@ from rdc.lidar.from_reconstruction import (
     prepare_reconstruction_cloud,
 )
 from rdc.lidar.pcl_util import CLOUD_SOR, check_programs
-from rdc.lidar.prepare import PrepareOptions, find_lidar_inputs, prepare_lidar
+from rdc.lidar.prepare import find_lidar_inputs, prepare_lidar
 from rdc.lidar.registration import register_reconstruction
 
 if TYPE_CHECKING:
@@ -49,12 +49,10 @@ def run_lidar_preparation(context: Context[LidarStepOptions]) -> list[Path]:
         find_lidar_inputs(layout.input.lidar),
         layout.workspace.lidar,
         layout.workspace.lidar_mlp,
-        options=PrepareOptions(
-            system=options.system,
-            sor=sor,
-            pointcloud_resolution_m=options.pointcloud_resolution,
-            pcl_util=options.pcl_util,
-        ),
+        system=options.system,
+        sor=sor,
+        pointcloud_resolution=options.pointcloud_resolution,
+        pcl_util=options.pcl_util,
     )
     return [
         prepared.mlp_path,

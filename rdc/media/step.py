@@ -13,12 +13,13 @@ paths and the step's options:
 
 from __future__ import annotations
 
+import dataclasses
 from pathlib import Path
 
 from rdc.media.centroid import workspace_centroid
 from rdc.media.new_pictures import add_new_pictures
 from rdc.media.pictures import prepare_pictures
-from rdc.media.videos import VideoOptions, videos_to_colmap
+from rdc.media.videos import videos_to_colmap
 from rdc.step_options import NewPicturesStepOptions, PicturesStepOptions, VideosStepOptions
 from rdc.steps import Context
 
@@ -29,48 +30,26 @@ def run_pictures(ctx: Context[PicturesStepOptions]) -> list[Path]:
     return prepare_pictures(source.pictures, source.videos, ctx.layout.workspace, ctx.options)
 
 
-def video_options_of(ctx: Context[VideosStepOptions]) -> VideoOptions:
-    """The step-3 options of a pipeline run."""
-    o = ctx.options
-    workspace = ctx.layout.workspace
-    return VideoOptions(
-        system=o.system,
-        total_frames=o.total_frames,
-        orientation_weight=o.orientation_weight,
-        resolution_weight=o.resolution_weight,
-        lowfps=float(o.lowfps),
-        max_sequence_length=o.max_sequence_length,
-        num_neighbours=o.num_neighbours,
-        include_lowfps_thorough=o.include_lowfps_thorough,
-        generic_model=o.generic_model,
-        save_space=o.save_space,
-        vid_ext=tuple(o.vid_ext),
-        pic_ext=tuple(o.pic_ext),
-        nw=o.nw,
-        metadata_source=str(o.metadata_source),
-        ffmpeg=o.ffmpeg,
-        full_metadata=ctx.layout.workspace.full_metadata,
-        mask_root=workspace.masks,
-    )
-
-
 def run_videos(ctx: Context[VideosStepOptions]) -> list[Path]:
     """Step 3: `videos_to_colmap` on `Input/Videos` into the workspace (with
     `--add_new_videos`, only the videos not there yet are added); each video's frames
     and sky masks a unit of work on `--workers`/`--scheduler`'s cluster, or in this
-    process."""
+    process. Every video's metadata goes to the workspace's `full_metadata` (`--full_metadata`
+    where given)."""
     from rdc.cluster import executor_for
 
     workspace, source = ctx.layout.workspace, ctx.layout.input
+    options = dataclasses.replace(ctx.options, full_metadata=workspace.full_metadata)
     result = videos_to_colmap(
         source.videos,
         workspace.colmap_img_root,
         workspace.thorough_db,
-        video_options_of(ctx),
+        options,
         lambda first: workspace_centroid(workspace, first),
         no_groundtruth=source.no_groundtruth,
-        add_new=ctx.options.add_new_videos,
-        executor=executor_for(ctx.options.workers, ctx.options.scheduler),
+        add_new=options.add_new_videos,
+        executor=executor_for(options.workers, options.scheduler),
+        mask_root=workspace.masks,
     )
     return result.outputs
 

@@ -88,6 +88,7 @@ from rdc.media.sampling import (
 )
 from rdc.media.sky import generate_sky_masks
 from rdc.media.telemetry.sources import SOURCES, VideoTelemetry, read_telemetry
+from rdc.step_options import VideosStepOptions
 
 logger = logging.getLogger(__name__)
 
@@ -98,34 +99,6 @@ GEOREF_LIST = "georef.txt"
 
 CentroidProvider = Callable[[np.ndarray | None], np.ndarray | None]
 """Given the first valid GPS position (system CRS) or None, the centroid to use, or None."""
-
-
-@dataclass(frozen=True, kw_only=True)
-class VideoOptions:
-    """Options of step 3 (the original's names; see `rdc.options.PipelineOptions`)."""
-
-    system: str = "epsg:2154"
-    total_frames: int = 500
-    orientation_weight: float = 1.0
-    resolution_weight: float = 1.0
-    lowfps: float = 1.0
-    max_sequence_length: int = 4000
-    num_neighbours: int = 10
-    include_lowfps_thorough: bool = False
-    generic_model: str = "OPENCV"
-    save_space: bool = False
-    vid_ext: tuple[str, ...] = (".mp4", ".MP4")
-    pic_ext: tuple[str, ...] = (".jpg", ".JPG", ".png", ".PNG")
-    nw: Path | None = None
-    metadata_source: str = "auto"
-    """Where the videos' telemetry comes from (`rdc.media.telemetry.sources.SOURCES`)."""
-    ffmpeg: Path | None = None
-    output_format: str = "bin"
-    full_metadata: Path | None = None
-    """Where to write every video's metadata in one CSV (None: not written)."""
-    mask_root: Path | None = None
-    """Write classical sky masks of the extracted frames there (None: no masks)."""
-    seed: int = 0
 
 
 @dataclass(frozen=True)
@@ -207,13 +180,15 @@ _KINDS = {"pdraw": "anafi", "none": "generic"}
 """`Video.kind` of a telemetry source (the others keep their names)."""
 
 
-def load_video(source: VideoSource, options: VideoOptions, info: VideoInfo | None = None) -> Video:
+def load_video(
+    source: VideoSource, options: VideosStepOptions, info: VideoInfo | None = None
+) -> Video:
     """Probe a video (unless `info` is given) and read its telemetry (`rdc.media.telemetry`:
     CSV, Parrot track, DJI SRT, vmeta-extract, or none: a generic video)."""
     info = probe_video(source.path) if info is None else info
     found: VideoTelemetry = read_telemetry(
         info,
-        source=options.metadata_source,
+        source=str(options.metadata_source),
         system=options.system,
         generic_model=options.generic_model,
         nw=options.nw,
@@ -242,7 +217,7 @@ def load_video(source: VideoSource, options: VideoOptions, info: VideoInfo | Non
     return Video(source, info, kind, found.table, found.intrinsics, telemetry)
 
 
-def _check_nw(nw: Path | None, metadata_source: str = "auto") -> None:
+def _check_nw(nw: Path | None, metadata_source: str) -> None:
     if nw is not None and not (Path(nw).is_file() and os.access(nw, os.X_OK)):
         raise RdcError(
             "--nw is not an executable file",
@@ -329,8 +304,10 @@ def _assign_cameras(videos: Sequence[Video], first_id: int) -> dict[int, CameraR
     return cameras
 
 
-def _sample(videos: Sequence[Video], options: VideoOptions, n_pictures: int) -> None:
-    """Fill `lowfps` and `sampled` of every table."""
+def _sample(
+    videos: Sequence[Video], options: VideosStepOptions, n_pictures: int, seed: int
+) -> None:
+    """Fill `lowfps` and `sampled` of every table (`seed`: the optimal sampling's)."""
     for video in videos:
         video.table["lowfps"] = lowfps_mask(video.table["time"].to_numpy(), options.lowfps)
         video.table["sampled"] = False
@@ -381,7 +358,7 @@ def _sample(videos: Sequence[Video], options: VideoOptions, n_pictures: int) -> 
         )
     features = sampling_features(xyz_all, q_all, options.orientation_weight)
     weights = None if options.resolution_weight == 0 else np.concatenate(weight_parts)
-    chosen = optimal_sample(features, budget, weights, seed=options.seed)
+    chosen = optimal_sample(features, budget, weights, seed=seed)
     owner = np.concatenate(owners)[chosen]
     for index, video in enumerate(videos):
         rows = owner[owner[:, 0] == index, 1]
@@ -412,14 +389,14 @@ def _sample_evenly_without_positions(videos: Sequence[Video], budget: int) -> in
     return taken
 
 
-def _no_sampling(videos: Sequence[Video], options: VideoOptions) -> None:
+def _no_sampling(videos: Sequence[Video], options: VideosStepOptions) -> None:
     """`lowfps` and `sampled` of videos added to a made thorough model: none sampled."""
     for video in videos:
         video.table["lowfps"] = lowfps_mask(video.table["time"].to_numpy(), options.lowfps)
         video.table["sampled"] = False
 
 
-def _chunks(video: Video, options: VideoOptions) -> list[tuple[int, int]]:
+def _chunks(video: Video, options: VideosStepOptions) -> list[tuple[int, int]]:
     ranges = chunk_ranges(len(video.table), options.max_sequence_length, options.num_neighbours)
     video.table["chunk"] = chunk_of_frames(ranges, len(video.table))
     return ranges
@@ -565,7 +542,7 @@ def _write_video_folder(
     ranges: Sequence[tuple[int, int]],
     thorough_georef: Sequence[str],
     georef_rows: np.ndarray,
-    options: VideoOptions,
+    options: VideosStepOptions,
 ) -> None:
     """Fill `folder` (a temporary stand-in for the video folder) with frames and files."""
     folder.mkdir(parents=True)
@@ -594,31 +571,55 @@ def videos_to_colmap(
     video_folder: Path,
     colmap_img_root: Path,
     thorough_db: Path,
-    options: VideoOptions,
+    options: VideosStepOptions,
     centroid: CentroidProvider,
     *,
     no_groundtruth: Path | None = None,
     add_new: bool = False,
     executor: Executor | None = None,
+    mask_root: Path | None = None,
+    output_format: str = "bin",
+    seed: int = 0,
 ) -> VideosResult:
-    """Run step 3 (module docstring). `centroid` gives the centroid (see `CentroidProvider`).
-    With `add_new`, only the videos not yet in the workspace are added (module docstring).
-    Each video's frames are extracted as a unit of work on `executor` (`rdc.cluster`; by
-    default in this process).
+    """Run step 3 (module docstring) with the step's options (`options.full_metadata`: where
+    every video's metadata is written in one CSV, None: not written). `centroid` gives the
+    centroid (see `CentroidProvider`). With `add_new`, only the videos not yet in the
+    workspace are added (module docstring). Each video's frames are extracted as a unit of
+    work on `executor` (`rdc.cluster`; by default in this process). With `mask_root`, the
+    classical sky masks of the extracted frames are written there. `output_format` is the
+    inspection model's (`"bin"` or `"txt"`), `seed` the optimal sampling's.
 
     Raises `RdcError` for unreadable videos or metadata before writing anything.
     """
     check_system(options.system)
-    _check_nw(options.nw, options.metadata_source)
+    _check_nw(options.nw, str(options.metadata_source))
     if options.lowfps <= 0:
         raise RdcError(f"--lowfps {options.lowfps} must be positive", fix="e.g. --lowfps 1")
     found = _probe_videos(Path(video_folder), options, no_groundtruth)
     root = _ImageRoot(Path(colmap_img_root))
     if add_new:
         return _add_new_videos(
-            found, root, Path(thorough_db), options, centroid, video_folder, executor
+            found,
+            root,
+            Path(thorough_db),
+            options,
+            centroid,
+            video_folder,
+            executor,
+            mask_root=mask_root,
+            output_format=output_format,
         )
-    return _all_videos(found, root, Path(thorough_db), options, centroid, executor)
+    return _all_videos(
+        found,
+        root,
+        Path(thorough_db),
+        options,
+        centroid,
+        executor,
+        mask_root=mask_root,
+        output_format=output_format,
+        seed=seed,
+    )
 
 
 @dataclass(frozen=True)
@@ -644,7 +645,7 @@ _Probed = list[tuple[VideoSource, VideoInfo]]
 
 
 def _probe_videos(
-    video_folder: Path, options: VideoOptions, no_groundtruth: Path | None
+    video_folder: Path, options: VideosStepOptions, no_groundtruth: Path | None
 ) -> _Probed:
     """The videos of `video_folder` and their probes; two of a size may not share a stem."""
     sources = find_videos(video_folder, options.vid_ext, no_groundtruth)
@@ -668,7 +669,7 @@ def _folder_key(info: VideoInfo) -> tuple[str, str]:
     return resolution_name(info.width, info.height), info.stem
 
 
-def _load_videos(found: _Probed, options: VideoOptions, videos_root: Path) -> list[Video]:
+def _load_videos(found: _Probed, options: VideosStepOptions, videos_root: Path) -> list[Video]:
     """Each video's telemetry as its frame table, with its folder and image names."""
     videos = [load_video(s, options, i) for s, i in found]
     for video in videos:
@@ -757,7 +758,7 @@ class ExtractionUnit:
     ranges: tuple[tuple[int, int], ...]
     thorough_georef: tuple[str, ...]
     georef_rows: np.ndarray
-    options: VideoOptions
+    options: VideosStepOptions
     mask_folder: Path | None
     """Where the frames' sky masks go (`<mask_root>/Videos/<WxH>/<stem>`), or None."""
     threads: int | None = None
@@ -790,11 +791,13 @@ def extract_video_unit(unit: ExtractionUnit) -> Path:
 def _write_video_folders(
     stack: ExitStack,
     videos: Sequence[Video],
-    options: VideoOptions,
+    options: VideosStepOptions,
     georeference: _Georeference,
     executor: Executor | None,
+    mask_root: Path | None,
 ) -> list[Path]:
-    """Every video's folder (frames, metadata, lists) and its frames' sky masks, each
+    """Every video's folder (frames, metadata, lists) and its frames' sky masks (under
+    `mask_root`, if given), each
     video a unit of work on `executor` (by default in this process); the folders are
     temporary siblings renamed into place when the step's block succeeds."""
     executor = executor or Executor()
@@ -802,8 +805,8 @@ def _write_video_folders(
     units = []
     for video in videos:
         mask_folder = None
-        if options.mask_root is not None:
-            mask_folder = options.mask_root / VIDEOS / video.resolution / video.info.stem
+        if mask_root is not None:
+            mask_folder = mask_root / VIDEOS / video.resolution / video.info.stem
         units.append(
             (
                 f"{video.resolution}/{video.info.stem}",
@@ -841,7 +844,7 @@ def _finish(
     kept: Sequence[KeptVideo],
     cameras: dict[int, CameraRow],
     root: _ImageRoot,
-    options: VideoOptions,
+    output_format: str,
 ) -> list[Path]:
     """The inspection model of every video's telemetry (the frames' sky masks are made
     with their folders, `extract_video_unit`)."""
@@ -849,7 +852,7 @@ def _finish(
     if videos:
         tables = [k.table for k in kept] + [v.table for v in videos]
         outputs += _write_inspection_model(
-            tables, {**_kept_cameras(kept), **cameras}, root.videos, options.output_format
+            tables, {**_kept_cameras(kept), **cameras}, root.videos, output_format
         )
     return outputs
 
@@ -858,15 +861,19 @@ def _all_videos(
     found: _Probed,
     root: _ImageRoot,
     thorough_db: Path,
-    options: VideoOptions,
+    options: VideosStepOptions,
     centroid: CentroidProvider,
     executor: Executor | None,
+    *,
+    mask_root: Path | None,
+    output_format: str,
+    seed: int,
 ) -> VideosResult:
     """Step 3 on a workspace: every video (again), the thorough scan sampled anew."""
     videos = _load_videos(found, options, root.videos)
     used_centroid = _centre(videos, centroid)
     pictures = _picture_names(root.root, options.pic_ext)
-    _sample(videos, options, len(pictures))
+    _sample(videos, options, len(pictures), seed)
     picture_georef = [line for line in read_list(root.georef) if not line.startswith(f"{VIDEOS}/")]
     fallback = None
     if not picture_georef and not any(v.absolute for v in videos):
@@ -888,7 +895,7 @@ def _all_videos(
     with ExitStack() as stack:
         db_tmp = stack.enter_context(atomic_path(thorough_db))
         cameras = _write_database(db_tmp, thorough_db, videos, [f"{VIDEOS}/"])
-        folders = _write_video_folders(stack, videos, options, georeference, executor)
+        folders = _write_video_folders(stack, videos, options, georeference, executor, mask_root)
         outputs = [thorough_db, *folders]
         stack.enter_context(atomic_path(root.thorough_list)).write_text(
             list_text(georeference.thorough)
@@ -902,7 +909,7 @@ def _all_videos(
                 stack.enter_context(atomic_path(full_metadata)),
             )
             outputs.append(full_metadata)
-    outputs += _finish(videos, [], cameras, root, options)
+    outputs += _finish(videos, [], cameras, root, output_format)
     return VideosResult(videos, georeference.thorough, georef, used_centroid, outputs, [])
 
 
@@ -910,10 +917,13 @@ def _add_new_videos(
     found: _Probed,
     root: _ImageRoot,
     thorough_db: Path,
-    options: VideoOptions,
+    options: VideosStepOptions,
     centroid: CentroidProvider,
     video_folder: Path,
     executor: Executor | None,
+    *,
+    mask_root: Path | None,
+    output_format: str,
 ) -> VideosResult:
     """`--add_new_videos`: the videos not in the workspace yet, all their frames at low fps
     and none in the thorough scan (which stays the one the model was made from)."""
@@ -941,7 +951,7 @@ def _add_new_videos(
         db_tmp = stack.enter_context(atomic_path(thorough_db))
         removed = [f"{VIDEOS}/{video.resolution}/{video.info.stem}/" for video in videos]
         cameras = _write_database(db_tmp, thorough_db, videos, removed)
-        folders = _write_video_folders(stack, videos, options, georeference, executor)
+        folders = _write_video_folders(stack, videos, options, georeference, executor, mask_root)
         outputs = [thorough_db, *folders]
         outputs += [k.folder.metadata for k in kept]
         outputs += [p for p in (root.thorough_list, root.georef) if p.is_file()]
@@ -953,7 +963,7 @@ def _add_new_videos(
             table.to_csv(stack.enter_context(atomic_path(full_metadata)), index=False)
         if full_metadata is not None and (videos or full_metadata.is_file()):
             outputs.append(full_metadata)
-    outputs += _finish(videos, kept, cameras, root, options)
+    outputs += _finish(videos, kept, cameras, root, output_format)
     return VideosResult(videos, thorough, earlier_georef, used_centroid, outputs, kept)
 
 

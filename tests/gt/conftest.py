@@ -13,6 +13,7 @@ from rdc.gt.occlusion_mesh import poisson_occlusion_mesh
 from rdc.gt.splats import create_splats
 from rdc.lidar.filtering import voxel_means
 from rdc.options import PipelineOptions
+from rdc.step_options import OcclusionStepOptions
 
 DEFAULTS = PipelineOptions()
 
@@ -39,7 +40,7 @@ def demo() -> SceneWithOccluders:
         scene.lidar_normals,
         mesh,
         DEFAULTS.splat_threshold,
-        DEFAULTS.effective_max_splat_size,
+        OcclusionStepOptions.of(DEFAULTS).effective_max_splat_size,
         corner_test=True,
     )
     return SceneWithOccluders(scene, mesh, splats)

@@ -16,7 +16,7 @@ from rdc.lidar.io import read_ply
 from rdc.lidar.las2ply import las_to_ply
 from rdc.lidar.meshlab import read_project
 from rdc.lidar.normals import estimate_normals
-from rdc.lidar.prepare import PrepareOptions, find_lidar_inputs, prepare_lidar
+from rdc.lidar.prepare import find_lidar_inputs, prepare_lidar
 
 
 def _converted(tiny_scene: Path, tmp_path: Path) -> tuple[np.ndarray, np.ndarray]:
@@ -62,7 +62,10 @@ def test_the_second_scans_offset_is_recovered(small_lidar_scene: Path, tmp_path:
         find_lidar_inputs(small_lidar_scene / "Input/Lidar"),
         tmp_path / "Lidar",
         tmp_path / "lidar.mlp",
-        options=PrepareOptions(system="epsg:2154", sor=(10, 6.0)),
+        system="epsg:2154",
+        sor=(10, 6.0),
+        pointcloud_resolution=None,
+        pcl_util=None,
     )
     first, second = (m.project_from_mesh for m in read_project(prepared.mlp_path).meshes)
     found = np.linalg.inv(first) @ second  # the second scan in the first one's frame

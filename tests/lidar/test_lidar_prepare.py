@@ -14,7 +14,7 @@ from rdc.lidar.icp import apply_transform
 from rdc.lidar.io import read_ply
 from rdc.lidar.meshlab import read_project
 from rdc.lidar.normals import NormalsMethod
-from rdc.lidar.prepare import PrepareOptions, find_lidar_inputs, prepare_lidar
+from rdc.lidar.prepare import find_lidar_inputs, prepare_lidar
 from rdc.lidar.project_cloud import NormalsOptions, merge_project
 
 ORIGIN = np.array([651_000.0, 6_862_000.0, 30.0])  # Lambert-93
@@ -41,7 +41,10 @@ def test_prepare_two_scans(tmp_path: Path) -> None:
         inputs,
         workspace / "Lidar",
         workspace / "lidar.mlp",
-        options=PrepareOptions(system="epsg:2154", sor=(10, 3.0)),
+        system="epsg:2154",
+        sor=(10, 3.0),
+        pointcloud_resolution=None,
+        pcl_util=None,
         centroid_path=workspace / "centroid.txt",
     )
     names = sorted(p.name for p in (workspace / "Lidar").iterdir())
@@ -84,7 +87,10 @@ def test_single_cloud_gets_a_project_without_alignment(tmp_path: Path) -> None:
         find_lidar_inputs(lidar_in),
         tmp_path / "out",
         tmp_path / "lidar.mlp",
-        options=PrepareOptions(sor=None, pointcloud_resolution_m=0.5),
+        system=None,
+        sor=None,
+        pointcloud_resolution=0.5,
+        pcl_util=None,
     )
     assert prepared.alignments is None
     assert [m.path.name for m in read_project(tmp_path / "lidar.mlp").meshes] == [

@@ -18,7 +18,9 @@ from rdc.cli import videos_to_colmap as vtc_cli
 from rdc.database import existing_images, max_ids, remove_images_under
 from rdc.errors import RdcError
 from rdc.frames import rotation_angle_deg
-from rdc.media.videos import VideoOptions, VideosResult, videos_to_colmap
+from rdc.media.videos import VideosResult, videos_to_colmap
+from rdc.options import PipelineOptions
+from rdc.step_options import VideosStepOptions
 from tests.media.helpers import metadata_frame, write_jpeg, write_video
 
 CENTROID = np.array([650_000.0, 6_860_000.0, 50.0])
@@ -44,7 +46,9 @@ def _scene(root: Path) -> dict[str, np.ndarray]:
     return truth
 
 
-def _run(root: Path, add_new: bool = False, **options: object) -> VideosResult:
+def _run(
+    root: Path, add_new: bool = False, mask_root: Path | None = None, **options: object
+) -> VideosResult:
     defaults: dict[str, object] = dict(
         total_frames=20, lowfps=1, max_sequence_length=15, num_neighbours=3
     )
@@ -53,10 +57,11 @@ def _run(root: Path, add_new: bool = False, **options: object) -> VideosResult:
         root / "Input" / "Videos",
         root / "ws" / "COLMAP_img_root",
         root / "ws" / "scan_thorough.db",
-        VideoOptions(**defaults),  # type: ignore[arg-type]
+        VideosStepOptions.of(PipelineOptions(**defaults)),  # type: ignore[arg-type]
         lambda first: CENTROID,
         no_groundtruth=root / "Input" / "Videos" / "no_groundtruth",
         add_new=add_new,
+        mask_root=mask_root,
     )
 
 
@@ -365,7 +370,6 @@ def test_pipeline_steps_2_and_3(tmp_path: Path) -> None:
     from rdc.layout import Layout
     from rdc.lidar.centroid import write_centroid
     from rdc.media.step import run_pictures, run_videos
-    from rdc.options import PipelineOptions
     from rdc.pipelines import step_context
 
     truth = _scene(tmp_path)
@@ -486,7 +490,7 @@ def test_a_calibrated_video_has_a_camera_of_its_own(tmp_path: Path) -> None:
             table, _, _ = metadata_frame(5, CENTROID)
             table["camera_model"], table["camera_params"] = "PINHOLE", "(50, 50, 32, 24)"
             table.to_csv(tmp_path / "c_metadata.csv", index=False)
-        videos.append(load_video(VideoSource(path), VideoOptions()))
+        videos.append(load_video(VideoSource(path), VideosStepOptions.of(PipelineOptions())))
     assert [v.intrinsics for v in videos] == ["calibration", "calibration", "telemetry"]
     cameras = _assign_cameras(videos, 1)
     ids = [int(v.table["camera_id"][0]) for v in videos]
