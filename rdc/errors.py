@@ -21,7 +21,3 @@ class RdcError(Exception):
         if fix:
             parts.append(f"Fix: {fix}")
         super().__init__("\n".join(parts))
-
-
-class NotBuiltError(RdcError):
-    """A step or script whose stage is not implemented in this version of rdc."""

@@ -42,7 +42,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Generic, TypeVar
 
-from rdc.errors import NotBuiltError, RdcError
+from rdc.errors import RdcError
 from rdc.fsutil import write_text_atomic
 from rdc.layout import Layout, RunState
 from rdc.markers import (
@@ -113,8 +113,8 @@ class Step:
     number: int
     key: str
     title: str
-    implementation: str | StepFunction | None
-    """`"module:function"`, a function, or None while the stage is not built."""
+    implementation: str | StepFunction
+    """`"module:function"` or a function."""
     options: type[StepOptions] = StepOptions
     """The options the step reads (`rdc.step_options`): the only ones it sees, and those
     its marker records (a change redoes the step)."""
@@ -125,24 +125,16 @@ class Step:
     paths, sizes and times are fingerprinted, and a change redoes the step."""
     kept_when_adding_videos: bool = False
     """With `--add_new_videos`, the step is not run and what it made is kept as done."""
-    built_by: str = ""
-    """Where the stage is (to be) built, for the not-built message."""
 
     @property
     def marker_name(self) -> str:
         return f"{self.number:02d}_{self.key}"
 
     @property
-    def is_built(self) -> bool:
-        return self.implementation is not None
-
-    @property
     def function_path(self) -> str:
         """Where the step's function is, from the repository's root
-        (`"rdc/sfm/step.py:run_thorough_photogrammetry"`); "" while it is not built."""
+        (`"rdc/sfm/step.py:run_thorough_photogrammetry"`)."""
         impl = self.implementation
-        if impl is None:
-            return ""
         if callable(impl):
             module_name, function_name = impl.__module__, impl.__qualname__
         else:
@@ -151,13 +143,6 @@ class Step:
 
     def resolve(self) -> StepFunction:
         impl = self.implementation
-        if impl is None:
-            raise NotBuiltError(
-                f"step {self.number} ({self.title}) is not built yet in this version of rdc"
-                + (f" ({self.built_by})" if self.built_by else ""),
-                fix=f"do this step by hand as in the original's guide and pass --skip_step "
-                f"{self.number}, or stop the run before it",
-            )
         if callable(impl):
             return impl
         module_name, _, function_name = impl.partition(":")
@@ -320,10 +305,9 @@ def format_steps(steps: Sequence[Step], *, functions: bool = False) -> str:
     (its marker's name) and where its function is (`Step.function_path`)."""
     lines = ["Steps:"]
     for step in steps:
-        flag = "" if step.is_built else "   (not built yet)"
-        lines.append(f"{step.number:>3}) {step.title}{flag}")
+        lines.append(f"{step.number:>3}) {step.title}")
         if functions:
-            lines.append(f"       {step.marker_name}: {step.function_path or '-'}")
+            lines.append(f"       {step.marker_name}: {step.function_path}")
         lines.extend(f"       {chr(ord('a') + i)}. {sub}" for i, sub in enumerate(step.substeps))
     return "\n".join(lines)
 

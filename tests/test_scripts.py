@@ -11,7 +11,7 @@ from pathlib import Path
 
 import pytest
 
-from rdc.cli import EXIT_NOT_BUILT, EXIT_USER_ERROR
+from rdc.cli import EXIT_USER_ERROR
 
 PROJECT_ROOT = Path(__file__).resolve().parents[1]
 SCRIPTS = [
@@ -144,20 +144,6 @@ def test_unreadable_video_is_named(tmp_path: Path) -> None:
     result = _pipeline(tmp_path, root)
     assert result.returncode == EXIT_USER_ERROR
     assert "broken.mp4: cannot read this video" in result.stderr
-
-
-def test_a_stage_not_built_stops_with_its_own_exit_status(
-    capsys: pytest.CaptureFixture[str],
-) -> None:
-    from rdc.cli import entry_point
-    from rdc.errors import NotBuiltError
-
-    @entry_point
-    def main(argv: object = None) -> int:
-        raise NotBuiltError("a stage is not built yet", fix="see the README")
-
-    assert main([]) == EXIT_NOT_BUILT
-    assert "not built yet" in capsys.readouterr().err
 
 
 def test_free_space_warning(tmp_path: Path) -> None:

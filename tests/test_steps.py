@@ -17,7 +17,7 @@ from pathlib import Path
 
 import pytest
 
-from rdc.errors import NotBuiltError, RdcError
+from rdc.errors import RdcError
 from rdc.fsutil import atomic_path
 from rdc.layout import Layout, RunState
 from rdc.options import PipelineOptions
@@ -388,13 +388,6 @@ def test_a_failing_step_leaves_no_marker(setup) -> None:
         failing.run(PipelineOptions(), layout)
     assert (runner.state_folder / "steps" / "01_fake1.json").exists()
     assert not (runner.state_folder / "steps" / "02_fake2.json").exists()
-
-
-def test_a_step_not_built_says_so(setup) -> None:
-    _, runner, layout = setup
-    steps = [runner.steps[0], replace(runner.steps[1], implementation=None, built_by="issue 9")]
-    with pytest.raises(NotBuiltError, match=r"step 2 \(Fake step 2\) is not built yet.*issue 9"):
-        StepRunner(steps, runner.state_folder).run(PipelineOptions(), layout)
 
 
 def test_unit_tracker_resumes_per_unit(setup) -> None:

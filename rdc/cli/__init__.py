@@ -20,11 +20,10 @@ import logging
 import sys
 from collections.abc import Callable, Sequence
 
-from rdc.errors import NotBuiltError, RdcError
+from rdc.errors import RdcError
 from rdc.memory import configure_memory
 
 EXIT_USER_ERROR = 2
-EXIT_NOT_BUILT = 3
 
 MainFunction = Callable[[Sequence[str] | None], int]
 
@@ -37,9 +36,6 @@ def entry_point(main: MainFunction) -> MainFunction:
         configure_memory()
         try:
             return main(argv)
-        except NotBuiltError as error:
-            print(f"error: {error}", file=sys.stderr)
-            return EXIT_NOT_BUILT
         except RdcError as error:
             logging.getLogger("rdc").debug("user error", exc_info=True)
             print(f"error: {error}", file=sys.stderr)

@@ -6,7 +6,6 @@ import argparse
 from collections.abc import Mapping
 from pathlib import Path
 
-from rdc.errors import NotBuiltError
 from rdc.option_rules import CheckedParser, Rule, output_file
 
 VERBOSITY_RULES: dict[str, Rule] = {"log": output_file()}
@@ -42,11 +41,3 @@ def add_verbosity(p: argparse.ArgumentParser) -> None:
         help="warnings and errors only",
     )
     p.add_argument("--log", type=Path, default=None, metavar="FILE", help="log everything here")
-
-
-def not_built(script: str, stage: str) -> NotBuiltError:
-    """The error a script raises while its stage is not implemented."""
-    return NotBuiltError(
-        f"{script}: {stage} is not built yet in this version of rdc",
-        fix="see docs/pipeline.md (what works today) for the stages built",
-    )

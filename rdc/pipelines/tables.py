@@ -41,7 +41,6 @@ PIPELINE_STEPS: tuple[Step, ...] = (
         options=so.LidarStepOptions,
         reads_input=("Lidar",),
         kept_when_adding_videos=True,
-        built_by="issue 4",
     ),
     Step(
         2,
@@ -51,7 +50,6 @@ PIPELINE_STEPS: tuple[Step, ...] = (
         options=so.PicturesStepOptions,
         reads_input=("Pictures",),
         kept_when_adding_videos=True,
-        built_by="issue 5",
     ),
     Step(
         3,
@@ -60,7 +58,6 @@ PIPELINE_STEPS: tuple[Step, ...] = (
         "rdc.media.step:run_videos",
         options=so.VideosStepOptions,
         reads_input=("Videos",),
-        built_by="issue 5",
     ),
     Step(
         4,
@@ -69,7 +66,6 @@ PIPELINE_STEPS: tuple[Step, ...] = (
         "rdc.sfm.step:run_thorough_photogrammetry",
         options=so.ThoroughStepOptions,
         kept_when_adding_videos=True,
-        built_by="issue 6",
     ),
     Step(
         5,
@@ -78,7 +74,6 @@ PIPELINE_STEPS: tuple[Step, ...] = (
         "rdc.sfm.step:run_georegistration",
         options=so.GeoregistrationStepOptions,
         kept_when_adding_videos=True,
-        built_by="issue 6",
     ),
     Step(
         6,
@@ -93,7 +88,6 @@ PIPELINE_STEPS: tuple[Step, ...] = (
             "Localizing remaining frames",
             "Extracting the video's frames from the model, trajectory filtering",
         ),
-        built_by="issue 6",
     ),
     Step(
         7,
@@ -101,7 +95,6 @@ PIPELINE_STEPS: tuple[Step, ...] = (
         "Full reconstruction point cloud densification",
         "rdc.sfm.step:run_densification",
         options=so.DensificationStepOptions,
-        built_by="issue 7",
     ),
     Step(
         8,
@@ -110,7 +103,6 @@ PIPELINE_STEPS: tuple[Step, ...] = (
         "rdc.lidar.step:run_lidar_registration",
         options=so.RegistrationStepOptions,
         kept_when_adding_videos=True,
-        built_by="issue 7",
     ),
     Step(
         9,
@@ -118,7 +110,6 @@ PIPELINE_STEPS: tuple[Step, ...] = (
         "Occlusion mesh and splats",
         "rdc.gt.step:run_occlusion_mesh",
         options=so.OcclusionStepOptions,
-        built_by="issue 7",
     ),
     Step(
         10,
@@ -127,7 +118,6 @@ PIPELINE_STEPS: tuple[Step, ...] = (
         "rdc.gt.step:run_ground_truth",
         options=so.GroundTruthStepOptions,
         substeps=("Creating ground-truth depth and occlusion depth",),
-        built_by="issue 7",
     ),
     Step(
         11,
@@ -136,7 +126,6 @@ PIPELINE_STEPS: tuple[Step, ...] = (
         "rdc.dataset.step:run_conversion",
         options=so.ConversionStepOptions,
         substeps=("Convert to the KITTI-like dataset", "Visualization video"),
-        built_by="issue 8",
     ),
 )
 
