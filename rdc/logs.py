@@ -63,7 +63,7 @@ def setup_logging(verbosity: int = 0, log_file: Path | None = None) -> None:
     On stderr: `verbosity` -1 (`-q`) warnings only; 0 rdc's progress too; 1 (`-v`) rdc's
     details and the libraries' information; 2 (`-vv`) everything. `log_file`, when given,
     receives everything at debug level, including the output of external programs (see
-    `rdc.runner`).
+    `rdc.external`).
     """
     reset_logging()
     root = logging.getLogger()

@@ -79,13 +79,13 @@ from scipy.spatial.transform import Rotation
 from rdc.dataset.io import registration_scale
 from rdc.depth_maps import read_depth_map, write_depth_gz
 from rdc.errors import RdcError
+from rdc.external import find_built_program, run_program
 from rdc.fsutil import atomic_path
 from rdc.gt.ground_truth import CameraSpec, FrameJob
 from rdc.gt.mesh_io import TriangleMesh, read_mesh, write_mesh
 from rdc.lidar.io import read_ply
 from rdc.lidar.normals import orient_normals
 from rdc.options import NormalsMethod
-from rdc.runner import find_built_program, run_program
 
 if TYPE_CHECKING:
     from rdc.layout import Layout, Workspace

@@ -35,9 +35,9 @@ from plyfile import PlyData, PlyElement
 from scipy.spatial import cKDTree
 
 from rdc.errors import RdcError
+from rdc.external import run_program
 from rdc.fsutil import atomic_path
 from rdc.gt.mesh_io import TriangleMesh, read_mesh
-from rdc.runner import run_program
 
 logger = logging.getLogger(__name__)
 

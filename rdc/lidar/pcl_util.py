@@ -36,13 +36,13 @@ from pathlib import Path
 import numpy as np
 
 from rdc.errors import RdcError
+from rdc.external import find_built_program, run_program
 from rdc.fsutil import atomic_path
 from rdc.lidar.cloud import PointCloud
 from rdc.lidar.icp import IcpOptions, IcpResult, estimate_spacing
 from rdc.lidar.io import read_ply, write_ply
 from rdc.lidar.meshlab import read_project, read_transform
 from rdc.lidar.project_cloud import load_project_cloud
-from rdc.runner import find_built_program, run_program
 
 logger = logging.getLogger(__name__)
 

@@ -24,8 +24,8 @@ import numpy as np
 from tqdm import tqdm
 
 from rdc.errors import RdcError
+from rdc.external import run_program
 from rdc.layout import frame_name
-from rdc.runner import run_program
 
 logger = logging.getLogger(__name__)
 

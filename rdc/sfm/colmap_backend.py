@@ -1,6 +1,6 @@
 """`PhotogrammetryBackend` driving a COLMAP executable (`--colmap`), tested with COLMAP 3.8.
 
-Each operation runs one COLMAP command (`rdc.runner.run_program`: the command
+Each operation runs one COLMAP command (`rdc.external.run_program`: the command
 line and COLMAP's output go to the `--log` file), on the CPU unless `use_gpu`:
 
 - `extract_features`: `feature_extractor` (an image list, masks, one camera per
@@ -50,8 +50,8 @@ import numpy as np
 import pycolmap
 
 from rdc.errors import RdcError
+from rdc.external import run_program
 from rdc.fsutil import atomic_path
-from rdc.runner import run_program
 from rdc.sfm.backend import (
     FAST_GLOBAL_GROWTH,
     BundleOptions,

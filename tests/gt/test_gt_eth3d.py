@@ -29,6 +29,7 @@ import pytest
 
 from rdc.depth_maps import read_depth_map
 from rdc.errors import RdcError
+from rdc.external import ExternalProgramError
 from rdc.gt.eth3d import (
     Eth3d,
     eth3d_normals,
@@ -49,7 +50,6 @@ from rdc.lidar.meshlab import create_project
 from rdc.lidar.step import run_lidar_registration
 from rdc.options import NormalsMethod, PipelineOptions, RegistrationMethod
 from rdc.pipelines import PIPELINE_STEPS, step_context
-from rdc.runner import ExternalProgramError
 from rdc.steps import StepRunner
 
 # --------------------------------------------------------------------------- command lines

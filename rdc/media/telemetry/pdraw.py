@@ -23,10 +23,10 @@ import numpy.typing as npt
 import pandas as pd
 
 from rdc.errors import RdcError
+from rdc.external import run_program
 from rdc.media.gps import gps_to_system
 from rdc.media.metadata import QUATERNION_COLUMNS
 from rdc.media.probe import VideoInfo
-from rdc.runner import run_program
 
 logger = logging.getLogger(__name__)
 

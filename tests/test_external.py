@@ -5,8 +5,8 @@ from pathlib import Path
 
 import pytest
 
+from rdc.external import ExternalProgramError, run_program
 from rdc.logs import reset_logging, setup_logging
-from rdc.runner import ExternalProgramError, run_program
 
 
 def test_output_is_streamed_to_the_log_file(tmp_path: Path) -> None:
