@@ -26,7 +26,7 @@ Outputs (`docs/formats.md`, "Converted dataset"), in `dataset_folder`:
   its block, for every registered, non-interpolated frame with a depth map; with
   occlusion maps, emptied where the occluders show a surface in the block nearer
   than that minimum (a foreground edge or a thin object that left no lidar point
-  in the block: `rdc.dataset.frames.checked_block_min`).
+  in the block: `rdc.dataset.video_frames.checked_block_min`).
   (Frame files are named after the source image's file name, without extension;
   for individual pictures in subfolders, the subfolders are joined with `_`.)
 - `poses.txt`: KITTI odometry, one line of 12 floats (3x4 row-major) per metadata
@@ -64,7 +64,6 @@ import yaml
 from numpy.typing import NDArray
 from tqdm import tqdm
 
-from rdc.dataset.frames import ConversionJob, convert_frames
 from rdc.dataset.io import (
     CameraInfo,
     FloatArray,
@@ -76,6 +75,7 @@ from rdc.dataset.io import (
     read_frame_table,
     registration_scale,
 )
+from rdc.dataset.video_frames import ConversionJob, convert_frames
 from rdc.dataset.visualization import VideoWriter
 from rdc.errors import RdcError
 from rdc.fsutil import atomic_path
@@ -122,7 +122,7 @@ class ConversionOptions:
     jpeg_quality: int = 95
     occlusion_check: bool = True
     """With occlusion maps: empty the depth pixels whose block the occluders show nearer than
-    the block's lidar points (`rdc.dataset.frames.checked_block_min`)."""
+    the block's lidar points (`rdc.dataset.video_frames.checked_block_min`)."""
 
 
 @dataclass(frozen=True)

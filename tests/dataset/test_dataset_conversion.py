@@ -34,7 +34,7 @@ from rdc.dataset.convert import (
     relative_dataset_folder,
     relative_poses,
 )
-from rdc.dataset.frames import block_min_depth, checked_block_min
+from rdc.dataset.video_frames import block_min_depth, checked_block_min
 from rdc.depth_maps import read_depth_map
 from rdc.errors import RdcError
 
