@@ -56,12 +56,6 @@ from _common import MemorySampler, children_cpu_s
 
 from rdc.cli import entry_point
 from rdc.errors import RdcError
-from rdc.gt.demo_scene import (
-    box_triangles,
-    look_at,
-    sample_surface,
-    terrain_triangles,
-)
 from rdc.gt.ground_truth import (
     CameraSpec,
     FrameJob,
@@ -80,6 +74,12 @@ from rdc.lidar.io import read_las
 from rdc.lidar.normals import estimate_normals
 from rdc.options import default_of
 from rdc.synthetic.truth import SceneTruth, load_truth
+from tests.gt.demo_scene import (
+    box_triangles,
+    look_at,
+    sample_surface,
+    terrain_triangles,
+)
 
 SITE_M = 300.0
 GRID = 700  # 699^2 x 2 = 977k terrain triangles

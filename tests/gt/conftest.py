@@ -7,13 +7,13 @@ from dataclasses import dataclass
 
 import pytest
 
-from rdc.gt.demo_scene import DemoScene, make_scene
 from rdc.gt.mesh_io import TriangleMesh
 from rdc.gt.occlusion_mesh import poisson_occlusion_mesh
 from rdc.gt.splats import create_splats
 from rdc.lidar.filtering import voxel_means
 from rdc.options import PipelineOptions
 from rdc.step_options import OcclusionStepOptions
+from tests.gt.demo_scene import DemoScene, make_scene
 
 DEFAULTS = PipelineOptions()
 

@@ -16,7 +16,6 @@ import pycolmap
 import pytest
 
 from rdc.depth_maps import read_depth_map
-from rdc.gt.demo_scene import LABELS, render_truth
 from rdc.gt.ground_truth import (
     FrameJob,
     GroundTruthRenderer,
@@ -26,6 +25,7 @@ from rdc.gt.ground_truth import (
     ground_truth_settings,
 )
 from tests.gt.conftest import DEFAULTS, SceneWithOccluders
+from tests.gt.demo_scene import LABELS, render_truth
 
 # tolerance and band 0.01 m
 OPTIONS = ground_truth_settings(DEFAULTS.max_occlusion_depth, DEFAULTS.eth3d_splat_radius)

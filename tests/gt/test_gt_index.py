@@ -7,8 +7,8 @@ import pycolmap
 
 from rdc.gt.boundary import boundary_mask, sliding_extreme
 from rdc.gt.camera import camera_rays, pixel_of, project_points
-from rdc.gt.demo_scene import look_at
 from rdc.gt.spatial_index import BlockIndex, Frustum
+from tests.gt.demo_scene import look_at
 
 
 def test_culling_keeps_every_point_that_projects_into_the_image() -> None:

@@ -11,7 +11,6 @@ import pycolmap
 import pytest
 
 import rdc.gt.occluders as occluders
-from rdc.gt.demo_scene import DemoScene, make_scene, render_truth
 from rdc.gt.ground_truth import CameraSpec, FrameJob
 from rdc.gt.inspection import (
     InspectionOptions,
@@ -31,6 +30,7 @@ from rdc.lidar.meshlab import create_project
 from rdc.lidar.step import run_lidar_registration
 from rdc.options import NormalsMethod, PipelineOptions, RegistrationMethod
 from rdc.pipelines import step_context
+from tests.gt.demo_scene import DemoScene, make_scene, render_truth
 
 W, H = 320, 240
 

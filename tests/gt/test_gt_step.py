@@ -9,7 +9,6 @@ import pycolmap
 import pytest
 
 from rdc.depth_maps import read_depth_map
-from rdc.gt.demo_scene import make_scene, render_truth
 from rdc.gt.mesh_io import read_mesh
 from rdc.gt.step import run_ground_truth, run_occlusion_mesh
 from rdc.gt.vis import Visibility, read_vis, write_vis
@@ -19,6 +18,7 @@ from rdc.lidar.io import write_ply
 from rdc.lidar.meshlab import create_project
 from rdc.options import NormalsMethod, PipelineOptions
 from rdc.pipelines import step_context
+from tests.gt.demo_scene import make_scene, render_truth
 
 SHIFT = np.array([5.0, -3.0, 1.0])
 
