@@ -44,7 +44,7 @@ from rdc.options import PipelineOptions
 from rdc.pipelines import step_context
 from rdc.steps import Context
 from tests.lidar.lidar_scene import textured_scene
-from tests.lidar.test_lidar_registration import _errors, _scene, _similarity
+from tests.lidar.test_registration import _errors, _scene, _similarity
 
 OPTIONS = {
     CLOUD_SOR: ("--input", "--output", "--knn", "--std"),

@@ -3,7 +3,7 @@
 The settings are `main_pipeline.py`'s defaults (`DEFAULTS`): the occlusion mesh alone
 (the scene has no reconstruction, so no reconstruction splats), and the same with
 `--splats` where a test is about thin structures. `python -m pytest
-tests/gt/test_gt_ground_truth.py -s -k accuracy` prints the figures of BENCHMARKS.md.
+tests/gt/test_ground_truth.py -s -k accuracy` prints the figures of BENCHMARKS.md.
 """
 
 from __future__ import annotations
