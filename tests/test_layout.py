@@ -7,7 +7,7 @@ import pytest
 from rdc.layout import Layout, frame_name, resolution_name
 
 
-def test_paths_follow_the_seeds_trees(tmp_path: Path) -> None:
+def test_paths_follow_the_originals_trees(tmp_path: Path) -> None:
     layout = Layout.from_folders(tmp_path / "in", tmp_path / "ws", tmp_path / "raw", tmp_path / "c")
     ws = layout.workspace
     assert ws.individual_pictures == tmp_path / "ws/COLMAP_img_root/Individual_pictures"

@@ -29,7 +29,7 @@ from rdc.step_options import OcclusionStepOptions
 
 # The original's defaults (its cli_utils.py and README). Executables and the vocabulary
 # tree are the documented exceptions (None: use the embedded library / build a tree).
-SEED_DEFAULTS = {
+ORIGINAL_DEFAULTS = {
     "input_folder": Path("."),
     "workspace": Path("."),
     "raw_output_folder": Path("."),
@@ -104,12 +104,12 @@ CHANGED_DEFAULTS = {"total_frames": 100, "match_method": "auto", "filter_models"
 
 def test_every_option_has_a_known_default() -> None:
     names = {f.name for f in dataclasses.fields(PipelineOptions)}
-    assert names == set(SEED_DEFAULTS) | set(OUR_DEFAULTS)
+    assert names == set(ORIGINAL_DEFAULTS) | set(OUR_DEFAULTS)
 
 
-def test_defaults_parsed_from_an_empty_command_line_equal_the_seeds() -> None:
+def test_defaults_parsed_from_an_empty_command_line_equal_the_originals() -> None:
     options = options_from_args(full_parser().parse_args([]))
-    for name, expected in {**SEED_DEFAULTS, **OUR_DEFAULTS, **CHANGED_DEFAULTS}.items():
+    for name, expected in {**ORIGINAL_DEFAULTS, **OUR_DEFAULTS, **CHANGED_DEFAULTS}.items():
         assert getattr(options, name) == expected, name
     assert options == PipelineOptions()
 
@@ -129,7 +129,7 @@ def test_the_originals_values_of_changed_defaults_are_one_flag_away() -> None:
                "--no_splats"])
     )  # fmt: skip
     for name in CHANGED_DEFAULTS:
-        assert getattr(original, name) == SEED_DEFAULTS[name], name
+        assert getattr(original, name) == ORIGINAL_DEFAULTS[name], name
     # the original's flags still parse, and say what is now the default
     kept = options_from_args(parse(["--filter_models", "--splats"]))
     assert kept.filter_models and kept.splats
@@ -143,7 +143,7 @@ def test_reconstruction_splats_are_on_unless_turned_off() -> None:
     assert not off.reconstruction_splats
 
 
-def test_the_seeds_option_names_are_accepted(
+def test_the_originals_option_names_are_accepted(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
     monkeypatch.chdir(tmp_path)  # the files the options name exist there
@@ -204,7 +204,7 @@ def test_bad_choice_is_refused(capsys: pytest.CaptureFixture[str]) -> None:
     assert "--registration_method" in capsys.readouterr().err
 
 
-def test_groups_follow_the_seed() -> None:
+def test_groups_follow_the_original() -> None:
     titles = [g.title for g in full_parser()._action_groups]
     for title in ["Main options", "Lidar point cloud preparation", "Video extractor",
                   "Executable files", "Photogrammetry", "Occlusion mesh",

@@ -44,7 +44,7 @@ def test_console_entry_points_name_every_script() -> None:
         assert f'rdc-{script.replace("_", "-")} = "rdc.cli.{script}:main"' in text
 
 
-def test_cli_utils_offers_the_seeds_parsers() -> None:
+def test_cli_utils_offers_the_originals_parsers() -> None:
     sys.path.insert(0, str(PROJECT_ROOT))
     try:
         cli_utils = importlib.import_module("cli_utils")

@@ -28,7 +28,7 @@ from rdc.steps import Context, Step, StepRunner, format_steps, recorded_pipeline
 PROJECT_ROOT = Path(__file__).resolve().parents[1]
 
 
-def test_pipeline_has_the_seeds_steps_in_order() -> None:
+def test_pipeline_has_the_originals_steps_in_order() -> None:
     assert [s.number for s in PIPELINE_STEPS] == list(range(1, 12))
     keys = [s.key for s in PIPELINE_STEPS]
     assert keys == [

@@ -1,6 +1,6 @@
 """LAS/LAZ (or PLY) lidar clouds -> centred float32 PLY files and their centroid.
 
-The first step of the pipeline (seed step 1, `las2ply.py`). Each input cloud
+The first step of the pipeline (the original's step 1, `las2ply.py`). Each input cloud
 becomes `<output_folder>/<stem>.ply` in the world frame (system coordinates
 minus the centroid, float32, metres) and `<stem>_centroid.txt` (the centroid,
 system coordinates, float64). All the clouds of one call share one centroid, so

@@ -55,20 +55,20 @@ from rdc.steps import StepRunner
 # --------------------------------------------------------------------------- command lines
 # The original's guide (seed/000_dfaefe7d5e8ae706.txt), steps 11, 13 and 15, verbatim.
 
-SEED_ICP = (
+ORIGINAL_ICP = (
     "ETHD3D/build/ICPScanAligner -i Workspace/aligned.mlp -o Workspace/aligned.mlp "
     "--number_of_scales 5"
 )
-SEED_NORMALS = (
+ORIGINAL_NORMALS = (
     "ETHD3D/build/NormalEstimator -i Workspace/aligned.mlp "
     "-o Workspace/lidar/lidar_with_normals.ply"
 )
-SEED_SPLATS = (
+ORIGINAL_SPLATS = (
     "ETH3D/build/SplatCreator --point_normal_cloud_path Workspace/Lidar/lidar_with_normals.ply "
     "--mesh_path Workspace/Lidar/occlusion_mesh.ply --output_path Workspace/Lidar/splats.ply "
     "--distance_threshold 0.1 --max_splat_size 0.25"
 )
-SEED_GROUND_TRUTH = (
+ORIGINAL_GROUND_TRUTH = (
     "ETH3D/build/GroundTruthCreator --scan_alignment_path Workspace/aligned.mlp "
     "--image_base_path Raw_output_directory/COLMAP_img_root "
     "--state_path video_workspace/final_model --output_folder_path Raw_output_directory "
@@ -78,14 +78,14 @@ SEED_GROUND_TRUTH = (
 )
 
 
-def test_icp_scan_aligner_command_line_is_the_seeds() -> None:
+def test_icp_scan_aligner_command_line_is_the_originals() -> None:
     args = icp_scan_aligner_args(
         "ETHD3D/build/ICPScanAligner", "Workspace/aligned.mlp", "Workspace/aligned.mlp"
     )
-    assert args == shlex.split(SEED_ICP)
+    assert args == shlex.split(ORIGINAL_ICP)
 
 
-def test_normal_estimator_command_line_is_the_seeds_plus_the_neighbourhood() -> None:
+def test_normal_estimator_command_line_is_the_originals_plus_the_neighbourhood() -> None:
     exe, mlp, out = (
         "ETHD3D/build/NormalEstimator",
         "Workspace/aligned.mlp",
@@ -93,11 +93,11 @@ def test_normal_estimator_command_line_is_the_seeds_plus_the_neighbourhood() -> 
     )
     radius = normal_estimator_args(exe, mlp, out, method=NormalsMethod.RADIUS, radius_m=0.2)
     count = normal_estimator_args(exe, mlp, out, method=NormalsMethod.NEIGHBOURS, neighbours=12)
-    assert radius == [*shlex.split(SEED_NORMALS), "--neighbor_radius", "0.2"]
-    assert count == [*shlex.split(SEED_NORMALS), "--neighbor_count", "12"]
+    assert radius == [*shlex.split(ORIGINAL_NORMALS), "--neighbor_radius", "0.2"]
+    assert count == [*shlex.split(ORIGINAL_NORMALS), "--neighbor_count", "12"]
 
 
-def test_splat_creator_command_line_is_the_seeds() -> None:
+def test_splat_creator_command_line_is_the_originals() -> None:
     args = splat_creator_args(
         "ETH3D/build/SplatCreator",
         "Workspace/Lidar/lidar_with_normals.ply",
@@ -106,7 +106,7 @@ def test_splat_creator_command_line_is_the_seeds() -> None:
         0.1,
         2.5 * 0.1,
     )
-    assert args == shlex.split(SEED_SPLATS)
+    assert args == shlex.split(ORIGINAL_SPLATS)
 
 
 def _ground_truth(splat_radius: float | None, splats: str | None) -> list[str]:
@@ -123,17 +123,17 @@ def _ground_truth(splat_radius: float | None, splats: str | None) -> list[str]:
     )
 
 
-def test_ground_truth_creator_command_line_is_the_seeds() -> None:
-    seed = shlex.split(SEED_GROUND_TRUTH)
-    assert _ground_truth(None, "Workspace/Lidar/splats.ply") == seed
+def test_ground_truth_creator_command_line_is_the_originals() -> None:
+    original = shlex.split(ORIGINAL_GROUND_TRUTH)
+    assert _ground_truth(None, "Workspace/Lidar/splats.ply") == original
     # --eth3d_splat_radius goes to ETH3D's --splat_radius, as the original's wrapper passes it
-    at = seed.index("--max_occlusion_depth") + 2
-    expected = [*seed[:at], "--splat_radius", "0.01", *seed[at:]]
+    at = original.index("--max_occlusion_depth") + 2
+    expected = [*original[:at], "--splat_radius", "0.01", *original[at:]]
     assert _ground_truth(0.01, "Workspace/Lidar/splats.ply") == expected
     # without splats, no --occlusion_splats_path (the original's wrapper leaves it out too)
     without = _ground_truth(None, None)
     assert "--occlusion_splats_path" not in without
-    assert len(without) == len(seed) - 2
+    assert len(without) == len(original) - 2
 
 
 # --------------------------------------------------------------------------- locating
