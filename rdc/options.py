@@ -305,7 +305,8 @@ class PipelineOptions:
         100,
         VIDEO,
         "Frames (pictures included) for the thorough photogrammetry; keep it below 1000 (the "
-        "original's 500: step 4 of the tiny demo in 205 s instead of 85 on a CPU).",
+        "original's 500: step 4 of the tiny demo over twice as long, BENCHMARKS.md's "
+        "defaults by measurement).",
         type=int,
     )
     orientation_weight: float = _opt(
@@ -501,7 +502,7 @@ class PipelineOptions:
         1000,
         PHOTOGRAMMETRY,
         "CPU multi-view stereo: the largest image side matched (pixels); time and memory grow "
-        "with its square (1000: about 2 CPU s per 1080p image).",
+        "with its square (at 1000, the time per 1080p image: docs/scripts.md).",
         type=int,
     )
     dense_fusion_stride: int | None = _opt(

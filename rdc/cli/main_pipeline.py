@@ -30,8 +30,8 @@ def build_parser() -> argparse.ArgumentParser:
         "--demo_preset",
         choices=("tiny", "small"),
         default="small",
-        help="Scene of the demo: small (5 videos; about 12 minutes with its generation on 2 "
-        "idle cores) or tiny (2 videos; about 3 minutes).",
+        help="Scene of the demo: small (5 videos) or tiny (2 videos, a few times faster); how "
+        "long each takes: BENCHMARKS.md, the whole pipeline on the tiny and small scenes.",
     )
     demo.add_argument(
         "--demo_seed",
