@@ -58,12 +58,6 @@ from rdc.cli import entry_point
 from rdc.errors import RdcError
 from rdc.formats.cloud_io import read_las
 from rdc.formats.mesh import TriangleMesh, read_mesh, write_mesh
-from rdc.gt.demo_scene import (
-    box_triangles,
-    look_at,
-    sample_surface,
-    terrain_triangles,
-)
 from rdc.gt.ground_truth import (
     CameraSpec,
     FrameJob,
@@ -80,6 +74,12 @@ from rdc.lidar.filtering import voxel_means
 from rdc.lidar.normals import estimate_normals
 from rdc.options import default_of
 from rdc.synthetic.truth import SceneTruth, load_truth
+from tests.gt.demo_scene import (
+    box_triangles,
+    look_at,
+    sample_surface,
+    terrain_triangles,
+)
 
 SITE_M = 300.0
 GRID = 700  # 699^2 x 2 = 977k terrain triangles

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import ast
 import dataclasses
 import importlib
 from collections.abc import Iterator
@@ -13,19 +14,22 @@ import pytest
 
 from rdc.option_rules import CheckedParser
 from rdc.options import (
+    FIELDS,
     MatchMethod,
     NormalsMethod,
     PipelineOptions,
     RegistrationMethod,
+    default_of,
     full_parser,
     new_images_parser,
     no_lidar_parser,
     options_from_args,
 )
+from rdc.step_options import OcclusionStepOptions
 
 # The original's defaults (its cli_utils.py and README). Executables and the vocabulary
 # tree are the documented exceptions (None: use the embedded library / build a tree).
-SEED_DEFAULTS = {
+ORIGINAL_DEFAULTS = {
     "input_folder": Path("."),
     "workspace": Path("."),
     "raw_output_folder": Path("."),
@@ -100,12 +104,12 @@ CHANGED_DEFAULTS = {"total_frames": 100, "match_method": "auto", "filter_models"
 
 def test_every_option_has_a_known_default() -> None:
     names = {f.name for f in dataclasses.fields(PipelineOptions)}
-    assert names == set(SEED_DEFAULTS) | set(OUR_DEFAULTS)
+    assert names == set(ORIGINAL_DEFAULTS) | set(OUR_DEFAULTS)
 
 
-def test_defaults_parsed_from_an_empty_command_line_equal_the_seeds() -> None:
+def test_defaults_parsed_from_an_empty_command_line_equal_the_originals() -> None:
     options = options_from_args(full_parser().parse_args([]))
-    for name, expected in {**SEED_DEFAULTS, **OUR_DEFAULTS, **CHANGED_DEFAULTS}.items():
+    for name, expected in {**ORIGINAL_DEFAULTS, **OUR_DEFAULTS, **CHANGED_DEFAULTS}.items():
         assert getattr(options, name) == expected, name
     assert options == PipelineOptions()
 
@@ -125,7 +129,7 @@ def test_the_originals_values_of_changed_defaults_are_one_flag_away() -> None:
                "--no_splats"])
     )  # fmt: skip
     for name in CHANGED_DEFAULTS:
-        assert getattr(original, name) == SEED_DEFAULTS[name], name
+        assert getattr(original, name) == ORIGINAL_DEFAULTS[name], name
     # the original's flags still parse, and say what is now the default
     kept = options_from_args(parse(["--filter_models", "--splats"]))
     assert kept.filter_models and kept.splats
@@ -139,7 +143,7 @@ def test_reconstruction_splats_are_on_unless_turned_off() -> None:
     assert not off.reconstruction_splats
 
 
-def test_the_seeds_option_names_are_accepted(
+def test_the_originals_option_names_are_accepted(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
     monkeypatch.chdir(tmp_path)  # the files the options name exist there
@@ -172,7 +176,7 @@ def test_the_seeds_option_names_are_accepted(
     assert options.gt_images and options.splats and options.save_space
     assert options.output_width == 416
     assert options.colmap == colmap
-    assert options.effective_max_splat_size == pytest.approx(0.125)
+    assert OcclusionStepOptions.of(options).effective_max_splat_size == pytest.approx(0.125)
 
 
 def test_options_are_frozen_and_typed() -> None:
@@ -200,7 +204,7 @@ def test_bad_choice_is_refused(capsys: pytest.CaptureFixture[str]) -> None:
     assert "--registration_method" in capsys.readouterr().err
 
 
-def test_groups_follow_the_seed() -> None:
+def test_groups_follow_the_original() -> None:
     titles = [g.title for g in full_parser()._action_groups]
     for title in ["Main options", "Lidar point cloud preparation", "Video extractor",
                   "Executable files", "Photogrammetry", "Occlusion mesh",
@@ -314,3 +318,86 @@ def test_a_script_returns_status_2_for_a_refused_option(
     assert main(["--depth_dir", ".", "--images_root_folder", ".", "--dataset_output_dir", "d",
                  "--final_model", ".", "--threads", "0"]) == 2  # fmt: skip
     assert "option --threads: must be >= 1, got 0" in capsys.readouterr().err
+
+
+# --- one tier of options: the pipeline's declarations hold every default ----------------------
+
+_OWN_DEFAULTS = {
+    # the photogrammetry backend's API (rdc.sfm.backend): COLMAP's options under COLMAP's
+    # defaults, for a caller outside the pipeline; every step passes the run's option
+    ("rdc/sfm/backend.py", "MatchingOptions", "max_num_matches"),
+    ("rdc/sfm/backend.py", "SequentialPairing", "vocab_tree"),
+    ("rdc/sfm/backend.py", "MappingOptions", "multiple_models"),
+    # what the report was given (None: not given), not an option's value
+    ("rdc/report/context.py", "ReportContext", "log"),
+    ("rdc/report/context.py", "ReportContext", "input_folder"),
+}
+
+
+def _is_dataclass(node: ast.ClassDef) -> bool:
+    for decorator in node.decorator_list:
+        target = decorator.func if isinstance(decorator, ast.Call) else decorator
+        name = target.attr if isinstance(target, ast.Attribute) else getattr(target, "id", "")
+        if name == "dataclass":
+            return True
+    return False
+
+
+def _declares_default(value: ast.expr | None) -> bool:
+    """Whether a field's right-hand side gives it a default (`field(...)`, `unrecorded()`
+    without `default`/`default_factory` give none)."""
+    if value is None:
+        return False
+    if isinstance(value, ast.Call) and getattr(value.func, "id", "") in ("field", "unrecorded"):
+        has_default = {k.arg for k in value.keywords} & {"default", "default_factory"}
+        return bool(has_default or value.args)
+    return True
+
+
+def test_no_dataclass_but_the_pipelines_options_declares_an_options_default() -> None:
+    """A dataclass of rdc with a field named as a pipeline option (`PipelineOptions`) gives
+    it no default: the value is the run's, or the caller's, and `rdc.options` holds the
+    only default (a copy drifts: step 3's own options once had 500 frames, the pipeline
+    100)."""
+    root = Path(__file__).resolve().parents[1]
+    found = []
+    for path in sorted((root / "rdc").rglob("*.py")):
+        relative = path.relative_to(root).as_posix()
+        if relative == "rdc/options.py":
+            continue
+        for node in ast.walk(ast.parse(path.read_text(), relative)):
+            if not (isinstance(node, ast.ClassDef) and _is_dataclass(node)):
+                continue
+            for statement in node.body:
+                if (
+                    isinstance(statement, ast.AnnAssign)
+                    and isinstance(statement.target, ast.Name)
+                    and statement.target.id in FIELDS
+                    and _declares_default(statement.value)
+                    and (relative, node.name, statement.target.id) not in _OWN_DEFAULTS
+                ):
+                    found.append(f"{relative}: {node.name}.{statement.target.id}")
+    assert not found, "defaults of the pipeline's options outside rdc/options.py: " + ", ".join(
+        found
+    )
+
+
+_SCRIPTS_OWN_DEFAULTS = {
+    # las2ply.py's cleaning is off unless asked for, and its CRS is the files' own
+    ("las2ply", "SOR"),
+    ("las2ply", "system"),
+}
+
+
+@pytest.mark.parametrize("script", SCRIPTS)
+def test_a_scripts_option_shared_with_the_pipeline_has_the_pipelines_default(
+    script: str,
+) -> None:
+    module = importlib.import_module(f"rdc.cli.{script}")
+    for name, parser in _parsers(module.build_parser(), script):
+        for dest in {action.dest for action in parser._actions} & set(FIELDS):
+            if (script, dest) in _SCRIPTS_OWN_DEFAULTS:
+                continue
+            default = parser.get_default(dest)
+            default = tuple(default) if isinstance(default, list) else default
+            assert default == default_of(dest), f"{name}: --{dest} defaults to {default!r}"

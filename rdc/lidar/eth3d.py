@@ -14,8 +14,8 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from rdc.errors import RdcError
+from rdc.external import find_built_program, run_program
 from rdc.fsutil import atomic_path
-from rdc.runner import find_built_program, run_program
 
 NORMAL_ESTIMATOR = "NormalEstimator"
 ICP_SCAN_ALIGNER = "ICPScanAligner"

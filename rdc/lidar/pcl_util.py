@@ -36,12 +36,12 @@ from pathlib import Path
 import numpy as np
 
 from rdc.errors import RdcError
+from rdc.external import find_built_program, run_program
 from rdc.formats.cloud import PointCloud
 from rdc.formats.cloud_io import read_ply, write_ply
 from rdc.formats.meshlab import load_project_cloud, read_project, read_transform
 from rdc.fsutil import atomic_path
 from rdc.lidar.icp import IcpOptions, IcpResult, estimate_spacing
-from rdc.runner import find_built_program, run_program
 
 logger = logging.getLogger(__name__)
 

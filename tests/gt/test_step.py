@@ -14,11 +14,11 @@ from rdc.formats.depth_maps import read_depth_map
 from rdc.formats.mesh import read_mesh
 from rdc.formats.meshlab import create_project
 from rdc.formats.vis import Visibility, read_vis, write_vis
-from rdc.gt.demo_scene import make_scene, render_truth
 from rdc.gt.step import run_ground_truth, run_occlusion_mesh
 from rdc.layout import Layout
 from rdc.options import NormalsMethod, PipelineOptions
 from rdc.pipelines import step_context
+from tests.gt.demo_scene import make_scene, render_truth
 
 SHIFT = np.array([5.0, -3.0, 1.0])
 

@@ -3,7 +3,7 @@
 The settings are `main_pipeline.py`'s defaults (`DEFAULTS`): the occlusion mesh alone
 (the scene has no reconstruction, so no reconstruction splats), and the same with
 `--splats` where a test is about thin structures. `python -m pytest
-tests/gt/test_gt_ground_truth.py -s -k accuracy` prints the figures of BENCHMARKS.md.
+tests/gt/test_ground_truth.py -s -k accuracy` prints the figures of BENCHMARKS.md.
 """
 
 from __future__ import annotations
@@ -16,7 +16,6 @@ import pycolmap
 import pytest
 
 from rdc.formats.depth_maps import read_depth_map
-from rdc.gt.demo_scene import LABELS, render_truth
 from rdc.gt.ground_truth import (
     FrameJob,
     GroundTruthRenderer,
@@ -26,6 +25,7 @@ from rdc.gt.ground_truth import (
     ground_truth_settings,
 )
 from tests.gt.conftest import DEFAULTS, SceneWithOccluders
+from tests.gt.demo_scene import LABELS, render_truth
 
 # tolerance and band 0.01 m
 OPTIONS = ground_truth_settings(DEFAULTS.max_occlusion_depth, DEFAULTS.eth3d_splat_radius)
