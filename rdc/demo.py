@@ -31,6 +31,7 @@ from rdc.markers import StepReport
 from rdc.options import PipelineOptions, default_of
 
 if TYPE_CHECKING:
+    from rdc.synthetic.capture import Capture
     from rdc.synthetic.telemetry import SrtFocal
 
 logger = logging.getLogger(__name__)
@@ -111,12 +112,14 @@ def run_demo(
     seed: int = 0,
     telemetry: str = "csv",
     srt_focal: SrtFocal | None = None,
-    capture: str = "ideal",
+    capture: str | Capture = "ideal",
 ) -> DemoResult:
     """Generate the scene (once), run the pipeline on it, score it; see the module docstring.
     `srt_focal`: how the scene's per-frame SRT files write their focal length
     (`rdc.synthetic.telemetry.SrtFocal`; exact by default); `capture`: how its videos are
-    captured (`rdc.synthetic.capture.CAPTURES`: `ideal` or `real`)."""
+    captured, by name (`rdc.synthetic.capture.CAPTURES`: `ideal` or `real`) or as a
+    `Capture` (the scores' `capture` is then its JSON, e.g. one effect alone:
+    `benchmarks/capture_ablation.py`)."""
     from rdc.pipelines.main import run_pipeline
     from rdc.sfm.profile import cpu_seconds
     from rdc.synthetic.capture import CAPTURES
@@ -126,8 +129,13 @@ def run_demo(
 
     folders = DemoFolders(Path(root).resolve())
     options = demo_options(base or PipelineOptions(), folders)
+    chosen = CAPTURES[capture] if isinstance(capture, str) else capture
     started = time.perf_counter()
-    how = "" if capture == "ideal" else f", {capture} capture"
+    if isinstance(capture, str):
+        how = "" if capture == "ideal" else f", {capture} capture"
+    else:  # the fields that differ from the ideal capture's
+        ideal = CAPTURES["ideal"].to_json()
+        how = "".join(f", {k} {v}" for k, v in chosen.to_json().items() if v != ideal[k])
     print(f"demo: the {preset} synthetic scene (seed {seed}{how}) in {folders.scene}", flush=True)
     generate(
         folders.scene,
@@ -135,7 +143,7 @@ def run_demo(
         seed,
         telemetry=telemetry,
         srt_focal=srt_focal or EXACT_SRT_FOCAL,
-        capture=CAPTURES[capture],
+        capture=chosen,
     )
     generation_s = time.perf_counter() - started
 
@@ -145,7 +153,7 @@ def run_demo(
 
     scores = evaluate(folders.truth, folders.converted_output / "dataset")
     scores["preset"], scores["seed"], scores["telemetry"] = preset, seed, telemetry
-    scores["capture"] = capture
+    scores["capture"] = capture if isinstance(capture, str) else chosen.to_json()
     folders.scores.write_text(json.dumps(scores, indent=2) + "\n")
     from rdc.pipelines.driver import layout_of
     from rdc.report import write_report_safely

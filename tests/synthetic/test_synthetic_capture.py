@@ -8,6 +8,7 @@ a few thousand lidar points, no GPS or attitude noise), a few seconds each."""
 from __future__ import annotations
 
 import hashlib
+import json
 from dataclasses import replace
 from pathlib import Path
 
@@ -305,3 +306,25 @@ def test_the_demo_takes_a_capture(capsys: pytest.CaptureFixture[str]) -> None:
     with pytest.raises(SystemExit):
         parser.parse_args(["--demo", "d", "--demo_capture", "blurry"])
     assert "invalid choice: 'blurry'" in capsys.readouterr().err
+
+
+def test_the_demo_generates_with_a_capture_given_as_such(tmp_path: Path) -> None:
+    """`run_demo(capture=Capture(...))` (`benchmarks/capture_ablation.py`'s single effects)
+    generates with that capture: a scene of it is taken as there (the pipeline then stops
+    on its empty input), one of another capture is refused."""
+    from rdc.demo import run_demo
+    from rdc.synthetic.generate import FORMAT
+
+    capture = Capture(readout_s=0.03)
+    truth = tmp_path / "scene" / "truth"
+    truth.mkdir(parents=True)
+    (tmp_path / "scene" / "Input").mkdir()
+    scene = {"format": FORMAT, "preset": "tiny", "seed": 0, "capture": capture.to_json()}
+    (truth / "scene.json").write_text(json.dumps(scene))
+    for other in ("ideal", Capture(readout_s=0.02)):
+        with pytest.raises(RdcError, match="holds another synthetic scene"):
+            run_demo(tmp_path, preset="tiny", capture=other)
+    with pytest.raises(RdcError) as stopped:
+        run_demo(tmp_path, preset="tiny", capture=capture)
+    assert "holds another synthetic scene" not in str(stopped.value)
+    assert "Input" in str(stopped.value)
