@@ -2,9 +2,9 @@
 
 Everything goes through pycolmap's own `Camera.img_from_cam` and
 `Camera.cam_ray_from_img`, which pycolmap 4.2.1 vectorises over (N, 3) and
-(N, 2) arrays (2 million points in 30 to 90 ms on this machine, whatever the
-model), so the distortion is COLMAP's to the last bit and no distortion model
-is re-implemented here. The one exception is `point_pixels` for the two models
+(N, 2) arrays, fast enough whatever the model (docs/gt_benchmark.md, "On the
+procedural site"), so the distortion is COLMAP's to the last bit and no distortion
+model is re-implemented here. The one exception is `point_pixels` for the two models
 without distortion (a division and an affine map), done in float32 where a
 frame's million points make the float64 copy and the call a tenth of step 10.
 

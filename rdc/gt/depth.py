@@ -116,7 +116,8 @@ def _picture_jobs(
 
 FRAMES_PER_UNIT = 25
 """Frames in one unit of work on a cluster (`--workers`, `--scheduler`): enough that the
-per-task overhead (milliseconds) is small against a frame's rendering (about 0.1 to 1 s)."""
+per-task overhead is small against the rendering of its frames (a frame's cost:
+docs/cluster.md, "Measured cost of each kind of unit")."""
 
 
 @dataclass(frozen=True)

@@ -80,9 +80,9 @@ _THREADPOOLS: list[object] = []
 def one_blas_thread() -> contextlib.AbstractContextManager[object]:
     """A context in which BLAS runs on one thread.
 
-    The (N, 3) x (3, 3) products of a frame take 30 ms on one thread and up to
-    1 s when OpenBLAS spreads them over busy cores; the parallelism is the
-    frames'.
+    The (N, 3) x (3, 3) products of a frame took many times longer when OpenBLAS
+    spread them over busy cores than on one thread (docs/gt_benchmark.md, "On the
+    procedural site"); the parallelism is the frames'.
     """
     try:
         from threadpoolctl import ThreadpoolController

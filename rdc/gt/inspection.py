@@ -33,7 +33,7 @@ them. Each point is drawn as a dot of 1 to 5 pixels, the nearest one winning
 where dots overlap. Images are read from `Workspace/COLMAP_img_root` or
 `Raw_output/COLMAP_img_root` (a frame whose image is gone is drawn on black).
 
-To cost seconds, the lidar is randomly subsampled to `max_points` and images
+To stay quick, the lidar is randomly subsampled to `max_points` and images
 wider than `max_width` are drawn at that width (the camera rescaled as COLMAP
 does). Depths are metric: the reconstruction's frame is scaled by the
 registration's scale (`matrix_thorough.txt`), as in step 10.

@@ -75,8 +75,9 @@ FUSED = "fused.ply"
 MAX_VISIBILITY_POINTS = 4_000_000
 """The reconstructed points the lidar's viewpoints and visibility come from at most, a random
 sample (the CPU multi-view stereo's cloud of the small scene holds 16 million, 2.4 cm apart
-in the median: their trees took about a minute, for a visibility transferred at
-`--mesh_resolution`, 0.2 m)."""
+in the median: their trees cost time that grows with the points, for a visibility
+transferred at `--mesh_resolution`, 0.2 m, that a sample gives as well;
+docs/sfm_profile.md, "Figures behind some defaults of steps 4, 8 and 9")."""
 RECONSTRUCTION_MIN_VIEWS = 3
 """Reconstructed points seen by fewer images are not trusted to occlude."""
 

@@ -49,11 +49,13 @@ MIN_TRIM_DISTANCE_M = 5.0
 
 
 POISSON_THREADS = -1
-"""Poisson's threads: every core. On the small demo's 443k points (depth 10) one thread took
-46-47 s and two 25-30 s; on two its sums run in a varying order, so the same points mesh a
-little differently from run to run: 1,991,794 and 1,991,796 triangles where one thread
-always gives 1,991,802, vertices about 0.1 mm apart, and whole triangles kept or not where
-the trimming's distance is close (whose vertices may then be far from the other mesh's)."""
+"""Poisson's threads: every core. On the small demo's 443k points (depth 10) two threads
+meshed them in a little over half the time of one (docs/sfm_profile.md, "Figures behind
+some defaults of steps 4, 8 and 9"); on two its sums run in a varying order, so the same
+points mesh a little differently from run to run: 1,991,794 and 1,991,796 triangles where
+one thread always gives 1,991,802, vertices about 0.1 mm apart, and whole triangles kept
+or not where the trimming's distance is close (whose vertices may then be far from the
+other mesh's)."""
 
 
 def poisson_depth(extent_m: float, resolution_m: float) -> int:

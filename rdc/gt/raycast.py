@@ -40,8 +40,8 @@ class OcclusionScene:
             embree_mesh.TriangleMesh(self._scene, vertices, faces)
             self._keep.append(TriangleMesh(vertices, faces))
         # Embree builds its tree at the first ray: here, once, rather than in each process
-        # forked to render frames (which would each build their own: 2.3 CPU s for the
-        # small demo's 1.8 million triangles, per process and video)
+        # forked to render frames (which would each build their own, per process and video:
+        # docs/sfm_profile.md, "Embree's tree built once")
         self.cast(np.zeros(3), np.array([[0.0, 0.0, 1.0]]))
 
     @property
