@@ -161,8 +161,9 @@ TREE_WORDS = (256, 4096)
 def tree_words(images: int) -> int:
     """The words of a tree built from `images` images' descriptors: 10 an image, from 256 to
     4096. Its training costs the square of its words (50 descriptors a word, each compared
-    with every word): 4096 words took 51 s for the small scene's 100 images, where retrieval
-    among a few hundred images needs far fewer (`docs/sfm_profile.md`)."""
+    with every word), and retrieval among a few hundred images needs far fewer (the time of
+    4096 words for the small scene's 100 images: docs/sfm_profile.md, "Figures behind some
+    defaults of steps 4, 8 and 9")."""
     low, high = TREE_WORDS
     return int(min(high, max(low, TREE_WORDS_PER_IMAGE * images)))
 

@@ -52,15 +52,17 @@ FUSION_STRIDE_WITH_LIDAR = 2
 """`--dense_fusion_stride`'s default where a lidar is the ground truth. On the small demo
 the ground truth came out as with every pixel fused (median error 0.135 % both, the
 registration's scale 0.99979 against 0.99977), 6.5 million points instead of 16.2, the
-step in 99.9 s instead of 135.7 (docs/sfm_profile.md)."""
+step a quarter shorter, one setting after the other (docs/sfm_profile.md, "Step 7's fusion
+on every second pixel and beside its depth maps")."""
 FUSION_STRIDE_AS_GROUND_TRUTH = 1
 """Its default where the cloud is the ground truth (`main_pipeline_no_lidar.py`)."""
 NEIGHBOURS_WITH_LIDAR = 3
 """`--dense_neighbours`' default where a lidar is the ground truth (4 where the cloud is).
-On the small demo step 7 took 60.7 s instead of 81.6, median error 0.133 % against 0.135 %,
+On the small demo step 7 took a quarter less time, median error 0.133 % against 0.135 %,
 outliers 0.156 % against 0.151 %; small seed 1: 0.167 % against 0.161 %, outliers 0.148 %
 both; tiny seeds 0, 1 and 2: 0.209, 0.367 and 0.413 % against 0.221, 0.460 and 0.426 %
-(docs/sfm_profile.md)."""
+(docs/sfm_profile.md, "Step 6's next video beside its registration; step 7's cloud from 3
+neighbours")."""
 NEIGHBOURS_AS_GROUND_TRUTH = 4
 
 

@@ -2,7 +2,8 @@
 
 A video's registration, low-fps mapping and merging run on one core, and pycolmap's
 mapper holds Python's lock meanwhile: a thread computing features beside a registration
-made 1.4 frames a second instead of 11.5, so the other core idled. When the videos run in
+computed frames at about an eighth of its rate alone (docs/sfm_profile.md, "Step 6's
+next video beside its registration"), so the other core idled. When the videos run in
 this process (no Dask cluster), one worker process (`WorkerProcess`, a new interpreter),
 started once for the step, prepares the next video from the moment the current one's
 registration begins (started earlier, it only took the cores from the matching and the

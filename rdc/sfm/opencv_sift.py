@@ -1,10 +1,11 @@
 """SIFT features by OpenCV, written into a COLMAP database as COLMAP's own would be.
 
-COLMAP's CPU extractor (VLFeat's SIFT) took 0.28 CPU s for a 640x360 frame doubled and
-1.07 s for a 1024x768 picture on this project's machines; OpenCV's SIFT with COLMAP's
-settings (3 levels an octave, peak threshold 0.02 / 3 levels, edge threshold 10, sigma
-1.6, the image doubled first) 0.11 and 0.40 s, for 85 to 95 percent as many features
-(the others COLMAP's alone finds). Its features are made COLMAP's:
+OpenCV's SIFT with COLMAP's settings (3 levels an octave, peak threshold 0.02 / 3
+levels, edge threshold 10, sigma 1.6, the image doubled first) was 2.5 to 2.7 times as
+fast as COLMAP's CPU extractor (VLFeat's SIFT) on a 640x360 frame doubled and on a
+1024x768 picture (CPU time, the same images in one process), for 85 to 95 percent as many
+features (the others COLMAP's alone finds; docs/sfm_profile.md, "Fresh memory on this
+machine, and OpenCV's SIFT for the frames"). Its features are made COLMAP's:
 
 - positions in COLMAP's convention (a pixel's centre at +0.5). With OpenCV's precise
   doubling (`enable_precise_upscale`) 96 percent of its keypoints on the small scene's

@@ -69,9 +69,11 @@ tripled) is reached. pycolmap 4 tries at least 100 models, which only binds on p
 whose inliers are so many that fewer trials were already sure (a few dozen for a pair of
 video frames); on hard pairs, with few inliers, RANSAC needs far more than 100 trials
 either way. On the small demo's first video (`python benchmarks/verification.py --demo
-DIR`) its 1165 pairs of frames were matched and verified in 18.2 CPU s instead of 26.3
-(the verification's share 5.0 s instead of 13.1), the same 1146 pairs verified, their
-inlier matches within 0.01 % (0.26 % fewer in one run of four: RANSAC is random)."""
+DIR`, one setting after the other) its 1165 pairs of frames were matched and verified in
+about 30 % less CPU time (the verification's own share cut to under two fifths), the same
+1146 pairs verified, their inlier matches within 0.01 % (0.26 % fewer in one run of four:
+RANSAC is random; docs/sfm_profile.md, "Step 7's fusion on every second pixel and beside
+its depth maps; RANSAC as the original's")."""
 
 _EMPTY_KEYPOINTS = np.zeros((0, 6), dtype=np.float32)
 

@@ -71,10 +71,11 @@ logger = logging.getLogger(__name__)
 GEOREGISTRATION_MAX_ERROR_M = 5.0
 SPATIAL_NEIGHBOURS = 50
 """Images matched with each one by `--match_method spatial`: its nearest by horizontal GPS
-distance (COLMAP's defaults). Matching a pair costs 0.03 s (views that overlap) to 0.5 s
-(views that do not: the geometric verification runs to its last trial) on a CPU core, so
-the pairs are what the thorough photogrammetry's time is made of: exhaustive matching of
-the small demo scene's 100 images (4950 pairs) took 18 minutes on 2 busy cores."""
+distance (COLMAP's defaults). A pair whose views do not overlap costs over ten times one
+whose views do (the geometric verification runs to its last trial), so the pairs are what
+the thorough photogrammetry's time is made of, and exhaustive matching's grow with the
+square of the images: 4950 for the small demo scene's 100 (the times of both:
+docs/sfm_profile.md, "Figures behind some defaults of steps 4, 8 and 9")."""
 IMAGE_SUFFIXES = (".jpg", ".jpeg", ".png")
 
 
