@@ -5,7 +5,8 @@ Two defaults make fresh memory dear on Linux:
 - numpy asks for transparent huge pages on its large arrays (`madvise(MADV_HUGEPAGE)`).
   Where the kernel's THP defrag setting is `madvise` (Debian's default), each huge page
   fault may compact memory first, synchronously. On this project's 2-core virtual
-  machines 500 MB of new numpy array took 2 to 7 s to fill, against 0.2 s in small pages.
+  machines 500 MB of new numpy array took 8 to 37 times as long to fill as in small pages,
+  one after the other in one process (docs/sfm_profile.md).
 - glibc's malloc hands a large block (32 MiB or more: point arrays, depth buffers,
   image pyramids) straight back to the kernel when it is freed, so the next one is
   faulted in and zeroed again, page by page.
@@ -13,9 +14,10 @@ Two defaults make fresh memory dear on Linux:
 `configure_memory` turns numpy's huge page advice off and tells malloc to serve every
 block from its heap and to give the heap back only past `TRIM_THRESHOLD` free bytes at
 its top. A process then holds the memory of its peak until it exits, a few percent above
-the peak itself. Step 9 on the small scene (medians of 2, one setting after the other):
-84.4 s with both defaults, 68.9 s with freed memory kept, 54.5 s without huge pages, 52.1 s
-with both changes (2.4 GB resident at most, against 2.1). Every script calls it
+the peak itself. Step 9 on the small scene (medians of 2, one setting after the other)
+took about 40 % less time with both changes than with both defaults, each change alone
+saving part of it (2.4 GB resident at most, against 2.1; the figures: docs/sfm_profile.md,
+"Fresh memory on this machine", and BENCHMARKS.md, "fresh memory"). Every script calls it
 (`rdc.cli.entry_point`), and so does a cluster worker before its first unit; forked
 processes inherit it. `RDC_MEMORY_DEFAULTS=1` keeps numpy's and malloc's defaults.
 """

@@ -494,7 +494,7 @@ class PipelineOptions:
         PHOTOGRAMMETRY,
         "Step 7's cloud: auto (CUDA patch-match stereo by a --colmap built with CUDA or a CUDA "
         "pycolmap, else multi-view stereo on the CPU), cpu (the CPU multi-view stereo even "
-        "with CUDA), or sparse (the model's triangulated points only, in seconds).",
+        "with CUDA), or sparse (the model's triangulated points only: no stereo, quick).",
         type=DenseMethod,
         choices=list(DenseMethod),
     )

@@ -3,7 +3,8 @@
 `inf` means no depth; when read, 0, NaN and negative values mean it too. The
 maps are compressed and decompressed with ISA-L (`isal`): standard gzip streams
 that any gzip reader reads, about 4x faster to write and 2x faster to read than
-zlib's level 1 (a 1920x1080 map: 10-15 ms against 40-70 ms), and smaller.
+zlib's level 1 (a 1920x1080 map: docs/gt_benchmark.md, "On the medium synthetic scene"),
+and smaller.
 """
 
 from __future__ import annotations

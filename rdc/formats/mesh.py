@@ -116,8 +116,9 @@ def read_mesh(path: Path | str) -> TriangleMesh:
 
 def write_mesh(path: Path | str, mesh: TriangleMesh, comments: tuple[str, ...] = ()) -> Path:
     """Write `mesh` as a binary little-endian PLY, atomically: the bytes plyfile writes,
-    from two array copies (plyfile writes list properties one face at a time: 10 s for the
-    small scene's 1.8 million triangles)."""
+    from two array copies (plyfile writes list properties one face at a time, far slower on
+    the small scene's 1.8 million triangles: docs/sfm_profile.md, "Figures behind some
+    defaults of steps 4, 8 and 9")."""
     path = Path(path)
     header = [
         "ply",

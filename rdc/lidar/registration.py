@@ -56,8 +56,10 @@ logger = logging.getLogger(__name__)
 
 MAX_REGISTRATION_POINTS = 2_000_000
 """The reconstruction's points the ICP uses at most, a random sample of them (the CPU
-multi-view stereo's cloud of the small scene holds 16 million: its outlier removal and ICP
-took 85 s, for a similarity that 2 million give as well)."""
+multi-view stereo's cloud of the small scene holds 16 million: the outlier removal's and
+the ICP's cost grows with the points, for a similarity that 2 million give as well; the
+time of all 16 million: docs/sfm_profile.md, "Figures behind some defaults of steps 4, 8
+and 9")."""
 MIN_INLIER_FRACTION = 0.3
 """Below, the clouds are not the same scene, or the start is too far off."""
 MAX_SCALE_CHANGE = 0.2

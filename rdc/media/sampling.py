@@ -6,8 +6,8 @@ quaternion body -> NED with `qw >= 0`), weighted by their video's quality
 `(width * height / fps) ** resolution_weight`. K-means puts `n` centres where
 the weighted frames are dense, and the frame nearest each centre is kept: a
 drone hovering for a minute gives one frame, not sixty. Full K-means is used
-for small problems, mini-batch K-means (a few seconds for 65k frames into 1000
-clusters on two cores) for large ones.
+for small problems, mini-batch K-means for large ones (65k frames into 1000 clusters:
+docs/ingestion_benchmark.md, "Results").
 """
 
 from __future__ import annotations
@@ -29,8 +29,9 @@ logger = logging.getLogger(__name__)
 FULL_KMEANS_LIMIT = 20_000_000
 MINIBATCH_SIZE = 4096
 #: OpenMP threads of the K-means. One: on a busy machine more threads spin against each
-#: other (65k frames into 1000 clusters: 3.5 s with one thread, 16 s with two, at a load of
-#: 9 on two cores), and on a quiet one they gain little.
+#: other (65k frames into 1000 clusters took over four times as long with two threads as
+#: with one, at a load of 9 on two cores: docs/ingestion_benchmark.md, "Results"), and on a
+#: quiet one they gain little.
 KMEANS_THREADS = 1
 
 

@@ -17,8 +17,8 @@ PNG files beside it. Sections, one module each:
 - `scores`: a demo's or synthetic scene's scores against its truth.
 
 A run that stopped early gets a report of what exists, listing what is missing. Clouds
-and depth maps are sampled (`rdc.report.clouds`, `rdc.report.density`): seconds and a
-bounded memory whatever the run's size.
+and depth maps are sampled (`rdc.report.clouds`, `rdc.report.density`): a bounded time
+and memory whatever the run's size (docs/report.md).
 """
 
 from rdc.report.build import report_folder, write_report, write_report_safely, write_run_report

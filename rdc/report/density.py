@@ -15,7 +15,7 @@ from numpy.typing import NDArray
 from rdc.report.video_data import FrameStates, VideoPaths
 
 MAX_FRAMES = 300
-"""Frames read per video at most (a map costs 1 to 20 ms)."""
+"""Frames read per video at most (each a depth map to read: docs/report.md)."""
 
 
 @dataclass(frozen=True)
