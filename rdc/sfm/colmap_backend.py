@@ -264,7 +264,9 @@ class ColmapBackend:
         self._fallback = PycolmapBackend()
 
     def _run(self, command: str, *args: object) -> None:
-        argv = [str(self.executable), command, *(str(a) for a in args)]
+        # COLMAP's log (Ceres's too) to its stderr, which goes to rdc's --log, not to a
+        # file per command in /tmp, where glog writes by default
+        argv = [str(self.executable), command, "--log_to_stderr", "1", *(str(a) for a in args)]
         completed = run_program(argv, fix=f"see COLMAP's output in the --log file; {INSTALL_FIX}")
         # COLMAP 3.8 can report a database error and still exit with status 0.
         text = "\n".join(completed.stderr_tail + completed.stdout_tail)

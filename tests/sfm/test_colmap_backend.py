@@ -363,7 +363,12 @@ def test_only_some_constant_cameras_are_mapped_by_pycolmap(
 
 
 @needs_colmap
-def test_bundle_adjustment_keeps_constant_cameras(tmp_path: Path) -> None:
+def test_bundle_adjustment_keeps_constant_cameras(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    glog_dir = tmp_path / "glog"  # where COLMAP's glog would write its log files
+    glog_dir.mkdir()
+    monkeypatch.setenv("GLOG_log_dir", str(glog_dir))
     _, truth = _synthetic(tmp_path, frames=10)
     rec = pycolmap.Reconstruction(truth)
     camera_id = next(iter(rec.cameras))
@@ -400,6 +405,7 @@ def test_bundle_adjustment_keeps_constant_cameras(tmp_path: Path) -> None:
             rec.images[image_id].cam_from_world().matrix(),
             atol=1e-12,
         )
+    assert not list(glog_dir.iterdir()), "COLMAP's log went to files, not to rdc's log"
 
 
 @needs_colmap
