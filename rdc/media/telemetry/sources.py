@@ -78,6 +78,7 @@ from rdc.media.telemetry.parrot import (
     is_parrot_mime,
     session_metadata,
 )
+from rdc.options import default_of
 
 logger = logging.getLogger(__name__)
 
@@ -629,9 +630,9 @@ def telemetry_metadata(
 def read_telemetry(
     video: VideoInfo,
     *,
-    source: str = "auto",
-    system: str = "epsg:2154",
-    generic_model: str = "OPENCV",
+    source: str = default_of("metadata_source").value,
+    system: str = default_of("system"),
+    generic_model: str = default_of("generic_model"),
     nw: Path | None = None,
 ) -> VideoTelemetry:
     """The metadata of `video` from the first source found (module docstring), or the
