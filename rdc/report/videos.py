@@ -34,6 +34,10 @@ logger = logging.getLogger(__name__)
 FOOTPRINT_POINTS = 40_000
 """Lidar points drawn under the trajectories."""
 
+MAPPING_ONLY = "used for mapping only (Videos/no_groundtruth)"
+"""What the page says of a `Videos/no_groundtruth` video: it helps the thorough model, and
+step 6 neither localizes it nor is any depth made for it, by design (not missing)."""
+
 
 def section(ctx: ReportContext) -> Markup:
     """The whole videos section."""
@@ -115,6 +119,7 @@ def _guarded_video(ctx: ReportContext, video: VideoPaths, failed: bool) -> Marku
 def video_section(ctx: ReportContext, video: VideoPaths, failed: bool) -> Markup:
     """One video: what it is, then its figures and what is missing."""
     info = video.info()
+    mapping_only = bool(info.get("no_groundtruth"))
     parts = [paragraph(_describe(info))]
     filtered = read_filter_report(video.models.trajectory_filter)
     if filtered is not None:
@@ -125,21 +130,27 @@ def video_section(ctx: ReportContext, video: VideoPaths, failed: bool) -> Markup
     path = trajectory(ctx, video)
     if path is not None:
         parts.append(_trajectory_figure(ctx, video, path))
+    elif mapping_only:
+        parts.append(paragraph("No positions: no telemetry, and step 6 localizes no such video."))
     elif not failed:
         parts.append(missing("No positions: neither telemetry nor a final model (step 6)."))
+    if states is None and mapping_only:
+        # by design: step 6 localizes no mapping-only video, so it has no final model
+        ctx.at_a_glance(f"video {video.key}", MAPPING_ONLY)
+        return join(parts)
     if states is None:
         if not failed:
             ctx.note_missing(f"video {video.key}: no final model (step 6)")
             parts.append(missing("Frames' states unknown: no final model yet (step 6)."))
         ctx.at_a_glance(f"video {video.key}", "not localized" if failed else "no final model yet")
         return join(parts)
-    density = None if info.get("no_groundtruth") else frame_density(video, states)
-    if density is None and not info.get("no_groundtruth") and not failed:
+    density = None if mapping_only else frame_density(video, states)
+    if density is None and not mapping_only and not failed:
         ctx.note_missing(f"video {video.key}: no ground truth (step 10)")
         parts.append(missing("No depth map: ground truth not made yet (step 10)."))
     parts.append(_frames_figure(ctx, video, states, density))
     panels = panel_frames(ctx.out, video, states)
-    if not panels and not failed and not info.get("no_groundtruth"):
+    if not panels and not failed and not mapping_only:
         ctx.note_missing(f"video {video.key}: no dataset folder (step 11)")
         parts.append(missing("No converted frames: dataset not made yet (step 11)."))
     if panels:
@@ -196,7 +207,7 @@ def _describe(info: dict[str, object]) -> str:
         f"{info.get('kind', 'unknown')}; source {info.get('source', '?')}."
     )
     if info.get("no_groundtruth"):
-        text += " Used for mapping only (no_groundtruth): no depth is made for it."
+        text += " Used for mapping only (Videos/no_groundtruth): no depth is made for it."
     return text
 
 

@@ -285,3 +285,29 @@ def test_the_video_cameras_prior_and_refined_focal_lengths(run: SmallRun) -> Non
     assert "prior focal (px)" in html and "<td>telemetry</td>" in html
     assert ">48.0<" in html and ">50.4<" in html and "+5.00 %" in html
     assert ("video focal lengths", "largest change +5.00 % (camera 2, telemetry)") in ctx.glance
+
+
+def test_a_mapping_only_video_is_not_missing(run: SmallRun) -> None:
+    """A `Videos/no_groundtruth` video has no final model by design (step 6 skips it): the
+    page lists it as used for mapping only, not under "Missing or not done"."""
+    import json
+
+    from rdc.report.videos import MAPPING_ONLY
+
+    frames = run.layout.workspace.video_folder("64x48", "m")
+    frames.root.mkdir(parents=True)
+    frames.metadata.write_text(
+        "frame,time,image_path,x,y,z,location_valid\n1,0,Videos/64x48/m/m_00001.jpg,0,0,0,1\n"
+    )
+    info = {"stem": "m", "resolution": "64x48", "width": 64, "height": 48, "fps": 30.0,
+            "frames": 1, "kind": "csv", "source": "no_groundtruth/m.mp4",
+            "no_groundtruth": True}  # fmt: skip
+    frames.info.write_text(json.dumps(info))
+    ctx = _ctx(run)
+    videos_section(ctx)
+    assert not [item for item in ctx.missing if "64x48/m" in item]
+    assert ("video 64x48/m", MAPPING_ONLY) in ctx.glance
+    text = write_report(run.layout, log=run.log).read_text()
+    summary = text.split("Missing or not done:", 1)[1].split("</ul>", 1)[0]
+    assert "64x48/m" not in summary and "64x48/v" in summary  # v: no ground truth yet
+    assert "used for mapping only (Videos/no_groundtruth)" in text
