@@ -158,7 +158,10 @@ def run_demo(
     from rdc.pipelines.driver import layout_of
     from rdc.report import write_report_safely
 
-    write_report_safely(layout_of(options), log=options.log, input_folder=folders.input)
+    # again, now with the scores; at the path the pipeline's summary printed, not said again
+    write_report_safely(
+        layout_of(options), log=options.log, input_folder=folders.input, announce=False
+    )
     print(format_scores(scores))
     print(f"  scores: {folders.scores}")
     return DemoResult(options, generation_s, reports, pipeline_s, scores, pipeline_cpu_s)

@@ -50,8 +50,9 @@ def open_run(options: PipelineOptions, steps: Sequence[Step], *, lidar: bool) ->
 
 
 def run_steps(runner: StepRunner, options: PipelineOptions, layout: Layout) -> list[StepReport]:
-    """Run the selected steps (option errors first), print the summary, write the report
-    (`rdc.report`: also when a step fails; it never fails the run)."""
+    """Run the selected steps (option errors first), write the report (`rdc.report`: also
+    when a step fails; it never fails the run), print the summary. The report's path is said
+    once: as the summary's last line, or, when a step failed (no summary), logged."""
     from rdc.cluster import check_available, close_executors
     from rdc.report import write_run_report
 
@@ -65,8 +66,9 @@ def run_steps(runner: StepRunner, options: PipelineOptions, layout: Layout) -> l
         raise
     finally:
         close_executors()  # a local cluster's processes
-    print(summary(reports, time.time() - started, layout))
-    write_run_report(layout, runner, options.log)
+    total_s = time.time() - started
+    report = write_run_report(layout, runner, options.log, announce=False)
+    print(summary(reports, total_s, layout, report))
     return reports
 
 
@@ -81,7 +83,14 @@ def dataset_counts(dataset: Path) -> list[tuple[str, int, int]]:
     return counts
 
 
-def summary(reports: list[StepReport], total_s: float, layout: Layout | None = None) -> str:
+def summary(
+    reports: list[StepReport],
+    total_s: float,
+    layout: Layout | None = None,
+    report: Path | None = None,
+) -> str:
+    """What a finished run prints: each step, the videos' outcomes, where the dataset is and,
+    last, `report` (the report's `index.html`; None: not written, its error was logged)."""
     lines = ["", "Summary:"]
     for r in reports:
         extra = f" ({r.reason})" if r.reason else ""
@@ -111,4 +120,6 @@ def summary(reports: list[StepReport], total_s: float, layout: Layout | None = N
             lines.append(f"  {video}: {with_depth} of {frames} frames with ground truth")
         lines.append(f"  dataset: {layout.converted.dataset}")
         lines.append(f"  visualization: {layout.converted.visualization}")
+    if report is not None:
+        lines.append(f"  report: {report}")
     return "\n".join(lines)

@@ -103,8 +103,10 @@ def write_report_safely(
     truth: Path | None = None,
     input_folder: Path | None = None,
     run_info: RunInfo | None = None,
+    announce: bool = True,
 ) -> Path | None:
-    """`write_report`, but an error is logged, never raised (the report never fails a run)."""
+    """`write_report`, but an error is logged, never raised (the report never fails a run).
+    `announce`: log its path (INFO); False where the caller prints it (the run's summary)."""
     try:
         path = write_report(
             layout, out, log=log, truth=truth, input_folder=input_folder, run_info=run_info
@@ -117,7 +119,8 @@ def write_report_safely(
         )
         logger.debug("report", exc_info=True)
         return None
-    logger.info("report: %s", path)
+    if announce:
+        logger.info("report: %s", path)
     return path
 
 
@@ -135,13 +138,21 @@ class FinishedRun(Protocol):
 
 
 def write_run_report(
-    layout: Layout, runner: FinishedRun, log: Path | None, error: BaseException | None = None
+    layout: Layout,
+    runner: FinishedRun,
+    log: Path | None,
+    error: BaseException | None = None,
+    *,
+    announce: bool = True,
 ) -> Path | None:
-    """The pipeline scripts' hook, at the end of a run (`error`: what stopped it)."""
+    """The pipeline scripts' hook, at the end of a run (`error`: what stopped it);
+    `announce` as `write_report_safely`'s."""
     info = RunInfo(
         runner.steps,
         runner.state_folder,
         list(runner.reports),
         None if error is None else f"{type(error).__name__}: {error}",
     )
-    return write_report_safely(layout, log=log, input_folder=layout.input.root, run_info=info)
+    return write_report_safely(
+        layout, log=log, input_folder=layout.input.root, run_info=info, announce=announce
+    )

@@ -64,6 +64,27 @@ def test_a_finished_run_gets_its_report(tmp_path: Path, capsys: pytest.CaptureFi
     assert "stopped at step" not in text and "step 1 (First step) not done" not in text
 
 
+def test_a_run_names_its_report_once(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], caplog: pytest.LogCaptureFixture
+) -> None:
+    """The summary's last line says where the report is, and nothing else says it again;
+    a run stopped by an error (no summary) logs it, once."""
+    layout, options = _layout(tmp_path)
+    index = layout.converted.root / "report" / "index.html"
+    with caplog.at_level(logging.DEBUG, logger="rdc"):
+        run_steps(StepRunner(STEPS[:1], layout.workspace.state), options, layout)
+    out = capsys.readouterr()
+    said = out.out + out.err + caplog.text
+    assert said.count(str(index)) == 1, said
+    assert out.out.rstrip().splitlines()[-1] == f"  report: {index}"
+    caplog.clear()
+    with caplog.at_level(logging.DEBUG, logger="rdc"), pytest.raises(RdcError):
+        run_steps(StepRunner(STEPS, layout.workspace.state), options, layout)
+    out = capsys.readouterr()
+    assert (out.out + out.err + caplog.text).count(str(index)) == 1
+    assert f"report: {index}" in caplog.text
+
+
 def test_the_report_never_fails_the_run(tmp_path: Path, caplog: pytest.LogCaptureFixture) -> None:
     layout, options = _layout(tmp_path)
     tmp_path.joinpath("c").write_text("a file where the converted output folder should be\n")
