@@ -1,5 +1,8 @@
-# rdc with the executables it drives (COLMAP, ffmpeg, pcl_util) on Debian bookworm: its only
-# install step is install_dependencies.sh (system packages, pcl_util/build, rdc with pip).
+# rdc with the executables it drives (COLMAP, ffmpeg, pcl_util) and the evaluation toolkit, on
+# Debian bookworm: install_dependencies.sh (system packages, pcl_util/build, rdc with pip, with
+# the cluster and raw extras), then the toolkit with pip, as the README installs it. What CI
+# (.ci/run) installs of the project, it installs too but the test extra (no tests in the image):
+# tests/test_install.py checks it. `.ci/docker_check` builds the image and runs what it holds.
 #
 #   docker build -t rdc .
 #   docker run --rm -v "$PWD/Input:/data/Input:ro" -v /ssd/Workspace:/data/Workspace \
@@ -23,8 +26,10 @@ COPY pyproject.toml README.md install_dependencies.sh ./
 COPY pcl_util/CMakeLists.txt pcl_util/
 COPY pcl_util/src pcl_util/src/
 COPY rdc rdc/
+COPY evaluation_toolkit evaluation_toolkit/
 COPY *.py ./
-RUN ./install_dependencies.sh --venv /opt/venv
+RUN ./install_dependencies.sh --venv /opt/venv --extras cluster,raw
+RUN /opt/venv/bin/python -m pip install --quiet ./evaluation_toolkit
 ENV PATH=/opt/venv/bin:$PATH
 
 VOLUME ["/data/Input", "/data/Workspace", "/data/Output"]
