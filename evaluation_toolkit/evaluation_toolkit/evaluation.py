@@ -309,7 +309,14 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="FILE",
         help="fpv.txt, for the error against the distance to the flight path vector",
     )
-    p.add_argument("--output_dir", type=Path, required=True, metavar="DIR")
+    p.add_argument(
+        "--output_dir",
+        "--output_figures",
+        type=Path,
+        required=True,
+        metavar="DIR",
+        help="where the results and plots go (--output_figures: the original's name)",
+    )
     p.add_argument("--min_depth", type=float, default=1e-2, metavar="M")
     p.add_argument("--max_depth", type=float, default=250.0, metavar="M")
     p.add_argument(

@@ -179,6 +179,9 @@ class InferenceSample:
 class InferenceFramework:
     """Iterates over the test frames of `test_files` (a list, or the path of `test_files.txt`)."""
 
+    sample_type: type[InferenceSample] = InferenceSample
+    """What `__getitem__` makes (the original's names: `evaluation_toolkit.inference_toolkit`)."""
+
     def __init__(
         self,
         dataset_root: Path,
@@ -207,7 +210,7 @@ class InferenceFramework:
         if folder not in self._scenes:
             self._scenes[folder] = load_scene(folder)
         timer = Timer()
-        self._current = InferenceSample(
+        self._current = self.sample_type(
             self.root, file, self._scenes[folder], self.max_shift, timer, self.frame_transform
         )
         timer.start()
