@@ -34,6 +34,7 @@ def build_parser() -> argparse.ArgumentParser:
         RULES,
     )
     p.add_argument(
+        "-i",
         "--input_cameras_colmap",
         type=Path,
         required=True,
@@ -41,6 +42,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="cameras.txt or cameras.bin to read (its model folder is read)",
     )
     p.add_argument(
+        "-o",
         "--output_cameras_colmap",
         type=Path,
         required=True,
@@ -48,8 +50,8 @@ def build_parser() -> argparse.ArgumentParser:
         help="cameras file to write (.txt or .bin; may be the input)",
     )
     size = p.add_mutually_exclusive_group(required=True)
-    size.add_argument("--width", type=int, help="new width in pixels")
-    size.add_argument("--rescale", type=float, help="scale factor of width and height")
+    size.add_argument("-w", "--width", type=int, help="new width in pixels")
+    size.add_argument("-r", "--rescale", type=float, help="scale factor of width and height")
     add_verbosity(p)
     return p  # fmt: skip
 

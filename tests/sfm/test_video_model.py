@@ -144,3 +144,18 @@ def test_resize_cli_on_a_cameras_file(video_model: VideoModel, tmp_path: Path) -
     cameras = pycolmap.Reconstruction(check).cameras
     assert (cameras[1].width, cameras[1].height) == (160, 120)
     np.testing.assert_allclose(cameras[1].params, [125.0, 125.0, 80.0, 60.0])
+
+
+def test_resize_cli_takes_the_originals_short_flags(
+    video_model: VideoModel, tmp_path: Path
+) -> None:
+    output = tmp_path / "cameras.txt"
+    code = resize_cli.main(
+        ["-i", str(video_model.folder / "cameras.txt"), "-o", str(output), "-w", "160"]
+    )
+    assert code == 0
+    assert output.read_text().split("\n")[-2].split()[2:4] == ["160", "120"]
+    short = tmp_path / "half.txt"
+    code = resize_cli.main(["-i", str(output), "-o", str(short), "-r", "0.5"])
+    assert code == 0
+    assert short.read_text().split("\n")[-2].split()[2:4] == ["80", "60"]
