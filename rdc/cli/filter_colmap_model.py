@@ -55,10 +55,12 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument(
         "--metadata",
+        "--metadata_path",
+        dest="metadata",
         type=Path,
         required=True,
         metavar="FILE",
-        help="the video's metadata.csv (frame times)",
+        help="the video's metadata.csv (frame times); --metadata_path is the original's name",
     )
     p.add_argument(
         "--interpolated_frames_list",

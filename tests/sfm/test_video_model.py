@@ -159,3 +159,29 @@ def test_resize_cli_takes_the_originals_short_flags(
     code = resize_cli.main(["-i", str(output), "-o", str(short), "-r", "0.5"])
     assert code == 0
     assert short.read_text().split("\n")[-2].split()[2:4] == ["80", "60"]
+
+
+def test_filter_takes_the_originals_metadata_path(video_model: VideoModel, tmp_path: Path) -> None:
+    listing = tmp_path / "interpolated.txt"
+    code = filter_cli.main(
+        ["--input_images_colmap", str(video_model.folder / "images.txt"),
+         "--output_images_colmap", str(tmp_path / "images.txt"),
+         "--metadata_path", str(video_model.metadata_path),
+         "--interpolated_frames_list", str(listing)]
+    )  # fmt: skip
+    assert code == 0
+    assert listing.read_text().split() == [video_model.names[i] for i in (40, 41, 42)]
+
+
+def test_filter_names_a_missing_metadata_path(
+    video_model: VideoModel, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    code = filter_cli.main(
+        ["--input_images_colmap", str(video_model.folder / "images.txt"),
+         "--output_images_colmap", str(tmp_path / "images.txt"),
+         "--metadata_path", str(tmp_path / "none.csv"),
+         "--interpolated_frames_list", str(tmp_path / "i.txt")]
+    )  # fmt: skip
+    assert code == EXIT_USER_ERROR
+    assert "none.csv" in capsys.readouterr().err
+    assert not (tmp_path / "images.txt").exists()
