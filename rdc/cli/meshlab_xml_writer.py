@@ -8,7 +8,10 @@
     meshlab_xml_writer.py remove --input_meshlab aligned.mlp --output_meshlab aligned.mlp --index 0
 
 `transform` left-multiplies every mesh's matrix by the 4x4 of `--transform`
-(4 rows of 4 numbers), or by its inverse with `--inverse`.
+(4 rows of 4 numbers), or by its inverse with `--inverse`. `create` and `add` take, as the
+original does, `--transforms` (one matrix file for every model, or one per model: each
+model's matrix in the project, identity without it) and `--labels` (one per model; default
+the file names).
 """
 
 from __future__ import annotations
@@ -17,6 +20,8 @@ import argparse
 import logging
 from collections.abc import Sequence
 from pathlib import Path
+
+import numpy as np
 
 from rdc.cli import entry_point
 from rdc.cli._common import VERBOSITY_RULES, add_verbosity, parser
@@ -50,6 +55,7 @@ RULES: dict[str, Rule] = {
     "input_meshlab": ExistingFile(),
     "output_meshlab": output_file(),
     "transform": ExistingFile(),
+    "transforms": Every(ExistingFile()),
     "start_index": count(0),
     "index": ANY_WHOLE_NUMBER,
 }
@@ -73,7 +79,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     create.add_argument("--input_models", nargs="+", type=Path, required=True, metavar="FILE")
     create.add_argument("--output_meshlab", type=Path, required=True, metavar="MLP")
-    create.add_argument("--labels", nargs="+", default=None, help="labels (default: file names)")
+    _add_placement(create)
 
     add = sub.add_parser(
         "add",
@@ -91,6 +97,7 @@ def build_parser() -> argparse.ArgumentParser:
         default=None,
         help="position of the first added model (0: before all); default: at the end",
     )
+    _add_placement(add)
 
     transform = sub.add_parser(
         "transform",
@@ -126,21 +133,58 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+def _add_placement(p: argparse.ArgumentParser) -> None:
+    """`--transforms` and `--labels` of `create` and `add`."""
+    p.add_argument(
+        "--transforms",
+        nargs="+",
+        type=Path,
+        default=None,
+        metavar="TXT",
+        help="4x4 matrix files (4 rows of 4 numbers) placing the models in the project: one "
+        "for every model, or one per model in their order (default: identity)",
+    )
+    p.add_argument(
+        "--labels",
+        nargs="+",
+        default=None,
+        metavar="LABEL",
+        help="the models' names in MeshLab, one per model (default: their file names)",
+    )
+
+
+def _placement(args: argparse.Namespace) -> tuple[list[np.ndarray] | None, list[str] | None]:
+    """The models' matrices and labels from `--transforms` and `--labels`, checked."""
+    n = len(args.input_models)
+    if args.labels is not None and len(args.labels) != n:
+        raise RdcError(
+            f"{len(args.labels)} labels for {n} models",
+            fix="give one --labels value per --input_models file, or none",
+        )
+    if args.transforms is None:
+        return None, args.labels
+    if len(args.transforms) not in (1, n):
+        raise RdcError(
+            f"{len(args.transforms)} transform files for {n} models",
+            path=args.transforms[0],
+            fix="give one --transforms file for every model, or one per model",
+        )
+    matrices = [read_transform(t) for t in args.transforms]
+    return (matrices * n if len(matrices) == 1 else matrices), args.labels
+
+
 @entry_point
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     setup_logging(args.verbose, args.log)
     if args.operation == "create":
-        if args.labels is not None and len(args.labels) != len(args.input_models):
-            raise RdcError(
-                f"{len(args.labels)} labels for {len(args.input_models)} models",
-                fix="give one label per model, or none",
-            )
-        create_project(args.output_meshlab, args.input_models, labels=args.labels)
+        transforms, labels = _placement(args)
+        create_project(args.output_meshlab, args.input_models, labels, transforms)
     else:
         project = read_project(args.input_meshlab)
         if args.operation == "add":
-            project = add_meshes(project, args.input_models, start_index=args.start_index)
+            transforms, labels = _placement(args)
+            project = add_meshes(project, args.input_models, args.start_index, transforms, labels)
         elif args.operation == "transform":
             project = transform_project(project, read_transform(args.transform), args.inverse)
         else:

@@ -219,8 +219,14 @@ def add_meshes(
     model_paths: Sequence[Path | str],
     start_index: int | None = None,
     transforms: Sequence[npt.ArrayLike] | None = None,
+    labels: Sequence[str] | None = None,
 ) -> MeshLabProject:
-    """`project` with `model_paths` inserted at `start_index` (default: appended)."""
+    """`project` with `model_paths` inserted at `start_index` (default: appended), placed
+    by `transforms` (identity unless given) and named `labels` (default: file names)."""
+    if labels is not None and len(labels) != len(model_paths):
+        raise ValueError(f"{len(labels)} labels for {len(model_paths)} models.")
+    if transforms is not None and len(transforms) != len(model_paths):
+        raise ValueError(f"{len(transforms)} transforms for {len(model_paths)} models.")
     index = len(project.meshes) if start_index is None else start_index
     if not -len(project.meshes) <= index <= len(project.meshes):
         raise RdcError(
@@ -230,7 +236,11 @@ def add_meshes(
     if index < 0:
         index += len(project.meshes)
     added = tuple(
-        mesh(path, None, None if transforms is None else transforms[i])
+        mesh(
+            path,
+            None if labels is None else labels[i],
+            None if transforms is None else transforms[i],
+        )
         for i, path in enumerate(model_paths)
     )
     meshes = project.meshes[:index] + added + project.meshes[index:]

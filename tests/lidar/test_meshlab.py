@@ -168,3 +168,50 @@ def test_cli_errors(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     argv = ["remove", "--input_meshlab", str(tmp_path / "missing.mlp"), "--output_meshlab", "x.mlp"]
     assert mxw_main(argv) == EXIT_USER_ERROR
     assert "option --input_meshlab: no such file: " in capsys.readouterr().err
+
+
+def test_cli_transforms_and_labels_place_and_name_the_models(tmp_path: Path) -> None:
+    clouds = [str(tmp_path / "a.ply"), str(tmp_path / "b.ply")]
+    t1, t2 = _random_rigid(1), _random_rigid(2)
+    m1, m2 = tmp_path / "m1.txt", tmp_path / "m2.txt"
+    np.savetxt(m1, t1)
+    np.savetxt(m2, t2)
+    lidar = tmp_path / "lidar.mlp"
+    argv = ["create", "--input_models", *clouds, "--output_meshlab", str(lidar)]
+    assert mxw_main([*argv, "--transforms", str(m1), str(m2), "--labels", "A", "B"]) == 0
+    project = read_project(lidar)
+    assert [m.label for m in project.meshes] == ["A", "B"]
+    np.testing.assert_allclose(project.meshes[0].project_from_mesh, t1)
+    np.testing.assert_allclose(project.meshes[1].project_from_mesh, t2)
+    # add: one transform file places every added model; --labels names them
+    aligned = tmp_path / "aligned.mlp"
+    added = [str(tmp_path / "dense.ply"), str(tmp_path / "other.ply")]
+    argv = ["add", "--input_models", *added, "--start_index", "0"]
+    argv += ["--input_meshlab", str(lidar), "--output_meshlab", str(aligned)]
+    assert mxw_main([*argv, "--transforms", str(m2), "--labels", "dense", "other"]) == 0
+    project = read_project(aligned)
+    assert [m.label for m in project.meshes] == ["dense", "other", "A", "B"]
+    for placed in project.meshes[:2]:
+        np.testing.assert_allclose(placed.project_from_mesh, t2)
+    np.testing.assert_allclose(project.meshes[2].project_from_mesh, t1)
+
+
+def test_cli_transforms_and_labels_that_do_not_match_the_models(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    clouds = [str(tmp_path / f"{n}.ply") for n in "abc"]
+    matrices = [tmp_path / "m1.txt", tmp_path / "m2.txt"]
+    for m in matrices:
+        np.savetxt(m, np.eye(4))
+    out = tmp_path / "out.mlp"
+    argv = ["create", "--input_models", *clouds, "--output_meshlab", str(out)]
+    assert mxw_main([*argv, "--transforms", *map(str, matrices)]) == EXIT_USER_ERROR
+    err = capsys.readouterr().err
+    assert "2 transform files for 3 models" in err and "m1.txt" in err
+    assert mxw_main([*argv, "--labels", "x", "y"]) == EXIT_USER_ERROR
+    assert "2 labels for 3 models" in capsys.readouterr().err
+    bad = tmp_path / "bad.txt"
+    bad.write_text("1 2 3\n")
+    assert mxw_main([*argv, "--transforms", str(bad)]) == EXIT_USER_ERROR
+    assert "bad.txt" in capsys.readouterr().err
+    assert not out.exists()
