@@ -46,6 +46,44 @@ def extract_video(rec: pycolmap.Reconstruction, metadata: pd.DataFrame) -> pycol
     return poses_only_model(rec, ids)
 
 
+def read_picture_list(path: Path) -> list[str]:
+    """The non-empty lines of a picture list (image paths relative to the image root)."""
+    path = Path(path)
+    if not path.is_file():
+        raise RdcError(
+            "no such picture list",
+            path=path,
+            fix="give a text file with one image path (relative to the image root) a line",
+        )
+    names = [line.strip() for line in path.read_text().splitlines() if line.strip()]
+    if not names:
+        raise RdcError(
+            "the picture list is empty",
+            path=path,
+            fix="list one image path (relative to the image root, as in the model) a line",
+        )
+    return names
+
+
+def extract_pictures(
+    rec: pycolmap.Reconstruction, names: list[str], list_path: Path | None = None
+) -> pycolmap.Reconstruction:
+    """The localized images of `rec` named in `names` (listed at `list_path`), their
+    cameras and poses, no points. Raises `RdcError` when none of them is in `rec`."""
+    by_name = images_by_name(rec)
+    ids = [by_name[name] for name in dict.fromkeys(names) if name in by_name]
+    ids = [i for i in ids if rec.images[i].has_pose]
+    if not ids:
+        raise RdcError(
+            f"none of the {len(names)} listed pictures (e.g. {names[0]}) is localized in the model",
+            path=list_path,
+            fix="list image paths relative to the image root, as the model's image names "
+            "are (e.g. Individual_pictures/<folder>/<file>)",
+        )
+    logger.info("%d of the %d listed pictures are localized in the model", len(ids), len(names))
+    return poses_only_model(rec, ids)
+
+
 @dataclass(frozen=True)
 class FilterReport:
     frames: int

@@ -185,3 +185,33 @@ def test_filter_names_a_missing_metadata_path(
     assert code == EXIT_USER_ERROR
     assert "none.csv" in capsys.readouterr().err
     assert not (tmp_path / "images.txt").exists()
+
+
+def test_extract_keeps_only_the_listed_pictures(video_model: VideoModel, tmp_path: Path) -> None:
+    listing = tmp_path / "pictures.txt"
+    wanted = [video_model.names[i] for i in (5, 6, 41, 80)]  # 41 is not localized
+    listing.write_text("".join(f"{n}\n" for n in [*wanted, "Videos/none/absent.jpg"]))
+    out = tmp_path / "final"
+    code = extract_cli.main(
+        ["--input_model", str(video_model.folder), "--output_model", str(out),
+         "--picture_list_path", str(listing), "--output_format", "bin"]
+    )  # fmt: skip
+    assert code == 0
+    final = pycolmap.Reconstruction(out)
+    names = {image.name for image in final.images.values()}
+    assert names == {video_model.names[i] for i in (5, 6, 80)}
+    assert final.num_points3D() == 0
+
+
+def test_extract_refuses_a_picture_list_the_model_does_not_hold(
+    video_model: VideoModel, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    listing = tmp_path / "pictures.txt"
+    listing.write_text("Individual_pictures/x/a.jpg\n")
+    argv = ["--input_model", str(video_model.folder), "--output_model", str(tmp_path / "out")]
+    assert extract_cli.main([*argv, "--picture_list_path", str(listing)]) == EXIT_USER_ERROR
+    assert "pictures.txt: none of the 1 listed pictures" in capsys.readouterr().err
+    assert not (tmp_path / "out").exists()
+    both = ["--picture_list_path", str(listing), "--metadata_path", str(video_model.metadata_path)]
+    assert extract_cli.main([*argv, *both]) == EXIT_USER_ERROR
+    assert "not allowed with" in capsys.readouterr().err
