@@ -5,6 +5,12 @@ The video's folder is placed in `--dataset_output_dir` like its frames are in th
 root: frames at `Videos/<WxH>/<stem>/` go to `<dataset_output_dir>/<WxH>/<stem>/`, and
 the visualization to `<video_output_dir>/<WxH>/<stem>.mp4` (`--video`) or to PNGs in
 `<video_output_dir>/<WxH>/<stem>/`. See `rdc.dataset.convert` for the formats.
+
+The original's flags: `--visualize` writes the visualization (PNGs; `--video` an mp4),
+into `--video_output_dir` or, without it, the `visualization` folder beside
+`--dataset_output_dir` (`Converted_output/visualization`); `--compressed` takes only
+gzip-compressed raw maps (`<frame file name>.gz`) and refuses an uncompressed one;
+`-j` is `--threads`; `--interpolated_frames_path` is `--interpolated_frames_list`.
 """
 
 from __future__ import annotations
@@ -102,10 +108,13 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument(
         "--interpolated_frames_list",
+        "--interpolated_frames_path",
+        dest="interpolated_frames_list",
         type=Path,
         default=None,
         metavar="FILE",
-        help="frames whose pose was interpolated (image paths, one a line)",
+        help="frames whose pose was interpolated (image paths, one a line): they get a pose "
+        "but no .npy; --interpolated_frames_path is the original's name",
     )
     p.add_argument(
         "--final_model",
@@ -115,12 +124,29 @@ def build_parser() -> argparse.ArgumentParser:
         help="the video's final model (cameras and poses)",
     )
     p.add_argument(
+        "--visualize",
+        action="store_true",
+        help="write the 4-panel visualization (one PNG per frame; --video: one mp4) into "
+        "--video_output_dir, or without it into the visualization folder beside "
+        "--dataset_output_dir (Converted_output/visualization); --video_output_dir alone "
+        "also writes it",
+    )
+    p.add_argument(
         "--video",
         action="store_true",
-        help="encode the visualization as one mp4 (otherwise one PNG per frame)",
+        help="encode the visualization as one mp4 (otherwise one PNG per frame); implies "
+        "--visualize",
+    )
+    p.add_argument(
+        "--compressed",
+        action="store_true",
+        help="the raw depth maps are gzip-compressed (<frame file name>.gz, GroundTruthCreator's "
+        "--compress_depth_maps): only those are read, an uncompressed map is refused; "
+        "without it either form is read",
     )
     p.add_argument("--downscale", type=int, default=1, help="integer downscale factor")
     p.add_argument(
+        "-j",
         "--threads",
         type=int,
         default=min(8, os.cpu_count() or 1),
@@ -136,8 +162,15 @@ def main(argv: Sequence[str] | None = None) -> int:
     setup_logging(args.verbose, args.log)
     from rdc.dataset.convert import ConversionOptions, VideoSources, convert_into_dataset
 
-    if args.video and args.video_output_dir is None:
-        raise RdcError("--video needs --video_output_dir", fix="give the visualization root")
+    visualization_root = args.video_output_dir
+    if visualization_root is None and (args.visualize or args.video):
+        visualization_root = args.dataset_output_dir.parent / "visualization"
+        if visualization_root.resolve() == args.dataset_output_dir.resolve():
+            raise RdcError(
+                "--visualize without --video_output_dir would write into the dataset",
+                path=args.dataset_output_dir,
+                fix="give --video_output_dir the visualization root",
+            )
     sources = VideoSources(
         final_model=args.final_model,
         depth_dir=args.depth_dir,
@@ -152,8 +185,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         threads=args.threads,
         video=args.video,
         occlusion_check=not args.no_occlusion_check,
+        compressed=args.compressed,
     )
-    result = convert_into_dataset(sources, args.dataset_output_dir, args.video_output_dir, options)
+    result = convert_into_dataset(sources, args.dataset_output_dir, visualization_root, options)
     print(
         f"{result.dataset_folder}: {result.frames} frames, {result.registered} localized, "
         f"{result.interpolated} interpolated, {result.depth_maps} depth maps"

@@ -120,6 +120,10 @@ class ConversionOptions:
     video: bool = True
     """Encode the visualization as one mp4; False writes one PNG per frame in a folder."""
     jpeg_quality: int = 95
+    compressed: bool = False
+    """Only gzip-compressed raw maps (`<frame file name>.gz`, GroundTruthCreator's
+    `--compress_depth_maps`): an uncompressed one is refused (the original's `--compressed`);
+    otherwise either form is read."""
     occlusion_check: bool = True
     """With occlusion maps: empty the depth pixels whose block the occluders show nearer than
     the block's lidar points (`rdc.dataset.video_frames.checked_block_min`)."""
@@ -339,11 +343,15 @@ def convert_video(
             continue
         depth_path = occlusion_path = None
         if frame.model_image is not None:
-            depth_path = depth_file(sources.depth_dir, frame.image_path)
+            depth_path = depth_file(
+                sources.depth_dir, frame.image_path, compressed=options.compressed
+            )
             if depth_path is None and not frame.interpolated:
                 missing_depth.append(frame.image_path)
             if sources.occlusion_dir is not None:
-                occlusion_path = depth_file(sources.occlusion_dir, frame.image_path)
+                occlusion_path = depth_file(
+                    sources.occlusion_dir, frame.image_path, compressed=options.compressed
+                )
         jobs.append(
             ConversionJob(
                 image_path=image_path,

@@ -160,13 +160,24 @@ def read_final_model(path: Path) -> dict[str, ModelImage]:
     return images
 
 
-def depth_file(depth_dir: Path, image_name: str) -> Path | None:
+def depth_file(depth_dir: Path, image_name: str, *, compressed: bool = False) -> Path | None:
     """The raw depth map of the frame `image_name` in `depth_dir`, or None if there is none.
 
     `<depth_dir>/<file name>.gz` is preferred to the uncompressed `<depth_dir>/<file name>`.
+    With `compressed` (the original's `convert_dataset.py --compressed`: the ground truth was
+    written with `--compress_depth_maps`), only the `.gz` map is taken, and an uncompressed
+    one without it raises `RdcError`.
     """
     file_name = Path(image_name).name
-    for candidate in (depth_dir / f"{file_name}.gz", depth_dir / file_name):
+    gzipped, raw = depth_dir / f"{file_name}.gz", depth_dir / file_name
+    if compressed and not gzipped.is_file() and raw.is_file():
+        raise RdcError(
+            "this depth map is not gzip-compressed (no .gz file), but --compressed was given",
+            path=raw,
+            fix="leave --compressed out (either form is then read), or gzip the map to "
+            f"{gzipped.name}",
+        )
+    for candidate in (gzipped, raw):
         if candidate.is_file():
             return candidate
     return None

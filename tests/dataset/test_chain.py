@@ -15,6 +15,7 @@ from dataset_scene import (
     NOT_REGISTERED,
     RESOLUTION,
     STEM,
+    UNCOMPRESSED,
     WIDTH,
     TinyScene,
     cam_from_world,
@@ -196,3 +197,71 @@ def test_step_11_converts_every_video_and_resumes(tiny_scene: TinyScene) -> None
         "done"
     ]
     assert (folder / "poses.txt").stat().st_mtime_ns == mtime
+
+
+def _convert_as_the_original(scene: TinyScene, *extra: str) -> int:
+    """convert_dataset's main() with the required options only, and `extra`."""
+    return convert_cli.main(
+        [
+            "--depth_dir", str(scene.depth_dir),
+            "--images_root_folder", str(scene.images_root),
+            "--metadata_path", str(scene.metadata),
+            "--dataset_output_dir", str(scene.dataset_root),
+            "--final_model", str(scene.final_model),
+            "--downscale", "2", "-j", "1", *extra,
+        ]
+    )  # fmt: skip
+
+
+def test_visualize_writes_pngs_beside_the_dataset(tiny_scene: TinyScene) -> None:
+    pngs = tiny_scene.layout.converted.visualization / RESOLUTION / STEM
+    assert _convert_as_the_original(tiny_scene) == 0
+    assert not tiny_scene.layout.converted.visualization.exists()  # none asked for
+    assert _convert_as_the_original(tiny_scene, "--visualize") == 0
+    assert len(list(pngs.glob("*.png"))) == N_FRAMES
+
+
+def test_interpolated_frames_path_is_the_interpolated_list(tiny_scene: TinyScene) -> None:
+    interpolated = tiny_scene.video_dataset / f"{STEM}_{INTERPOLATED:05d}.npy"
+    assert _convert_as_the_original(tiny_scene) == 0
+    assert interpolated.is_file()  # not known to be interpolated: its depth is kept
+    argv = ["--interpolated_frames_path", str(tiny_scene.interpolated_list)]
+    assert _convert_as_the_original(tiny_scene, *argv) == 0
+    assert not interpolated.exists()
+    metadata = pd.read_csv(tiny_scene.video_dataset / "metadata.csv")
+    assert metadata["interpolated"].tolist() == [f == INTERPOLATED for f in range(1, N_FRAMES + 1)]
+
+
+def test_j_converts_on_that_many_workers(
+    tiny_scene: TinyScene, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import rdc.dataset.convert as convert_module
+
+    workers: list[int] = []
+    original = convert_module.convert_frames
+
+    def recording(jobs, threads=1):  # type: ignore[no-untyped-def]
+        workers.append(threads)
+        return original(jobs, threads)
+
+    monkeypatch.setattr(convert_module, "convert_frames", recording)
+    assert _convert_as_the_original(tiny_scene, "-j", "2") == 0
+    assert workers == [2]
+    np.testing.assert_array_equal(
+        np.load(tiny_scene.video_dataset / f"{STEM}_00001.npy"), _small_gt(1)
+    )
+
+
+def test_compressed_refuses_an_uncompressed_depth_map(
+    tiny_scene: TinyScene, capsys: pytest.CaptureFixture[str]
+) -> None:
+    raw = tiny_scene.depth_dir / f"{STEM}_{UNCOMPRESSED:05d}.jpg"
+    assert raw.is_file()  # the tiny scene holds one uncompressed map, read without the flag
+    assert _convert_as_the_original(tiny_scene, "--compressed") == EXIT_USER_ERROR
+    err = capsys.readouterr().err
+    assert f"{raw}: this depth map is not gzip-compressed" in err and "--compressed" in err
+    assert not tiny_scene.dataset_root.exists()
+    raw.unlink()
+    assert _convert_as_the_original(tiny_scene, "--compressed") == 0
+    assert (tiny_scene.video_dataset / f"{STEM}_00001.npy").is_file()
+    assert not (tiny_scene.video_dataset / f"{STEM}_{UNCOMPRESSED:05d}.npy").exists()
