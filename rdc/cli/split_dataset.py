@@ -81,6 +81,13 @@ def build_parser() -> argparse.ArgumentParser:
         action="store_true",
         help="interpolated frames count as valid odometry",
     )
+    p.add_argument(
+        "--adapt_min_disp_to_depth",
+        action="store_true",
+        help="--min_displacement is the displacement at the median nearest depth of the "
+        "frames (least value of each .npy); between two frames it is scaled by the nearer of "
+        "their nearest depths over that median: the same parallax at any flight height",
+    )
     p.add_argument("--seed", type=int, default=0, help="random seed of the train/val split")
     add_verbosity(p)
     return p
@@ -99,6 +106,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         train_split=args.train_split,
         allow_interpolated_frames=args.allow_interpolated_frames,
         seed=args.seed,
+        adapt_min_disp_to_depth=args.adapt_min_disp_to_depth,
     )
     folders = split_dataset(args.dataset_dir, args.output_dir, args.scenes_list, options)
     print(f"wrote {len(folders)} sequences in {args.output_dir}")

@@ -7,6 +7,16 @@ frames; the kept frames are cut into sequences wherever the rotation between two
 consecutive kept frames exceeds `max_rotation` radians or the intrinsics change, and
 sequences shorter than `min_num_frames` are dropped.
 
+With `adapt_min_disp_to_depth`, `min_displacement` is the displacement wanted at the
+reference depth, the median of the frames' nearest depths (the least finite value of each
+frame's `.npy`) over the scenes split; between the last kept frame and a candidate, it is
+scaled by the nearer of their nearest depths over that reference, so that the kept frames
+move by about the same share of the scene's distance (the same parallax) whatever the
+height of the flight. A frame without a depth map takes the nearest depth of the last
+frame with one before it (of the first one after it at a scene's start); a scene with
+no depth map at all keeps `min_displacement` as it is. The original
+declares this flag but never reads it (its unused sketch multiplies instead of divides).
+
 Each sequence becomes `<output_dir>/<scene path joined by _>_<run:02d>_<seq:02d>/` with
 its frames (`.jpg`, and `.npy` where the dataset has one), `cam.txt` (3x3 K of its first
 frame), `poses.txt` (KITTI lines, `first_cam_from_cam_i` relative to the sequence's
@@ -48,6 +58,8 @@ class SplitOptions:
     """Share of the kept frames whose scenes go to train.txt (the rest to val.txt)."""
     allow_interpolated_frames: bool = False
     seed: int = 0
+    adapt_min_disp_to_depth: bool = False
+    """Scale `min_displacement` by the frames' nearest depth (see the module docstring)."""
 
 
 def rotation_angle(a: NDArray[np.float64], b: NDArray[np.float64]) -> float:
@@ -57,16 +69,24 @@ def rotation_angle(a: NDArray[np.float64], b: NDArray[np.float64]) -> float:
 
 
 def sample_sequences(
-    poses: NDArray[np.float64], intrinsics: NDArray[np.float64], options: SplitOptions
+    poses: NDArray[np.float64],
+    intrinsics: NDArray[np.float64],
+    options: SplitOptions,
+    depth_scale: NDArray[np.float64] | None = None,
 ) -> list[list[int]]:
     """Indices (into one valid run) of the kept sequences; see the module docstring.
 
-    `poses` is N x 3 x 4 (metres), `intrinsics` N x 4 `(fx, fy, cx, cy)`.
+    `poses` is N x 3 x 4 (metres), `intrinsics` N x 4 `(fx, fy, cx, cy)`; `depth_scale`
+    (N, finite, > 0), each frame's nearest depth over the reference depth, scales
+    `min_displacement` between two frames by the smaller of theirs.
     """
     centres = poses[:, :, 3]
     kept = [0]
     for k in range(1, len(poses)):
-        if np.linalg.norm(centres[k] - centres[kept[-1]]) > options.min_displacement:
+        wanted = options.min_displacement
+        if depth_scale is not None:
+            wanted *= min(depth_scale[kept[-1]], depth_scale[k])
+        if np.linalg.norm(centres[k] - centres[kept[-1]]) > wanted:
             kept.append(k)
     sequences: list[list[int]] = [[kept[0]]]
     for previous, k in itertools.pairwise(kept):
@@ -76,6 +96,35 @@ def sample_sequences(
         else:
             sequences[-1].append(k)
     return [s for s in sequences if len(s) >= options.min_num_frames]
+
+
+def nearest_depths(scene: Path, names: list[str]) -> NDArray[np.float64]:
+    """Each frame's nearest depth (least finite value of `<scene>/<name>.npy`), nan where
+    the frame has no depth map or no finite depth."""
+    depths = np.full(len(names), np.nan)
+    for i, name in enumerate(names):
+        path = scene / f"{name}.npy"
+        if not path.is_file():
+            continue
+        depth = np.load(path)
+        finite = depth[np.isfinite(depth) & (depth > 0)]
+        if finite.size:
+            depths[i] = float(finite.min())
+    return depths
+
+
+def _filled(depths: NDArray[np.float64]) -> NDArray[np.float64]:
+    """`depths` with each nan replaced by the last value before it (the first after it at
+    the start); all nan stays all nan."""
+    filled = depths.copy()
+    known = np.flatnonzero(np.isfinite(filled))
+    if known.size == 0:
+        return filled
+    filled[: known[0]] = filled[known[0]]
+    for i in range(known[0] + 1, len(filled)):
+        if not np.isfinite(filled[i]):
+            filled[i] = filled[i - 1]
+    return filled
 
 
 def _rebased(poses: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -130,10 +179,26 @@ def split_dataset(
     scenes = _scene_folders(dataset_dir, scenes_list)
     written: list[str] = []
     per_scene: dict[Path, list[tuple[str, int]]] = {}
+    tables = {scene: read_dataset_metadata(scene) for scene in scenes}
+    depth_scales: dict[Path, NDArray[np.float64]] = {}
+    if options.adapt_min_disp_to_depth:
+        depths = {s: nearest_depths(s, t["name"].tolist()) for s, t in tables.items()}
+        every = np.concatenate(list(depths.values()))
+        if not np.isfinite(every).any():
+            raise RdcError(
+                "--adapt_min_disp_to_depth: no frame of the scenes has a depth map (.npy)",
+                path=dataset_dir,
+                fix="give the dataset written by convert_dataset.py with its depth maps, or "
+                "leave --adapt_min_disp_to_depth out",
+            )
+        reference = float(np.nanmedian(every))
+        logger.info("--min_displacement %g m at the reference depth %.2f m",
+                    options.min_displacement, reference)  # fmt: skip
+        depth_scales = {s: _filled(d) / reference for s, d in depths.items()}
     with atomic_path(output_dir) as tmp:
         tmp.mkdir(parents=True)
         for scene in scenes:
-            table = read_dataset_metadata(scene)
+            table = tables[scene]
             valid = table["registered"].to_numpy()
             if not options.allow_interpolated_frames:
                 valid = valid & ~table["interpolated"].to_numpy()
@@ -146,8 +211,13 @@ def split_dataset(
             per_scene[scene] = []
             for i, (start, end) in enumerate(valid_runs(valid)):
                 run = slice(start, end)
+                scale = None
+                if options.adapt_min_disp_to_depth:
+                    scale = _filled(depth_scales[scene][run])
+                    if not np.isfinite(scale).all():  # a scene without any depth map
+                        scale = np.ones(end - start)
                 for j, sequence in enumerate(
-                    sample_sequences(poses[run], intrinsics[run], options)
+                    sample_sequences(poses[run], intrinsics[run], options, scale)
                 ):
                     rows = [start + k for k in sequence]
                     name = f"{prefix}_{i:02d}_{j:02d}"

@@ -265,3 +265,42 @@ def test_compressed_refuses_an_uncompressed_depth_map(
     assert _convert_as_the_original(tiny_scene, "--compressed") == 0
     assert (tiny_scene.video_dataset / f"{STEM}_00001.npy").is_file()
     assert not (tiny_scene.video_dataset / f"{STEM}_{UNCOMPRESSED:05d}.npy").exists()
+
+
+def test_sample_sequences_scales_the_displacement_by_the_depth() -> None:
+    from rdc.dataset.split import SplitOptions, sample_sequences
+
+    poses = np.tile(np.eye(4)[:3], (10, 1, 1))
+    poses[:, 0, 3] = np.arange(10.0)  # 1 m a frame
+    intrinsics = np.tile([15.0, 15.0, 8.0, 6.0], (10, 1))
+    options = SplitOptions(min_displacement=1.5, min_num_frames=1)
+    assert sample_sequences(poses, intrinsics, options) == [[0, 2, 4, 6, 8]]
+    # nearest depths 10 m then 40 m, reference 25 m: 0.6 m wanted, then 2.4 m
+    scale = np.array([10.0] * 5 + [40.0] * 5) / 25.0
+    assert sample_sequences(poses, intrinsics, options, scale) == [[0, 1, 2, 3, 4, 5, 8]]
+
+
+def test_adapt_min_disp_to_depth_keeps_more_frames_of_a_nearer_scene(
+    converted: TinyScene, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    folder = converted.video_dataset
+    for frame in (7, 8, 9, 10):  # nearest depth 3 m -> 1.5 m: a median of 2.25 m
+        path = folder / f"{STEM}_{frame:05d}.npy"
+        np.save(path, np.load(path) / 2)
+    train = tmp_path / "train"
+    args = ["--dataset_dir", str(converted.dataset_root), "--output_dir", str(train),
+            "--min_num_frames", "2", "--min_displacement", "1.5"]  # fmt: skip
+    sequence = train / f"{RESOLUTION}_{STEM}_02_00"
+
+    def kept() -> list[int]:
+        return sorted(int(p.stem[-5:]) for p in sequence.glob("*.jpg"))
+
+    assert split_cli.main(args) == 0
+    assert kept() == [7, 9]  # 1.02 m a frame
+    assert split_cli.main([*args, "--adapt_min_disp_to_depth"]) == 0
+    assert kept() == [7, 8, 9, 10]  # 1.5 m x 1.5 / 2.25 = 1 m wanted
+    for npy in folder.glob("*.npy"):
+        npy.unlink()
+    assert split_cli.main([*args, "--adapt_min_disp_to_depth"]) == EXIT_USER_ERROR
+    err = capsys.readouterr().err
+    assert "no frame of the scenes has a depth map" in err and str(converted.dataset_root) in err
