@@ -615,6 +615,18 @@ class PipelineOptions:
         type=int,
         exclusive="output_size",
     )
+    downscale: int = _opt(
+        4,
+        GROUND_TRUTH,
+        "Integer factor by which step 11 shrinks the images and depth maps of the converted "
+        "dataset (each depth pixel the nearest of its block); convert_dataset.py's --downscale.",
+        metavar="N",
+        type=int,
+    )
+    """Ours, not an option of the original's main_pipeline.py: the original's pipeline
+    code (video_localization.py's generate_GT, for videos and pictures) calls its
+    convert_dataset with `downscale=4`, as its step-by-step guide's step 16 does
+    (`--downscale 4`); only its convert_dataset.py script defaults to 1."""
 
     # ---- picture_localization.py
     map_new_images: bool = _opt(
@@ -713,6 +725,7 @@ RULES: dict[str, Rule] = {
     "eth3d_splat_radius": non_negative(),
     "output_rescale": positive(),
     "output_width": count(1),
+    "downscale": count(1),
     # picture_localization.py
     "bundle_adjuster_steps": count(1),
     # Cluster

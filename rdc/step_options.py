@@ -284,6 +284,7 @@ class ConversionStepOptions(ClusterStepOptions):
     """Step 11, the dataset, its visualization and the evaluation list."""
 
     gt_images: bool
+    downscale: int
 
 
 # ------------------------------------------------------------ picture_localization.py

@@ -93,7 +93,7 @@ OUR_DEFAULTS = {"nw": None, "colmap": None, "eth3d": None, "ffmpeg": None, "pcl_
                 "dense_min_consistent": 2, "dense_max_depth_error": 0.01,
                 "dense_max_reproj_error": 2.0, "workers": None, "scheduler": None,
                 "max_focal_change": 0.15, "focal_gate": "stop",
-                "refine_new_focal_lengths": False}  # fmt: skip
+                "refine_new_focal_lengths": False, "downscale": 4}  # fmt: skip
 
 
 # The original's defaults that rdc changed, by measurement (docs/scripts.md, "Differences from
@@ -328,6 +328,9 @@ _OWN_DEFAULTS = {
     ("rdc/sfm/backend.py", "MatchingOptions", "max_num_matches"),
     ("rdc/sfm/backend.py", "SequentialPairing", "vocab_tree"),
     ("rdc/sfm/backend.py", "MappingOptions", "multiple_models"),
+    # the conversion's API (rdc.dataset.convert): no shrinking unless asked, as the original's
+    # convert_dataset.py; step 11 passes the run's --downscale (4)
+    ("rdc/dataset/convert.py", "ConversionOptions", "downscale"),
     # what the report was given (None: not given), not an option's value
     ("rdc/report/context.py", "ReportContext", "log"),
     ("rdc/report/context.py", "ReportContext", "input_folder"),
@@ -386,6 +389,9 @@ _SCRIPTS_OWN_DEFAULTS = {
     # las2ply.py's cleaning is off unless asked for, and its CRS is the files' own
     ("las2ply", "SOR"),
     ("las2ply", "system"),
+    # convert_dataset.py's --downscale is 1 as the original script's; the pipeline's is 4,
+    # as the original pipeline's code and guide
+    ("convert_dataset", "downscale"),
 }
 
 

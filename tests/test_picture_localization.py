@@ -158,9 +158,9 @@ def test_held_back_pictures_are_added_with_their_ground_truth(
 ) -> None:
     """On the shared workspace (conftest: the main pipeline, splats made, without
     flight_02 and the 4 pictures of `TINY_HELD_BACK_PICTURES`), copied."""
-    from rdc.dataset.conversion import DOWNSCALE
     from rdc.formats.colmap_model import images_by_name, read_model
     from rdc.frames import camera_centre
+    from rdc.options import default_of
     from rdc.synthetic.truth import load_truth
 
     partial = tiny_partial_workspace.copy(tmp_path)
@@ -213,7 +213,7 @@ def test_held_back_pictures_are_added_with_their_ground_truth(
         folder = Path(name).parent.name
         assert (ws.raw.video_depth(folder) / f"{Path(name).name}.gz").is_file()
         depth = np.load(ws.converted.pictures_dataset(folder) / f"{Path(name).stem}.npy")
-        true = _true_depth(tiny_scene / "truth", picture, DOWNSCALE)
+        true = _true_depth(tiny_scene / "truth", picture, default_of("downscale"))
         assert depth.shape == true.shape
         both = np.isfinite(depth) & np.isfinite(true)
         assert both.sum() > 0.3 * depth.size

@@ -19,8 +19,10 @@ ground truth in `Raw_output/ground_truth_depth/<folder>` is converted like a vid
 (no metadata: its frames are the model's images), with one PNG per picture in
 `Converted_output/visualization/individual_pictures/<folder>/`.
 
-Each video is one resume unit. Depth maps are downscaled by `DOWNSCALE` as in the original's
-pipeline; the evaluation list uses `EvaluationListOptions`' defaults.
+Each video is one resume unit. Images and depth maps are downscaled by the run's
+`--downscale` (default 4, as the original's pipeline code and its guide; recorded in the
+step's marker and in each video's unit, so that a change converts again); the evaluation
+list uses `EvaluationListOptions`' defaults.
 
 `picture_localization.py`'s step 5 converts the new pictures' folders alone
 (`convert_picture_folders`).
@@ -39,6 +41,7 @@ from rdc.dataset.convert import ConversionOptions, VideoSources, convert_video
 from rdc.dataset.evaluation_list import EvaluationListOptions, construct_evaluation_metadata
 from rdc.errors import RdcError
 from rdc.layout import INDIVIDUAL_PICTURES, Layout
+from rdc.options import default_of
 from rdc.video_status import read_not_localized
 
 if TYPE_CHECKING:
@@ -46,9 +49,6 @@ if TYPE_CHECKING:
     from rdc.step_options import ConversionStepOptions
 
 logger = logging.getLogger(__name__)
-
-DOWNSCALE = 4
-"""The original's pipeline converts with `--downscale 4`."""
 
 
 @dataclass(frozen=True)
@@ -176,25 +176,27 @@ def find_conversion_units(layout: Layout, *, pictures: bool = False) -> list[Con
     return units
 
 
-def convert_unit(unit: ConversionUnit, threads: int | None = None) -> None:
-    """Convert one video or picture folder as step 11 does (downscaled by `DOWNSCALE`)."""
+def convert_unit(
+    unit: ConversionUnit, threads: int | None = None, downscale: int = default_of("downscale")
+) -> None:
+    """Convert one video or picture folder as step 11 does (shrunk by `downscale`)."""
     logger.info("converting %s", unit.key)
     convert_video(
         unit.sources,
         unit.dataset_folder,
         unit.visualization,
         ConversionOptions(
-            downscale=DOWNSCALE, threads=threads or os.cpu_count() or 1, video=unit.video
+            downscale=downscale, threads=threads or os.cpu_count() or 1, video=unit.video
         ),
     )
 
 
-def convert_unit_task(argument: tuple[ConversionUnit, int | None]) -> None:
+def convert_unit_task(argument: tuple[ConversionUnit, int | None, int]) -> None:
     """`convert_unit` as a unit of work (`rdc.cluster`): one video's dataset folder and
     visualization, each written atomically. Memory: one frame's image and depth map at a
     time per thread (and the video's poses)."""
-    unit, threads = argument
-    convert_unit(unit, threads)
+    unit, threads, downscale = argument
+    convert_unit(unit, threads, downscale)
 
 
 def convert_workspace(
@@ -213,7 +215,7 @@ def convert_workspace(
             path=layout.raw.ground_truth_depth,
             fix="create the ground truth first (step 10)",
         )
-    extra = {"downscale": DOWNSCALE}
+    extra = {"downscale": options.downscale}
     executor = executor_for(options.workers, options.scheduler)
     threads = unit_threads(executor)
     outputs: list[Path] = []
@@ -225,7 +227,7 @@ def convert_workspace(
         todo.append(unit)
     outcomes = executor.map(
         convert_unit_task,
-        [(unit.key, (unit, threads)) for unit in todo],
+        [(unit.key, (unit, threads, options.downscale)) for unit in todo],
         desc="converting videos",
         unit="video",
     )
@@ -249,10 +251,12 @@ def convert_workspace(
     return outputs
 
 
-def convert_picture_folders(layout: Layout, folders: Collection[str]) -> list[Path]:
+def convert_picture_folders(
+    layout: Layout, folders: Collection[str], downscale: int = default_of("downscale")
+) -> list[Path]:
     """`picture_localization.py`'s step 5: the picture folders `folders` (those of the new
-    pictures) converted as step 11 converts pictures, in this process; the evaluation list
-    is left as it is."""
+    pictures) converted as step 11 converts pictures (shrunk by `downscale`), in this
+    process; the evaluation list is left as it is."""
     units = picture_units(layout, registration_matrix(layout), folders)
     missing = set(folders) - {unit.sources.final_model.parent.name for unit in units}
     if missing:
@@ -263,6 +267,6 @@ def convert_picture_folders(layout: Layout, folders: Collection[str]) -> list[Pa
         )
     outputs: list[Path] = []
     for unit in units:
-        convert_unit(unit)
+        convert_unit(unit, downscale=downscale)
         outputs += [unit.dataset_folder, unit.visualization]
     return outputs

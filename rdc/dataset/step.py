@@ -27,4 +27,5 @@ def run_conversion(ctx: Context[ConversionStepOptions]) -> list[Path]:
 def run_new_pictures_conversion(ctx: Context[ConversionStepOptions]) -> list[Path]:
     """`picture_localization.py`'s step 5: the folders of the new pictures registered in
     `georef_full` (`rdc.gt.new_pictures.registered_new_pictures`)."""
-    return convert_picture_folders(ctx.layout, set(registered_new_pictures(ctx.layout.workspace)))
+    pictures = set(registered_new_pictures(ctx.layout.workspace))
+    return convert_picture_folders(ctx.layout, pictures, ctx.options.downscale)

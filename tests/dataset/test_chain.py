@@ -304,3 +304,26 @@ def test_adapt_min_disp_to_depth_keeps_more_frames_of_a_nearer_scene(
     assert split_cli.main([*args, "--adapt_min_disp_to_depth"]) == EXIT_USER_ERROR
     err = capsys.readouterr().err
     assert "no frame of the scenes has a depth map" in err and str(converted.dataset_root) in err
+
+
+def test_step_11_downscale_is_the_runs_option_and_a_change_converts_again(
+    tiny_scene: TinyScene,
+) -> None:
+    layout = tiny_scene.layout
+    step = dataclasses.replace(
+        next(s for s in PIPELINE_STEPS if s.number == 11), implementation=run_conversion
+    )
+    first = tiny_scene.video_dataset / f"{STEM}_00001.npy"
+
+    def run(downscale: int) -> list[str]:
+        runner = StepRunner([step], layout.workspace.state)
+        options = PipelineOptions(resume_work=True, downscale=downscale)
+        return [r.status for r in runner.run(options, layout)]
+
+    assert run(2) == ["done"]
+    assert np.load(first).shape == (HEIGHT // 2, WIDTH // 2)
+    marker = StepRunner([step], layout.workspace.state).marker_path(step)
+    assert '"downscale": 2' in marker.read_text()
+    assert run(2) == ["already done"]
+    assert run(4) == ["done"]  # the marker's options changed: converted again
+    assert np.load(first).shape == (HEIGHT // 4, WIDTH // 4)
