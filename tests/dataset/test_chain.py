@@ -15,6 +15,7 @@ from dataset_scene import (
     NOT_REGISTERED,
     RESOLUTION,
     STEM,
+    UNCOMPRESSED,
     WIDTH,
     TinyScene,
     cam_from_world,
@@ -196,3 +197,133 @@ def test_step_11_converts_every_video_and_resumes(tiny_scene: TinyScene) -> None
         "done"
     ]
     assert (folder / "poses.txt").stat().st_mtime_ns == mtime
+
+
+def _convert_as_the_original(scene: TinyScene, *extra: str) -> int:
+    """convert_dataset's main() with the required options only, and `extra`."""
+    return convert_cli.main(
+        [
+            "--depth_dir", str(scene.depth_dir),
+            "--images_root_folder", str(scene.images_root),
+            "--metadata_path", str(scene.metadata),
+            "--dataset_output_dir", str(scene.dataset_root),
+            "--final_model", str(scene.final_model),
+            "--downscale", "2", "-j", "1", *extra,
+        ]
+    )  # fmt: skip
+
+
+def test_visualize_writes_pngs_beside_the_dataset(tiny_scene: TinyScene) -> None:
+    pngs = tiny_scene.layout.converted.visualization / RESOLUTION / STEM
+    assert _convert_as_the_original(tiny_scene) == 0
+    assert not tiny_scene.layout.converted.visualization.exists()  # none asked for
+    assert _convert_as_the_original(tiny_scene, "--visualize") == 0
+    assert len(list(pngs.glob("*.png"))) == N_FRAMES
+
+
+def test_interpolated_frames_path_is_the_interpolated_list(tiny_scene: TinyScene) -> None:
+    interpolated = tiny_scene.video_dataset / f"{STEM}_{INTERPOLATED:05d}.npy"
+    assert _convert_as_the_original(tiny_scene) == 0
+    assert interpolated.is_file()  # not known to be interpolated: its depth is kept
+    argv = ["--interpolated_frames_path", str(tiny_scene.interpolated_list)]
+    assert _convert_as_the_original(tiny_scene, *argv) == 0
+    assert not interpolated.exists()
+    metadata = pd.read_csv(tiny_scene.video_dataset / "metadata.csv")
+    assert metadata["interpolated"].tolist() == [f == INTERPOLATED for f in range(1, N_FRAMES + 1)]
+
+
+def test_j_converts_on_that_many_workers(
+    tiny_scene: TinyScene, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import rdc.dataset.convert as convert_module
+
+    workers: list[int] = []
+    original = convert_module.convert_frames
+
+    def recording(jobs, threads=1):  # type: ignore[no-untyped-def]
+        workers.append(threads)
+        return original(jobs, threads)
+
+    monkeypatch.setattr(convert_module, "convert_frames", recording)
+    assert _convert_as_the_original(tiny_scene, "-j", "2") == 0
+    assert workers == [2]
+    np.testing.assert_array_equal(
+        np.load(tiny_scene.video_dataset / f"{STEM}_00001.npy"), _small_gt(1)
+    )
+
+
+def test_compressed_refuses_an_uncompressed_depth_map(
+    tiny_scene: TinyScene, capsys: pytest.CaptureFixture[str]
+) -> None:
+    raw = tiny_scene.depth_dir / f"{STEM}_{UNCOMPRESSED:05d}.jpg"
+    assert raw.is_file()  # the tiny scene holds one uncompressed map, read without the flag
+    assert _convert_as_the_original(tiny_scene, "--compressed") == EXIT_USER_ERROR
+    err = capsys.readouterr().err
+    assert f"{raw}: this depth map is not gzip-compressed" in err and "--compressed" in err
+    assert not tiny_scene.dataset_root.exists()
+    raw.unlink()
+    assert _convert_as_the_original(tiny_scene, "--compressed") == 0
+    assert (tiny_scene.video_dataset / f"{STEM}_00001.npy").is_file()
+    assert not (tiny_scene.video_dataset / f"{STEM}_{UNCOMPRESSED:05d}.npy").exists()
+
+
+def test_sample_sequences_scales_the_displacement_by_the_depth() -> None:
+    from rdc.dataset.split import SplitOptions, sample_sequences
+
+    poses = np.tile(np.eye(4)[:3], (10, 1, 1))
+    poses[:, 0, 3] = np.arange(10.0)  # 1 m a frame
+    intrinsics = np.tile([15.0, 15.0, 8.0, 6.0], (10, 1))
+    options = SplitOptions(min_displacement=1.5, min_num_frames=1)
+    assert sample_sequences(poses, intrinsics, options) == [[0, 2, 4, 6, 8]]
+    # nearest depths 10 m then 40 m, reference 25 m: 0.6 m wanted, then 2.4 m
+    scale = np.array([10.0] * 5 + [40.0] * 5) / 25.0
+    assert sample_sequences(poses, intrinsics, options, scale) == [[0, 1, 2, 3, 4, 5, 8]]
+
+
+def test_adapt_min_disp_to_depth_keeps_more_frames_of_a_nearer_scene(
+    converted: TinyScene, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    folder = converted.video_dataset
+    for frame in (7, 8, 9, 10):  # nearest depth 3 m -> 1.5 m: a median of 2.25 m
+        path = folder / f"{STEM}_{frame:05d}.npy"
+        np.save(path, np.load(path) / 2)
+    train = tmp_path / "train"
+    args = ["--dataset_dir", str(converted.dataset_root), "--output_dir", str(train),
+            "--min_num_frames", "2", "--min_displacement", "1.5"]  # fmt: skip
+    sequence = train / f"{RESOLUTION}_{STEM}_02_00"
+
+    def kept() -> list[int]:
+        return sorted(int(p.stem[-5:]) for p in sequence.glob("*.jpg"))
+
+    assert split_cli.main(args) == 0
+    assert kept() == [7, 9]  # 1.02 m a frame
+    assert split_cli.main([*args, "--adapt_min_disp_to_depth"]) == 0
+    assert kept() == [7, 8, 9, 10]  # 1.5 m x 1.5 / 2.25 = 1 m wanted
+    for npy in folder.glob("*.npy"):
+        npy.unlink()
+    assert split_cli.main([*args, "--adapt_min_disp_to_depth"]) == EXIT_USER_ERROR
+    err = capsys.readouterr().err
+    assert "no frame of the scenes has a depth map" in err and str(converted.dataset_root) in err
+
+
+def test_step_11_downscale_is_the_runs_option_and_a_change_converts_again(
+    tiny_scene: TinyScene,
+) -> None:
+    layout = tiny_scene.layout
+    step = dataclasses.replace(
+        next(s for s in PIPELINE_STEPS if s.number == 11), implementation=run_conversion
+    )
+    first = tiny_scene.video_dataset / f"{STEM}_00001.npy"
+
+    def run(downscale: int) -> list[str]:
+        runner = StepRunner([step], layout.workspace.state)
+        options = PipelineOptions(resume_work=True, downscale=downscale)
+        return [r.status for r in runner.run(options, layout)]
+
+    assert run(2) == ["done"]
+    assert np.load(first).shape == (HEIGHT // 2, WIDTH // 2)
+    marker = StepRunner([step], layout.workspace.state).marker_path(step)
+    assert '"downscale": 2' in marker.read_text()
+    assert run(2) == ["already done"]
+    assert run(4) == ["done"]  # the marker's options changed: converted again
+    assert np.load(first).shape == (HEIGHT // 4, WIDTH // 4)

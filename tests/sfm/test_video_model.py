@@ -144,3 +144,74 @@ def test_resize_cli_on_a_cameras_file(video_model: VideoModel, tmp_path: Path) -
     cameras = pycolmap.Reconstruction(check).cameras
     assert (cameras[1].width, cameras[1].height) == (160, 120)
     np.testing.assert_allclose(cameras[1].params, [125.0, 125.0, 80.0, 60.0])
+
+
+def test_resize_cli_takes_the_originals_short_flags(
+    video_model: VideoModel, tmp_path: Path
+) -> None:
+    output = tmp_path / "cameras.txt"
+    code = resize_cli.main(
+        ["-i", str(video_model.folder / "cameras.txt"), "-o", str(output), "-w", "160"]
+    )
+    assert code == 0
+    assert output.read_text().split("\n")[-2].split()[2:4] == ["160", "120"]
+    short = tmp_path / "half.txt"
+    code = resize_cli.main(["-i", str(output), "-o", str(short), "-r", "0.5"])
+    assert code == 0
+    assert short.read_text().split("\n")[-2].split()[2:4] == ["80", "60"]
+
+
+def test_filter_takes_the_originals_metadata_path(video_model: VideoModel, tmp_path: Path) -> None:
+    listing = tmp_path / "interpolated.txt"
+    code = filter_cli.main(
+        ["--input_images_colmap", str(video_model.folder / "images.txt"),
+         "--output_images_colmap", str(tmp_path / "images.txt"),
+         "--metadata_path", str(video_model.metadata_path),
+         "--interpolated_frames_list", str(listing)]
+    )  # fmt: skip
+    assert code == 0
+    assert listing.read_text().split() == [video_model.names[i] for i in (40, 41, 42)]
+
+
+def test_filter_names_a_missing_metadata_path(
+    video_model: VideoModel, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    code = filter_cli.main(
+        ["--input_images_colmap", str(video_model.folder / "images.txt"),
+         "--output_images_colmap", str(tmp_path / "images.txt"),
+         "--metadata_path", str(tmp_path / "none.csv"),
+         "--interpolated_frames_list", str(tmp_path / "i.txt")]
+    )  # fmt: skip
+    assert code == EXIT_USER_ERROR
+    assert "none.csv" in capsys.readouterr().err
+    assert not (tmp_path / "images.txt").exists()
+
+
+def test_extract_keeps_only_the_listed_pictures(video_model: VideoModel, tmp_path: Path) -> None:
+    listing = tmp_path / "pictures.txt"
+    wanted = [video_model.names[i] for i in (5, 6, 41, 80)]  # 41 is not localized
+    listing.write_text("".join(f"{n}\n" for n in [*wanted, "Videos/none/absent.jpg"]))
+    out = tmp_path / "final"
+    code = extract_cli.main(
+        ["--input_model", str(video_model.folder), "--output_model", str(out),
+         "--picture_list_path", str(listing), "--output_format", "bin"]
+    )  # fmt: skip
+    assert code == 0
+    final = pycolmap.Reconstruction(out)
+    names = {image.name for image in final.images.values()}
+    assert names == {video_model.names[i] for i in (5, 6, 80)}
+    assert final.num_points3D() == 0
+
+
+def test_extract_refuses_a_picture_list_the_model_does_not_hold(
+    video_model: VideoModel, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    listing = tmp_path / "pictures.txt"
+    listing.write_text("Individual_pictures/x/a.jpg\n")
+    argv = ["--input_model", str(video_model.folder), "--output_model", str(tmp_path / "out")]
+    assert extract_cli.main([*argv, "--picture_list_path", str(listing)]) == EXIT_USER_ERROR
+    assert "pictures.txt: none of the 1 listed pictures" in capsys.readouterr().err
+    assert not (tmp_path / "out").exists()
+    both = ["--picture_list_path", str(listing), "--metadata_path", str(video_model.metadata_path)]
+    assert extract_cli.main([*argv, *both]) == EXIT_USER_ERROR
+    assert "not allowed with" in capsys.readouterr().err
