@@ -43,6 +43,9 @@ def test_the_demo_on_the_tiny_scene(tiny_scene: Path, tmp_path: Path) -> None:
     assert "step 10 Ground truth creation: done" in result.stdout
     assert "320x240/flight_01:" in result.stdout and "frames with ground truth" in result.stdout
     assert (result.stdout + result.stderr).count("report/index.html") == 1  # said once
+    # written twice at that one path: the pipeline's report, then the demo's with the scores
+    index = folders.converted_output / "report" / "index.html"
+    assert f"the demo&#x27;s {folders.scores}" in index.read_text()
     assert sorted((p, p.stat().st_mtime_ns) for p in folders.input.rglob("*")) == before
     # --gt_images: the pictures' folders converted as the videos are
     pictures = folders.converted_output / "dataset" / "individual_pictures"
@@ -117,52 +120,6 @@ def test_demo_options_keep_what_the_command_line_sets(tmp_path: Path) -> None:
     )
     assert chosen.total_frames == 40 and chosen.match_method == MatchMethod.SPATIAL
     assert chosen.verbose == 2 and chosen.resume_work
-
-
-def test_the_demo_names_its_report_once(
-    tmp_path: Path,
-    monkeypatch: pytest.MonkeyPatch,
-    capsys: pytest.CaptureFixture[str],
-    caplog: pytest.LogCaptureFixture,
-) -> None:
-    """The demo writes the report twice (the pipeline's, then with the scores), at one path
-    that its output names once: the summary's last line. Scene, steps and scores faked."""
-    import logging
-
-    import rdc.pipelines.main
-    import rdc.synthetic.evaluate
-    import rdc.synthetic.generate
-    from rdc.demo import run_demo
-    from rdc.layout import Layout
-    from rdc.pipelines.driver import layout_of, run_steps
-    from rdc.steps import Step, StepRunner
-
-    def pipeline(options: PipelineOptions, *, lidar: bool) -> object:
-        layout: Layout = layout_of(options)
-        layout.input.root.mkdir(parents=True, exist_ok=True)
-        step = Step(1, "first", "First step", lambda ctx: [])
-        return run_steps(StepRunner((step,), layout.workspace.state), options, layout)
-
-    metrics = {
-        "frames_localized": 1, "frames_in_truth": 1, "frames_with_depth": 1, "density": 0.5,
-        "abs_rel_median": 0.003, "outlier_rate": 0.0, "ate_rmse_m": 0.01,
-    }  # fmt: skip
-    monkeypatch.setattr(rdc.synthetic.generate, "generate", lambda *a, **k: None)
-    monkeypatch.setattr(rdc.pipelines.main, "run_pipeline", pipeline)
-    monkeypatch.setattr(
-        rdc.synthetic.evaluate,
-        "evaluate",
-        lambda truth, dataset: {"dataset": str(dataset), "videos": {}, "overall": metrics},
-    )
-    folders = DemoFolders(tmp_path / "demo")
-    with caplog.at_level(logging.DEBUG, logger="rdc"):
-        run_demo(folders.root, preset="tiny")
-    index = folders.converted_output / "report" / "index.html"
-    assert f"the demo&#x27;s {folders.scores}" in index.read_text()  # the second, with scores
-    out = capsys.readouterr()
-    said = out.out + out.err + caplog.text
-    assert said.count("index.html") == 1, said
-    assert f"  report: {index}" in out.out.splitlines()
 
 
 def test_scores_are_printed_per_video_and_overall() -> None:
