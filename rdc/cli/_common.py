@@ -22,8 +22,9 @@ def parser(description: str, rules: Mapping[str, Rule] | None = None) -> Checked
     )
 
 
-def add_verbosity(p: argparse.ArgumentParser) -> None:
-    """`-v`/`-vv`, `-q` (stored together as `verbose`: -1 for `-q`) and `--log`."""
+def add_verbosity(p: argparse.ArgumentParser, *, log_file: bool = True) -> None:
+    """`-v`/`-vv`, `-q` (stored together as `verbose`: -1 for `-q`) and, unless the command
+    gives `--log` a meaning of its own (`log_file=False`), `--log`."""
     terminal = p.add_mutually_exclusive_group()
     terminal.add_argument(
         "-v",
@@ -40,4 +41,5 @@ def add_verbosity(p: argparse.ArgumentParser) -> None:
         const=-1,
         help="warnings and errors only",
     )
-    p.add_argument("--log", type=Path, default=None, metavar="FILE", help="log everything here")
+    if log_file:
+        p.add_argument("--log", type=Path, default=None, metavar="FILE", help="log everything here")

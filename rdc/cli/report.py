@@ -7,6 +7,7 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from rdc.cli import entry_point, run
+from rdc.cli._common import add_verbosity
 from rdc.errors import RdcError
 from rdc.layout import Layout
 from rdc.logs import setup_logging
@@ -44,13 +45,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="a synthetic scene's truth (DIR/truth of python -m rdc.cli.synthetic): "
         "score the dataset",
     )  # fmt: skip
-    parser.add_argument(
-        "-v",
-        "--verbose",
-        action="count",
-        default=0,
-        help="progress by default, -v details, -vv everything",
-    )
+    add_verbosity(parser, log_file=False)
     return parser
 
 

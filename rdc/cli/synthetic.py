@@ -9,6 +9,7 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from rdc.cli import entry_point, run
+from rdc.cli._common import add_verbosity
 from rdc.logs import setup_logging
 from rdc.option_rules import CheckedParser, Number, Rule
 from rdc.synthetic.capture import CAPTURES, Capture
@@ -95,14 +96,7 @@ def build_parser() -> argparse.ArgumentParser:
         "nominal lens value is",
     )
     add_capture_options(parser)
-    parser.add_argument(
-        "-v",
-        "--verbose",
-        action="count",
-        default=0,
-        help="progress by default, -v details, -vv everything",
-    )
-    parser.add_argument("--log", type=Path, default=None, help="also log everything to this file")
+    add_verbosity(parser)
     return parser
 
 

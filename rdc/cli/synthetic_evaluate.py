@@ -11,6 +11,7 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from rdc.cli import entry_point, run
+from rdc.cli._common import add_verbosity
 from rdc.logs import setup_logging
 
 
@@ -28,13 +29,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="converted dataset folder (holding <WxH>/<stem>/)",
     )
     parser.add_argument("--output", type=Path, default=None, help="also write the JSON here")
-    parser.add_argument(
-        "-v",
-        "--verbose",
-        action="count",
-        default=0,
-        help="progress by default, -v details, -vv everything",
-    )
+    add_verbosity(parser)
     return parser
 
 
@@ -42,7 +37,7 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: Sequence[str] | None = None) -> int:
     """Print the metrics as one JSON object."""
     args = build_parser().parse_args(argv)
-    setup_logging(args.verbose)
+    setup_logging(args.verbose, args.log)
     from rdc.synthetic.evaluate import evaluate
 
     text = json.dumps(evaluate(args.truth, args.dataset), indent=2)
