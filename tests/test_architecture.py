@@ -326,17 +326,6 @@ STAGE_ORDER = ("rdc.report", "rdc.dataset", "rdc.gt", "rdc.lidar", "rdc.sfm", "r
 FORMATS = "rdc.formats"
 """The files the stages hand each other, below every stage."""
 
-UPWARD = {
-    ("rdc.lidar.step", "rdc.gt.ground_truth"): "step 8's --inspect_dataset renders the "
-    "ground truth's inspection images with the gt's settings",
-    ("rdc.lidar.step", "rdc.gt.inspection"): "step 8's --inspect_dataset: the gt's renderer",
-    ("rdc.media.new_pictures", "rdc.sfm.backend"): "picture_localization.py's step 1 "
-    "extracts the new pictures' features inside its database transaction",
-    ("rdc.media.new_pictures", "rdc.sfm.thorough"): "the same: the backend of --colmap",
-}
-"""The imports that go up the order: each an algorithm of the stage above used by the stage
-below, which could go down only with that algorithm (docs/architecture.md)."""
-
 
 def _floor(module: str) -> int | None:
     """The position of `module`'s stage package in `STAGE_ORDER` (0 on top), None outside."""
@@ -358,10 +347,14 @@ def upward_imports() -> set[tuple[str, str]]:
 def test_the_stage_packages_stand_in_one_downward_order() -> None:
     """The media, the sfm, the lidar, the gt, the dataset and the report import each other
     downwards only (`STAGE_ORDER`): what two stages share is a file, in `rdc.formats`, or an
-    algorithm of the lower one. The few imports that go up are listed, each with why."""
+    algorithm of the lower one. None goes up: a step whose work uses two stages has its
+    adapter on the higher one (step 8's in `rdc.gt.step`, for its inspection images)."""
     assert set(STAGE_ORDER) <= set(modules())
-    assert upward_imports() == set(UPWARD)
+    assert upward_imports() == set()
     assert ("rdc.gt.occluders", "rdc.lidar.normals") not in upward_imports()  # downwards
+    assert not any(_within(m, "rdc.gt") for m in closure("rdc.lidar.step"))
+    assert not any(_within(m, "rdc.sfm") for m in closure("rdc.media.new_pictures"))
+    assert "rdc.gt.inspection" in closure("rdc.gt.step")  # step 8's inspection, lazily
 
 
 def test_the_formats_import_no_stage() -> None:

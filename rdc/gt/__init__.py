@@ -14,7 +14,8 @@ library code that runs on a CPU (the meshes' and the `.vis` files' formats are i
   substep (`transfer_visibility`: the original's `CreateVisFile`); `depth`: step 10's,
   every video's ground truth; `new_pictures`: that of `picture_localization.py`'s new
   pictures;
-- `step`: the steps' adapters, 9 (`run_occlusion_mesh`), 10 (`run_ground_truth`) and
+- `step`: the steps' adapters, 8 (`run_lidar_registration`, `rdc.lidar.registration` and
+  its inspection), 9 (`run_occlusion_mesh`), 10 (`run_ground_truth`) and
   `picture_localization.py`'s 3 and 4 (`run_new_pictures_occlusion_mesh`,
   `run_new_pictures_ground_truth`).
 """

@@ -3,6 +3,10 @@
 Each takes the step's `Context` and calls the library with the workspace's paths and the
 step's options:
 
+- step 8, `run_lidar_registration`: the reconstruction registered onto the lidar,
+  `matrix_thorough.txt` and `aligned.mlp` (`rdc.lidar.registration`), here and not in
+  `rdc.lidar.step` because its `--inspect_dataset` renders the ground truth's inspection
+  images (`rdc.gt.inspection`);
 - step 9, `run_occlusion_mesh`: the lidar's normals and visibility, the occlusion mesh and
   the splats (`rdc.gt.occluders.occlusion_mesh`, its substeps there);
 - step 10, `run_ground_truth`: depth and occlusion depth of every video (and with
@@ -23,6 +27,7 @@ from rdc.gt.depth import ground_truth
 from rdc.gt.ground_truth import ground_truth_settings
 from rdc.gt.new_pictures import new_pictures_ground_truth
 from rdc.gt.occluders import occluders, occlusion_mesh
+from rdc.lidar.registration import register_reconstruction
 from rdc.sfm.densify import densify, mvs_settings
 
 if TYPE_CHECKING:
@@ -31,10 +36,23 @@ if TYPE_CHECKING:
         OcclusionStepOptions,
         PicturesGroundTruthStepOptions,
         RebuildStepOptions,
+        RegistrationStepOptions,
     )
     from rdc.steps import Context
 
 logger = logging.getLogger(__name__)
+
+
+def run_lidar_registration(ctx: Context[RegistrationStepOptions]) -> list[Path]:
+    """Step 8 (`rdc.lidar.registration`); with `--inspect_dataset`, its inspection images."""
+    opts, layout = ctx.options, ctx.layout
+    outputs = register_reconstruction(layout.workspace, opts)
+    if opts.inspect_dataset:
+        from rdc.gt.inspection import inspect_registration
+
+        settings = ground_truth_settings(opts.max_occlusion_depth, opts.eth3d_splat_radius)
+        inspect_registration(layout, settings)
+    return outputs
 
 
 def run_occlusion_mesh(ctx: Context[OcclusionStepOptions]) -> list[Path]:

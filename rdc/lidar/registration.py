@@ -20,7 +20,7 @@ The registration reports its residual and inlier fraction and fails loudly when
 they are implausible. With `--inspect_dataset`, the thorough model's frames are
 drawn with the registered lidar (`rdc.gt.inspection`, `Workspace/inspection/1_registration`).
 
-The step's function is `rdc.lidar.step.run_lidar_registration`.
+The step's function is `rdc.gt.step.run_lidar_registration`.
 """
 
 from __future__ import annotations

@@ -5,10 +5,12 @@ step's options:
 
 - step 1, `run_lidar_preparation`: `Input/Lidar` -> `Workspace/Lidar` PLY files, centroid,
   `lidar.mlp` (`rdc.lidar.prepare`);
-- step 8, `run_lidar_registration`: the reconstruction registered onto the lidar,
-  `matrix_thorough.txt` and `aligned.mlp` (`rdc.lidar.registration`);
 - step 8 of `main_pipeline_no_lidar.py`, `run_reconstruction_cloud`: the reconstruction's
   own cloud, cleaned, in place of the lidar (`rdc.lidar.from_reconstruction`).
+
+Step 8 of `main_pipeline.py`, the registration onto the lidar, is `rdc.gt.step`'s
+`run_lidar_registration`: its `--inspect_dataset` renders the ground truth's inspection
+images, which this floor does not know (the work itself is `rdc.lidar.registration`'s).
 """
 
 from __future__ import annotations
@@ -23,13 +25,11 @@ from rdc.lidar.from_reconstruction import (
 )
 from rdc.lidar.pcl_util import CLOUD_SOR, check_programs
 from rdc.lidar.prepare import find_lidar_inputs, prepare_lidar
-from rdc.lidar.registration import register_reconstruction
 
 if TYPE_CHECKING:
     from rdc.step_options import (
         LidarStepOptions,
         ReconstructionCloudStepOptions,
-        RegistrationStepOptions,
     )
     from rdc.steps import Context
 
@@ -60,19 +60,6 @@ def run_lidar_preparation(context: Context[LidarStepOptions]) -> list[Path]:
         *prepared.converted.ply_paths,
         *prepared.cleaned,
     ]
-
-
-def run_lidar_registration(ctx: Context[RegistrationStepOptions]) -> list[Path]:
-    """Step 8 (`rdc.lidar.registration`); with `--inspect_dataset`, its inspection images."""
-    opts, layout = ctx.options, ctx.layout
-    outputs = register_reconstruction(layout.workspace, opts)
-    if opts.inspect_dataset:
-        from rdc.gt.ground_truth import ground_truth_settings
-        from rdc.gt.inspection import inspect_registration
-
-        settings = ground_truth_settings(opts.max_occlusion_depth, opts.eth3d_splat_radius)
-        inspect_registration(layout, settings)
-    return outputs
 
 
 def run_reconstruction_cloud(ctx: Context[ReconstructionCloudStepOptions]) -> list[Path]:

@@ -14,6 +14,7 @@
 - `extraction`: frames to `<stem>_<frame:05d>.jpg` with PyAV (or ffmpeg).
 - `sky`: sky masks (classical detector; `sky_network`: the torch network).
 - `videos`: `videos_to_colmap`, the whole of step 3; `pictures.prepare_pictures`, step 2;
-  `new_pictures`, `picture_localization.py`'s step 1; `step`: their adapters
-  `run_pictures` (2), `run_videos` (3) and `run_new_pictures`.
+  `new_pictures`, `picture_localization.py`'s step 1 (its adapter, which extracts the
+  features too, is `rdc.sfm.step.run_new_pictures`); `step`: the adapters `run_pictures`
+  (2) and `run_videos` (3).
 """

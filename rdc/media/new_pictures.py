@@ -26,6 +26,7 @@ import logging
 import os
 import shutil
 import tempfile
+from collections.abc import Callable
 from contextlib import ExitStack
 from pathlib import Path, PurePosixPath
 
@@ -53,11 +54,14 @@ from rdc.media.pictures import (
 from rdc.media.sky import generate_sky_masks
 from rdc.options import default_of
 from rdc.pipelines.tables import step_named
-from rdc.sfm.backend import ExtractionOptions
-from rdc.sfm.thorough import backend_for
 from rdc.step_options import NewPicturesStepOptions
 
 logger = logging.getLogger(__name__)
+
+FeatureExtractor = Callable[[Path, Path, list[str]], None]
+"""Extracts the features of images (their names relative to an image folder, the second
+argument) into a COLMAP database (the first): the photogrammetry's backend, which the
+caller (`rdc.sfm.step.run_new_pictures`) chooses."""
 
 
 def workspace_system(workspace: Workspace) -> str:
@@ -142,10 +146,14 @@ def _cameras(
 
 
 def add_new_pictures(
-    workspace: Workspace, source: Path, options: NewPicturesStepOptions
+    workspace: Workspace,
+    source: Path,
+    options: NewPicturesStepOptions,
+    extract_features: FeatureExtractor,
 ) -> list[Path]:
     """Step 1 of `picture_localization.py` (module docstring): the new pictures of `source`
-    (`Input/Pictures`) into `workspace`; the paths written."""
+    (`Input/Pictures`) into `workspace`, their features extracted into the staged database
+    by `extract_features`; the paths written."""
     known = existing_images(workspace.thorough_db)
     names = picture_names(source, pic_ext=options.pic_ext, raw_ext=options.raw_ext)
     new = [name for name in names if name not in known]
@@ -201,16 +209,7 @@ def add_new_pictures(
         write_rows(database, new_cameras, rows)
         staged = [staging / p.name for p in pictures]
         generate_sky_masks(staged, staging, workspace.masks, overwrite=True)
-        backend_for(options.colmap).extract_features(
-            database,
-            staging,
-            [p.name for p in pictures],
-            ExtractionOptions(
-                camera_model=options.generic_model,
-                mask_root=workspace.masks,
-                more_features=options.more_sift_features,
-            ),
-        )
+        extract_features(database, staging, [p.name for p in pictures])
 
         georef = stack.enter_context(atomic_path(workspace.georef_txt))
         earlier = workspace.georef_txt.read_text() if workspace.georef_txt.is_file() else ""

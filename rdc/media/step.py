@@ -6,9 +6,11 @@ paths and the step's options:
 - step 2, `run_pictures`: the pictures into the image root and a new database, their GPS,
   sky masks (`rdc.media.pictures.prepare_pictures`);
 - step 3, `run_videos`: the videos' frames and metadata, those for the thorough scan
-  selected (`rdc.media.videos.videos_to_colmap`);
-- `picture_localization.py`'s step 1, `run_new_pictures`: the input's new pictures into
-  the finished workspace (`rdc.media.new_pictures.add_new_pictures`).
+  selected (`rdc.media.videos.videos_to_colmap`).
+
+`picture_localization.py`'s step 1, the new pictures' preparation
+(`rdc.media.new_pictures.add_new_pictures`), is `rdc.sfm.step`'s `run_new_pictures`: it
+extracts their features with the photogrammetry's backend, which this floor does not know.
 """
 
 from __future__ import annotations
@@ -17,10 +19,9 @@ import dataclasses
 from pathlib import Path
 
 from rdc.media.centroid import workspace_centroid
-from rdc.media.new_pictures import add_new_pictures
 from rdc.media.pictures import prepare_pictures
 from rdc.media.videos import videos_to_colmap
-from rdc.step_options import NewPicturesStepOptions, PicturesStepOptions, VideosStepOptions
+from rdc.step_options import PicturesStepOptions, VideosStepOptions
 from rdc.steps import Context
 
 
@@ -52,8 +53,3 @@ def run_videos(ctx: Context[VideosStepOptions]) -> list[Path]:
         mask_root=workspace.masks,
     )
     return result.outputs
-
-
-def run_new_pictures(ctx: Context[NewPicturesStepOptions]) -> list[Path]:
-    """`picture_localization.py`'s step 1 (`rdc.media.new_pictures`)."""
-    return add_new_pictures(ctx.layout.workspace, ctx.layout.input.pictures, ctx.options)

@@ -8,7 +8,7 @@ registration already computed gives their depth. Its own steps (the `pictures` p
 `Workspace/.rdc/picture_localization/` (so `--show_steps`, `--skip_step`, `--begin_step`
 and `--resume_work` work as in the main pipeline):
 
-1. new pictures preparation (`rdc/media/step.py:run_new_pictures`,
+1. new pictures preparation (`rdc/sfm/step.py:run_new_pictures`,
    `rdc.media.new_pictures`): the pictures of `Input/Pictures` not yet in the workspace,
    into the image root and the database, with their features;
 2. their registration in the georeferenced model

@@ -12,7 +12,10 @@ step's options:
 - step 7, `run_densification`: the reconstruction's cloud that places the lidar
   (`rdc.sfm.densify.densify`); `main_pipeline_no_lidar.py`'s step 7,
   `run_no_lidar_densification`: the same cloud, which will be the ground truth;
-- `picture_localization.py`'s step 2, `run_new_pictures_registration`: the new pictures
+- `picture_localization.py`'s step 1, `run_new_pictures`: the input's new pictures into
+  the finished workspace (`rdc.media.new_pictures.add_new_pictures`), their features
+  extracted by `--colmap`'s backend;
+- its step 2, `run_new_pictures_registration`: the new pictures
   registered in the georeferenced model (`rdc.sfm.new_pictures.register_new_pictures`).
 """
 
@@ -21,6 +24,8 @@ from __future__ import annotations
 from pathlib import Path
 from typing import TYPE_CHECKING
 
+from rdc.media.new_pictures import add_new_pictures
+from rdc.sfm.backend import ExtractionOptions
 from rdc.sfm.densify import densify, mvs_settings
 from rdc.sfm.localization import localize_videos
 from rdc.sfm.new_pictures import read_new_pictures, register_new_pictures
@@ -32,6 +37,7 @@ if TYPE_CHECKING:
         GeoregistrationStepOptions,
         LocalizationStepOptions,
         NewPicturesRegistrationStepOptions,
+        NewPicturesStepOptions,
         ThoroughStepOptions,
     )
     from rdc.steps import Context
@@ -72,6 +78,23 @@ def _densify(ctx: Context[DensificationStepOptions], *, ground_truth: bool) -> l
         method=options.dense_method,
         mvs=mvs_settings(options, ground_truth=ground_truth),
     )
+
+
+def run_new_pictures(ctx: Context[NewPicturesStepOptions]) -> list[Path]:
+    """`picture_localization.py`'s step 1 (`rdc.media.new_pictures`), the features by
+    `--colmap`'s backend (pycolmap without it) with `--generic_model`'s cameras."""
+    options, workspace = ctx.options, ctx.layout.workspace
+    extraction = ExtractionOptions(
+        camera_model=options.generic_model,
+        mask_root=workspace.masks,
+        more_features=options.more_sift_features,
+    )
+    backend = backend_for(options.colmap)
+
+    def extract(database: Path, image_root: Path, names: list[str]) -> None:
+        backend.extract_features(database, image_root, names, extraction)
+
+    return add_new_pictures(workspace, ctx.layout.input.pictures, options, extract)
 
 
 def run_new_pictures_registration(

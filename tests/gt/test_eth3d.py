@@ -42,10 +42,9 @@ from rdc.gt.eth3d import (
     write_text_state,
 )
 from rdc.gt.ground_truth import frame_jobs
-from rdc.gt.step import run_ground_truth, run_occlusion_mesh
+from rdc.gt.step import run_ground_truth, run_lidar_registration, run_occlusion_mesh
 from rdc.layout import Layout
 from rdc.lidar.eth3d import Eth3d, find_program, icp_scan_aligner_args
-from rdc.lidar.step import run_lidar_registration
 from rdc.options import NormalsMethod, PipelineOptions, RegistrationMethod
 from rdc.pipelines import PIPELINE_STEPS, step_context
 from rdc.steps import StepRunner

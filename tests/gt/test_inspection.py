@@ -25,9 +25,8 @@ from rdc.gt.inspection import (
     sample_evenly,
     subsample_points,
 )
-from rdc.gt.step import run_ground_truth, run_occlusion_mesh
+from rdc.gt.step import run_ground_truth, run_lidar_registration, run_occlusion_mesh
 from rdc.layout import Layout
-from rdc.lidar.step import run_lidar_registration
 from rdc.options import NormalsMethod, PipelineOptions, RegistrationMethod
 from rdc.pipelines import step_context
 from tests.gt.demo_scene import DemoScene, make_scene, render_truth

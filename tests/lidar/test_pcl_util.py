@@ -26,6 +26,7 @@ from rdc.formats.meshlab import read_transform
 from rdc.formats.vis import Visibility, read_vis, write_vis
 from rdc.gt.occluders import transfer_visibility
 from rdc.gt.occlusion_mesh import write_oriented_points
+from rdc.gt.step import run_lidar_registration
 from rdc.lidar.filtering import remove_statistical_outliers, statistical_outliers, voxel_means
 from rdc.lidar.icp import IcpOptions, estimate_spacing, icp
 from rdc.lidar.las2ply import las_to_ply
@@ -40,7 +41,6 @@ from rdc.lidar.pcl_util import (
     create_vis_file,
     find_program,
 )
-from rdc.lidar.step import run_lidar_registration
 from rdc.options import PipelineOptions
 from rdc.pipelines import step_context
 from rdc.steps import Context

@@ -13,9 +13,9 @@ from rdc.errors import RdcError
 from rdc.formats.cloud import PointCloud
 from rdc.formats.cloud_io import write_ply
 from rdc.formats.meshlab import create_project, read_project
+from rdc.gt.step import run_lidar_registration
 from rdc.layout import Layout
 from rdc.lidar.registration import check_similarity
-from rdc.lidar.step import run_lidar_registration
 from rdc.options import PipelineOptions, RegistrationMethod
 from rdc.steps import Context
 from tests.lidar.lidar_scene import perturbation, textured_scene

@@ -14,9 +14,10 @@ from rdc.formats.centroid import write_centroid
 from rdc.formats.database import existing_images
 from rdc.layout import Layout
 from rdc.media import new_pictures
-from rdc.media.step import run_new_pictures, run_pictures
+from rdc.media.step import run_pictures
 from rdc.options import PipelineOptions
 from rdc.pipelines import PICTURE_LOCALIZATION_STEPS, PIPELINE_STEPS, step_context, step_named
+from rdc.sfm.step import run_new_pictures
 from rdc.steps import Context, Marker, StepRunner
 from tests.media.helpers import write_jpeg
 
