@@ -19,6 +19,7 @@ import pycolmap
 
 from rdc.errors import RdcError
 from rdc.formats.colmap_model import copy_image
+from rdc.sfm.backend import RANDOM_SEED
 
 logger = logging.getLogger(__name__)
 
@@ -55,6 +56,7 @@ def georegister(
         return None
     ransac = pycolmap.RANSACOptions()
     ransac.max_error = max_error
+    ransac.random_seed = RANDOM_SEED
     locations = np.stack([references[n] for n in names])
     sim3 = pycolmap.align_reconstruction_to_locations(
         rec, names, locations, min_common_images, ransac

@@ -25,6 +25,15 @@ from rdc.formats.colmap_model import write_model
 
 logger = logging.getLogger(__name__)
 
+RANDOM_SEED = 0
+"""The seed of COLMAP's random choices through pycolmap: every RANSAC (a pair's geometric
+verification, the registrations, the alignments to GPS) and the mapper's and the
+triangulator's. With it the same input gives the same models, however the threads share
+the pairs; COLMAP's default (-1) draws a seed from the clock, and on the tiny scene's
+3019 pairs two runs of the verification differed in 386 pairs' inliers (2 matches each on
+average), which made two runs of the pipeline differ by up to a fifth in depth error
+(docs/robustness.md, "Reproducible runs"). A COLMAP executable (`--colmap`) draws its own."""
+
 
 @dataclass(frozen=True, kw_only=True)
 class ExtractionOptions:

@@ -27,6 +27,7 @@ from rdc.formats.database import position_uncertainty, sqlite_connection
 from rdc.fsutil import atomic_path
 from rdc.sfm.backend import (
     FAST_GLOBAL_GROWTH,
+    RANDOM_SEED,
     BundleOptions,
     ExhaustivePairing,
     ExtractionOptions,
@@ -84,6 +85,7 @@ def verification_options(options: MatchingOptions) -> pycolmap.TwoViewGeometryOp
     verification = pycolmap.TwoViewGeometryOptions()
     verification.min_num_inliers = options.min_num_inliers
     verification.ransac.min_num_trials = MIN_RANSAC_TRIALS
+    verification.ransac.random_seed = RANDOM_SEED
     return verification
 
 
@@ -339,6 +341,7 @@ class PycolmapBackend:
         pipeline.multiple_models = options.multiple_models
         pipeline.min_num_matches = options.min_num_matches
         pipeline.num_threads = options.num_threads
+        pipeline.random_seed = RANDOM_SEED
         pipeline.fix_existing_frames = options.fix_existing_images
         pipeline.constant_cameras = set(options.constant_camera_ids)
         if options.image_names:
@@ -399,7 +402,9 @@ class PycolmapBackend:
         mapper = pycolmap.IncrementalMapper(cache)
         mapper_options = pycolmap.IncrementalMapperOptions()
         mapper_options.fix_existing_frames = True  # the model's own images never move
+        mapper_options.random_seed = RANDOM_SEED
         triangulation = pycolmap.IncrementalTriangulatorOptions()
+        triangulation.random_seed = RANDOM_SEED
         adjustment = _registration_adjustment()
         wanted = list(dict.fromkeys(image_names))
         with native_output_to_log():

@@ -24,6 +24,8 @@ from typing import Any
 import numpy as np
 import pycolmap
 
+from rdc.sfm.backend import RANDOM_SEED
+
 logger = logging.getLogger(__name__)
 
 GPS_NOISE_M = 2.0
@@ -102,6 +104,7 @@ def model_quality(
         limit = gate.inlier_sigmas * gps_noise_m
         ransac = pycolmap.RANSACOptions()
         ransac.max_error = limit
+        ransac.random_seed = RANDOM_SEED
         estimate = pycolmap.estimate_sim3d_robust(centres, gps, ransac)
         if estimate is not None:
             # pycolmap 4.2 returns a dict (its stubs say a Sim3d)
