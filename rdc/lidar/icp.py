@@ -100,6 +100,16 @@ class IcpOptions:
             a wall, a surface seen by one scan only. None keeps every pair.
         rotation_tolerance_rad, translation_tolerance_m, scale_tolerance:
             a level stops when an update is smaller than all three.
+        level_tolerance: a level also stops once an update moves the source's points
+            by less than this share of the level's voxel (the translation at their
+            centre, plus the rotation's and the scale's change times their RMS distance
+            from it), or once it brings them back within that distance of where one of
+            the last `CYCLE` iterations had them: pairs switching partners back and forth
+            keep the updates going in a cycle (of a few micrometres at the small demo's
+            finest level, of millimetres at a coarse one), and a coarse level's finer
+            updates are the next level's to make. 0 keeps the absolute tolerances only,
+            which the finest level seldom met (the small demo's two scans: 68 iterations
+            in all instead of 151; `python benchmarks/icp_convergence.py`).
         seed: for the random draw of source points.
     """
 
@@ -115,6 +125,7 @@ class IcpOptions:
     rotation_tolerance_rad: float = 1e-7
     translation_tolerance_m: float = 1e-6
     scale_tolerance: float = 1e-7
+    level_tolerance: float = 1e-4
     seed: int = 0
 
 
@@ -267,6 +278,28 @@ def _update(
     return delta, step
 
 
+CYCLE = 8
+"""The iterations a level remembers to find a cycle (`IcpOptions.level_tolerance`): the
+small demo's finest level cycled every 6, the tests' coarsest level every 2."""
+
+
+def _spread(points: np.ndarray) -> tuple[np.ndarray, float]:
+    """The points' centre and their RMS distance from it."""
+    centre = points.mean(axis=0)
+    return centre, float(np.sqrt(((points - centre) ** 2).sum(axis=1).mean()))
+
+
+def _displacement(delta: np.ndarray, centre: np.ndarray, radius: float) -> float:
+    """How far the similarity `delta` (4 x 4) moves points spread `radius` (RMS) about
+    `centre`, typically: its translation at the centre, plus its rotation angle and its
+    scale change (log) times the radius."""
+    scale = similarity_scale(delta)
+    rotation = delta[:3, :3] / scale
+    angle = float(np.arccos(np.clip((np.trace(rotation) - 1.0) / 2.0, -1.0, 1.0)))
+    shift = float(np.linalg.norm(delta[:3, :3] @ centre + delta[:3, 3] - centre))
+    return shift + (angle + abs(float(np.log(scale)))) * radius
+
+
 def _min_cosine(options: IcpOptions) -> float:
     if options.max_normal_angle_deg is None:
         return -1.0
@@ -316,6 +349,8 @@ def icp(
             logger.debug("ICP level %g m skipped: too few points", voxel)
             continue
         max_distance = options.max_distance_factor * voxel
+        settled = options.level_tolerance * voxel
+        recent: list[np.ndarray] = []
         iterations = 0
         for iterations in range(1, options.max_iterations + 1):  # noqa: B007
             moved, residuals, normals = _pairs(level, transform, max_distance, _min_cosine(options))
@@ -331,8 +366,13 @@ def icp(
                 and np.linalg.norm(step[3:6]) < options.translation_tolerance_m
                 and (not options.with_scale or abs(step[6]) < options.scale_tolerance)
             )
-            if small:
+            centre, radius = _spread(moved)
+            if small or _displacement(delta, centre, radius) < settled:
                 break
+            inverse = np.linalg.inv(transform)
+            if any(_displacement(t @ inverse, centre, radius) < settled for t in recent):
+                break  # back where an earlier iteration was: a cycle
+            recent = [*recent[-(CYCLE - 1) :], transform]
         pairs, rms, inlier_fraction = _level_statistics(level, transform, max_distance, options)
         levels.append(IcpLevel(voxel, iterations, pairs, rms, inlier_fraction))
         logger.debug(

@@ -28,6 +28,7 @@ from __future__ import annotations
 import logging
 import sys
 from collections.abc import Callable
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -130,10 +131,14 @@ tried only while no start gives a plausible registration."""
 
 
 def rdc_registration(
-    reconstruction: Path, lidar_mlp: Path, sor: tuple[float, float]
+    reconstruction: Path,
+    lidar_mlp: Path,
+    sor: tuple[float, float],
+    icp_options: IcpOptions | None = None,
 ) -> Callable[[np.ndarray], IcpResult]:
     """rdc's own registration from a start: `reconstruction` (a PLY) cleaned by `sor`, then
-    robust point-to-plane ICP with scale onto the lidar clouds of `lidar_mlp`."""
+    robust point-to-plane ICP with scale onto the lidar clouds of `lidar_mlp` (`icp_options`,
+    the defaults by default, with the scale on and every pair's normals accepted)."""
     k, std = sor
     cloud = read_ply(reconstruction)
     sample = cloud.select(sample_rows(len(cloud), MAX_REGISTRATION_POINTS))
@@ -147,7 +152,7 @@ def rdc_registration(
     )
     lidar = load_project_cloud(lidar_mlp).xyz.astype(np.float64)
     source = cleaned.xyz.astype(np.float64)
-    options = IcpOptions(with_scale=True, max_normal_angle_deg=None)
+    options = replace(icp_options or IcpOptions(), with_scale=True, max_normal_angle_deg=None)
     return lambda start: icp(source, lidar, initial=start, options=options)
 
 

@@ -69,6 +69,31 @@ def test_sim3_recovers_scale(two_scans: tuple[np.ndarray, np.ndarray]) -> None:
     assert np.abs(apply_transform(residual, b) - b).max() < 0.01
 
 
+def test_a_level_stops_once_its_updates_are_a_ten_thousandth_of_its_voxel(
+    two_scans: tuple[np.ndarray, np.ndarray],
+) -> None:
+    """The stopping rule (`level_tolerance`) ends each level where its updates no longer
+    move the points by a ten-thousandth of its voxel: far fewer iterations than the
+    absolute tolerances alone, and an answer micrometres from theirs."""
+    a, b = two_scans
+    centre = b.mean(axis=0)
+    moved_from_true = perturbation(1.0, (0.3, 0.2, 1.0), (0.3, -0.2, 0.1), centre)
+    source = apply_transform(moved_from_true, b)
+    relative = icp(source, a, options=IcpOptions(with_scale=True))
+    absolute = icp(source, a, options=IcpOptions(with_scale=True, level_tolerance=0.0))
+    iterations = [level.iterations for level in relative.levels]
+    before = [level.iterations for level in absolute.levels]
+    print(f"iterations per level: {iterations} against {before}")
+    assert sum(iterations) < 0.8 * sum(before)
+    assert all(n <= m for n, m in zip(iterations, before, strict=True))
+    corners = np.array([b.min(axis=0), b.max(axis=0)])
+    moved = apply_transform(relative.target_from_source, corners)
+    assert np.abs(moved - apply_transform(absolute.target_from_source, corners)).max() < 1e-4
+    assert abs(relative.scale - absolute.scale) < 1e-5
+    angle, shift = _errors(relative.target_from_source @ moved_from_true, centre)
+    assert angle < 0.05 and shift < 0.005
+
+
 def _project_of_scans(folder: Path, scans: list[np.ndarray]) -> Path:
     paths = []
     for i, scan in enumerate(scans):
