@@ -40,9 +40,12 @@ Outputs (`docs/formats.md`, "Converted dataset"), in `dataset_folder`:
 - `interpolated.txt`, `not_registered.txt`: image paths as in the metadata
   (relative to the image root), one a line.
 - `metadata.csv`: one row per frame: `image_path` (as in the input metadata),
-  `frame`, `registered`, `interpolated`, `fx`, `fy`, `cx`, `cy` (downscaled pixels;
-  nan for a frame not localized when the video has several cameras),
-  `pose00` ... `pose23` (the poses.txt line).
+  `frame`, `time` (microseconds, as in the input metadata; empty without one),
+  `registered`, `interpolated`, `camera_id` (the final model's), `camera_model`, `width`,
+  `height`, `fx`, `fy`, `cx`, `cy` (the dataset's downscaled images, pixels; empty for a
+  frame not localized when the video has several cameras), `pose00` ... `pose23` (the
+  poses.txt line). The original's columns `time`, `width`, `height`, `camera_model` and
+  `camera_id` mean the same.
 
 Visualization (`rdc.dataset.visualization`): one 4-panel picture per frame, encoded
 as one H.264 mp4 (`options.video`) or written as `<frame>.png` files in a folder.
@@ -88,8 +91,13 @@ POSE_COLUMNS = [f"pose{r}{c}" for r in range(3) for c in range(4)]
 METADATA_COLUMNS = [
     "image_path",
     "frame",
+    "time",
     "registered",
     "interpolated",
+    "camera_id",
+    "camera_model",
+    "width",
+    "height",
     "fx",
     "fy",
     "cx",
@@ -144,6 +152,8 @@ class ConversionResult:
 class _Frame:
     image_path: str
     frame: int
+    time_us: float
+    """The input metadata's `time`; nan without one."""
     output_name: str
     model_image: ModelImage | None
     interpolated: bool
@@ -215,6 +225,7 @@ def _frames(
         metadata = read_frame_table(sources.metadata_path)
         paths = metadata["image_path"].tolist()
         numbers = [int(f) for f in metadata["frame"]]
+        times = [float(t) for t in metadata["time"]]
         fps = frames_per_second(metadata["time"].to_numpy())
         unknown = [name for name in model if name not in set(paths)]
         if len(unknown) == len(model):
@@ -235,17 +246,19 @@ def _frames(
     else:
         paths = sorted(model)
         numbers = list(range(1, len(paths) + 1))
+        times = [float("nan")] * len(paths)
     names = frame_names(paths)
     by_file_name = {PurePosixPath(p).name for p in interpolated if "/" not in p}
     frames = [
         _Frame(
             image_path=path,
             frame=number,
+            time_us=time,
             output_name=name,
             model_image=model.get(path),
             interpolated=path in interpolated or PurePosixPath(path).name in by_file_name,
         )
-        for path, number, name in zip(paths, numbers, names, strict=True)
+        for path, number, time, name in zip(paths, numbers, times, names, strict=True)
     ]
     return frames, fps
 
@@ -466,14 +479,38 @@ def _write_texts(
             (folder / f"{frame.output_name}_camera.yaml").write_text(_yaml_text(small))
     interpolated = [f.image_path for f in frames if f.interpolated]
     not_registered = [f.image_path for f in frames if f.model_image is None]
+    single_id = next((f.model_image.camera_id for f in frames if f.model_image), None)
+    cameras = [
+        small_cameras[f.model_image.camera]
+        if f.model_image is not None
+        else small_cameras[single_camera]
+        if single_camera is not None
+        else None
+        for f in frames
+    ]
+    camera_ids = [
+        f.model_image.camera_id
+        if f.model_image is not None
+        else single_id
+        if single_camera is not None
+        else None
+        for f in frames
+    ]
     (folder / "interpolated.txt").write_text("".join(f"{p}\n" for p in interpolated))
     (folder / "not_registered.txt").write_text("".join(f"{p}\n" for p in not_registered))
     table = pd.DataFrame(
         {
             "image_path": [f.image_path for f in frames],
             "frame": [f.frame for f in frames],
+            "time": pd.array(
+                [None if np.isnan(f.time_us) else round(f.time_us) for f in frames], "Int64"
+            ),
             "registered": [f.model_image is not None for f in frames],
             "interpolated": [f.interpolated for f in frames],
+            "camera_id": pd.array(camera_ids, "Int64"),
+            "camera_model": [c.model if c is not None else None for c in cameras],
+            "width": pd.array([c.width if c is not None else None for c in cameras], "Int64"),
+            "height": pd.array([c.height if c is not None else None for c in cameras], "Int64"),
             "fx": intrinsics[:, 0],
             "fy": intrinsics[:, 1],
             "cx": intrinsics[:, 2],

@@ -113,6 +113,8 @@ class ModelImage:
     name: str
     """Image name, relative to the image root."""
     camera: CameraInfo
+    camera_id: int
+    """The camera's id in the model."""
     cam_from_world: FloatArray
     """3x4 `[R | t]`, world (reconstruction) to COLMAP camera, reconstruction units."""
 
@@ -155,6 +157,7 @@ def read_final_model(path: Path) -> dict[str, ModelImage]:
         images[image.name] = ModelImage(
             name=image.name,
             camera=cameras[image.camera_id],
+            camera_id=int(image.camera_id),
             cam_from_world=np.asarray(image.cam_from_world().matrix(), dtype=np.float64),
         )
     return images

@@ -68,6 +68,7 @@ def write_video_dataset(
     camera = video.camera.scaled(downscale)
     poses = first_cam_from_cam(video.cam_from_world_r, video.cam_from_world_t)
     fx, fy, cx, cy = camera.params
+    fps = float(video.info.get("fps", 30))
     frames_rgb = _decoded_frames(video_path) if video_path is not None else None
     with atomic_path(folder) as tmp:
         tmp.mkdir(parents=True)
@@ -83,10 +84,16 @@ def write_video_dataset(
                 )
                 cv2.imwrite(str(tmp / f"{name}.jpg"), cv2.cvtColor(image, cv2.COLOR_RGB2BGR))
             pose = poses[k].ravel()
-            row = [f"{name}.jpg", str(frame), "1", "0", *(repr(float(v)) for v in (fx, fy, cx, cy))]
+            time_us = round((frame - 1) * 1e6 / fps)
+            row = [f"{name}.jpg", str(frame), str(time_us), "1", "0", "1", camera.model]
+            row += [str(camera.width), str(camera.height)]
+            row += [repr(float(v)) for v in (fx, fy, cx, cy)]
             rows.append(",".join(row + [repr(float(v)) for v in pose]))
         pose_columns = [f"pose{i}{j}" for i in range(3) for j in range(4)]
-        header = ["image_path", "frame", "registered", "interpolated", "fx", "fy", "cx", "cy"]
+        header = [
+            "image_path", "frame", "time", "registered", "interpolated", "camera_id",
+            "camera_model", "width", "height", "fx", "fy", "cx", "cy",
+        ]  # fmt: skip
         (tmp / "metadata.csv").write_text(
             ",".join(header + pose_columns) + "\n" + "\n".join(rows) + "\n"
         )

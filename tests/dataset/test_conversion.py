@@ -133,13 +133,19 @@ def test_poses_are_metric_and_relative_to_the_first_frame(converted: TinyScene) 
         else:
             np.testing.assert_allclose(row.reshape(3, 4), expected_pose(frame)[:3], atol=1e-9)
     metadata = pd.read_csv(converted.video_dataset / "metadata.csv")
-    assert list(metadata.columns[:8]) == [
-        "image_path", "frame", "registered", "interpolated", "fx", "fy", "cx", "cy"
+    assert list(metadata.columns[:13]) == [
+        "image_path", "frame", "time", "registered", "interpolated", "camera_id",
+        "camera_model", "width", "height", "fx", "fy", "cx", "cy",
     ]  # fmt: skip
-    assert list(metadata.columns[8:]) == [f"pose{r}{c}" for r in range(3) for c in range(4)]
+    assert list(metadata.columns[13:]) == [f"pose{r}{c}" for r in range(3) for c in range(4)]
     assert metadata["registered"].tolist() == [f != NOT_REGISTERED for f in range(1, 11)]
+    # the original's columns: the input's time, the downscaled images' size and camera
+    assert metadata["time"].tolist() == [round((f - 1) * 1e6 / 30) for f in range(1, 11)]
+    assert set(metadata["width"]) == {WIDTH // 2} and set(metadata["height"]) == {HEIGHT // 2}
+    assert metadata["camera_model"].nunique() == 1 and metadata["camera_id"].nunique() == 1
+    assert metadata.loc[NOT_REGISTERED - 1, "width"] == WIDTH // 2  # one camera: known
     assert metadata["interpolated"].tolist() == [f == INTERPOLATED for f in range(1, 11)]
-    np.testing.assert_allclose(metadata.iloc[:, 8:].to_numpy(), poses, equal_nan=True)
+    np.testing.assert_allclose(metadata.iloc[:, 13:].to_numpy(), poses, equal_nan=True)
     np.testing.assert_allclose(metadata["fx"], 15.0)
 
 

@@ -68,6 +68,17 @@ def test_the_truth_itself_scores_perfect(tiny_scene: Path, perfect_dataset: Path
     assert result["overall"]["frames_in_truth"] == 180
 
 
+def test_the_dataset_from_the_truth_has_the_conversions_columns(perfect_dataset: Path) -> None:
+    import pandas as pd
+
+    from rdc.dataset.convert import METADATA_COLUMNS
+
+    table = pd.read_csv(perfect_dataset / "320x240" / "flight_01" / "metadata.csv")
+    assert list(table.columns) == METADATA_COLUMNS
+    assert table["time"].tolist()[:3] == [0, 33333, 66667]  # 30 fps
+    assert set(table["width"]) == {320} and set(table["camera_model"]) == {"PINHOLE"}
+
+
 def test_cli_prints_one_json_object(tiny_scene: Path, perfect_dataset: Path) -> None:
     status, stdout, stderr = run_module(
         "rdc.cli.synthetic_evaluate", "--truth", tiny_scene / "truth", "--dataset", perfect_dataset
