@@ -43,6 +43,7 @@ from tqdm import tqdm
 
 from evaluation_toolkit.dataset import EvaluationError, gt_path, read_fpv, read_list
 from evaluation_toolkit.metrics import AVERAGINGS, METRICS, MetricAccumulator, pixel_quantities
+from evaluation_toolkit.samples import write_samples
 
 logger = logging.getLogger(__name__)
 
@@ -333,6 +334,14 @@ def build_parser() -> argparse.ArgumentParser:
         help="boolean H x W array: False discards the pixel in every frame",
     )
     p.add_argument("--no_plots", action="store_true", help="only write the results tables")
+    p.add_argument(
+        "--output_samples",
+        type=int,
+        default=0,
+        metavar="N",
+        help="N evaluation frames drawn at random: image, ground truth and every estimate "
+        "colored alike, in OUTPUT_DIR/samples",
+    )
     return p
 
 
@@ -347,6 +356,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             )
         if len(set(names)) != len(names):
             raise EvaluationError(f"--algorithm_names must be distinct: {names}")
+        if args.output_samples < 0:
+            raise EvaluationError(f"--output_samples must be >= 0, not {args.output_samples}")
         test_files = read_list(args.evaluation_list_path)
         if not test_files:
             raise EvaluationError(f"{args.evaluation_list_path}: empty evaluation list")
@@ -369,6 +380,14 @@ def main(argv: Sequence[str] | None = None) -> int:
             options,
         )
         write_results(result, args.output_dir, plots=not args.no_plots)
+        write_samples(
+            args.dataset_root,
+            dict(zip(names, args.est_depth, strict=True)),
+            test_files,
+            args.output_samples,
+            args.max_depth,
+            args.output_dir,
+        )
     except EvaluationError as error:
         print(f"error: {error}", file=sys.stderr)
         return 2

@@ -5,11 +5,22 @@
   log error against depth, median with the 25-75 % band, per depth bin;
 - `error_vs_fpv_distance.png` (with a flight path vector list): the same against the
   distance (pixels) to the flight path vector, up to 1000 px;
-- `error_map_<algorithm>.png`: mean absolute error and mean log error at each pixel.
+- `error_map_<algorithm>.png`: mean absolute error and mean log error at each pixel;
+- `difference_distributions.png`: distribution of the difference (estimate - ground
+  truth, metres) and of the log difference, over every pixel, one line per estimate (the
+  original's global histograms);
+- `difference_per_gt_depth_<algorithm>.png`: the same in `GT_BINS` bins of ground-truth
+  depth of equal width (the original's GT-wise histograms): where the errors grow with
+  depth, the lines widen; where log errors are alike at every depth, the lower lines
+  coincide.
+
+The distributions are drawn from the evaluation's samples of each frame's pixels
+(`EvaluationOptions.plot_samples_per_image`), the metrics from every pixel.
 """
 
 from __future__ import annotations
 
+import itertools
 import re
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -24,6 +35,9 @@ if TYPE_CHECKING:
 
 FloatArray = NDArray[np.float64]
 N_BINS = 30
+GT_BINS = 4
+"""Ground-truth depth bins of the GT-wise difference distributions (the original's 4)."""
+DIFFERENCE_BINS = 100
 MAX_FPV_DISTANCE_PX = 1000.0
 
 
@@ -157,7 +171,64 @@ def plot_all(result: EvaluationResult, output_dir: Path) -> list[Path]:
         written.append(output_dir / f"error_map_{_safe(algorithm.name)}.png")
         fig.savefig(written[-1], dpi=100)
         plt.close(fig)
+    written += _difference_plots(plt, result, samples, output_dir)
     return written
+
+
+def _difference_plots(
+    plt: Any,
+    result: EvaluationResult,
+    samples: list[tuple[FloatArray, FloatArray, FloatArray]],
+    output_dir: Path,
+) -> list[Path]:
+    """`difference_distributions.png` and each `difference_per_gt_depth_<algorithm>.png`."""
+    written: list[Path] = []
+    fig, axes = plt.subplots(2, 1, figsize=(8, 6))
+    for algorithm, (g, e, _) in zip(result.algorithms, samples, strict=True):
+        if g.size:
+            _histogram_line(axes[0], e - g, algorithm.name)
+            _histogram_line(axes[1], np.log(e) - np.log(g), algorithm.name)
+    axes[0].set_xlabel("estimate - ground truth (m)")
+    axes[1].set_xlabel("log(estimate) - log(ground truth)")
+    axes[0].set_title("difference distribution, every pixel")
+    for ax in axes:
+        ax.legend()
+    fig.tight_layout()
+    written.append(output_dir / "difference_distributions.png")
+    fig.savefig(written[-1], dpi=100)
+    plt.close(fig)
+
+    gts = np.concatenate([g for g, _, _ in samples])
+    if gts.size == 0:
+        return written
+    edges = np.linspace(gts.min(), gts.max(), GT_BINS + 1)
+    for algorithm, (g, e, _) in zip(result.algorithms, samples, strict=True):
+        fig, axes = plt.subplots(2, 1, figsize=(8, 6))
+        for low, high in itertools.pairwise(edges):
+            inside = (g >= low) & (g <= high)
+            if inside.any():
+                label = f"ground truth {low:.1f}-{high:.1f} m"
+                _histogram_line(axes[0], e[inside] - g[inside], label)
+                _histogram_line(axes[1], np.log(e[inside]) - np.log(g[inside]), label)
+        axes[0].set_xlabel("estimate - ground truth (m)")
+        axes[1].set_xlabel("log(estimate) - log(ground truth)")
+        axes[0].set_title(f"{algorithm.name}: difference distribution per ground-truth depth")
+        for ax in axes:
+            ax.legend()
+        fig.tight_layout()
+        written.append(output_dir / f"difference_per_gt_depth_{_safe(algorithm.name)}.png")
+        fig.savefig(written[-1], dpi=100)
+        plt.close(fig)
+    return written
+
+
+def _histogram_line(ax: Axes, values: FloatArray, label: str) -> None:
+    """The distribution of `values` (share of them per bin) as a line (over 1e-6 at least:
+    values all but equal still get their bins)."""
+    low, high = float(values.min()), float(values.max())
+    middle, half = 0.5 * (low + high), max(0.5 * (high - low), 5e-7)
+    counts, edges = np.histogram(values, bins=DIFFERENCE_BINS, range=(middle - half, middle + half))
+    ax.plot(0.5 * (edges[1:] + edges[:-1]), counts / max(counts.sum(), 1), label=label)
 
 
 def _grid_shape(result: EvaluationResult, size: int) -> tuple[int, int]:

@@ -67,3 +67,53 @@ def test_results_html_without_plots(tmp_path: Path) -> None:
     assert [p.name for p in written] == ["results.csv", "results.md", "results.html"]
     page = written[-1].read_text()
     assert "<img" not in page and "<h2>e</h2>" in page
+
+
+def test_difference_distributions_global_and_per_ground_truth_depth(tmp_path: Path) -> None:
+    """The original's global and GT-wise histograms of estimate - ground truth."""
+    out = _evaluation(tmp_path)
+    images = re.findall(r'<img src="([^"]+)"', (out / "results.html").read_text())
+    assert "difference_distributions.png" in images
+    per_depth = sorted(p.name for p in out.glob("difference_per_gt_depth_*.png"))
+    assert per_depth == [
+        "difference_per_gt_depth_high_10_.png",
+        "difference_per_gt_depth_perfect.png",
+    ]
+
+
+def test_output_samples_color_the_ground_truth_and_each_estimate_alike(tmp_path: Path) -> None:
+    from evaluation_toolkit.evaluation import main
+    from evaluation_toolkit.samples import colorize
+    from PIL import Image
+
+    out = _evaluation(tmp_path)
+    (tmp_path / "scene" / "f1.jpg").write_bytes(b"an image")
+    args = [
+        "--dataset_root", str(tmp_path), "--est_depth", str(tmp_path / "perfect.npz"),
+        str(tmp_path / "high.npz"), "--algorithm_names", "perfect", "high",
+        "--eval", str(tmp_path / "list.txt"), "--output_dir", str(out), "--output_samples", "5",
+    ]  # fmt: skip
+    (tmp_path / "list.txt").write_text("scene/f1.jpg\nscene/f2.jpg\n")
+    assert main(args) == 0
+    samples = out / "samples"
+    names = sorted(p.name for p in samples.iterdir())
+    assert names == [
+        "f1.jpg",
+        "f1_GT.png",
+        "f1_high.png",
+        "f1_perfect.png",
+        "f2_GT.png",
+        "f2_high.png",
+        "f2_perfect.png",
+    ]  # fmt: skip  (5 asked, 2 frames; f2 has no image)
+    gt = np.asarray(Image.open(samples / "f1_GT.png"))
+    perfect = np.asarray(Image.open(samples / "f1_perfect.png"))
+    assert (gt[0] == 0).all()  # no ground truth (inf): black
+    np.testing.assert_array_equal(gt[1:], perfect[1:])  # the same depth, the same color
+    high = np.asarray(Image.open(samples / "f1_high.png"))
+    np.testing.assert_array_equal(high[1:], perfect[1:])  # past the farthest truth: saturated
+    near, middle, far, unknown = colorize(np.array([[0.0, 5.0, 10.0, np.nan]]), 10.0)[0]
+    assert near[0] == 255 and near[2] == 0  # near is red
+    assert far[2] > far[1] and len({tuple(near), tuple(middle), tuple(far)}) == 3
+    assert (unknown == 0).all()
+    assert main([*args[:-1], "-1"]) == 2  # a negative count is refused
