@@ -38,10 +38,12 @@ from rdc.option_rules import (
     ExistingFile,
     ExistingFolder,
     Needs,
+    Number,
     Program,
     Rule,
     SchedulerAddress,
     count,
+    fraction,
     non_negative,
     output_file,
     output_folder,
@@ -450,6 +452,43 @@ class PipelineOptions:
         type=FocalGate,
         choices=list(FocalGate),
     )
+    min_registered_share: float = _opt(
+        0.8,
+        PHOTOGRAMMETRY,
+        "Step 4's quality gate: the share of the thorough images its model must register "
+        "(remedies are tried first: other initial pairs, --multiple_models). The original "
+        "takes whatever the mapper registers: 0 accepts a partial model that passes the "
+        "other figures.",
+        type=float,
+    )
+    min_gps_inlier_share: float = _opt(
+        0.8,
+        PHOTOGRAMMETRY,
+        "Steps 4 and 6's quality gate: the share of a model's GPS-tagged images (a video's "
+        "frames in step 6) that must lie within 3 sigma of the GPS noise of their position "
+        "once the model is put on them by a similarity; fewer is a folded or bent model.",
+        type=float,
+    )
+    max_gps_scale_ratio: float = _opt(
+        1.25,
+        PHOTOGRAMMETRY,
+        "Steps 4 and 6's quality gate: a model mapped with the GPS priors must fit them "
+        "within this scale (between 1 / ratio and ratio); farther, it left its priors.",
+        type=float,
+    )
+    max_reprojection_error: float = _opt(
+        2.0,
+        PHOTOGRAMMETRY,
+        "Steps 4 and 6's quality gate: a model's mean reprojection error, pixels.",
+        type=float,
+    )
+    min_localized_share: float = _opt(
+        0.5,
+        PHOTOGRAMMETRY,
+        "Step 6's quality gate: the share of a video's frames that must be localized (not "
+        "interpolated) for it to get ground truth; a video below is left out with a warning.",
+        type=float,
+    )
     video_sift_extractor: SiftExtractor = _opt(
         SiftExtractor.OPENCV,
         PHOTOGRAMMETRY,
@@ -705,6 +744,11 @@ RULES: dict[str, Rule] = {
     # Photogrammetry
     "max_num_matches": count(1),
     "max_focal_change": positive(),
+    "min_registered_share": fraction(),
+    "min_gps_inlier_share": fraction(),
+    "max_gps_scale_ratio": Number(minimum=1.0),
+    "max_reprojection_error": positive(),
+    "min_localized_share": fraction(),
     "vocab_tree": ExistingFile(),
     "stereo_min_depth": Both(positive(), Below("stereo_max_depth", "--stereo_max_depth")),
     "stereo_max_depth": Both(positive(), Above("stereo_min_depth", "--stereo_min_depth")),

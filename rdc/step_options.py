@@ -166,6 +166,10 @@ class ThoroughStepOptions(SfmStepOptions):
     guided_matching: bool
     max_focal_change: float
     focal_gate: FocalGate
+    min_registered_share: float
+    min_gps_inlier_share: float
+    max_gps_scale_ratio: float
+    max_reprojection_error: float
 
 
 @dataclass(frozen=True, kw_only=True, slots=True)
@@ -188,6 +192,10 @@ class LocalizationStepOptions(SfmStepOptions):
     filter_models: bool
     triangulate: bool
     save_space: bool
+    min_gps_inlier_share: float
+    max_gps_scale_ratio: float
+    max_reprojection_error: float
+    min_localized_share: float
     ffmpeg: Path | None
     workers: int | None = unrecorded()
     """As `ClusterStepOptions` (slots allow one base with fields)."""

@@ -93,7 +93,10 @@ OUR_DEFAULTS = {"nw": None, "colmap": None, "eth3d": None, "ffmpeg": None, "pcl_
                 "dense_min_consistent": 2, "dense_max_depth_error": 0.01,
                 "dense_max_reproj_error": 2.0, "workers": None, "scheduler": None,
                 "max_focal_change": 0.15, "focal_gate": "stop",
-                "refine_new_focal_lengths": False, "downscale": 4}  # fmt: skip
+                "refine_new_focal_lengths": False, "downscale": 4,
+                "min_registered_share": 0.8, "min_gps_inlier_share": 0.8,
+                "max_gps_scale_ratio": 1.25, "max_reprojection_error": 2.0,
+                "min_localized_share": 0.5}  # fmt: skip
 
 
 # The original's defaults that rdc changed, by measurement (docs/scripts.md, "Differences from
@@ -270,6 +273,9 @@ def test_every_numeric_and_path_option_has_a_rule(script: str) -> None:
         (["--normals_neighbours", "2"], "option --normals_neighbours: must be >= 3, got 2"),
         (["--mesh_resolution", "nan"], "option --mesh_resolution: must be a finite number > 0"),
         (["--orientation_weight", "-1"], "option --orientation_weight: must be >= 0, got -1"),
+        (["--min_registered_share", "1.5"],
+         "option --min_registered_share: must be >= 0 and <= 1, got 1.5"),
+        (["--max_gps_scale_ratio", "0.9"], "option --max_gps_scale_ratio: must be >= 1, got 0.9"),
         (["--stereo_min_depth", "5", "--stereo_max_depth", "2"],
          "option --stereo_min_depth: must be < --stereo_max_depth (2), got 5"),
         (["--stereo_max_depth", "0.05"],
@@ -347,9 +353,12 @@ def _is_dataclass(node: ast.ClassDef) -> bool:
 
 
 def _declares_default(value: ast.expr | None) -> bool:
-    """Whether a field's right-hand side gives it a default (`field(...)`, `unrecorded()`
-    without `default`/`default_factory` give none)."""
+    """Whether a field's right-hand side gives it a default of its own (`field(...)`,
+    `unrecorded()` without `default`/`default_factory` give none; `default_of("name")`
+    takes the option's, from `rdc.options`)."""
     if value is None:
+        return False
+    if isinstance(value, ast.Call) and getattr(value.func, "id", "") == "default_of":
         return False
     if isinstance(value, ast.Call) and getattr(value.func, "id", "") in ("field", "unrecorded"):
         has_default = {k.arg for k in value.keywords} & {"default", "default_factory"}

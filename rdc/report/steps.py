@@ -14,9 +14,11 @@ from pathlib import Path
 
 from rdc.layout import RunState
 from rdc.markers import Marker, StepReport, recorded_pipeline
+from rdc.options import FIELDS, default_of
 from rdc.pipelines.tables import MAIN, NO_LIDAR, PIPELINES, Pipeline, Step, pipeline_of
 from rdc.report.context import ReportContext
 from rdc.report.html import Markup, join, missing, paragraph, table, tag
+from rdc.step_options import jsonable
 
 
 def main_steps(ctx: ReportContext) -> tuple[str, Sequence[Step]]:
@@ -138,15 +140,28 @@ def options_table(ctx: ReportContext, folders: Sequence[Path]) -> Markup:
     if not values:
         return missing("No step marker: no step has finished yet.")
     rows = [
-        [f"--{name}", value, ", ".join(steps)]
+        [f"--{name}", value, _default_if_moved(name, value), ", ".join(steps)]
         for name, by_value in sorted(values.items())
         for value, steps in by_value.items()
     ]
+    moved = [row[0] for row in rows if row[2]]
+    if moved:
+        ctx.at_a_glance("options", f"moved from their defaults: {', '.join(moved)}")
     return join(
         [
             paragraph(
-                "The options each finished step recorded in its marker (Workspace/.rdc/steps):"
+                "The options each finished step recorded in its marker (Workspace/.rdc/steps), "
+                "with the default of those the run moved:"
             ),
-            table(["option", "value", "steps"], rows),
+            table(["option", "value", "default (where moved)", "steps"], rows),
         ]
     )
+
+
+def _default_if_moved(name: str, shown: str) -> str:
+    """The default of option `name` as the markers write it, where `shown` is not it; ""
+    for a default value or an option the pipelines do not know."""
+    if name not in FIELDS:
+        return ""
+    default = jsonable(default_of(name))
+    return "" if json.loads(shown) == default else json.dumps(default)  # 10 == 10.0

@@ -77,7 +77,7 @@ from rdc.media.add_frames import add_frames_to_database
 from rdc.media.extraction import extract_frames
 from rdc.media.metadata import read_video_metadata
 from rdc.media.sky import generate_sky_masks
-from rdc.options import SiftExtractor, VideoMatching
+from rdc.options import SiftExtractor, VideoMatching, default_of
 from rdc.sfm.align import merge_models
 from rdc.sfm.backend import (
     BundleOptions,
@@ -94,7 +94,7 @@ from rdc.sfm.look_ahead import FeaturesAhead, LookAhead
 from rdc.sfm.pairs import database_priors, write_pairs
 from rdc.sfm.profile import ProfiledBackend, SfmProfile
 from rdc.sfm.pycolmap_backend import PycolmapBackend
-from rdc.sfm.quality import Gate, model_quality, problems
+from rdc.sfm.quality import Gate, gate_of, model_quality, problems
 from rdc.sfm.thorough import (
     backend_for,
     frame_orientations,
@@ -539,30 +539,31 @@ class LocalizedVideo:
     metadata: pd.DataFrame
 
 
-MIN_LOCALIZED_SHARE = 0.5
-"""Share of a video's frames that must be localized (not interpolated) for its dataset."""
-
-
 def _posed(rec: pycolmap.Reconstruction) -> set[str]:
     """The names of the images of `rec` that have a pose."""
     return {image.name for image in rec.images.values() if image.has_pose}
 
 
-def localization_problems(localized: LocalizedVideo) -> list[str]:
-    """Step 6's gate for one video: enough frames localized, and their camera centres
-    where the video's GPS says, at its scale (the model is georeferenced already; the
-    similarity absorbs the video's GPS bias)."""
+def localization_problems(
+    localized: LocalizedVideo, options: LocalizationStepOptions | None = None
+) -> list[str]:
+    """Step 6's gate for one video: enough frames localized (`--min_localized_share`), and
+    their camera centres where the video's GPS says, at its scale (the model is
+    georeferenced already; the similarity absorbs the video's GPS bias), by the thresholds
+    of `options` (the defaults without)."""
+    least = options.min_localized_share if options else default_of("min_localized_share")
     share = localized.localized / max(1, localized.frames)
-    if share < MIN_LOCALIZED_SHARE:
+    if share < least:
         return [
             f"only {localized.localized} of {localized.frames} frames localized "
-            f"({100 * share:.0f} % < {100 * MIN_LOCALIZED_SHARE:.0f} %)"
+            f"({100 * share:.0f} % < {100 * least:.0f} %; --min_localized_share moves the bound)"
         ]
     positions = video_positions(localized.metadata)
     names = [im.name for im in localized.final.images.values()]
     quality = model_quality(localized.video.folder.stem, localized.final, names, positions)
     # every image of the final model is registered: the share was judged above
-    return problems(quality, Gate(min_registered_share=0.0), metric=True)
+    gate = gate_of(options, min_registered_share=0.0) if options else Gate(min_registered_share=0)
+    return problems(quality, gate, metric=True)
 
 
 def video_positions(metadata: pd.DataFrame) -> dict[str, np.ndarray]:
@@ -616,7 +617,7 @@ def localize_video_unit(unit: VideoUnit) -> VideoUnitResult:
     localized: LocalizedVideo | None = None
     try:
         localized = localizer.localize(unit.video)
-        found = localization_problems(localized)
+        found = localization_problems(localized, unit.options)
     except RdcError as error:
         found = [str(error)]
     if found or localized is None:

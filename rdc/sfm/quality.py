@@ -24,6 +24,7 @@ from typing import Any
 import numpy as np
 import pycolmap
 
+from rdc.options import default_of
 from rdc.sfm.backend import RANDOM_SEED
 
 logger = logging.getLogger(__name__)
@@ -35,16 +36,34 @@ vertical twice as much). The synthetic scenes add 1 m and a per-video bias of ab
 
 @dataclass(frozen=True)
 class Gate:
-    """Thresholds of a quality gate (see the module docstring)."""
+    """Thresholds of a quality gate (see the module docstring); the options of the same
+    names move them (`gate_of`)."""
 
-    min_registered_share: float = 0.8
-    min_gps_inlier_share: float = 0.8
+    min_registered_share: float = default_of("min_registered_share")
+    min_gps_inlier_share: float = default_of("min_gps_inlier_share")
     inlier_sigmas: float = 3.0
-    max_scale_ratio: float = 1.25
+    max_scale_ratio: float = default_of("max_gps_scale_ratio")
     """A GPS-constrained model's scale must be within [1 / ratio, ratio]."""
-    max_reprojection_px: float = 2.0
+    max_reprojection_px: float = default_of("max_reprojection_error")
     min_gps_images: int = 4
     """With fewer GPS positions among the registered images, the GPS figures are not judged."""
+
+
+def gate_of(options: Any, **fixed: float) -> Gate:
+    """The gate that the options `--min_registered_share`, `--min_gps_inlier_share`,
+    `--max_gps_scale_ratio` and `--max_reprojection_error` of `options` (a step's view:
+    those it has) set; `fixed` overrides (a `Gate` field by name)."""
+    moved = {
+        field: getattr(options, option)
+        for field, option in (
+            ("min_registered_share", "min_registered_share"),
+            ("min_gps_inlier_share", "min_gps_inlier_share"),
+            ("max_scale_ratio", "max_gps_scale_ratio"),
+            ("max_reprojection_px", "max_reprojection_error"),
+        )
+        if hasattr(options, option)
+    }
+    return Gate(**{**moved, **fixed})
 
 
 @dataclass(frozen=True)

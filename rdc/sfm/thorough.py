@@ -54,7 +54,7 @@ from rdc.sfm.initial_pair import picture_pairs_by_inliers
 from rdc.sfm.pairs import database_priors, prior_pairs, sequence_pairs, write_pairs
 from rdc.sfm.profile import ProfiledBackend
 from rdc.sfm.pycolmap_backend import PycolmapBackend
-from rdc.sfm.quality import GPS_NOISE_M, Gate, ModelQuality, model_quality, problems
+from rdc.sfm.quality import GPS_NOISE_M, Gate, ModelQuality, gate_of, model_quality, problems
 from rdc.sfm.video_cameras import (
     CameraChange,
     calibrated_cameras,
@@ -240,7 +240,7 @@ def thorough_photogrammetry(workspace: Workspace, options: ThoroughStepOptions) 
             _pairing(workspace, options, backend, names, Path(scratch) / "pairs.txt"),
             matching,
         )
-    mapping = ThoroughMapping(workspace, options, backend, names)
+    mapping = ThoroughMapping(workspace, options, backend, names, gate_of(options))
     with atomic_path(workspace.thorough) as tmp:
         best = mapping.run(tmp, matching)
         changes = record_video_cameras(workspace, backend, best, options)

@@ -311,3 +311,28 @@ def test_a_mapping_only_video_is_not_missing(run: SmallRun) -> None:
     summary = text.split("Missing or not done:", 1)[1].split("</ul>", 1)[0]
     assert "64x48/m" not in summary and "64x48/v" in summary  # v: no ground truth yet
     assert "used for mapping only (Videos/no_groundtruth)" in text
+
+
+def test_the_options_moved_from_their_defaults_are_said(tmp_path: Path) -> None:
+    """The options table gives the default of each option a run moved, and the page's
+    first table names them (a gate moved, `--min_registered_share 0.5`, shows)."""
+    from rdc.layout import Layout
+    from rdc.markers import Marker
+    from rdc.report.steps import options_table
+
+    layout = Layout.from_folders(tmp_path / "in", tmp_path / "ws", tmp_path / "raw", tmp_path / "c")
+    steps = layout.workspace.state / "steps"
+    steps.mkdir(parents=True)
+    recorded = {"SOR": [10, 6], "min_registered_share": 0.5, "lowfps": 1}
+    marker = Marker(
+        step=4, key="thorough_photogrammetry", options=recorded, inputs="", upstream="",
+        outputs=[], started=1.7e9, duration_s=1.0,
+    )  # fmt: skip
+    (steps / "04_thorough_photogrammetry.json").write_text(marker.dumps())
+    ctx = ReportContext(layout, tmp_path / "out")
+    html = str(options_table(ctx, [layout.workspace.state]))
+    row = html[html.index("--min_registered_share") :].split("</tr>")[0]
+    assert "0.5" in row and "0.8" in row  # its value and the default it was moved from
+    sor = html[html.index("--SOR") :].split("</tr>")[0]
+    assert "10.0" not in sor  # at its default (10, 6): no default shown
+    assert ("options", "moved from their defaults: --min_registered_share") in ctx.glance

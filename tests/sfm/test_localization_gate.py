@@ -9,7 +9,9 @@ import pandas as pd
 import pycolmap
 
 from rdc.layout import VideoFolder
+from rdc.options import PipelineOptions
 from rdc.sfm.localization import LocalizedVideo, VideoToLocalize, localization_problems
+from rdc.step_options import LocalizationStepOptions
 
 
 def _video(gps_shift: dict[int, np.ndarray], localized: int = 20) -> LocalizedVideo:
@@ -34,7 +36,11 @@ def test_a_video_where_its_gps_says_passes() -> None:
 
 def test_too_few_frames_localized_fail() -> None:
     found = localization_problems(_video({}, localized=8))
-    assert found == ["only 8 of 20 frames localized (40 % < 50 %)"]
+    assert found == [
+        "only 8 of 20 frames localized (40 % < 50 %; --min_localized_share moves the bound)"
+    ]
+    moved = LocalizationStepOptions.of(PipelineOptions(min_localized_share=0.3))
+    assert localization_problems(_video({}, localized=8), moved) == []
 
 
 def test_cameras_far_from_the_video_s_gps_fail() -> None:
@@ -42,3 +48,5 @@ def test_cameras_far_from_the_video_s_gps_fail() -> None:
     shifted = {k: np.array([30.0, -20.0, 10.0]) for k in range(0, 20, 3)}
     found = localization_problems(_video(shifted))
     assert len(found) == 1 and "within 3 sigma of their GPS" in found[0]
+    moved = LocalizationStepOptions.of(PipelineOptions(min_gps_inlier_share=0.6))
+    assert localization_problems(_video(shifted), moved) == []  # 13 of 20 within

@@ -6,7 +6,9 @@ import numpy as np
 import pycolmap
 import pytest
 
-from rdc.sfm.quality import Gate, model_quality, problems
+from rdc.options import PipelineOptions
+from rdc.sfm.quality import Gate, gate_of, model_quality, problems
+from rdc.step_options import LocalizationStepOptions, ThoroughStepOptions
 
 
 def _model() -> pycolmap.Reconstruction:
@@ -62,3 +64,25 @@ def test_images_left_out_and_a_high_reprojection_error_are_named() -> None:
     assert "only 20 of 22 images registered" in found[0] and "left_out_1.jpg" in found[0]
     assert "reprojection error" in found[1]
     assert problems(quality, metric=True) == []  # 91 % registered: the default gate passes
+
+
+def test_the_gates_thresholds_are_options() -> None:
+    """`--min_registered_share`, `--min_gps_inlier_share`, `--max_gps_scale_ratio` and
+    `--max_reprojection_error` move the gates of steps 4 and 6 (their defaults: `Gate()`)."""
+    assert gate_of(ThoroughStepOptions.of(PipelineOptions())) == Gate()
+    moved = PipelineOptions(
+        min_registered_share=0.3, min_gps_inlier_share=0.5, max_gps_scale_ratio=2.0,
+        max_reprojection_error=4.0,
+    )  # fmt: skip
+    gate = gate_of(ThoroughStepOptions.of(moved))
+    assert (gate.min_registered_share, gate.min_gps_inlier_share) == (0.3, 0.5)
+    assert (gate.max_scale_ratio, gate.max_reprojection_px) == (2.0, 4.0)
+    # step 6 judges every video's model, whose images are all registered
+    video = gate_of(LocalizationStepOptions.of(moved), min_registered_share=0.0)
+    assert video.min_registered_share == 0.0 and video.max_reprojection_px == 4.0
+
+    rec = _model()
+    names = [im.name for im in rec.images.values()] + [f"left_out_{i}.jpg" for i in range(10)]
+    quality = model_quality("m", rec, names, {}, gps_noise_m=2.0)  # 20 of 30 registered
+    assert "only 20 of 30 images registered" in problems(quality, Gate(), metric=True)[0]
+    assert problems(quality, gate, metric=True) == []  # a partial model, accepted
