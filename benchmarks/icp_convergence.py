@@ -26,18 +26,16 @@ import argparse
 import itertools
 import json
 import tempfile
-import time
 from pathlib import Path
 from typing import Any
 
 import numpy as np
-from _common import median
+from _common import median_s
 
 from rdc.formats.cloud_io import read_ply
 from rdc.formats.meshlab import read_project
-from rdc.frames import similarity_scale
-from rdc.lidar.align_scans import align_scans
-from rdc.lidar.icp import IcpOptions, IcpResult
+from rdc.lidar.align_scans import ScanAlignment, align_scans
+from rdc.lidar.icp import IcpOptions, IcpResult, apply_transform
 from rdc.lidar.registration import rdc_registration
 from rdc.options import default_of
 
@@ -49,14 +47,15 @@ def _corners(points: np.ndarray) -> np.ndarray:
     return np.array(list(itertools.product(*zip(low, high, strict=True))), dtype=np.float64)
 
 
-def _moved(transform: np.ndarray, corners: np.ndarray) -> np.ndarray:
-    return corners @ transform[:3, :3].T + transform[:3, 3]
+def _apart(transforms: dict[str, np.ndarray], corners: np.ndarray) -> float:
+    """The largest distance between where the two modes' transforms put `corners`."""
+    a, b = (apply_transform(transforms[mode], corners) for mode in MODES)
+    return float(np.linalg.norm(a - b, axis=1).max())
 
 
-def _summary(result: IcpResult, seconds: list[float]) -> dict[str, Any]:
+def _summary(result: IcpResult, timing: dict[str, Any]) -> dict[str, Any]:
     return {
-        "s": median(seconds, 2),
-        "runs_s": [round(s, 2) for s in seconds],
+        **timing,
         "iterations": sum(level.iterations for level in result.levels),
         "iterations_per_level": [level.iterations for level in result.levels],
         "scale": result.scale,
@@ -64,52 +63,45 @@ def _summary(result: IcpResult, seconds: list[float]) -> dict[str, Any]:
     }
 
 
-def _align(unaligned: Path, out: Path, options: IcpOptions) -> tuple[IcpResult, np.ndarray]:
-    """Step 1's alignment of the scans: the last scan's ICP and its placement."""
-    last = align_scans(unaligned, out, options=options)[-1]
-    assert last.icp is not None
-    return last.icp, last.project_from_mesh
-
-
 def scans(workspace: Path, repeats: int) -> dict[str, Any]:
+    """Step 1's alignment of the last scan onto those before it, in both modes."""
     unaligned = workspace / "lidar_unaligned.mlp"
-    project = read_project(unaligned)
-    corners = _corners(read_ply(project.meshes[-1].path).xyz.astype(np.float64))
+    corners = _corners(read_ply(read_project(unaligned).meshes[-1].path).xyz.astype(np.float64))
     out: dict[str, Any] = {}
-    placed = {}
+    last: dict[str, ScanAlignment] = {}
     with tempfile.TemporaryDirectory() as tmp:
         for mode, options in MODES.items():
-            seconds = []
-            for _ in range(repeats):
-                started = time.perf_counter()
-                result, placed[mode] = _align(unaligned, Path(tmp) / f"{mode}.mlp", options)
-                seconds.append(time.perf_counter() - started)
-            out[mode] = _summary(result, seconds)
-    a, b = (_moved(placed[m], corners) for m in MODES)
-    out["largest_difference_m"] = float(np.linalg.norm(a - b, axis=1).max())
+
+            def align(_: int, mode: str = mode, options: IcpOptions = options) -> None:
+                last[mode] = align_scans(unaligned, Path(tmp) / f"{mode}.mlp", options=options)[-1]
+
+            timing = median_s(align, repeats)
+            icp = last[mode].icp
+            assert icp is not None
+            out[mode] = _summary(icp, timing)
+    out["largest_difference_m"] = _apart({m: a.project_from_mesh for m, a in last.items()}, corners)
     return out
 
 
 def registration(workspace: Path, repeats: int) -> dict[str, Any]:
+    """Step 8's registration of the dense cloud onto the lidar, in both modes."""
     cloud = workspace / "Thorough" / "georef_dense.ply"
     corners = _corners(read_ply(cloud).xyz.astype(np.float64))
     k, std = default_of("SOR")
     out: dict[str, Any] = {}
-    results = {}
+    results: dict[str, IcpResult] = {}
     for mode, options in MODES.items():
         register = rdc_registration(cloud, workspace / "lidar.mlp", (k, std), options)
-        seconds = []
-        for _ in range(repeats):
-            started = time.perf_counter()
+
+        def run(_: int, mode: str = mode, register: Any = register) -> None:
             results[mode] = register(np.eye(4))
-            seconds.append(time.perf_counter() - started)
-        out[mode] = _summary(results[mode], seconds)
-    a, b = (_moved(results[m].target_from_source, corners) for m in MODES)
-    out["largest_difference_m"] = float(np.linalg.norm(a - b, axis=1).max())
-    out["scale_difference"] = abs(
-        similarity_scale(results["level_tolerance"].target_from_source)
-        - similarity_scale(results["absolute_only"].target_from_source)
+
+        timing = median_s(run, repeats)
+        out[mode] = _summary(results[mode], timing)
+    out["largest_difference_m"] = _apart(
+        {m: r.target_from_source for m, r in results.items()}, corners
     )
+    out["scale_difference"] = abs(results["level_tolerance"].scale - results["absolute_only"].scale)
     return out
 
 
@@ -119,6 +111,14 @@ def main() -> None:
     parser.add_argument("--repeats", type=int, default=1)
     args = parser.parse_args()
     workspace = args.demo / "workspace"
+    for needed in ("lidar_unaligned.mlp", "lidar.mlp", "Thorough/georef_dense.ply"):
+        if not (workspace / needed).is_file():
+            parser.error(
+                f"{workspace / needed}: not found; give --demo a folder made by "
+                "main_pipeline.py --demo DIR (with a lidar of two scans or more)"
+            )
+    if args.repeats < 1:
+        parser.error(f"--repeats must be >= 1, not {args.repeats}")
     report: dict[str, Any] = {
         "demo": str(args.demo),
         "scans": scans(workspace, args.repeats),

@@ -464,7 +464,7 @@ class PipelineOptions:
     min_gps_inlier_share: float = _opt(
         0.8,
         PHOTOGRAMMETRY,
-        "Steps 4 and 6's quality gate: the share of a model's GPS-tagged images (a video's "
+        "Steps 4 to 6's quality gate: the share of a model's GPS-tagged images (a video's "
         "frames in step 6) that must lie within 3 sigma of the GPS noise of their position "
         "once the model is put on them by a similarity; fewer is a folded or bent model.",
         type=float,
@@ -472,14 +472,14 @@ class PipelineOptions:
     max_gps_scale_ratio: float = _opt(
         1.25,
         PHOTOGRAMMETRY,
-        "Steps 4 and 6's quality gate: a model mapped with the GPS priors must fit them "
+        "Steps 4 to 6's quality gate: a model mapped with the GPS priors must fit them "
         "within this scale (between 1 / ratio and ratio); farther, it left its priors.",
         type=float,
     )
     max_reprojection_error: float = _opt(
         2.0,
         PHOTOGRAMMETRY,
-        "Steps 4 and 6's quality gate: a model's mean reprojection error, pixels.",
+        "Steps 4 to 6's quality gate: a model's mean reprojection error, pixels.",
         type=float,
     )
     min_localized_share: float = _opt(

@@ -174,7 +174,12 @@ class ThoroughStepOptions(SfmStepOptions):
 
 @dataclass(frozen=True, kw_only=True, slots=True)
 class GeoregistrationStepOptions(StepOptions):
-    """Step 5, the georegistration: no option (the GPS comes from steps 2 and 3)."""
+    """Step 5, the georegistration (the GPS comes from steps 2 and 3): its gate's
+    thresholds, those of step 4's."""
+
+    min_gps_inlier_share: float
+    max_gps_scale_ratio: float
+    max_reprojection_error: float
 
 
 @dataclass(frozen=True, kw_only=True, slots=True)

@@ -72,8 +72,19 @@ def binned_quantiles(
     return np.array(centres), np.array(values)
 
 
-def _safe(name: str) -> str:
+def safe_name(name: str) -> str:
+    """`name` (an algorithm's) as a part of a file name."""
     return re.sub(r"[^A-Za-z0-9_.-]+", "_", name)
+
+
+def _save(plt: Any, fig: Any, path: Path, legend_axes: Any = ()) -> Path:
+    """Lay `fig` out, with a legend on each of `legend_axes`, write it at `path`, close it."""
+    for ax in legend_axes:
+        ax.legend()
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+    return path
 
 
 def _quantile_plot(result: EvaluationResult, against: str, path: Path, xlabel: str) -> Path:
@@ -96,12 +107,8 @@ def _quantile_plot(result: EvaluationResult, against: str, path: Path, xlabel: s
     axes[1].set_ylabel("absolute log error")
     axes[1].set_xlabel(xlabel)
     for ax in axes:
-        ax.legend()
         ax.grid(alpha=0.3)
-    fig.tight_layout()
-    fig.savefig(path, dpi=100)
-    plt.close(fig)
-    return path
+    return _save(plt, fig, path, axes)
 
 
 def _distribution(ax: Axes, values: FloatArray, bins: FloatArray, label: str) -> None:
@@ -127,12 +134,7 @@ def plot_all(result: EvaluationResult, output_dir: Path) -> list[Path]:
     axes[0].set_title("ground-truth depth distribution")
     axes[1].set_title("estimated depth distribution")
     axes[1].set_xlabel("depth (m)")
-    for ax in axes:
-        ax.legend()
-    fig.tight_layout()
-    written.append(output_dir / "depth_distributions.png")
-    fig.savefig(written[-1], dpi=100)
-    plt.close(fig)
+    written.append(_save(plt, fig, output_dir / "depth_distributions.png", axes))
 
     written.append(
         _quantile_plot(result, "gt", output_dir / "error_vs_gt_depth.png", "ground-truth depth (m)")
@@ -167,10 +169,7 @@ def plot_all(result: EvaluationResult, output_dir: Path) -> list[Path]:
             shown = ax.imshow(values)
             ax.set_title(title)
             fig.colorbar(shown, ax=ax, fraction=0.046, pad=0.04)
-        fig.tight_layout()
-        written.append(output_dir / f"error_map_{_safe(algorithm.name)}.png")
-        fig.savefig(written[-1], dpi=100)
-        plt.close(fig)
+        written.append(_save(plt, fig, output_dir / f"error_map_{safe_name(algorithm.name)}.png"))
     written += _difference_plots(plt, result, samples, output_dir)
     return written
 
@@ -182,44 +181,45 @@ def _difference_plots(
     output_dir: Path,
 ) -> list[Path]:
     """`difference_distributions.png` and each `difference_per_gt_depth_<algorithm>.png`."""
-    written: list[Path] = []
-    fig, axes = plt.subplots(2, 1, figsize=(8, 6))
-    for algorithm, (g, e, _) in zip(result.algorithms, samples, strict=True):
-        if g.size:
-            _histogram_line(axes[0], e - g, algorithm.name)
-            _histogram_line(axes[1], np.log(e) - np.log(g), algorithm.name)
-    axes[0].set_xlabel("estimate - ground truth (m)")
-    axes[1].set_xlabel("log(estimate) - log(ground truth)")
-    axes[0].set_title("difference distribution, every pixel")
-    for ax in axes:
-        ax.legend()
-    fig.tight_layout()
-    written.append(output_dir / "difference_distributions.png")
-    fig.savefig(written[-1], dpi=100)
-    plt.close(fig)
-
+    everywhere = [(a.name, g, e) for a, (g, e, _) in zip(result.algorithms, samples, strict=True)]
+    written = [
+        _difference_figure(
+            plt, "difference distribution, every pixel", everywhere,
+            output_dir / "difference_distributions.png",
+        )
+    ]  # fmt: skip
     gts = np.concatenate([g for g, _, _ in samples])
     if gts.size == 0:
         return written
     edges = np.linspace(gts.min(), gts.max(), GT_BINS + 1)
-    for algorithm, (g, e, _) in zip(result.algorithms, samples, strict=True):
-        fig, axes = plt.subplots(2, 1, figsize=(8, 6))
-        for low, high in itertools.pairwise(edges):
-            inside = (g >= low) & (g <= high)
-            if inside.any():
-                label = f"ground truth {low:.1f}-{high:.1f} m"
-                _histogram_line(axes[0], e[inside] - g[inside], label)
-                _histogram_line(axes[1], np.log(e[inside]) - np.log(g[inside]), label)
-        axes[0].set_xlabel("estimate - ground truth (m)")
-        axes[1].set_xlabel("log(estimate) - log(ground truth)")
-        axes[0].set_title(f"{algorithm.name}: difference distribution per ground-truth depth")
-        for ax in axes:
-            ax.legend()
-        fig.tight_layout()
-        written.append(output_dir / f"difference_per_gt_depth_{_safe(algorithm.name)}.png")
-        fig.savefig(written[-1], dpi=100)
-        plt.close(fig)
+    for name, g, e in everywhere:
+        bins = [((g >= low) & (g <= high), f"ground truth {low:.1f}-{high:.1f} m")
+                for low, high in itertools.pairwise(edges)]  # fmt: skip
+        written.append(
+            _difference_figure(
+                plt,
+                f"{name}: difference distribution per ground-truth depth",
+                [(label, g[inside], e[inside]) for inside, label in bins],
+                output_dir / f"difference_per_gt_depth_{safe_name(name)}.png",
+            )
+        )
     return written
+
+
+def _difference_figure(
+    plt: Any, title: str, lines: list[tuple[str, FloatArray, FloatArray]], path: Path
+) -> Path:
+    """One line per (label, ground truth, estimates) of `lines`: the distribution of the
+    difference above, of the log difference below."""
+    fig, axes = plt.subplots(2, 1, figsize=(8, 6))
+    for label, g, e in lines:
+        if g.size:
+            _histogram_line(axes[0], e - g, label)
+            _histogram_line(axes[1], np.log(e) - np.log(g), label)
+    axes[0].set_xlabel("estimate - ground truth (m)")
+    axes[1].set_xlabel("log(estimate) - log(ground truth)")
+    axes[0].set_title(title)
+    return _save(plt, fig, path, axes)
 
 
 def _histogram_line(ax: Axes, values: FloatArray, label: str) -> None:

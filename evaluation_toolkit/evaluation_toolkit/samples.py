@@ -9,7 +9,6 @@ nearer), black where there is no depth (`inf`, `nan`).
 
 from __future__ import annotations
 
-import re
 import shutil
 from collections.abc import Sequence
 from pathlib import Path, PurePosixPath
@@ -18,6 +17,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from evaluation_toolkit.dataset import gt_path
+from evaluation_toolkit.plots import safe_name
 
 SEED = 1
 """The draw of the sample frames (the original's)."""
@@ -34,10 +34,6 @@ def colorize(depth: NDArray[np.floating], max_depth: float) -> NDArray[np.uint8]
     rgb = colormaps["rainbow_r"](shares, bytes=True)[..., :3]
     rgb[~finite] = 0
     return np.ascontiguousarray(rgb)
-
-
-def _safe(name: str) -> str:
-    return re.sub(r"[^\w.-]+", "_", name)
 
 
 def write_samples(
@@ -71,6 +67,6 @@ def write_samples(
         top = min(float(finite.max()), max_depth) if finite.size else max_depth
         maps = {"GT": gt, **{name: npz[file] for name, npz in loaded.items()}}
         for name, depth in maps.items():
-            written.append(folder / f"{stem}_{_safe(name)}.png")
+            written.append(folder / f"{stem}_{safe_name(name)}.png")
             Image.fromarray(colorize(depth, top)).save(written[-1])
     return written

@@ -479,23 +479,18 @@ def _write_texts(
             (folder / f"{frame.output_name}_camera.yaml").write_text(_yaml_text(small))
     interpolated = [f.image_path for f in frames if f.interpolated]
     not_registered = [f.image_path for f in frames if f.model_image is None]
-    single_id = next((f.model_image.camera_id for f in frames if f.model_image), None)
-    cameras = [
-        small_cameras[f.model_image.camera]
-        if f.model_image is not None
-        else small_cameras[single_camera]
-        if single_camera is not None
-        else None
-        for f in frames
-    ]
-    camera_ids = [
-        f.model_image.camera_id
-        if f.model_image is not None
-        else single_id
-        if single_camera is not None
-        else None
-        for f in frames
-    ]
+    # a frame not localized has the video's camera when it has one only
+    unknown: tuple[CameraInfo | None, int | None] = (None, None)
+    if single_camera is not None:
+        single_id = next(f.model_image.camera_id for f in frames if f.model_image)
+        unknown = (small_cameras[single_camera], single_id)
+    cameras: list[CameraInfo | None] = []
+    camera_ids: list[int | None] = []
+    for frame in frames:
+        image = frame.model_image
+        camera, camera_id = (small_cameras[image.camera], image.camera_id) if image else unknown
+        cameras.append(camera)
+        camera_ids.append(camera_id)
     (folder / "interpolated.txt").write_text("".join(f"{p}\n" for p in interpolated))
     (folder / "not_registered.txt").write_text("".join(f"{p}\n" for p in not_registered))
     table = pd.DataFrame(

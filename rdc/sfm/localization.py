@@ -94,7 +94,7 @@ from rdc.sfm.look_ahead import FeaturesAhead, LookAhead
 from rdc.sfm.pairs import database_priors, write_pairs
 from rdc.sfm.profile import ProfiledBackend, SfmProfile
 from rdc.sfm.pycolmap_backend import PycolmapBackend
-from rdc.sfm.quality import Gate, gate_of, model_quality, problems
+from rdc.sfm.quality import gate_of, model_quality, problems
 from rdc.sfm.thorough import (
     backend_for,
     frame_orientations,
@@ -551,7 +551,7 @@ def localization_problems(
     their camera centres where the video's GPS says, at its scale (the model is
     georeferenced already; the similarity absorbs the video's GPS bias), by the thresholds
     of `options` (the defaults without)."""
-    least = options.min_localized_share if options else default_of("min_localized_share")
+    least = getattr(options, "min_localized_share", default_of("min_localized_share"))
     share = localized.localized / max(1, localized.frames)
     if share < least:
         return [
@@ -562,8 +562,7 @@ def localization_problems(
     names = [im.name for im in localized.final.images.values()]
     quality = model_quality(localized.video.folder.stem, localized.final, names, positions)
     # every image of the final model is registered: the share was judged above
-    gate = gate_of(options, min_registered_share=0.0) if options else Gate(min_registered_share=0)
-    return problems(quality, gate, metric=True)
+    return problems(quality, gate_of(options, min_registered_share=0.0), metric=True)
 
 
 def video_positions(metadata: pd.DataFrame) -> dict[str, np.ndarray]:

@@ -52,7 +52,7 @@ class Gate:
 def gate_of(options: Any, **fixed: float) -> Gate:
     """The gate that the options `--min_registered_share`, `--min_gps_inlier_share`,
     `--max_gps_scale_ratio` and `--max_reprojection_error` of `options` (a step's view:
-    those it has) set; `fixed` overrides (a `Gate` field by name)."""
+    those it has; None: the defaults) set; `fixed` overrides (a `Gate` field by name)."""
     moved = {
         field: getattr(options, option)
         for field, option in (

@@ -29,6 +29,7 @@ from rdc.sfm.backend import ExtractionOptions
 from rdc.sfm.densify import densify, mvs_settings
 from rdc.sfm.localization import localize_videos
 from rdc.sfm.new_pictures import read_new_pictures, register_new_pictures
+from rdc.sfm.quality import gate_of
 from rdc.sfm.thorough import backend_for, georegister_thorough, thorough_photogrammetry
 
 if TYPE_CHECKING:
@@ -50,7 +51,7 @@ def run_thorough_photogrammetry(ctx: Context[ThoroughStepOptions]) -> list[Path]
 
 def run_georegistration(ctx: Context[GeoregistrationStepOptions]) -> list[Path]:
     """Step 5 (`rdc.sfm.thorough`)."""
-    return georegister_thorough(ctx.layout.workspace)
+    return georegister_thorough(ctx.layout.workspace, gate_of(ctx.options))
 
 
 def run_video_localization(ctx: Context[LocalizationStepOptions]) -> list[Path]:

@@ -480,10 +480,10 @@ def frame_orientations(table: pd.DataFrame) -> dict[str, np.ndarray]:
     return orientations
 
 
-def georegister_thorough(workspace: Workspace) -> list[Path]:
+def georegister_thorough(workspace: Workspace, gate: Gate | None = None) -> list[Path]:
     """The biggest thorough model aligned onto the GPS of `georef.txt`, with the video
-    orientations and per-video GPS bias of `full_metadata`, gated; written as
-    `Thorough/georef` and `Thorough/georef_full`."""
+    orientations and per-video GPS bias of `full_metadata`, gated by `gate` (the default
+    thresholds without); written as `Thorough/georef` and `Thorough/georef_full`."""
     rec = read_model(biggest_model(workspace.thorough))
     references = read_georef(workspace.georef_txt) if workspace.georef_txt.is_file() else {}
     orientations, groups = video_priors(workspace.full_metadata)
@@ -495,19 +495,23 @@ def georegister_thorough(workspace: Workspace) -> list[Path]:
         orientations=orientations,
         groups=groups,
     )
-    check_georegistration(rec, names, references)
+    check_georegistration(rec, names, references, gate)
     write_model(rec, workspace.georef)
     write_model(rec, workspace.georef_full)
     return [workspace.georef, workspace.georef_full]
 
 
 def check_georegistration(
-    rec: pycolmap.Reconstruction, names: list[str], references: dict[str, np.ndarray]
+    rec: pycolmap.Reconstruction,
+    names: list[str],
+    references: dict[str, np.ndarray],
+    gate: Gate | None = None,
 ) -> None:
     """Step 5's gate: the georeferenced model's cameras within the GPS noise of their
-    positions, at the GPS's scale (`rdc.sfm.quality`); `RdcError` naming the figure."""
-    quality = model_quality("georeferenced model", rec, names, references)
-    found = problems(quality, metric=True)
+    positions, at the GPS's scale (`rdc.sfm.quality`; `gate`, step 4's thresholds);
+    `RdcError` naming the figure."""
+    quality = model_quality("georeferenced model", rec, names, references, gate=gate)
+    found = problems(quality, gate, metric=True)
     logger.info("%s", quality.describe())
     if found:
         raise RdcError(

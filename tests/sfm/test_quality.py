@@ -86,3 +86,25 @@ def test_the_gates_thresholds_are_options() -> None:
     quality = model_quality("m", rec, names, {}, gps_noise_m=2.0)  # 20 of 30 registered
     assert "only 20 of 30 images registered" in problems(quality, Gate(), metric=True)[0]
     assert problems(quality, gate, metric=True) == []  # a partial model, accepted
+
+
+def test_step_5_judges_with_the_same_moved_thresholds() -> None:
+    """A model that a moved `--min_gps_inlier_share` lets through step 4 is not refused by
+    step 5's default gate: step 5 takes the same options."""
+    from rdc.errors import RdcError
+    from rdc.sfm.thorough import check_georegistration
+    from rdc.step_options import GeoregistrationStepOptions
+
+    rec = _model()
+    rng = np.random.default_rng(1)
+    names = sorted(im.name for im in rec.images.values())
+    centres = {im.name: im.projection_center() for im in rec.images.values()}
+    # GPS on the centres (0.3 m noise), a third of the images 40 m off theirs
+    references = {
+        n: centres[n] + rng.normal(0, 0.3, 3) + (40.0 if k % 3 == 0 else 0.0)
+        for k, n in enumerate(names)
+    }
+    with pytest.raises(RdcError, match="within 3 sigma"):
+        check_georegistration(rec, names, references)
+    moved = GeoregistrationStepOptions.of(PipelineOptions(min_gps_inlier_share=0.6))
+    check_georegistration(rec, names, references, gate_of(moved))  # 13 of 20 within: passes
