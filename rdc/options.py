@@ -640,6 +640,16 @@ class PipelineOptions:
         "Radius around occlusion boundaries marked invalid (metres); about the lidar's precision.",
         type=float,
     )
+    rolling_shutter_readout: float = _opt(
+        0.0,
+        GROUND_TRUTH,
+        "Rolling shutter of the videos' cameras: the time (seconds) their sensor takes to "
+        "read the image from the top row to the bottom row (about 0.03 for a DJI-class 4K "
+        "camera: README, 'Input'). Step 10 then renders each row of a frame from its own "
+        "pose along the video's trajectory. 0: a global shutter, one pose a frame.",
+        type=float,
+        metavar="S",
+    )
     output_rescale: float = _opt(
         1.0,
         GROUND_TRUTH,
@@ -767,6 +777,7 @@ RULES: dict[str, Rule] = {
     # Ground truth creation
     "max_occlusion_depth": positive(),
     "eth3d_splat_radius": non_negative(),
+    "rolling_shutter_readout": Number(minimum=0.0, maximum=0.2),
     "output_rescale": positive(),
     "output_width": count(1),
     "downscale": count(1),

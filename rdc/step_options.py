@@ -284,6 +284,7 @@ class GroundTruthStepOptions(ClusterStepOptions):
     eth3d: Path | None
     max_occlusion_depth: float
     eth3d_splat_radius: float
+    rolling_shutter_readout: float
     output_rescale: float
     output_width: int | None
     gt_images: bool

@@ -93,7 +93,7 @@ OUR_DEFAULTS = {"nw": None, "colmap": None, "eth3d": None, "ffmpeg": None, "pcl_
                 "dense_min_consistent": 2, "dense_max_depth_error": 0.01,
                 "dense_max_reproj_error": 2.0, "workers": None, "scheduler": None,
                 "max_focal_change": 0.15, "focal_gate": "stop",
-                "refine_new_focal_lengths": False, "downscale": 4,
+                "refine_new_focal_lengths": False, "downscale": 4, "rolling_shutter_readout": 0.0,
                 "min_registered_share": 0.8, "min_gps_inlier_share": 0.8,
                 "max_gps_scale_ratio": 1.25, "max_reprojection_error": 2.0,
                 "min_localized_share": 0.5}  # fmt: skip

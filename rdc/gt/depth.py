@@ -19,6 +19,7 @@ from dataclasses import dataclass, replace
 from pathlib import Path, PurePosixPath
 from typing import TYPE_CHECKING
 
+import numpy as np
 import pycolmap
 
 from rdc.errors import RdcError
@@ -36,7 +37,9 @@ from rdc.gt.ground_truth import (
     ground_truth_settings,
 )
 from rdc.gt.occluders import occluders
+from rdc.gt.rolling_shutter import frame_motions
 from rdc.layout import INDIVIDUAL_PICTURES, Layout, RawOutput, Workspace
+from rdc.sfm.video_model import read_frames_in_time_order
 
 if TYPE_CHECKING:
     from rdc.markers import UnitTracker
@@ -45,8 +48,9 @@ if TYPE_CHECKING:
 logger = logging.getLogger(__name__)
 
 
-def _video_models(raw: RawOutput) -> list[tuple[str, Path]]:
-    """(stem, final model) of every video, from `Raw_output/models/<WxH>/<stem>/final`."""
+def _video_models(raw: RawOutput) -> list[tuple[str, str, Path]]:
+    """(resolution, stem, final model) of every video, from
+    `Raw_output/models/<WxH>/<stem>/final`."""
     found = []
     if raw.models.exists():
         for resolution in sorted(p for p in raw.models.iterdir() if p.is_dir()):
@@ -55,8 +59,43 @@ def _video_models(raw: RawOutput) -> list[tuple[str, Path]]:
             for folder in sorted(p for p in resolution.iterdir() if p.is_dir()):
                 final = raw.video_models(resolution.name, folder.name).final_model
                 if final.exists():
-                    found.append((folder.name, final))
+                    found.append((resolution.name, folder.name, final))
     return found
+
+
+def video_jobs(
+    raw: RawOutput, resolution: str, stem: str, final: Path, opts: GroundTruthStepOptions
+) -> list[FrameJob]:
+    """The frames of a video's final model to render; with `--rolling_shutter_readout`,
+    each with its rows' motion along the video's trajectory (`rdc.gt.rolling_shutter`),
+    from the frames' times in its `metadata.csv`."""
+    jobs = frame_jobs(pycolmap.Reconstruction(final), opts.output_rescale, opts.output_width)
+    if opts.rolling_shutter_readout == 0 or not jobs:
+        return jobs
+    metadata = read_frames_in_time_order(raw.video_folder(resolution, stem).metadata)
+    time_of = dict(zip(metadata["image_path"], metadata["time"] * 1e-6, strict=True))
+    timed = sorted((time_of[job.name], i) for i, job in enumerate(jobs) if job.name in time_of)
+    if len(timed) < len(jobs):
+        raise RdcError(
+            f"{len(jobs) - len(timed)} frames of {stem}'s final model have no time",
+            path=raw.video_folder(resolution, stem).metadata,
+            fix="re-run from step 3 (--begin_step 3)",
+        )
+    order = [i for _, i in timed]
+    motions = frame_motions(
+        np.array([t for t, _ in timed]),
+        np.stack([jobs[i].rotation for i in order]),
+        np.stack([-jobs[i].rotation.T @ jobs[i].translation for i in order]),
+        opts.rolling_shutter_readout,
+    )
+    for i, motion in zip(order, motions, strict=True):
+        jobs[i] = replace(jobs[i], motion=motion)
+    logger.info(
+        "%s: a rolling shutter read in %.1f ms, each row rendered from its own pose",
+        stem,
+        1e3 * opts.rolling_shutter_readout,
+    )
+    return jobs
 
 
 def picture_folder(name: str) -> str:
@@ -185,7 +224,7 @@ def ground_truth_unit(unit: FramesUnit) -> list[Path]:
     if unit.inspect_jobs:
         from rdc.gt.inspection import inspect_video
 
-        metric = [replace(job, translation=job.translation * scale) for job in unit.inspect_jobs]
+        metric = [job.scaled(scale) for job in unit.inspect_jobs]
         inspect_video(unit.layout, unit.folder, metric, renderer)
     return write_ground_truth(
         unit.layout,
@@ -244,11 +283,10 @@ def ground_truth(
 
     raw = layout.raw
     work: list[tuple[str, list[FrameJob]]] = []
-    for stem, final in _video_models(raw):
+    for resolution, stem, final in _video_models(raw):
         if units is not None and units.is_done(stem):
             continue
-        jobs = frame_jobs(pycolmap.Reconstruction(final), opts.output_rescale, opts.output_width)
-        work.append((stem, jobs))
+        work.append((stem, video_jobs(raw, resolution, stem, final, opts)))
     if opts.gt_images:
         for folder, jobs in sorted(
             _picture_jobs(layout, opts.output_rescale, opts.output_width).items()
@@ -343,7 +381,7 @@ def write_ground_truth(
     `inspect` (`--inspect_dataset`), their inspection images first. `workers` forked
     processes render (default one per CPU); `progress`: a bar of the frames."""
     raw = layout.raw
-    jobs = [replace(job, translation=job.translation * scale) for job in jobs]
+    jobs = [job.scaled(scale) for job in jobs]
     depth_dir = raw.video_depth(folder)
     occlusion_dir = raw.video_occlusion_depth(folder)
     if inspect:

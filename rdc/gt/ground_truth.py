@@ -55,7 +55,7 @@ import multiprocessing
 import os
 from collections import OrderedDict
 from collections.abc import Callable, Iterator, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -68,6 +68,7 @@ from rdc.formats.mesh import TriangleMesh
 from rdc.gt.boundary import boundary_mask
 from rdc.gt.camera import CameraRays, camera_key, camera_rays, point_pixels, rescaled_camera
 from rdc.gt.raycast import OcclusionScene
+from rdc.gt.rolling_shutter import RowMotion, row_fractions
 from rdc.gt.spatial_index import BlockIndex, Frustum
 
 logger = logging.getLogger(__name__)
@@ -166,13 +167,22 @@ class FrameJob:
     Attributes:
         name: the image name in the model (relative to the image root).
         camera: its (rescaled) camera.
-        rotation, translation: its `cam_from_world` pose, x_cam = R x_world + t.
+        rotation, translation: its `cam_from_world` pose, x_cam = R x_world + t (a
+            rolling shutter's: its centre row's).
+        motion: a rolling shutter's move from the top row to the bottom row
+            (`rdc.gt.rolling_shutter`); None for a global shutter.
     """
 
     name: str
     camera: CameraSpec
     rotation: np.ndarray
     translation: np.ndarray
+    motion: RowMotion | None = None
+
+    def scaled(self, scale: float) -> FrameJob:
+        """The job with its translations in other units (the model's -> metres)."""
+        motion = None if self.motion is None else self.motion.scaled(scale)
+        return replace(self, translation=self.translation * scale, motion=motion)
 
     @property
     def file_name(self) -> str:
@@ -218,40 +228,61 @@ class GroundTruthRenderer:
         return rays
 
     def occlusion_depth(
-        self, camera: pycolmap.Camera, rotation: np.ndarray, translation: np.ndarray
+        self,
+        camera: pycolmap.Camera,
+        rotation: np.ndarray,
+        translation: np.ndarray,
+        motion: RowMotion | None = None,
     ) -> np.ndarray:
-        """(H, W) float32 z-depth of the first occluder through each pixel centre; `inf` = none."""
-        centre = -np.asarray(rotation).T @ np.asarray(translation)
+        """(H, W) float32 z-depth of the first occluder through each pixel centre (in its
+        row's camera, with a rolling shutter's `motion`); `inf` = none."""
+        rays = self.rays(camera)
+        limit = self.options.max_occlusion_depth_m
         with one_blas_thread():
-            return self.scene.depth_map(
-                self.rays(camera), rotation, centre, self.options.max_occlusion_depth_m
-            )
+            if motion is None:
+                centre = -np.asarray(rotation).T @ np.asarray(translation)
+                return self.scene.depth_map(rays, rotation, centre, limit)
+            fractions = row_fractions(np.arange(rays.height), rays.height)
+            rotations, centres = motion.row_poses(rotation, translation, fractions)
+            return self.scene.depth_map_by_row(rays, rotations, centres, limit)
 
     def render(
-        self, camera: pycolmap.Camera, rotation: np.ndarray, translation: np.ndarray
+        self,
+        camera: pycolmap.Camera,
+        rotation: np.ndarray,
+        translation: np.ndarray,
+        motion: RowMotion | None = None,
     ) -> FrameResult:
-        """The ground truth of a frame: camera (COLMAP), pose cam_from_world (R, t), metres."""
+        """The ground truth of a frame: camera (COLMAP), pose cam_from_world (R, t), metres;
+        a rolling shutter's `motion` gives each row its own pose (`rdc.gt.rolling_shutter`)."""
         with one_blas_thread():
-            return self._render(camera, rotation, translation)
+            return self._render(camera, rotation, translation, motion)
 
     def _render(
-        self, camera: pycolmap.Camera, rotation: np.ndarray, translation: np.ndarray
+        self,
+        camera: pycolmap.Camera,
+        rotation: np.ndarray,
+        translation: np.ndarray,
+        motion: RowMotion | None,
     ) -> FrameResult:
         opts = self.options
         rotation = np.asarray(rotation, dtype=np.float64)
         translation = np.asarray(translation, dtype=np.float64)
         rays = self.rays(camera)
         width, height = rays.width, rays.height
-        occlusion = self.occlusion_depth(camera, rotation, translation)
-        frustum = Frustum(
-            rotation, translation, opts.min_depth_m, opts.max_occlusion_depth_m, rays.bounds
-        )
-        points = self.index.points_in(frustum)
+        occlusion = self.occlusion_depth(camera, rotation, translation, motion)
+        frusta = [
+            Frustum(rot, trans, opts.min_depth_m, opts.max_occlusion_depth_m, rays.bounds)
+            for rot, trans in _extreme_row_poses(rotation, translation, motion)
+        ]
+        points = self.index.points_in(*frusta)
         in_frustum = len(points)
         # float32, as (3, N) rows: R @ points.T is one BLAS call on the points as stored,
         # and the rows are contiguous for what follows (about 1e-7 relative, 0.03 mm at 250 m)
         cam = rotation.astype(np.float32) @ points.T
         cam += translation.astype(np.float32)[:, None]
+        if motion is not None:
+            cam = _in_row_cameras(camera, cam, motion)
         x, y, z = cam
         keep = (z > opts.min_depth_m) & (z < opts.max_occlusion_depth_m)
         if rays.bounds is not None:
@@ -287,7 +318,41 @@ class GroundTruthRenderer:
         )
 
     def render_job(self, job: FrameJob) -> FrameResult:
-        return self.render(job.camera.camera(), job.rotation, job.translation)
+        return self.render(job.camera.camera(), job.rotation, job.translation, job.motion)
+
+
+ROW_ITERATIONS = 3
+"""Projections a point's row is found in (with a rolling shutter): the row's pose moves the
+point by a fraction of the frame's motion, so each pass brings it within a small fraction of
+a row of the fixed point (three passes: within 1e-3 row on the tests' 30 ms readout)."""
+
+
+def _in_row_cameras(camera: pycolmap.Camera, cam: np.ndarray, motion: RowMotion) -> np.ndarray:
+    """(3, N) coordinates of points given (3, N) in the frame's camera, in the camera of the
+    row that sees them: a point's row is where the row's own pose projects it (a fixed
+    point, found from the frame's centre row in `ROW_ITERATIONS` passes)."""
+    height = int(camera.height)
+    moved = cam
+    for _ in range(ROW_ITERATIONS):
+        x, y, z = moved
+        pixel, inside = point_pixels(camera, x, y, z)
+        rows = np.where(inside, pixel // int(camera.width), (height - 1) // 2)
+        moved = motion.in_row_camera(cam, row_fractions(rows, height))
+    return np.ascontiguousarray(moved, dtype=np.float32)
+
+
+def _extreme_row_poses(
+    rotation: np.ndarray, translation: np.ndarray, motion: RowMotion | None
+) -> list[tuple[np.ndarray, np.ndarray]]:
+    """The poses whose frusta together hold what a frame sees: its own, and with a rolling
+    shutter those of its top and bottom rows too."""
+    if motion is None:
+        return [(rotation, translation)]
+    rotations, centres = motion.row_poses(rotation, translation, np.array([0.0, 1.0]))
+    poses = [(rotation, translation)]
+    for rot, centre in zip(rotations, centres, strict=True):
+        poses.append((rot, -rot @ centre))
+    return poses
 
 
 # --------------------------------------------------------------------------- files

@@ -43,7 +43,7 @@ from __future__ import annotations
 
 import logging
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, TypeVar
 
@@ -327,7 +327,7 @@ class Inspector:
         camera = self.camera_of(job)
         width, height = int(camera.width), int(camera.height)
         image = load_image(image_path, width, height)
-        points = self.plain.render(camera, job.rotation, job.translation).depth
+        points = self.plain.render(camera, job.rotation, job.translation, job.motion).depth
         near, far = depth_range(points)
         drawn = int(np.isfinite(points).sum())
         radius = dot_radius(drawn, width * height)
@@ -335,7 +335,7 @@ class Inspector:
         titles = [TITLES[0], f"{TITLES[1]}: {drawn} px"]
         passing = None
         if self.occluded is not None:
-            result = self.occluded.render(camera, job.rotation, job.translation)
+            result = self.occluded.render(camera, job.rotation, job.translation, job.motion)
             passing = result.valid_pixels
             panels.append(blend_depth(image, result.occlusion, near, far))
             panels.append(draw_depth_points(image, result.depth, near, far, radius))
@@ -390,7 +390,7 @@ def _safely(what: str, action: Callable[[], list[Path]]) -> list[Path]:
 def _thorough_jobs(workspace: Workspace, scale: float) -> list[FrameJob]:
     model = workspace.georef_full if workspace.georef_full.exists() else workspace.georef
     jobs = frame_jobs(pycolmap.Reconstruction(model))
-    return [replace(job, translation=job.translation * scale) for job in jobs]
+    return [job.scaled(scale) for job in jobs]
 
 
 def _scale(workspace: Workspace) -> float:

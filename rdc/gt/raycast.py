@@ -57,7 +57,7 @@ class OcclusionScene:
     ) -> np.ndarray:
         """(P,) float32 ray parameter of the first hit of rays `origin + t * directions`.
 
-        `origin` (3,) and `directions` (P, 3) in the world frame; `inf` where a
+        `origin` (3,) or (P, 3) and `directions` (P, 3) in the world frame; `inf` where a
         ray hits nothing before `max_t` (hits at `max_t` or beyond count as none).
         """
         n = len(directions)
@@ -92,6 +92,26 @@ class OcclusionScene:
         hits = self.cast(centre_world, directions_world, max_depth_m)
         if len(rays.pixels) == rays.num_pixels:  # every pixel has a ray (perspective cameras)
             return hits.reshape(rays.height, rays.width)
+        depth = np.full(rays.num_pixels, np.inf, dtype=np.float32)
+        depth[rays.pixels] = hits
+        return depth.reshape(rays.height, rays.width)
+
+    def depth_map_by_row(
+        self,
+        rays: CameraRays,
+        rotations_cam_from_world: np.ndarray,
+        centres_world: np.ndarray,
+        max_depth_m: float = np.inf,
+    ) -> np.ndarray:
+        """`depth_map` of a camera whose rows each have their own pose (a rolling shutter):
+        row r seen from `centres_world[r]` (H, 3) with `rotations_cam_from_world[r]`
+        (H, 3, 3); each pixel's depth is the z-depth in its row's camera."""
+        rows = rays.pixels // rays.width
+        rotations = np.ascontiguousarray(rotations_cam_from_world, dtype=np.float32)
+        # d_world = R_row^T d_cam, one rotation per ray's row
+        directions_world = np.einsum("pj,pjk->pk", rays.directions, rotations[rows])
+        origins = np.asarray(centres_world, dtype=np.float32)[rows]
+        hits = self.cast(origins, directions_world, max_depth_m)
         depth = np.full(rays.num_pixels, np.inf, dtype=np.float32)
         depth[rays.pixels] = hits
         return depth.reshape(rays.height, rays.width)

@@ -131,13 +131,17 @@ class BlockIndex:
         out_starts = np.concatenate([[0], np.cumsum(counts)[:-1]])
         return np.repeat(self.starts[visible] - out_starts, counts) + np.arange(counts.sum())
 
-    def points_in(self, frustum: Frustum) -> np.ndarray:
-        """(M, 3) float32 world positions of the points of the blocks meeting `frustum`.
+    def points_in(self, frustum: Frustum, *more: Frustum) -> np.ndarray:
+        """(M, 3) float32 world positions of the points of the blocks meeting `frustum` (or
+        any of `more`: each block once).
 
         Blocks are contiguous in `xyz`, so runs of consecutive visible blocks are
         copied as slices.
         """
-        visible = np.flatnonzero(frustum.boxes_visible(self.lower, self.upper))
+        meets = frustum.boxes_visible(self.lower, self.upper)
+        for other in more:
+            meets |= other.boxes_visible(self.lower, self.upper)
+        visible = np.flatnonzero(meets)
         if len(visible) == 0:
             return np.empty((0, 3), dtype=np.float32)
         breaks = np.flatnonzero(np.diff(visible) != 1) + 1
