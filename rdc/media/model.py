@@ -50,22 +50,57 @@ def build_model(
         rig = pycolmap.Rig(rig_id=camera_id)
         rig.add_ref_sensor(camera.sensor_id)
         reconstruction.add_rig(rig)
+    add_posed_images(
+        reconstruction, image_ids, names, camera_ids, q_cam_from_world_wxyz, t_cam_from_world
+    )
+    return reconstruction
+
+
+def add_posed_images(
+    reconstruction: pycolmap.Reconstruction,
+    image_ids: npt.ArrayLike,
+    names: list[str],
+    camera_ids: npt.ArrayLike,
+    q_cam_from_world_wxyz: npt.ArrayLike,
+    t_cam_from_world: npt.ArrayLike,
+) -> None:
+    """Add images (without 2D points) to `reconstruction`, each in a posed frame of its own
+    on the rig of its camera (which must be in `reconstruction`; a rig is added for a camera
+    without one). A frame's id is its image's id where that is free. The image ids must be
+    free."""
     ids = np.asarray(image_ids, dtype=np.int64)
     cams = np.asarray(camera_ids, dtype=np.int64)
     quats = np.asarray(q_cam_from_world_wxyz, dtype=np.float64).reshape(-1, 4)
     trans = np.asarray(t_cam_from_world, dtype=np.float64).reshape(-1, 3)
     for i, name in enumerate(names):
-        image = pycolmap.Image(name=name, camera_id=int(cams[i]), image_id=int(ids[i]))
-        frame = pycolmap.Frame(frame_id=int(ids[i]), rig_id=int(cams[i]))
+        image_id, camera_id = int(ids[i]), int(cams[i])
+        frame_id = image_id
+        if reconstruction.exists_frame(frame_id):
+            frame_id = max(reconstruction.frames) + 1
+        frame = pycolmap.Frame(frame_id=frame_id, rig_id=_rig_of(reconstruction, camera_id))
+        image = pycolmap.Image(name=name, camera_id=camera_id, image_id=image_id)
         frame.add_data_id(image.data_id)
         qw, qx, qy, qz = quats[i]
         frame.rig_from_world = pycolmap.Rigid3d(
             pycolmap.Rotation3d(np.array([qx, qy, qz, qw])), trans[i]
         )
         reconstruction.add_frame(frame)
-        image.frame_id = int(ids[i])
+        image.frame_id = frame_id
         reconstruction.add_image(image)
-    return reconstruction
+
+
+def _rig_of(reconstruction: pycolmap.Reconstruction, camera_id: int) -> int:
+    """The id of the rig whose reference sensor is camera `camera_id` (added when none is)."""
+    sensor = reconstruction.cameras[camera_id].sensor_id
+    for rig_id, rig in reconstruction.rigs.items():
+        if rig.ref_sensor_id == sensor:
+            return int(rig_id)
+        if rig.has_sensor(sensor):
+            raise ValueError(f"camera {camera_id} is a secondary sensor of rig {rig_id}")
+    rig = pycolmap.Rig(rig_id=max(reconstruction.rigs, default=0) + 1)
+    rig.add_ref_sensor(sensor)
+    reconstruction.add_rig(rig)
+    return int(rig.rig_id)
 
 
 def write_model_files(
