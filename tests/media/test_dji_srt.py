@@ -7,12 +7,14 @@ import logging
 from pathlib import Path
 
 import numpy as np
+import pandas as pd
 import pytest
 
 from rdc.errors import RdcError
 from rdc.media.telemetry.dji_srt import (
     FORM_BRACKETS,
     FORM_HOME_GPS,
+    FORM_LAT_GPS,
     FORM_ONE_LINE,
     read_srt,
     srt_for,
@@ -141,3 +143,92 @@ def test_focal_length_zoom_and_sidecar_names(tmp_path: Path) -> None:
     video = tmp_path / "clip.mp4"
     assert srt_for(video) == path
     assert srt_for(tmp_path / "other.mp4") is None
+
+
+# The forms rdc refused before (issue 38): a few cues each, built around lines verbatim from
+# real files (tests/data/dji_srt_forms/README.md): file, forms per cue, cues, location_valid,
+# first latitude and longitude (None: no fix in the file)
+FORMS_DIR = Path(__file__).resolve().parents[1] / "data" / "dji_srt_forms"
+ISSUE_FORMS = [
+    ("matrice_300.SRT", [FORM_LAT_GPS] * 5, [1] * 5, (36.6146, -6.1120)),
+    ("mavic_air_no_position.SRT", [FORM_BRACKETS] * 4, [0] * 4, None),
+    ("no_fix_cues.SRT", [FORM_HOME_GPS] * 6, [0, 0, 0, 1, 1, 1], (40.4168, -3.7038)),
+    ("form_change.SRT", [FORM_ONE_LINE] + [FORM_BRACKETS] * 4, [1] * 5, (-34.6502, -59.409424)),
+]
+
+
+@pytest.mark.parametrize(("name", "forms", "valid", "first_fix"), ISSUE_FORMS)
+def test_every_form_gives_one_row_per_cue_with_its_first_fix(
+    tmp_path: Path, name: str, forms: list[str], valid: list[int], first_fix: tuple | None
+) -> None:
+    srt = read_srt(FORMS_DIR / name)
+    assert srt.cue_form == forms
+    assert srt.number.tolist() == list(range(1, len(forms) + 1))
+    assert srt.location_valid.astype(int).tolist() == valid
+    assert np.isnan(srt.latitude[~srt.location_valid]).all()
+    if first_fix is not None:
+        k = valid.index(1)
+        assert (srt.latitude[k], srt.longitude[k]) == pytest.approx(first_fix, abs=1e-9)
+    out = tmp_path / "out.csv"  # the user's command: one row per cue, exit 0
+    from rdc.cli import telemetry as telemetry_cli
+
+    assert telemetry_cli.main([str(FORMS_DIR / name), "--out", str(out), "--format", "srt"]) == 0
+    table = pd.read_csv(out)
+    assert table["record"].tolist() == srt.number.tolist()
+    assert table["location_valid"].tolist() == valid
+
+
+def test_the_forms_fields_units_and_order(caplog: pytest.LogCaptureFixture) -> None:
+    with caplog.at_level(logging.INFO):
+        m300 = read_srt(FORMS_DIR / "matrice_300.SRT")  # CRLF, latitude first, units glued
+    assert m300.form == FORM_LAT_GPS and not m300.per_frame
+    assert m300.altitude_m.tolist() == [0.3, 0.3, 0.8, 1.3, 4.1]  # BAROMETER:..M
+    assert m300.altitude_reference == "take-off"
+    assert "latitude first" in caplog.text
+    lost = read_srt(FORMS_DIR / "no_fix_cues.SRT")
+    assert lost.altitude_m.tolist() == [0.0, 0.0, 0.0, 0.1, 1.2, 3.4]
+    assert any("3 cues without a fix" in note for note in lost.notes)
+    changed = read_srt(FORMS_DIR / "form_change.SRT")
+    assert changed.form == f"{FORM_ONE_LINE} (1 cue), then {FORM_BRACKETS} (4 cues)"
+    assert changed.gimbal_deg[0] == pytest.approx([-76.0, -27.3, 0.0])  # G.PRY with degrees
+    assert changed.drone_deg[0] == pytest.approx([-76.2, -2.1, 0.4])
+    assert changed.altitude_m.tolist() == pytest.approx([21.34 + 12.30, 33.74, 33.84, 33.94, 34.04])
+    assert changed.altitude_reference == "absolute"
+    assert np.isnan(changed.focal_35mm[0]) and changed.focal_35mm[1] == 24.0
+    assert changed.frame_count.tolist() == [-1, 2, 3, 4, 5]
+
+
+def test_feet_metres_and_n_a_in_any_form(tmp_path: Path) -> None:
+    payloads = [
+        "2022.06.21 16:06:17\nGPS(36.6146,-6.1120,0.0M) BAROMETER:32.8ft",
+        "GPS(39.906217,116.391305,69.800) BAROMETER(91.2) HOME(39.906206,116.391400)",
+        "F/2.8, SS 100, ISO 100, EV 0, GPS (8.2090, 47.4692, 18), D 0.00m, H 100.0ft, "
+        "H.S 0.00m/s, V.S 0.00m/s",
+        "FrameCnt : 4\n[iso : 100] [shutter : 1/50.0] [latitude: N/A] [longitude: N/A] "
+        "[rel_alt: 10.0 m abs_alt: 328.0 ft]",
+    ]
+    path = tmp_path / "units.SRT"
+    path.write_text("".join(_cue(k + 1, float(k), p) for k, p in enumerate(payloads)))
+    srt = read_srt(path)
+    assert srt.cue_form == [FORM_LAT_GPS, FORM_LAT_GPS, FORM_ONE_LINE, FORM_BRACKETS]
+    assert srt.altitude_m.tolist() == pytest.approx([32.8 * 0.3048, 91.2, 30.48, 328 * 0.3048])
+    assert srt.latitude[:3].tolist() == [36.6146, 39.906217, 47.4692]  # Avata 2: latitude first
+    assert srt.longitude[:3].tolist() == [-6.1120, 116.391305, 8.2090]
+    assert srt.location_valid.tolist() == [True, True, True, False]
+
+
+def test_a_cut_or_garbled_cue_is_still_skipped_by_number(
+    tmp_path: Path, caplog: pytest.LogCaptureFixture
+) -> None:
+    good = [
+        f"2022.06.21 16:06:{17 + k:02d}\nGPS(36.61{k},-6.1120,0.0M) BAROMETER:0.3M"
+        for k in range(6)
+    ]
+    good[2] = "2022.06.21 16:06:19\nGPS(36.6"  # its position cut
+    good[4] = '<font size="36">FrameCnt : 5, DiffTime : 33ms'  # neither position nor camera
+    path = tmp_path / "garbled.SRT"
+    path.write_text("".join(_cue(k + 1, float(k), p) for k, p in enumerate(good)))
+    with caplog.at_level(logging.WARNING):
+        srt = read_srt(path)
+    assert srt.number.tolist() == [1, 2, 4, 6]
+    assert "2 bad cues skipped: 3, 5 (its position does not parse)" in caplog.text

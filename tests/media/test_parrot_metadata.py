@@ -12,6 +12,7 @@ import pytest
 from rdc.media.telemetry.parrot import (
     MIME_PROTO,
     MIME_V1,
+    MIME_V3,
     RecordError,
     decode_record,
     decode_records,
@@ -32,6 +33,70 @@ OFFICIAL_V3 = bytes.fromhex(
     "000300060009000300060009000300060009010745360006"
     "13332ccc00066666000ccccc01a40000002a199900016b85"
 )
+
+
+# A v3 record laid out field by field as libvideo-metadata's `vmeta_frame_v3_write` and
+# `vmeta_frame_ext_timestamp_write` write it (big-endian): the 72-byte base, then the
+# timestamp extension; each value chosen exact in its fixed-point field.
+DOCUMENTED_V3 = bytes.fromhex(
+    "5033"  # identifier 0x5033 ("P3")
+    "0014"  # 20 words (80 bytes) after this header: the base's 68 and the extension's 12
+    "00018000"  # ground distance 1.5 m (i32 / 2^16)
+    "0b600000"  # latitude 45.5 (i32 / 2^22)
+    "ffb00000"  # longitude -1.25 (i32 / 2^22)
+    "00788009"  # altitude 120.5 m (upper 24 bits, / 2^8), 9 satellites (low byte)
+    "0280ff0000800300"  # speed north 2.5, east -1, down 0.5, air 3 m/s (i16 / 2^8 each)
+    "4000000000000000"  # drone quaternion w, x, y, z: (1, 0, 0, 0) (i16 / 2^14 each)
+    "2000200020002000"  # frame base quaternion (0.5, 0.5, 0.5, 0.5)
+    "2000e0002000e000"  # frame quaternion (0.5, -0.5, 0.5, -0.5)
+    "0200"  # exposure 2 ms (u16 / 2^8)
+    "0064"  # gain 100
+    "60008000"  # AWB red 1.5, blue 2 (u16 / 2^14 each)
+    "45002b80"  # fields of view 69, 43.5 degrees (u16 / 2^8 each)
+    "0003e804"  # link goodput 1000 kbit/s (upper 24 bits), quality 4 (low byte)
+    "d8570300"  # RSSI -40 dBm, battery 87 %, state 3 (flying), mode 0 (manual) (a byte each)
+    "4531"  # extension identifier 0x4531: timestamp
+    "0002"  # 2 words after its header
+    "0000000000bebc20"  # frame timestamp 12,500,000 us (u64)
+)
+
+
+def test_a_v3_record_laid_out_from_the_documentation() -> None:
+    assert len(DOCUMENTED_V3) == 84
+    r = decode_record(DOCUMENTED_V3, MIME_V3)
+    assert (r.kind, r.timestamp_us, r.sv_count) == ("v3", 12_500_000, 9)
+    assert (r.latitude, r.longitude, r.altitude_m) == (45.5, -1.25, 120.5)
+    assert (r.ground_distance_m, r.speed, r.air_speed) == (1.5, (2.5, -1.0, 0.5), 3.0)
+    assert (r.drone_quat, r.frame_base_quat) == ((1, 0, 0, 0), (0.5, 0.5, 0.5, 0.5))
+    assert r.frame_quat == (0.5, -0.5, 0.5, -0.5)
+    assert (r.exposure_ms, r.gain, r.awb_gains, r.hfov_deg, r.vfov_deg) == (
+        2.0,
+        100,
+        (1.5, 2.0),
+        69.0,
+        43.5,
+    )
+    assert (r.link_goodput, r.link_quality, r.wifi_rssi, r.battery_percentage) == (1000, 4, -40, 87)
+    assert (r.state, r.mode, r.animation) == (3, 0, 0)
+    # the writer's record: the same length, location and timestamp extension, byte for byte
+    written = encode_v3(
+        latitude=45.5,
+        longitude=-1.25,
+        altitude_m=120.5,
+        frame_quat=(0.5, -0.5, 0.5, -0.5),
+        sv_count=9,
+        timestamp_us=12_500_000,
+    )
+    assert written[:4] == DOCUMENTED_V3[:4] and written[8:20] == DOCUMENTED_V3[8:20]
+    assert written[-12:] == DOCUMENTED_V3[-12:]
+    assert decode_record(written).timestamp_us == 12_500_000
+    many = decode_records(
+        np.frombuffer(DOCUMENTED_V3 + OFFICIAL_V3, dtype=np.uint8),
+        np.array([0, 84]),
+        np.array([84, len(OFFICIAL_V3)]),
+        MIME_V3,
+    )
+    assert many.timestamp_us.tolist() == [12_500_000, 42_000_000]
 
 
 def _unit(*q: float) -> tuple[float, ...]:

@@ -24,6 +24,7 @@ from rdc.media.telemetry.sources import (
     Telemetry,
     frames_from_telemetry,
     gimbal_quaternions,
+    read_parrot_track,
     read_telemetry,
 )
 from rdc.synthetic.mp4_writer import add_metadata_track
@@ -291,3 +292,69 @@ def test_the_pipeline_checks_every_video_s_telemetry_before_any_work(tmp_path: P
     assert check_video_metadata(tmp_path / "Input", (".mp4",), "none") == 0
     with pytest.raises(RdcError, match=r"dji\.SRT"):
         check_video_metadata(tmp_path / "Input", (".mp4",), "srt")
+
+
+def test_an_srt_without_any_position_gives_a_video_without_positions(
+    tmp_path: Path, caplog: pytest.LogCaptureFixture
+) -> None:
+    forms = PROJECT_ROOT / "tests" / "data" / "dji_srt_forms"
+    video = write_video(tmp_path / "indoor.mp4", n_frames=4, fps=30)
+    (tmp_path / "indoor.SRT").write_bytes((forms / "mavic_air_no_position.SRT").read_bytes())
+    with caplog.at_level(logging.WARNING):
+        found = read_telemetry(probe_video(video), system=SYSTEM)
+    assert found.kind == "srt" and found.frames_with_position == 0
+    assert not found.table["location_valid"].any() and found.table["indoor"].all()
+    assert np.isnan(found.table[["x", "y", "z"]].to_numpy(dtype=float)).all()
+    said = [r.getMessage() for r in caplog.records if "gives a position" in r.getMessage()]
+    assert said == [
+        f"{tmp_path / 'indoor.SRT'}: none of its 4 cues gives a position: indoor.mp4 goes on "
+        "as a video without positions (frames sampled evenly in time, no position prior; "
+        "orientations and intrinsics from the telemetry where it gives them)"
+    ]
+
+
+def test_parrot_records_are_placed_by_their_frame_timestamps(tmp_path: Path) -> None:
+    """The records of frames 5.. are one frame late on the track: their frame timestamps
+    (libvideo-metadata's timestamp extension) put them back on their frames."""
+    n = 12
+    times = {}
+    for stamped in (True, False):
+        video = write_video(tmp_path / f"late_{stamped}.mp4", n_frames=n, fps=10)
+        frames = frame_times_s(video)
+        samples = [
+            encode_v3(
+                latitude=48.8 + i * 1e-5,
+                longitude=2.3,
+                altitude_m=100.0,
+                frame_quat=Q,
+                timestamp_us=7_000_000 + i * 100_000 if stamped else None,
+            )
+            for i in range(n)
+        ]
+        late = frames + np.where(np.arange(n) >= 5, 0.1, 0.0)
+        add_metadata_track(video, samples, late, MIME_V3)
+        telemetry = read_parrot_track(video)
+        assert telemetry is not None
+        times[stamped] = telemetry.time_s
+        table = read_telemetry(probe_video(video), system=SYSTEM).table
+        truth = gps_to_system(
+            48.8 + np.arange(n) * 1e-5, np.full(n, 2.3), np.full(n, 100.0), SYSTEM
+        )
+        on_their_frames = np.isclose(table["y"], truth[:, 1], rtol=0, atol=0.05)
+        if stamped:
+            assert on_their_frames.all()
+        else:  # by the samples' times: record 5 lands on frame 6, frame 5 has none
+            assert not on_their_frames[5:].any() and on_their_frames[:5].all()
+    np.testing.assert_allclose(times[True], frames, atol=1e-6)
+    np.testing.assert_allclose(times[False], late, atol=1e-6)
+
+
+def test_a_parrot_record_file_gives_its_frame_timestamp(tmp_path: Path) -> None:
+    record = tmp_path / "record.bin"
+    record.write_bytes(OFFICIAL_V3)  # frame_timestamp 42000000 us
+    out = tmp_path / "record.csv"
+    assert telemetry_cli.main([str(record), "--out", str(out), "--format", "parrot-record"]) == 0
+    assert pd.read_csv(out)["time_s"].tolist() == [42.0]
+    record.write_bytes(encode_v3(latitude=1.0, longitude=2.0, altitude_m=3.0, frame_quat=Q))
+    assert telemetry_cli.main([str(record), "--out", str(out), "--format", "parrot-record"]) == 0
+    assert pd.read_csv(out)["time_s"].tolist() == [0.0]  # no timestamp: 0

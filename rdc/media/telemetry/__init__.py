@@ -9,8 +9,9 @@
   the session metadata, from the bytes of a Parrot MP4's timed-metadata track;
 - `mp4`: the MP4 (ISO-BMFF) boxes: tracks, sample tables, untimed items (the Parrot
   track's samples are found with it);
-- `dji_srt`: DJI SRT sidecars, in their three forms (1 Hz lines, 1 Hz one line, per
-  frame `[key: value]` fields);
+- `dji_srt`: DJI SRT sidecars, in their four forms, decided cue by cue (1 Hz HOME/GPS
+  lines, the Matrice's latitude-first GPS lines, 1 Hz one line, per frame `[key: value]`
+  fields), with cues without a fix or without any position kept;
 - `pdraw`: the CSV of PDrAW's `vmeta-extract` (`--nw`), and positions integrated from
   the speed where GPS is lost.
 

@@ -544,6 +544,9 @@ class RecordArrays:
     speed_ned: npt.NDArray[np.float64]
     hfov_deg: npt.NDArray[np.float64]
     vfov_deg: npt.NDArray[np.float64]
+    timestamp_us: npt.NDArray[np.float64]
+    """The frame's capture time (µs, the drone's monotonic clock: v1 recording records, the
+    v2 and v3 timestamp extension, protobuf's camera timestamp); NaN where not given."""
     errors: dict[int, str]
     """The records that do not decode: index -> what is wrong."""
 
@@ -555,21 +558,29 @@ def _gather(
     return buffer[offsets[:, None] + np.arange(width)]
 
 
-def _extensions_fit(
+def _walk_extensions(
     buffer: npt.NDArray[np.uint8], starts: npt.NDArray[np.int64], ends: npt.NDArray[np.int64]
-) -> npt.NDArray[np.bool_]:
-    """Whether each record's chain of extensions (from `starts`) ends within `ends`."""
+) -> tuple[npt.NDArray[np.bool_], npt.NDArray[np.float64]]:
+    """Whether each record's chain of extensions (from `starts`) ends within `ends`, and
+    the frame timestamp of its timestamp extension (µs; NaN without one)."""
     ok = np.ones(len(starts), dtype=bool)
+    timestamp = np.full(len(starts), np.nan)
     pos = starts.copy()
     active = pos + 4 <= ends
     while active.any():
         rows = np.flatnonzero(active)
-        words = _gather(buffer, pos[rows] + 2, 2).astype(np.int64)
-        step = 4 + 4 * (words[:, 0] * 256 + words[:, 1])
+        head = _gather(buffer, pos[rows], 4).astype(np.int64)
+        ident = head[:, 0] * 256 + head[:, 1]
+        step = 4 + 4 * (head[:, 2] * 256 + head[:, 3])
+        fits = pos[rows] + step <= ends[rows]
+        stamped = rows[(ident == EXT_TIMESTAMP_ID) & (step >= 12) & fits]
+        if len(stamped):
+            raw = np.ascontiguousarray(_gather(buffer, pos[stamped] + 4, 8))
+            timestamp[stamped] = raw.view(">u8")[:, 0].astype(np.float64)
         pos[rows] += step
-        ok[rows] &= pos[rows] <= ends[rows]
+        ok[rows] &= fits & ((ident != EXT_TIMESTAMP_ID) | (step >= 12))  # a cut timestamp
         active = ok & (pos + 4 <= ends)
-    return ok
+    return ok, timestamp
 
 
 def _fill_base(out: RecordArrays, rows: npt.NDArray[np.int64], base: np.ndarray, v3: bool) -> None:
@@ -610,6 +621,7 @@ def decode_records(
         speed_ned=np.full((n, 3), np.nan),
         hfov_deg=np.full(n, np.nan),
         vfov_deg=np.full(n, np.nan),
+        timestamp_us=np.full(n, np.nan),
         errors={},
     )
     proto = mime is not None and mime.strip().endswith("videometadataproto")
@@ -628,7 +640,10 @@ def decode_records(
         if len(rows) == 0:
             continue
         starts = offsets[rows]
-        fits[rows] = _extensions_fit(buffer, starts + dtype.itemsize, starts + claimed[rows])
+        fits[rows], stamps = _walk_extensions(
+            buffer, starts + dtype.itemsize, starts + claimed[rows]
+        )
+        out.timestamp_us[rows] = stamps
         rows = np.flatnonzero(fits)
         base = np.ascontiguousarray(_gather(buffer, offsets[rows], dtype.itemsize))
         _fill_base(out, rows, base.view(dtype)[:, 0], code == V3_ID)
@@ -651,6 +666,8 @@ def decode_records(
             out.speed_ned[k] = record.speed
         out.hfov_deg[k] = record.hfov_deg or np.nan
         out.vfov_deg[k] = record.vfov_deg or np.nan
+        if record.timestamp_us is not None:
+            out.timestamp_us[k] = float(record.timestamp_us)
     return out
 
 

@@ -15,7 +15,9 @@ this order, the first one found wins (`--metadata_source auto`):
 `--metadata_source csv|parrot|srt|pdraw|none` forces one; a video without it has no
 telemetry (a warning says so).
 
-Records are placed on the video's frames by time (`frames_from_telemetry`): a record per
+Records are placed on the video's frames by time (`frames_from_telemetry`; a Parrot
+record's time is its frame timestamp where every record has one, anchored by the first
+record's sample time, else its sample's time: `_record_times`): a record per
 frame (Parrot, DJI's per-frame SRT) goes to the frame nearest in time, within half a frame
 interval; sparser records (DJI's 1 Hz SRT) are interpolated between the two around each
 frame (positions linearly, orientations by slerp), never extrapolated beyond the first
@@ -218,24 +220,61 @@ def read_parrot_track(path: Path | str, movie: Movie | None = None) -> Telemetry
             records = decode_records(buffer, track.offsets, track.sizes, track.mime_format)
         finally:
             del buffer  # the mmap closes only once no array holds it
-    times = track.presentation_s() - _video_start_s(movie, track)
     bad = [(k + 1, message) for k, message in sorted(records.errors.items())]
     _check_bad(path, bad, track.n_samples, "records", "record")
     keep = np.flatnonzero([k not in records.errors for k in range(track.n_samples)])
+    sample_times = track.presentation_s()[keep] - _video_start_s(movie, track)
+    notes: list[str] = []
+    times = _record_times(path, sample_times, records.timestamp_us[keep], notes)
     kinds: dict[str, int] = {}
     for k in keep.tolist():
         kinds[records.kind[k]] = kinds.get(records.kind[k], 0) + 1
     description = f"track {track.track_id}, {track.mime_format.split('=')[-1]}: " + ", ".join(
         f"{count} {kind} records" for kind, count in kinds.items()
     )
-    telemetry = _parrot_telemetry(records, keep.astype(np.int64), times[keep], path, description)
+    telemetry = _parrot_telemetry(records, keep.astype(np.int64), times, path, description)
     telemetry.session = session_metadata(movie.items)
+    telemetry.notes = notes
+    for note in notes:
+        logger.info("%s: %s", path, note)
     return telemetry
 
 
+def _record_times(path: Path, sample_times_s: F64, timestamps_us: F64, notes: list[str]) -> F64:
+    """The records' times on the video's timeline: by their frame timestamps (the drone's
+    capture clock) when every record has one and they increase, the first record's sample
+    time anchoring that clock on the video's timeline; else their samples' times."""
+    if len(sample_times_s) == 0:
+        return sample_times_s
+    stamped = np.isfinite(timestamps_us)
+    if not stamped.all():
+        if stamped.any():
+            notes.append(
+                f"{int((~stamped).sum())} of {len(stamped)} records without a frame "
+                "timestamp: all placed by their samples' times"
+            )
+        return sample_times_s
+    if len(timestamps_us) > 1 and not (np.diff(timestamps_us) > 0).all():
+        logger.warning(
+            "%s: frame timestamps that do not increase: the records are placed by their "
+            "samples' times",
+            path,
+        )
+        return sample_times_s
+    times = sample_times_s[0] + (timestamps_us - timestamps_us[0]) * 1e-6
+    step = float(np.median(np.diff(times))) if len(times) > 1 else 0.0
+    moved = int((np.abs(times - sample_times_s) > 0.5 * step).sum()) if step > 0 else 0
+    notes.append(
+        "records placed by their frame timestamps"
+        + (f" ({moved} of {len(times)} away from their samples' times)" if moved else "")
+    )
+    return times
+
+
 def read_parrot_record_file(path: Path | str, mime: str | None = None) -> Telemetry:
-    """A file holding the raw bytes of one Parrot metadata sample, as one record at time 0.
-    Raises `RdcError` naming the file and record 1 when it does not decode."""
+    """A file holding the raw bytes of one Parrot metadata sample, as one record at its
+    frame timestamp (seconds on the drone's clock; 0 without a timestamp). Raises
+    `RdcError` naming the file and record 1 when it does not decode."""
     path = Path(path)
     try:
         raw = path.read_bytes()
@@ -256,8 +295,10 @@ def read_parrot_record_file(path: Path | str, mime: str | None = None) -> Teleme
             ) from first
     raw_array = np.frombuffer(raw, dtype=np.uint8)
     records = decode_records(raw_array, np.zeros(1, np.int64), np.array([len(raw)]), record_mime)
+    stamp = records.timestamp_us[:1] * 1e-6  # the drone's clock: no video timeline to put it on
+    times = np.where(np.isfinite(stamp), stamp, 0.0)
     return _parrot_telemetry(
-        records, np.zeros(1, np.int64), np.zeros(1), path, f"one {record.kind} record"
+        records, np.zeros(1, np.int64), times, path, f"one {record.kind} record"
     )
 
 
@@ -711,6 +752,18 @@ def _try_source(
     table, known = telemetry_metadata(telemetry, video, system, generic_model, calibration)
     for note in telemetry.notes:
         logger.debug("%s: %s", telemetry.path, note)
+    if len(telemetry) and not telemetry.location_valid.any():
+        # The one place a video with telemetry but no position is decided: its table has
+        # no `location_valid` frame, so the pipeline takes it as a video without positions.
+        logger.warning(
+            "%s: none of its %d %s gives a position: %s goes on as a video without "
+            "positions (frames sampled evenly in time, no position prior; orientations "
+            "and intrinsics from the telemetry where it gives them)",
+            telemetry.path,
+            len(telemetry),
+            "cues" if telemetry.source == "srt" else "records",
+            path.name,
+        )
     if telemetry.altitude_reference != "absolute" and table["location_valid"].any():
         logger.warning(
             "%s: the altitudes are heights above the take-off point, used as the system's z",
