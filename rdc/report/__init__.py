@@ -10,7 +10,9 @@ PNG files beside it. Sections, one module each:
   the workspace records);
 - `videos`: per video, a top view of the telemetry and the localized positions over the
   lidar, the state of each frame (localized, interpolated, not registered), its
-  ground-truth density, a few 4-panel frames; the videos step 6 could not localize;
+  ground-truth density, a few 4-panel frames, and a link to its frame viewer (`viewer`:
+  `videos/<WxH>_<stem>.html`, every frame's image with its depth, occlusion and error
+  over it, to step through); the videos step 6 could not localize;
 - `registration`: the similarity of `matrix_thorough.txt` and a histogram of the
   reconstruction's distances to the lidar;
 - `occlusion`: the occlusion mesh's and the splats' sizes;

@@ -7,7 +7,6 @@ depth maps (step 10). A long video is sampled: at most `MAX_FRAMES` frames, even
 from __future__ import annotations
 
 from dataclasses import dataclass
-from pathlib import Path
 
 import numpy as np
 from numpy.typing import NDArray
@@ -31,7 +30,8 @@ class Density:
         return int(np.isfinite(self.share).sum())
 
 
-def _share(depth: NDArray[np.floating]) -> float:
+def depth_share(depth: NDArray[np.floating]) -> float:
+    """The share of the map's pixels with a depth (finite, positive); NaN for an empty map."""
     return float((np.isfinite(depth) & (depth > 0)).mean()) if depth.size else float("nan")
 
 
@@ -47,7 +47,7 @@ def frame_density(video: VideoPaths, states: FrameStates) -> Density | None:
     take = sampled(len(states.frames), MAX_FRAMES)
     paths = [states.image_paths[i] for i in take]
     if video.dataset.is_dir() and any(video.dataset.glob("*.npy")):
-        share = [_dataset_share(video.dataset, p) for p in paths]
+        share = [_dataset_share(video, p) for p in paths]
         source = "the converted dataset's depth maps (.npy)"
     elif video.depth.is_dir():
         share = _raw_shares(video, paths)
@@ -57,11 +57,11 @@ def frame_density(video: VideoPaths, states: FrameStates) -> Density | None:
     return Density(states.frames[take], np.array(share, dtype=np.float64), source)
 
 
-def _dataset_share(folder: Path, image_path: str) -> float:
-    path = folder / f"{Path(image_path).stem}.npy"
+def _dataset_share(video: VideoPaths, image_path: str) -> float:
+    path = video.dataset_frame(image_path, ".npy")
     if not path.is_file():
         return float("nan")
-    return _share(np.load(path, mmap_mode="r"))
+    return depth_share(np.load(path, mmap_mode="r"))
 
 
 def _raw_shares(video: VideoPaths, paths: list[str]) -> list[float]:
@@ -78,5 +78,5 @@ def _raw_shares(video: VideoPaths, paths: list[str]) -> list[float]:
         if path is None or camera is None:
             shares.append(float("nan"))
             continue
-        shares.append(_share(read_depth_map(path, camera.width, camera.height)))
+        shares.append(depth_share(read_depth_map(path, camera.width, camera.height)))
     return shares

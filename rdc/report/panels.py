@@ -52,7 +52,7 @@ def panel_frames(out: Path, video: VideoPaths, states: FrameStates) -> list[Pane
     """Write up to `COUNT` 4-panel frames of `video` in `out`; [] without a dataset folder."""
     if not video.dataset.is_dir():
         return []
-    images = [video.dataset / f"{Path(p).stem}.jpg" for p in states.image_paths]
+    images = [video.dataset_frame(p) for p in states.image_paths]
     has_image = [p.is_file() for p in images]
     chosen = _chosen(states, has_image, COUNT)
     if not chosen:

@@ -35,6 +35,22 @@ def demo_scores(ctx: ReportContext) -> tuple[dict[str, Any], Path] | None:
     return None
 
 
+DEMO_TRUTH = Path("scene") / "truth"
+"""Where a demo keeps its scene's truth, relative to its `scores.json` (`rdc.demo.DemoFolders`)."""
+
+
+def truth_folder(ctx: ReportContext) -> Path | None:
+    """The truth the run is scored against: the report's `--truth`, else the truth of the
+    demo whose `scores.json` scored this dataset; None without one."""
+    if ctx.truth is not None:
+        return Path(ctx.truth)
+    found = demo_scores(ctx)
+    if found is None:
+        return None
+    folder = found[1].parent / DEMO_TRUTH
+    return folder if folder.is_dir() else None
+
+
 def section(ctx: ReportContext) -> Markup:
     """The table of scores, or a line saying there is no truth to score against."""
     if ctx.truth is not None:

@@ -44,6 +44,11 @@ class VideoPaths:
     def key(self) -> str:
         return f"{self.resolution}/{self.stem}"
 
+    def dataset_frame(self, image_path: str, suffix: str = ".jpg") -> Path:
+        """The dataset's file of the frame `image_path` (step 11 names a video's frames after
+        their image's stem): its `.jpg`, or with `suffix` its `.npy`."""
+        return self.dataset / f"{Path(image_path).stem}{suffix}"
+
     def info(self) -> dict[str, object]:
         """`video.json` (step 3), {} when absent or unreadable."""
         try:

@@ -1,5 +1,6 @@
 """The videos section: per video, its trajectory over the lidar, its frames' states and
-ground-truth density, and a few 4-panel frames; the videos step 6 could not localize."""
+ground-truth density, a few 4-panel frames and its frame viewer (`rdc.report.viewer`);
+the videos step 6 could not localize."""
 
 from __future__ import annotations
 
@@ -25,6 +26,7 @@ from rdc.report.video_data import (
     frame_states,
     trajectory,
 )
+from rdc.report.viewer import LAYERS, MAX_FRAMES, write_viewer
 from rdc.sfm.video_cameras import read_changes
 from rdc.sfm.video_model import read_filter_report
 from rdc.video_status import read_not_localized
@@ -177,8 +179,39 @@ def video_section(ctx: ReportContext, video: VideoPaths, failed: bool) -> Markup
                 class_="caption",
             )
         )
+    parts.append(_viewer_part(ctx, video, states))
     ctx.at_a_glance(f"video {video.key}", _glance(states, density, path))
     return join(parts)
+
+
+def _viewer_part(ctx: ReportContext, video: VideoPaths, states: FrameStates) -> Markup:
+    """The link to the video's frame viewer (`rdc.report.viewer`), written now; a viewer that
+    cannot be written is said so, the rest of the video shown."""
+    try:
+        viewer = write_viewer(ctx, video, states)
+    except Exception as error:
+        logger.error(
+            "report: the viewer of %s could not be written (%s: %s)",
+            video.key,
+            type(error).__name__,
+            error,
+        )
+        logger.debug("report: viewer of %s", video.key, exc_info=True)
+        ctx.note_missing(f"video {video.key}: its frame viewer could not be written")
+        return missing(f"Frame viewer not written: {type(error).__name__}: {error}")
+    if viewer is None:
+        return Markup("")
+    layers = ", ".join(LAYERS[layer][0] for layer in viewer.layers) or "no layer"
+    shown = (
+        f"all {viewer.frames} frames"
+        if viewer.frames == viewer.of
+        else f"{viewer.frames} of its {viewer.of} frames (at most {MAX_FRAMES} a video)"
+    )
+    return paragraph(
+        tag("a", "Step through the frames", href=viewer.page),
+        f": {shown}, each image with, over it, {layers}; its share of pixels with ground "
+        "truth and its metadata row.",
+    )
 
 
 def _glance(states: FrameStates, density: Density | None, path: Trajectory | None) -> str:

@@ -2,7 +2,8 @@
 
 `open_page(path)` starts Debian's `chromium` on a free port of 127.0.0.1, loads the file
 and returns what a person's browser would have shown wrong: console errors, uncaught
-exceptions, failed loads and images that did not decode, with a screenshot. The
+exceptions, failed loads and images that did not decode, with a screenshot; it can
+then press keys and evaluate a probe after each (a page's script at work). The
 protocol's websocket is spoken with the standard library (RFC 6455, text frames): no
 client package is needed.
 """
@@ -21,6 +22,7 @@ import subprocess
 import tempfile
 import time
 import urllib.request
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -119,6 +121,10 @@ class PageCheck:
     images: int = 0
     title: str = ""
     screenshot_png: bytes = b""
+    probes: list[Any] = field(default_factory=list)
+    """With a `probe`: its value after the load, then after each key pressed."""
+    key_screenshots: list[bytes] = field(default_factory=list)
+    """With `keys`: a screenshot after each key pressed."""
 
     @property
     def problems(self) -> list[str]:
@@ -180,10 +186,18 @@ def _devtools_port(profile: Path, process: subprocess.Popen[bytes]) -> int:
 
 
 def open_page(
-    page: Path, *, width: int = 1280, height: int = 900, scroll_to: str | None = None
+    page: Path,
+    *,
+    width: int = 1280,
+    height: int = 900,
+    scroll_to: str | None = None,
+    keys: Sequence[str] = (),
+    probe: str | None = None,
 ) -> PageCheck:
     """Load the file `page` in headless Chromium (see the module docstring); the screenshot
-    is of the window, `width` x `height`, scrolled to the element of id `scroll_to`."""
+    is of the window, `width` x `height`, scrolled to the element of id `scroll_to`. Then
+    each of `keys` is pressed (`KEYS` or a letter), as a person would; `probe`, a JavaScript
+    expression (a promise is awaited), is evaluated after the load and after each key."""
     executable = chromium_executable()
     if executable is None:
         raise FileNotFoundError("chromium is not installed")
@@ -209,7 +223,9 @@ def open_page(
             target = next(t for t in targets if t.get("type") == "page")
             session = _Session(WebSocket(target["webSocketDebuggerUrl"]))
             try:
-                return _check(session, page, scroll_to)
+                check = _check(session, page, scroll_to)
+                _press(session, check, keys, probe)
+                return _problems(session, check)
             finally:
                 session.ws.close()
         finally:
@@ -246,12 +262,47 @@ def _check(session: _Session, page: Path, scroll_to: str | None) -> PageCheck:
         element = f"document.getElementById({json.dumps(scroll_to)})"
         session.call("Runtime.evaluate", expression=f"{element}.scrollIntoView()")
     shot = session.call("Page.captureScreenshot", format="png")
-    check = PageCheck(
+    return PageCheck(
         images=len(found["images"]),
         title=found["title"],
         broken_images=[i["src"] for i in found["images"] if not i["ok"]],
         screenshot_png=base64.b64decode(shot["data"]),
     )
+
+
+KEYS = {
+    "ArrowRight": ("ArrowRight", 39), "ArrowLeft": ("ArrowLeft", 37), "Home": ("Home", 36),
+    "End": ("End", 35), "PageDown": ("PageDown", 34), "PageUp": ("PageUp", 33),
+}  # fmt: skip
+"""The keys `open_page` presses by name: (DOM code, Windows virtual key code)."""
+
+
+def _evaluate(session: _Session, expression: str) -> Any:
+    result = session.call(
+        "Runtime.evaluate", expression=expression, awaitPromise=True, returnByValue=True
+    )
+    return result["result"].get("value")
+
+
+def _press(session: _Session, check: PageCheck, keys: Sequence[str], probe: str | None) -> None:
+    if probe is not None:
+        check.probes.append(_evaluate(session, probe))
+    for key in keys:
+        code, virtual = KEYS[key] if key in KEYS else (f"Key{key.upper()}", ord(key.upper()))
+        text = {"text": key} if len(key) == 1 else {}
+        for kind in ("keyDown", "keyUp"):
+            session.call(
+                "Input.dispatchKeyEvent", type=kind, key=key, code=code,
+                windowsVirtualKeyCode=virtual, **(text if kind == "keyDown" else {}),
+            )  # fmt: skip
+        if probe is not None:
+            check.probes.append(_evaluate(session, probe))
+        shot = session.call("Page.captureScreenshot", format="png")
+        check.key_screenshots.append(base64.b64decode(shot["data"]))
+
+
+def _problems(session: _Session, check: PageCheck) -> PageCheck:
+    """`check` with what the page's events show wrong, from the load to the last key."""
     urls = {
         e["params"]["requestId"]: e["params"]["request"]["url"]
         for e in session.events
