@@ -1,4 +1,4 @@
-"""GPS (WGS84 latitude, longitude, altitude) to the `--system` CRS and to local ENU.
+"""GPS (WGS84 latitude, longitude, altitude) to the `--system` CRS (and back) and to local ENU.
 
 docs/formats.md: the system CRS is projected, metres, x east, y north, z up; the
 image GPS altitude is taken as the system's z as it is (no geoid model), so only
@@ -46,6 +46,23 @@ def gps_to_system(
     x, y = _to_system(system).transform(lon, lat)
     out = np.stack([np.asarray(x, dtype=np.float64), np.asarray(y, dtype=np.float64), alt], axis=-1)
     out[~np.isfinite(lat) | ~np.isfinite(lon)] = np.nan
+    return out
+
+
+@lru_cache(maxsize=8)
+def _from_system(system: str) -> pyproj.Transformer:
+    crs = parse_system(system)
+    assert crs is not None
+    return pyproj.Transformer.from_crs(horizontal_crs(crs), "EPSG:4326", always_xy=True)
+
+
+def system_to_gps(xyz: npt.ArrayLike, system: str) -> FloatArray:
+    """`(N, 3)` latitude, longitude (degrees) and altitude (the system's z) of `(N, 3)`
+    system coordinates: the inverse of `gps_to_system`. NaN in, NaN out."""
+    points = np.asarray(xyz, dtype=np.float64).reshape(-1, 3)
+    lon, lat = _from_system(system).transform(points[:, 0], points[:, 1])
+    out = np.column_stack([np.asarray(lat, np.float64), np.asarray(lon, np.float64), points[:, 2]])
+    out[~np.isfinite(points[:, :2]).all(axis=1)] = np.nan
     return out
 
 
