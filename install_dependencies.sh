@@ -13,8 +13,9 @@ as root or with sudo. Three parts, each skipped when already done (run it again 
 
   1. system packages (apt-get): colmap, ffmpeg, libpcl-dev, cmake, g++, make,
      python3-venv, python3-pip; only the missing ones are installed;
-  2. pcl_util (CloudSOR, CloudRegistrator, CreateVisFile), built with CMake into
-     pcl_util/build: give rdc --pcl_util pcl_util/build;
+  2. pcl_util (CloudSOR, CloudRegistrator, CreateVisFile, PointCloudSubsampler,
+     MeshTriangulator, NormalsTransfer), built with CMake into pcl_util/build: give rdc
+     --pcl_util pcl_util/build;
   3. rdc itself, with pip, from this folder.
 
 options:
@@ -99,13 +100,15 @@ system_packages() {
 }
 
 # ----------------------------------------------------------------------------- 2. pcl_util
+pcl_util_programs=(CloudSOR CloudRegistrator CreateVisFile PointCloudSubsampler MeshTriangulator
+  NormalsTransfer)
 build_pcl_util() {
   command -v cmake >/dev/null 2>&1 || fail "no cmake: install it (apt-get install cmake) or run with --skip-build"
-  say "pcl_util: building CloudSOR, CloudRegistrator, CreateVisFile in $here/pcl_util/build"
+  say "pcl_util: building ${pcl_util_programs[*]} in $here/pcl_util/build"
   cmake -S "$here/pcl_util" -B "$here/pcl_util/build" -DCMAKE_BUILD_TYPE=Release >/dev/null \
     || fail "pcl_util: cmake could not configure it (is libpcl-dev installed?)"
   cmake --build "$here/pcl_util/build" -j "$jobs"
-  for program in CloudSOR CloudRegistrator CreateVisFile; do
+  for program in "${pcl_util_programs[@]}"; do
     "$here/pcl_util/build/$program" --help >/dev/null || fail "pcl_util: $program does not run"
   done
   say "pcl_util: built; give rdc --pcl_util $here/pcl_util/build"

@@ -1,5 +1,6 @@
-# pcl_util: the original's small PCL programs (CloudSOR, CloudRegistrator, CreateVisFile),
-# run by rdc when --pcl_util points to this build folder. See docs/pcl_util.md.
+# pcl_util: the original's small PCL programs (CloudSOR, CloudRegistrator, CreateVisFile,
+# PointCloudSubsampler, MeshTriangulator, NormalsTransfer), run by rdc when --pcl_util points
+# to this build folder. See docs/pcl_util.md.
 #
 #   cmake -S pcl_util -B pcl_util/build && cmake --build pcl_util/build -j2
 cmake_minimum_required(VERSION 3.16)
@@ -14,7 +15,8 @@ if(NOT CMAKE_BUILD_TYPE AND NOT CMAKE_CONFIGURATION_TYPES)
 endif()
 
 # Debian 12's libpcl-dev is PCL 1.13, Ubuntu 22.04's 1.12.
-find_package(PCL 1.12 REQUIRED COMPONENTS common io kdtree search features filters registration)
+find_package(PCL 1.12 REQUIRED COMPONENTS
+  common io kdtree search features filters registration surface)
 find_package(OpenMP)
 
 add_library(pcl_util_common STATIC src/common.cpp)
@@ -26,7 +28,8 @@ if(OpenMP_CXX_FOUND)
 endif()
 target_compile_options(pcl_util_common PUBLIC -Wall -Wextra)
 
-foreach(program CloudSOR CloudRegistrator CreateVisFile)
+foreach(program CloudSOR CloudRegistrator CreateVisFile PointCloudSubsampler MeshTriangulator
+                NormalsTransfer)
   string(REGEX REPLACE "([a-z])([A-Z])" "\\1_\\2" source ${program})
   string(TOLOWER ${source} source)
   add_executable(${program} src/${source}.cpp)

@@ -270,8 +270,9 @@ class PipelineOptions:
         None,
         EXECUTABLES,
         "pcl_util build folder (pcl_util/build, made by install_dependencies.sh): its "
-        "CloudSOR, CloudRegistrator and CreateVisFile run in steps 1, 8 and 9. Without it, "
-        "rdc's own code does their jobs.",
+        "CloudSOR and PointCloudSubsampler (with --pointcloud_resolution) run in step 1, "
+        "CloudRegistrator in step 8, CreateVisFile in step 9. Without it, rdc's own code "
+        "does their jobs.",
         metavar="DIR",
         type=Path,
     )

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import re
 import shutil
 from collections.abc import Iterator
 from dataclasses import dataclass
@@ -223,18 +224,36 @@ def tiny_partial_workspace(
     return PartialWorkspace(root, time.monotonic() - started)
 
 
-# --- pcl_util's programs (CloudSOR, CloudRegistrator, CreateVisFile) --------------------------
+# --- pcl_util's programs (CloudSOR, CloudRegistrator, CreateVisFile and the rest) -------------
 
 PCL_UTIL_SOURCE = PROJECT_ROOT / "pcl_util"
-PCL_UTIL_PROGRAMS = ("CloudSOR", "CloudRegistrator", "CreateVisFile")
+PCL_UTIL_PROGRAMS = (
+    "CloudSOR",
+    "CloudRegistrator",
+    "CreateVisFile",
+    "PointCloudSubsampler",
+    "MeshTriangulator",
+    "NormalsTransfer",
+)
 
 
 def _pcl_util_is_current(build: Path) -> bool:
-    """Whether `build` holds every pcl_util program, each newer than every source file."""
-    sources = [PCL_UTIL_SOURCE / "CMakeLists.txt", *sorted((PCL_UTIL_SOURCE / "src").iterdir())]
-    newest = max(path.stat().st_mtime for path in sources)
-    programs = [build / name for name in PCL_UTIL_PROGRAMS]
-    return all(p.is_file() and p.stat().st_mtime >= newest for p in programs)
+    """Whether `build` holds every pcl_util program, each newer than the files it is built
+    from: CMakeLists.txt, the shared `common.*` and its own source (`CloudSOR` from
+    `src/cloud_sor.cpp`, as CMakeLists.txt names them), as an incremental build leaves them."""
+    shared = [
+        PCL_UTIL_SOURCE / "CMakeLists.txt",
+        *sorted((PCL_UTIL_SOURCE / "src").glob("common.*")),
+    ]
+    for name in PCL_UTIL_PROGRAMS:
+        program = build / name
+        own = PCL_UTIL_SOURCE / "src" / (re.sub(r"([a-z])([A-Z])", r"\1_\2", name).lower() + ".cpp")
+        sources = [*shared, own]
+        if not program.is_file() or not all(path.is_file() for path in sources):
+            return False
+        if program.stat().st_mtime < max(path.stat().st_mtime for path in sources):
+            return False
+    return True
 
 
 @pytest.fixture(scope="session")

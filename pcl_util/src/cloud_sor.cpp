@@ -9,7 +9,6 @@
 
 #include <pcl/common/io.h>
 #include <pcl/filters/statistical_outlier_removal.h>
-#include <pcl/io/ply_io.h>
 
 #include "common.hpp"
 
@@ -42,13 +41,7 @@ int sor(const pcl_util::Arguments& args) {
   pcl::PCLPointCloud2 out;
   pcl::copyPointCloud(cloud, kept, out);
 
-  pcl_util::AtomicFile file(output);
-  pcl::PLYWriter writer;
-  if (writer.writeBinary(file.temporary(), out, Eigen::Vector4f::Zero(),
-                         Eigen::Quaternionf::Identity(), /*use_camera=*/false) != 0) {
-    throw pcl_util::Failure("cannot write " + output);
-  }
-  file.commit();
+  pcl_util::write_cloud(output, out);
   std::cout << "CloudSOR: kept " << kept.size() << " of " << n << " points (knn " << knn
             << ", std " << std_ratio << "): " << n - kept.size() << " removed, written to "
             << output << std::endl;

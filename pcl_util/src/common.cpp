@@ -258,25 +258,74 @@ pcl::PointCloud<pcl::PointXYZ>::Ptr xyz_of(const pcl::PCLPointCloud2& cloud) {
   return out;
 }
 
-std::vector<Eigen::Vector3f> normals_of(const pcl::PCLPointCloud2& cloud,
-                                        const std::string& path) {
+std::vector<Eigen::Vector3d> positions_of(const pcl::PCLPointCloud2& cloud) {
+  std::vector<double> axes[3];
+  const char* names[3] = {"x", "y", "z"};
+  for (int a = 0; a < 3; ++a) {
+    axes[a] = column(cloud, *field_named(cloud, names[a]), "the cloud");
+  }
+  std::vector<Eigen::Vector3d> out(axes[0].size());
+  for (std::size_t i = 0; i < out.size(); ++i) {
+    out[i] = Eigen::Vector3d(axes[0][i], axes[1][i], axes[2][i]);
+    if (!out[i].allFinite()) {
+      throw Failure("point " + std::to_string(i) + " has a non-finite position");
+    }
+  }
+  return out;
+}
+
+std::vector<std::string> normal_fields(const pcl::PCLPointCloud2& cloud) {
   for (const auto& triple : {std::vector<std::string>{"nx", "ny", "nz"},
                              std::vector<std::string>{"normal_x", "normal_y", "normal_z"}}) {
-    const pcl::PCLPointField* fields[3] = {field_named(cloud, triple[0]),
-                                           field_named(cloud, triple[1]),
-                                           field_named(cloud, triple[2])};
-    if (!fields[0] || !fields[1] || !fields[2]) continue;
-    std::vector<double> axes[3];
-    for (int a = 0; a < 3; ++a) axes[a] = column(cloud, *fields[a], path);
-    std::vector<Eigen::Vector3f> out(axes[0].size());
-    for (std::size_t i = 0; i < out.size(); ++i) {
-      out[i] = Eigen::Vector3f(static_cast<float>(axes[0][i]), static_cast<float>(axes[1][i]),
-                               static_cast<float>(axes[2][i]));
+    if (has_field(cloud, triple[0]) && has_field(cloud, triple[1]) &&
+        has_field(cloud, triple[2])) {
+      return triple;
     }
-    return out;
   }
-  throw Failure(path + ": its vertices have no normals (nx, ny, nz): give the lidar with "
-                       "normals (Workspace/Lidar/lidar_with_normals.ply)");
+  return {};
+}
+
+std::vector<Eigen::Vector3f> normals_of(const pcl::PCLPointCloud2& cloud,
+                                        const std::string& path) {
+  const std::vector<std::string> triple = normal_fields(cloud);
+  if (triple.empty()) {
+    throw Failure(path + ": its vertices have no normals (nx, ny, nz): give the lidar with "
+                         "normals (Workspace/Lidar/lidar_with_normals.ply)");
+  }
+  std::vector<double> axes[3];
+  for (int a = 0; a < 3; ++a) axes[a] = column(cloud, *field_named(cloud, triple[a]), path);
+  std::vector<Eigen::Vector3f> out(axes[0].size());
+  for (std::size_t i = 0; i < out.size(); ++i) {
+    out[i] = Eigen::Vector3f(static_cast<float>(axes[0][i]), static_cast<float>(axes[1][i]),
+                             static_cast<float>(axes[2][i]));
+  }
+  return out;
+}
+
+std::vector<double> values_of(const pcl::PCLPointCloud2& cloud, const std::string& name) {
+  const pcl::PCLPointField* field = field_named(cloud, name);
+  if (field == nullptr) throw std::logic_error("values_of: no property " + name);
+  return column(cloud, *field, "the cloud");
+}
+
+void set_column(pcl::PCLPointCloud2& cloud, const std::string& name,
+                const std::vector<double>& values) {
+  const pcl::PCLPointField* field = field_named(cloud, name);
+  const std::size_t n = static_cast<std::size_t>(cloud.width) * cloud.height;
+  if (field == nullptr || values.size() != n) {
+    throw std::logic_error("set_column: no property " + name + " or not one value per point");
+  }
+  for (std::size_t i = 0; i < n; ++i) {
+    std::uint8_t* at = cloud.data.data() + i * cloud.point_step + field->offset;
+    if (field->datatype == pcl::PCLPointField::FLOAT32) {
+      const float value = static_cast<float>(values[i]);
+      std::memcpy(at, &value, sizeof value);
+    } else if (field->datatype == pcl::PCLPointField::FLOAT64) {
+      std::memcpy(at, &values[i], sizeof values[i]);
+    } else {
+      throw Failure("property '" + name + "' is not a float or a double");
+    }
+  }
 }
 
 AtomicFile::AtomicFile(std::string path) : path_(std::move(path)) {
@@ -354,6 +403,16 @@ void write_oriented_points(const std::string& path, const std::vector<Eigen::Vec
   file.commit();
 }
 
+void write_cloud(const std::string& path, const pcl::PCLPointCloud2& cloud) {
+  AtomicFile file(path);
+  pcl::PLYWriter writer;
+  if (writer.writeBinary(file.temporary(), cloud, Eigen::Vector4f::Zero(),
+                         Eigen::Quaternionf::Identity(), /*use_camera=*/false) != 0) {
+    throw Failure("cannot write " + path);
+  }
+  file.commit();
+}
+
 Visibility read_vis(const std::string& path, std::size_t expected_points) {
   check_readable(path, "visibility file");
   std::ifstream stream(path, std::ios::binary);
@@ -412,21 +471,20 @@ void write_vis(const std::string& path, const Visibility& visibility) {
 
 // ------------------------------------------------------------------------------ voxels
 
-Voxels voxel_subsample(const pcl::PointCloud<pcl::PointXYZ>& cloud, double resolution,
-                       const std::vector<Eigen::Vector3f>* normals) {
+Voxels voxel_subsample(const std::vector<Eigen::Vector3d>& points, double resolution,
+                       const std::vector<Eigen::Vector3f>* normals,
+                       std::vector<std::size_t>* voxel_of) {
   Voxels out;
-  const std::size_t n = cloud.size();
+  const std::size_t n = points.size();
+  if (voxel_of) voxel_of->assign(n, 0);
   if (n == 0) return out;
   Eigen::Vector3d origin = Eigen::Vector3d::Constant(std::numeric_limits<double>::infinity());
-  for (const auto& p : cloud) {
-    origin = origin.cwiseMin(Eigen::Vector3d(p.x, p.y, p.z));
-  }
+  for (const auto& p : points) origin = origin.cwiseMin(p);
   std::vector<std::array<std::int64_t, 3>> cells(n);
   std::array<std::int64_t, 3> span{0, 0, 0};
   for (std::size_t i = 0; i < n; ++i) {
-    const double coordinates[3] = {cloud[i].x, cloud[i].y, cloud[i].z};
     for (int a = 0; a < 3; ++a) {
-      cells[i][a] = static_cast<std::int64_t>(std::floor((coordinates[a] - origin[a]) / resolution));
+      cells[i][a] = static_cast<std::int64_t>(std::floor((points[i][a] - origin[a]) / resolution));
       span[a] = std::max(span[a], cells[i][a] + 1);
     }
   }
@@ -452,7 +510,8 @@ Voxels voxel_subsample(const pcl::PointCloud<pcl::PointXYZ>& cloud, double resol
   std::vector<double> counts(m, 0.0);
   for (std::size_t i = 0; i < n; ++i) {  // in the points' order, as numpy's bincount sums
     const std::size_t v = slot[keys[i]];
-    sums[v] += Eigen::Vector3d(cloud[i].x, cloud[i].y, cloud[i].z);
+    if (voxel_of) (*voxel_of)[i] = v;
+    sums[v] += points[i];
     counts[v] += 1.0;
     if (normals) normal_sums[v] += (*normals)[i].cast<double>();
   }
@@ -467,6 +526,34 @@ Voxels voxel_subsample(const pcl::PointCloud<pcl::PointXYZ>& cloud, double resol
     }
   }
   return out;
+}
+
+Voxels voxel_subsample(const pcl::PointCloud<pcl::PointXYZ>& cloud, double resolution,
+                       const std::vector<Eigen::Vector3f>* normals,
+                       std::vector<std::size_t>* voxel_of) {
+  std::vector<Eigen::Vector3d> points(cloud.size());
+  for (std::size_t i = 0; i < cloud.size(); ++i) {
+    points[i] = Eigen::Vector3d(cloud[i].x, cloud[i].y, cloud[i].z);
+  }
+  return voxel_subsample(points, resolution, normals, voxel_of);
+}
+
+std::vector<std::size_t> nearest_to_centroids(const std::vector<Eigen::Vector3d>& points,
+                                              const Voxels& voxels,
+                                              const std::vector<std::size_t>& voxel_of) {
+  const std::size_t m = voxels.centroids.size();
+  std::vector<std::size_t> best(m, std::numeric_limits<std::size_t>::max());
+  std::vector<double> best_distance(m, std::numeric_limits<double>::infinity());
+  for (std::size_t i = 0; i < points.size(); ++i) {  // ascending: a tie keeps the lower index
+    const std::size_t v = voxel_of[i];
+    const Eigen::Vector3d offset = points[i] - voxels.centroids[v];
+    const double d2 = offset[0] * offset[0] + offset[1] * offset[1] + offset[2] * offset[2];
+    if (d2 < best_distance[v]) {
+      best_distance[v] = d2;
+      best[v] = i;
+    }
+  }
+  return best;
 }
 
 // ------------------------------------------------------------------------------ matrices

@@ -75,10 +75,24 @@ bool has_field(const pcl::PCLPointCloud2& cloud, const std::string& name);
 
 // x, y, z (float32 or float64 properties) as float32 points.
 pcl::PointCloud<pcl::PointXYZ>::Ptr xyz_of(const pcl::PCLPointCloud2& cloud);
+// x, y, z as stored (float32 or float64), in double; throws Failure on a non-finite one.
+std::vector<Eigen::Vector3d> positions_of(const pcl::PCLPointCloud2& cloud);
 
+// The names of the normal properties: {nx, ny, nz} or {normal_x, normal_y, normal_z};
+// empty when the vertices have neither.
+std::vector<std::string> normal_fields(const pcl::PCLPointCloud2& cloud);
 // nx, ny, nz (or normal_x, normal_y, normal_z); throws Failure when there are none.
 std::vector<Eigen::Vector3f> normals_of(const pcl::PCLPointCloud2& cloud,
                                         const std::string& path);
+// Property `name` of every point, as double (float32 or float64; Failure for another).
+std::vector<double> values_of(const pcl::PCLPointCloud2& cloud, const std::string& name);
+// Sets property `name` of every point i to values[i], in the property's own type (float32
+// or float64; Failure for another).
+void set_column(pcl::PCLPointCloud2& cloud, const std::string& name,
+                const std::vector<double>& values);
+
+// Writes `cloud` (every property it holds) as a binary PLY through an AtomicFile.
+void write_cloud(const std::string& path, const pcl::PCLPointCloud2& cloud);
 
 // Writes `path` through a temporary sibling renamed into place (never half-written).
 class AtomicFile {
@@ -112,8 +126,18 @@ struct Voxels {
   std::vector<Eigen::Vector3d> centroids;
   std::vector<Eigen::Vector3f> normals;
 };
+Voxels voxel_subsample(const std::vector<Eigen::Vector3d>& points, double resolution,
+                       const std::vector<Eigen::Vector3f>* normals = nullptr,
+                       std::vector<std::size_t>* voxel_of = nullptr);
 Voxels voxel_subsample(const pcl::PointCloud<pcl::PointXYZ>& cloud, double resolution,
-                       const std::vector<Eigen::Vector3f>* normals = nullptr);
+                       const std::vector<Eigen::Vector3f>* normals = nullptr,
+                       std::vector<std::size_t>* voxel_of = nullptr);
+// Per voxel of `voxels` (voxel_of: each point's), the index of the point nearest its
+// centroid (squared distance in double; a tie goes to the lower index) -- as
+// `rdc.lidar.filtering`'s nearest-point subsampling.
+std::vector<std::size_t> nearest_to_centroids(const std::vector<Eigen::Vector3d>& points,
+                                              const Voxels& voxels,
+                                              const std::vector<std::size_t>& voxel_of);
 
 // The 4x4 matrix as rdc writes matrix_thorough.txt (numpy's savetxt, fmt "%.17g"): four
 // lines of four numbers separated by one space.

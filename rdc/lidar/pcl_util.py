@@ -1,12 +1,15 @@
 """pcl_util's programs, run when `--pcl_util` points to their build folder.
 
-`pcl_util/` (C++17, PCL; `docs/pcl_util.md`) builds the original's three small PCL programs.
+`pcl_util/` (C++17, PCL; `docs/pcl_util.md`) builds the original's six small PCL programs.
 Without `--pcl_util`, rdc's own code does their jobs; with it, the programs run where the
-original's guide runs them, with these command lines:
+original's pipeline runs them, with these command lines:
 
 - step 1, outlier removal of every scan: `CloudSOR --input Lidar/<scan>.ply --output
   Lidar/<scan>_filtered.ply --knn K --std STD` (`--SOR K STD`), in place of
-  `rdc.lidar.filtering.remove_statistical_outliers`;
+  `rdc.lidar.filtering.remove_statistical_outliers`; then, with `--pointcloud_resolution
+  R`, `PointCloudSubsampler --point_cloud_path Lidar/<scan>_filtered.ply --output
+  Lidar/<scan>_subsampled.ply --resolution R --mode nearest` in place of
+  `rdc.lidar.filtering.voxel_subsample` (the same points);
 - step 8 (`--registration_method simple`): the reconstruction's cloud cleaned by the same
   `CloudSOR`, then `CloudRegistrator --georef <cleaned> --lidar <the lidar clouds of
   lidar.mlp, placed and merged> --output_matrix <matrix> --init_matrix <start>
@@ -19,6 +22,11 @@ original's guide runs them, with these command lines:
   MESH_RESOLUTION`, which writes `fused.ply` and `fused.ply.vis`; the step reads them back
   (the cloud, and the `.vis` checked against it) and makes the occlusion mesh from them.
 
+No step runs the other two, as in the original's last pipeline: `mesh_triangulator`
+(`MeshTriangulator`, the original's earlier occlusion mesh, which gave the tiny scene twice
+the outliers of rdc's Poisson mesh) and `normals_transfer` (`NormalsTransfer`, which no
+script of the original runs) are for running by hand (docs/pcl_util.md).
+
 The programs are looked for at the top of the `--pcl_util` folder (where CMake puts them)
 and in its `bin/` subfolder. A missing or non-executable one stops the step with an
 `RdcError` naming it and how to build it.
@@ -30,6 +38,7 @@ import logging
 import os
 import re
 import tempfile
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -48,7 +57,17 @@ logger = logging.getLogger(__name__)
 CLOUD_SOR = "CloudSOR"
 CLOUD_REGISTRATOR = "CloudRegistrator"
 CREATE_VIS_FILE = "CreateVisFile"
-PROGRAMS = (CLOUD_SOR, CLOUD_REGISTRATOR, CREATE_VIS_FILE)
+POINT_CLOUD_SUBSAMPLER = "PointCloudSubsampler"
+MESH_TRIANGULATOR = "MeshTriangulator"
+NORMALS_TRANSFER = "NormalsTransfer"
+PROGRAMS = (
+    CLOUD_SOR,
+    CLOUD_REGISTRATOR,
+    CREATE_VIS_FILE,
+    POINT_CLOUD_SUBSAMPLER,
+    MESH_TRIANGULATOR,
+    NORMALS_TRANSFER,
+)
 
 BUILD_FIX = (
     "build pcl_util with ./install_dependencies.sh (or: cmake -S pcl_util -B pcl_util/build "
@@ -82,19 +101,106 @@ def _number(value: float) -> str:
     return format(float(value), ".17g")
 
 
+Argument = str | os.PathLike[str]
+
+
+def _write(
+    build: Path | str, name: str, output: Path, arguments: Callable[[Path], list[Argument]]
+) -> Path:
+    """Run program `name` of `build` with `arguments(temporary output)`, the output then
+    renamed onto `output` (never half-written)."""
+    exe = find_program(build, name)
+    with atomic_path(output) as tmp:
+        run_program([exe, *arguments(tmp)], fix=RUN_FIX)
+        if not tmp.is_file():
+            raise RdcError(f"pcl_util's {name} succeeded but wrote nothing", path=output)
+    return Path(output)
+
+
 def cloud_sor(build: Path | str, input_ply: Path, output_ply: Path, k: int, std: float) -> Path:
     """`CloudSOR` of `input_ply` into `output_ply` (written atomically): PCL's statistical
     outlier removal with `k` neighbours and `std` standard deviations."""
-    exe = find_program(build, CLOUD_SOR)
-    with atomic_path(output_ply) as tmp:
-        run_program(
-            [exe, "--input", input_ply, "--output", tmp, "--knn", str(int(k)), "--std",
-             _number(std)],
-            fix=RUN_FIX,
-        )  # fmt: skip
-        if not tmp.is_file():
-            raise RdcError(f"pcl_util's {CLOUD_SOR} succeeded but wrote nothing", path=output_ply)
-    return Path(output_ply)
+    return _write(
+        build,
+        CLOUD_SOR,
+        output_ply,
+        lambda tmp: [
+            "--input", input_ply, "--output", tmp, "--knn", str(int(k)), "--std", _number(std)
+        ],
+    )  # fmt: skip
+
+
+def point_cloud_subsampler(
+    build: Path | str,
+    input_ply: Path,
+    output_ply: Path,
+    resolution_m: float,
+    mode: str = "nearest",
+) -> Path:
+    """`PointCloudSubsampler` of `input_ply` into `output_ply` (atomically): one point per
+    voxel of side `resolution_m`, the point nearest its voxel's mean, unchanged (`mode`
+    "nearest", as `rdc.lidar.filtering.voxel_subsample`), or that mean ("centroid", the
+    original's, as `VoxelMode.CENTROID`)."""
+    return _write(
+        build,
+        POINT_CLOUD_SUBSAMPLER,
+        output_ply,
+        lambda tmp: [
+            "--point_cloud_path", input_ply, "--output", tmp,
+            "--resolution", _number(resolution_m), "--mode", mode,
+        ],
+    )  # fmt: skip
+
+
+def mesh_triangulator(
+    build: Path | str,
+    cloud_with_normals: Path,
+    output_mesh: Path,
+    resolution_m: float,
+    extra: dict[str, float | str] | None = None,
+) -> Path:
+    """`MeshTriangulator`: the greedy projection triangulation of `cloud_with_normals`
+    subsampled at `resolution_m` (as step 9 subsamples the lidar for `fused.ply`), written
+    to `output_mesh` (atomically) as `rdc.formats.mesh.write_mesh` writes a mesh. `extra`:
+    further options, e.g. `{"mu": 3, "max_surface_angle": 45}`."""
+
+    def arguments(tmp: Path) -> list[Argument]:
+        args: list[Argument] = [
+            "--point_normal_cloud_path", cloud_with_normals, "--out_mesh", tmp,
+            "--resolution", _number(resolution_m),
+        ]  # fmt: skip
+        for name, value in (extra or {}).items():
+            args += [f"--{name}", value if isinstance(value, str) else _number(value)]
+        return args
+
+    return _write(build, MESH_TRIANGULATOR, output_mesh, arguments)
+
+
+def normals_transfer(
+    build: Path | str,
+    georef_dense: Path,
+    lidar_with_normals: Path,
+    output_cloud: Path,
+    *,
+    georef_matrix: Path | None = None,
+    knn: int = 6,
+    std: float = 0.1,
+) -> Path:
+    """`NormalsTransfer`: `lidar_with_normals` written to `output_cloud` (atomically) with
+    each normal flipped that points away from the normal of its nearest point of
+    `georef_dense` (cleaned by a statistical outlier removal with `knn` neighbours and `std`
+    standard deviations, `knn` 0 for none, and moved by `georef_matrix`)."""
+
+    def arguments(tmp: Path) -> list[Argument]:
+        args: list[Argument] = [
+            "--georef_dense", georef_dense, "--lidar", lidar_with_normals,
+            "--output_cloud", tmp, "--knn", str(int(knn)), "--std", _number(std),
+        ]  # fmt: skip
+        if georef_matrix is not None:
+            args += ["--georef_matrix", georef_matrix]
+        return args
+
+    return _write(build, NORMALS_TRANSFER, output_cloud, arguments)
 
 
 def parse_result(lines: tuple[str, ...] | list[str]) -> dict[str, float]:

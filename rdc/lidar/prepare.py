@@ -28,7 +28,7 @@ from rdc.formats.meshlab import create_project
 from rdc.lidar.align_scans import ScanAlignment, align_scans
 from rdc.lidar.filtering import SorResult, remove_statistical_outliers, voxel_subsample
 from rdc.lidar.las2ply import Las2PlyResult, las_to_ply
-from rdc.lidar.pcl_util import cloud_sor
+from rdc.lidar.pcl_util import cloud_sor, point_cloud_subsampler
 
 logger = logging.getLogger(__name__)
 
@@ -108,7 +108,8 @@ def prepare_lidar(
         pointcloud_resolution: voxel side of the subsampling, metres
             (`--pointcloud_resolution`); None skips it.
         pcl_util: pcl_util's build folder (`--pcl_util`): its `CloudSOR` removes the
-            outliers (`rdc.lidar.pcl_util`); None: rdc's own SOR.
+            outliers and its `PointCloudSubsampler` subsamples (`rdc.lidar.pcl_util`);
+            None: rdc's own SOR and subsampling.
         ignore_file_crs: take the files' coordinates as `system` whatever CRS they claim.
         centroid_path: when given, also receives the shared centroid (e.g. the
             workspace's `centroid.txt`).
@@ -126,12 +127,12 @@ def prepare_lidar(
             current = cloud_sor(pcl_util, ply, ply.with_name(f"{ply.stem}_filtered.ply"), k, std)
         elif sor is not None:
             current, _ = clean_cloud(ply, ply.with_name(f"{ply.stem}_filtered.ply"), sor=sor)
-        if pointcloud_resolution is not None:
+        subsampled = ply.with_name(f"{ply.stem}_subsampled.ply")
+        if pointcloud_resolution is not None and pcl_util is not None:  # PointCloudSubsampler
+            current = point_cloud_subsampler(pcl_util, current, subsampled, pointcloud_resolution)
+        elif pointcloud_resolution is not None:
             current, _ = clean_cloud(
-                current,
-                ply.with_name(f"{ply.stem}_subsampled.ply"),
-                sor=None,
-                resolution_m=pointcloud_resolution,
+                current, subsampled, sor=None, resolution_m=pointcloud_resolution
             )
         cleaned.append(current)
     alignments = None

@@ -23,7 +23,7 @@ from rdc.lidar.from_reconstruction import (
     log_scale,
     prepare_reconstruction_cloud,
 )
-from rdc.lidar.pcl_util import CLOUD_SOR, check_programs
+from rdc.lidar.pcl_util import CLOUD_SOR, POINT_CLOUD_SUBSAMPLER, check_programs
 from rdc.lidar.prepare import find_lidar_inputs, prepare_lidar
 
 if TYPE_CHECKING:
@@ -39,8 +39,11 @@ def run_lidar_preparation(context: Context[LidarStepOptions]) -> list[Path]:
     written."""
     options = context.options
     layout = context.layout
-    if options.pcl_util is not None and options.SOR is not None:
-        check_programs(options.pcl_util, CLOUD_SOR)  # before any work
+    if options.pcl_util is not None:  # before any work
+        needed = [CLOUD_SOR] if options.SOR is not None else []
+        if options.pointcloud_resolution is not None:
+            needed.append(POINT_CLOUD_SUBSAMPLER)
+        check_programs(options.pcl_util, *needed)
     sor = None
     if options.SOR is not None:
         k, std = options.SOR

@@ -12,6 +12,7 @@ import io
 import logging
 import stat
 import subprocess
+import time
 from pathlib import Path
 
 import numpy as np
@@ -22,30 +23,46 @@ from scipy.spatial import cKDTree
 from rdc.errors import RdcError
 from rdc.formats.cloud import PointCloud
 from rdc.formats.cloud_io import read_ply, write_ply
-from rdc.formats.meshlab import read_transform
+from rdc.formats.mesh import read_mesh
+from rdc.formats.meshlab import read_project, read_transform
 from rdc.formats.vis import Visibility, read_vis, write_vis
-from rdc.gt.occluders import transfer_visibility
-from rdc.gt.occlusion_mesh import write_oriented_points
+from rdc.gt.distance import MeshDistance
+from rdc.gt.occluders import lidar_viewpoints, mean_viewpoints, transfer_visibility
+from rdc.gt.occlusion_mesh import poisson_occlusion_mesh, write_oriented_points
 from rdc.gt.step import run_lidar_registration
-from rdc.lidar.filtering import remove_statistical_outliers, statistical_outliers, voxel_means
+from rdc.lidar.filtering import (
+    VoxelMode,
+    remove_statistical_outliers,
+    statistical_outliers,
+    voxel_means,
+    voxel_subsample,
+)
 from rdc.lidar.icp import IcpOptions, estimate_spacing, icp
 from rdc.lidar.las2ply import las_to_ply
-from rdc.lidar.normals import estimate_normals
+from rdc.lidar.normals import estimate_normals, orient_normals
 from rdc.lidar.pcl_util import (
     CLOUD_REGISTRATOR,
     CLOUD_SOR,
     CREATE_VIS_FILE,
+    MESH_TRIANGULATOR,
+    NORMALS_TRANSFER,
+    POINT_CLOUD_SUBSAMPLER,
     PROGRAMS,
     CloudRegistrator,
     cloud_sor,
     create_vis_file,
     find_program,
+    mesh_triangulator,
+    normals_transfer,
+    point_cloud_subsampler,
 )
 from rdc.options import PipelineOptions
 from rdc.pipelines import step_context
 from rdc.steps import Context
 from tests.lidar.lidar_scene import textured_scene
 from tests.lidar.test_registration import _errors, _scene, _similarity
+
+ORIGIN = np.array([651_000.0, 6_862_000.0, 30.0])  # Lambert-93, as tests/lidar/test_prepare.py
 
 OPTIONS = {
     CLOUD_SOR: ("--input", "--output", "--knn", "--std"),
@@ -54,7 +71,17 @@ OPTIONS = {
         "--max_iterations", "--with_scale", "--trim_sigmas", "--number_of_scales",
     ),
     CREATE_VIS_FILE: ("--georef_dense", "--lidar", "--output_cloud", "--resolution"),
+    POINT_CLOUD_SUBSAMPLER: ("--point_cloud_path", "--output", "--resolution", "--mode"),
+    MESH_TRIANGULATOR: (
+        "--point_normal_cloud_path", "--out_mesh", "--resolution", "--search_radius", "--mu",
+        "--max_neighbours", "--max_surface_angle", "--min_angle", "--max_angle",
+        "--normal_consistency",
+    ),
+    NORMALS_TRANSFER: (
+        "--georef_dense", "--lidar", "--output_cloud", "--georef_matrix", "--knn", "--std",
+    ),
 }  # fmt: skip
+OUTPUTS = ("sor.ply", "m.txt", "fused.ply", "sub.ply", "mesh.ply", "oriented.ply")
 
 
 def _run(build: Path, name: str, *args: str | Path) -> subprocess.CompletedProcess[str]:
@@ -80,6 +107,13 @@ def _arguments(name: str, cloud: Path, out: Path) -> list[str | Path]:
         return ["--input", cloud, "--output", out / "sor.ply"]
     if name == CLOUD_REGISTRATOR:
         return ["--georef", cloud, "--lidar", cloud, "--output_matrix", out / "m.txt"]
+    if name == POINT_CLOUD_SUBSAMPLER:
+        return ["--point_cloud_path", cloud, "--output", out / "sub.ply"]
+    if name == MESH_TRIANGULATOR:
+        return ["--point_normal_cloud_path", cloud, "--out_mesh", out / "mesh.ply"]
+    if name == NORMALS_TRANSFER:
+        return ["--georef_dense", cloud, "--lidar", cloud, "--output_cloud", out / "oriented.ply"]
+    assert name == CREATE_VIS_FILE
     return ["--georef_dense", cloud, "--lidar", cloud, "--output_cloud", out / "fused.ply"]
 
 
@@ -100,7 +134,7 @@ def test_a_missing_or_unreadable_file_fails_with_a_message(
     empty.touch()
     result = _run(pcl_util_build, name, *_arguments(name, empty, tmp_path))
     assert result.returncode == 1 and "the file is empty" in result.stderr
-    assert not any(p.name in ("sor.ply", "m.txt", "fused.ply") for p in tmp_path.iterdir())
+    assert not any(p.name in OUTPUTS for p in tmp_path.iterdir())
 
 
 @pytest.mark.parametrize("name", PROGRAMS)
@@ -285,6 +319,244 @@ def test_create_vis_file_writes_the_files_rdc_writes(pcl_util_build: Path, tmp_p
     np.testing.assert_array_equal(vectors, sub_normals)
 
 
+# ------------------------------------------------------------------------ PointCloudSubsampler
+
+
+def _scan(n_points: int, seed: int) -> PointCloud:
+    """A generated scan with normals, and colours and intensities that differ point to point
+    (so that a point taken for another shows)."""
+    xyz = textured_scene(n_points, noise_m=0.01, seed=seed)[0].astype(np.float32)
+    rng = np.random.default_rng(seed)
+    return PointCloud(
+        xyz=xyz,
+        colors=rng.integers(0, 256, (len(xyz), 3)).astype(np.uint8),
+        intensity=rng.integers(0, 65536, len(xyz)).astype(np.uint16),
+        normals=estimate_normals(xyz, method="neighbours", k=12),
+    )
+
+
+def _properties(path: Path) -> list[str]:
+    return [p.name for p in PlyData.read(str(path))["vertex"].properties]
+
+
+@pytest.mark.parametrize("mode", ["nearest", "centroid"])
+def test_point_cloud_subsampler_keeps_the_points_rdc_keeps(
+    pcl_util_build: Path, tmp_path: Path, mode: str
+) -> None:
+    scan = _scan(60_000, seed=1)
+    write_ply(tmp_path / "scan.ply", scan)
+    started = time.monotonic()
+    out = point_cloud_subsampler(
+        pcl_util_build, tmp_path / "scan.ply", tmp_path / "sub.ply", 0.25, mode
+    )
+    seconds = time.monotonic() - started
+    theirs = read_ply(out)
+    started = time.monotonic()
+    ours = voxel_subsample(scan, 0.25, VoxelMode(mode))
+    print(
+        f"PointCloudSubsampler --mode {mode} at 0.25 m: {len(theirs)} of {len(scan)} points "
+        f"in {seconds:.2f} s (rdc {len(ours)} in {time.monotonic() - started:.2f} s)"
+    )
+    # Exactly rdc's (measured 2026-12-25: 30,854 points, every value the same): the same
+    # voxels (floor((p - min) / resolution) in double from the same float32 values), the
+    # same sums in the same order, the same tie rule (the first point).
+    assert len(theirs) == len(ours) < len(scan)
+    assert _properties(out) == _properties(tmp_path / "scan.ply")
+    for name in ("xyz", "colors", "intensity", "normals"):
+        np.testing.assert_array_equal(getattr(theirs, name), getattr(ours, name), err_msg=name)
+    if mode == "centroid":  # the default, as the original's program writes centroids
+        result = _run(
+            pcl_util_build, POINT_CLOUD_SUBSAMPLER, "--point_cloud_path", tmp_path / "scan.ply",
+            "--output", tmp_path / "default.ply", "--resolution", "0.25",
+        )  # fmt: skip
+        assert result.returncode == 0, result.stderr
+        assert (tmp_path / "default.ply").read_bytes() == out.read_bytes()
+
+
+def test_step_1_subsamples_with_point_cloud_subsampler(
+    pcl_util_build: Path, tmp_path: Path, caplog: pytest.LogCaptureFixture
+) -> None:
+    from rdc.layout import Layout
+    from rdc.lidar.step import run_lidar_preparation
+    from tests.lidar.lidar_scene import write_las
+
+    scene = textured_scene(30_000, noise_m=0.01, seed=7)[0]
+    outliers = np.random.default_rng(8).uniform([0, 0, 20], [40, 40, 40], (30, 3))
+    caplog.set_level(logging.DEBUG, logger="rdc.external")
+    clouds = {}
+    for name, build in (("pcl_util", pcl_util_build), ("rdc", None)):
+        folders = [tmp_path / name / part for part in ("in", "ws", "raw", "conv")]
+        layout = Layout.from_folders(*folders)
+        layout.input.lidar.mkdir(parents=True)
+        write_las(layout.input.lidar / "scan.las", ORIGIN + np.vstack([scene, outliers]))
+        options = PipelineOptions(SOR=(10, 3), pointcloud_resolution=0.3, pcl_util=build)
+        run_lidar_preparation(step_context("lidar_preparation", options, layout))
+        project = [m.path.name for m in read_project(layout.workspace.lidar_mlp).meshes]
+        assert project == ["scan_subsampled.ply"]
+        clouds[name] = read_ply(layout.workspace.lidar / "scan_subsampled.ply")
+    ran = [r.getMessage() for r in caplog.records if r.getMessage().startswith("running: ")]
+    assert [Path(m.split()[1]).name for m in ran] == [CLOUD_SOR, POINT_CLOUD_SUBSAMPLER]
+    theirs, ours = clouds["pcl_util"], clouds["rdc"]
+    assert len(theirs) == len(ours) < len(scene)
+    for name in ("xyz", "colors", "intensity"):
+        np.testing.assert_array_equal(getattr(theirs, name), getattr(ours, name), err_msg=name)
+
+
+# ------------------------------------------------------------------------ MeshTriangulator
+
+
+def test_mesh_triangulator_meshes_what_step_9_meshes(pcl_util_build: Path, tmp_path: Path) -> None:
+    scan = _scan(30_000, seed=1)
+    write_ply(tmp_path / "lidar_with_normals.ply", scan)
+    resolution = 0.5
+    started = time.monotonic()
+    mesh = read_mesh(
+        mesh_triangulator(
+            pcl_util_build, tmp_path / "lidar_with_normals.ply", tmp_path / "mesh.ply", resolution
+        )
+    )
+    seconds = time.monotonic() - started
+    assert scan.normals is not None
+    sub_xyz, sub_normals, _ = voxel_means(scan.xyz, resolution, scan.normals)
+    assert sub_normals is not None
+    # its vertices are the points step 9 writes to fused.ply, all of them, in their order
+    np.testing.assert_array_equal(mesh.vertices, sub_xyz.astype(np.float32))
+    started = time.monotonic()
+    poisson = poisson_occlusion_mesh(
+        sub_xyz.astype(np.float32).astype(np.float64),
+        sub_normals.astype(np.float64),
+        resolution,
+        num_threads=1,
+    )
+    poisson_seconds = time.monotonic() - started
+    points = scan.xyz.astype(np.float64)
+    used = np.unique(mesh.faces)
+    to_mesh = MeshDistance(mesh).distances(points)[0]
+    to_poisson = MeshDistance(poisson).distances(points)[0]
+    on_poisson = MeshDistance(poisson).distances(mesh.vertices[used].astype(np.float64))[0]
+    covered = MeshDistance(mesh).distances(poisson.triangles().mean(axis=1))[0] <= resolution
+    print(
+        f"MeshTriangulator at {resolution} m: {len(mesh)} triangles on {len(used)} of "
+        f"{len(mesh.vertices)} points in {seconds:.2f} s (rdc's Poisson: {len(poisson)} "
+        f"triangles in {poisson_seconds:.2f} s); lidar to the mesh: median "
+        f"{1000 * np.median(to_mesh):.1f} mm, {100 * np.mean(to_mesh <= resolution / 2):.1f} % "
+        f"within {resolution / 2} m (Poisson: {1000 * np.median(to_poisson):.1f} mm, "
+        f"{100 * np.mean(to_poisson <= resolution / 2):.1f} %); its vertices to Poisson's "
+        f"surface: median {1000 * np.median(on_poisson):.1f} mm, 95 % within "
+        f"{1000 * np.percentile(on_poisson, 95):.0f} mm; {100 * covered.mean():.1f} % of "
+        f"Poisson's triangles within {resolution} m of it"
+    )
+    # Measured 2026-12-25 (10,358 points, 9,817 in 15,998 triangles; Poisson 58,156): lidar
+    # to the mesh median 11.5 mm, 96.6 % within 0.25 m (Poisson 31.8 mm, 84.7 %: it rounds
+    # the boxes' edges); its vertices 16.9 mm from Poisson's surface (median; 95 % within
+    # 459 mm, the rounded edges); 90.6 % of Poisson's triangles within 0.5 m of it (Poisson
+    # is trimmed 5 m from the lidar, greedy triangulation leaves holes). Bounds: twice
+    # those medians (a tenth of the resolution at most) and the shares less 3 to 10 points.
+    assert len(used) >= 0.9 * len(mesh.vertices)
+    assert np.median(to_mesh) < 0.05 * resolution and np.mean(to_mesh <= resolution / 2) > 0.93
+    assert np.median(on_poisson) < 0.1 * resolution
+    assert covered.mean() > 0.8
+
+
+# ------------------------------------------------------------------------ NormalsTransfer
+
+
+def test_normals_transfer_orients_the_lidar_as_rdc_does(
+    pcl_util_build: Path, tmp_path: Path
+) -> None:
+    scan = _scan(40_000, seed=1)
+    assert scan.normals is not None
+    # the true side of each normal: the generated surfaces' outward normal
+    true_normals = textured_scene(40_000, noise_m=0.01, seed=1)[1]
+    truth = scan.normals * np.sign(np.einsum("ij,ij->i", scan.normals, true_normals))[:, None]
+    given = truth * np.random.default_rng(3).choice([-1.0, 1.0], len(truth))[:, None]
+    lidar = PointCloud(xyz=scan.xyz, colors=scan.colors, intensity=scan.intensity, normals=given)
+    write_ply(tmp_path / "lidar.ply", lidar)
+    # a reconstruction seen by cameras around and above, its normals facing them
+    dense, dense_normals = textured_scene(15_000, noise_m=0.02, seed=2)
+    angle = np.linspace(0, 2 * np.pi, 12, endpoint=False)
+    cameras = np.vstack(
+        [np.column_stack([20 + 45 * np.cos(angle), 20 + 45 * np.sin(angle), np.full(12, 35.0)]),
+         [[20.0, 20.0, 60.0]]]
+    )  # fmt: skip
+    seen = (
+        np.einsum("cj,ij->ic", cameras, dense_normals)
+        > np.einsum("ij,ij->i", dense, dense_normals)[:, None]
+    )
+    visibility = Visibility.from_lists([np.flatnonzero(row) for row in seen])
+    dense_cloud = PointCloud(xyz=dense.astype(np.float32), normals=dense_normals.astype(np.float32))
+    write_ply(tmp_path / "dense.ply", dense_cloud)
+    started = time.monotonic()
+    out = normals_transfer(pcl_util_build, tmp_path / "dense.ply", tmp_path / "lidar.ply",
+                           tmp_path / "oriented.ply")  # fmt: skip
+    seconds = time.monotonic() - started
+    theirs = read_ply(out)
+    # rdc's step 9: towards the mean centre of the cameras that see the nearest dense point
+    views = lidar_viewpoints(
+        scan.xyz.astype(np.float64), dense, mean_viewpoints(visibility, cameras)
+    )
+    ours = orient_normals(given.copy(), scan.xyz, views)
+    assert theirs.normals is not None
+
+    def share(a: np.ndarray, b: np.ndarray) -> float:
+        return float(np.mean(np.einsum("ij,ij->i", a, b) > 0))
+
+    agree, right, rdc_right = (
+        share(theirs.normals, ours),
+        share(theirs.normals, truth),
+        share(ours, truth),
+    )
+    print(
+        f"NormalsTransfer on {len(scan)} lidar points in {seconds:.2f} s: {100 * agree:.2f} % "
+        f"oriented as rdc orients them; on the right side {100 * right:.2f} % "
+        f"(rdc {100 * rdc_right:.2f} %)"
+    )
+    # Measured 2026-12-25: 98.45 % alike, 98.70 % right (rdc 98.96 %); the rest are near the
+    # boxes' edges, where the nearest reconstructed point is on the other face (NormalsTransfer)
+    # or its cameras see both faces (rdc). Bounds: a point and a half below those.
+    assert agree > 0.97 and right > 0.97 and rdc_right > 0.97
+    # only normals flipped, every other property as it was
+    assert _properties(out) == _properties(tmp_path / "lidar.ply")
+    for name in ("xyz", "colors", "intensity"):
+        np.testing.assert_array_equal(getattr(theirs, name), getattr(lidar, name), err_msg=name)
+    np.testing.assert_array_equal(np.abs(theirs.normals), np.abs(given.astype(np.float32)))
+
+    # the reconstruction in another frame, with the matrix taking it back: the same result
+    matrix = _similarity(1.02, 5.0, (1.0, 2.0, -0.5))
+    inverse = np.linalg.inv(matrix)
+    moved = dense @ inverse[:3, :3].T + inverse[:3, 3]
+    moved_normals = dense_normals @ matrix[:3, :3]  # the inverse's inverse transpose
+    moved_cloud = PointCloud(xyz=moved.astype(np.float32), normals=moved_normals.astype(np.float32))
+    write_ply(tmp_path / "moved.ply", moved_cloud)
+    np.savetxt(tmp_path / "matrix.txt", matrix, fmt="%.17g")
+    again = normals_transfer(
+        pcl_util_build, tmp_path / "moved.ply", tmp_path / "lidar.ply", tmp_path / "again.ply",
+        georef_matrix=tmp_path / "matrix.txt",
+    )  # fmt: skip
+    back = read_ply(again).normals
+    assert back is not None
+    # float32 positions moved and back: a few nearest neighbours may change, not more
+    assert share(back, theirs.normals) > 0.999
+
+
+def test_the_last_three_programs_refuse_bad_values(pcl_util_build: Path, tmp_path: Path) -> None:
+    bare = tmp_path / "bare.ply"  # no normals
+    write_ply(bare, PointCloud(textured_scene(200, seed=4)[0].astype(np.float32)))
+    args = ("--point_cloud_path", bare, "--output", tmp_path / "sub.ply", "--mode", "mean")
+    result = _run(pcl_util_build, POINT_CLOUD_SUBSAMPLER, *args)
+    assert result.returncode == 2 and "--mode mean: centroid or nearest" in result.stderr
+    result = _run(pcl_util_build, MESH_TRIANGULATOR, "--point_normal_cloud_path", bare,
+                  "--out_mesh", tmp_path / "mesh.ply")  # fmt: skip
+    assert result.returncode == 1 and f"{bare}: its vertices have no normals" in result.stderr
+    with pytest.raises(RdcError, match=r"--max_angle 30: must be above 60 degrees"):
+        mesh_triangulator(pcl_util_build, bare, tmp_path / "mesh.ply", 0.5, {"max_angle": 30})
+    np.savetxt(tmp_path / "flat.txt", np.diag([1.0, 1.0, 0.0, 1.0]))
+    with pytest.raises(RdcError, match=r"flat.txt: the matrix is not invertible"):
+        normals_transfer(pcl_util_build, bare, bare, tmp_path / "oriented.ply",
+                         georef_matrix=tmp_path / "flat.txt")  # fmt: skip
+    assert not any(p.name in OUTPUTS for p in tmp_path.iterdir())
+
+
 # ------------------------------------------------------------------------ a missing program
 
 
@@ -326,6 +598,9 @@ def test_each_step_stops_on_its_missing_program(tmp_path: Path) -> None:
 
     with pytest.raises(RdcError, match=r"CloudSOR is not in the --pcl_util folder"):
         run_lidar_preparation(context("lidar_preparation", empty))
+    subsampling = PipelineOptions(pcl_util=only_sor, pointcloud_resolution=0.2)
+    with pytest.raises(RdcError, match=r"PointCloudSubsampler is not in the --pcl_util folder"):
+        run_lidar_preparation(step_context("lidar_preparation", subsampling, layout))
     with pytest.raises(RdcError, match=r"CloudSOR is not in the --pcl_util folder"):
         run_lidar_registration(context("lidar_registration", empty))
     with pytest.raises(RdcError, match=r"CloudRegistrator is not in the --pcl_util folder"):
