@@ -68,6 +68,7 @@ class MetadataSource(StrEnum):
     AUTO = "auto"
     CSV = "csv"
     PARROT = "parrot"
+    GOPRO = "gopro"
     SRT = "srt"
     PDRAW = "pdraw"
     NONE = "none"
@@ -351,8 +352,9 @@ class PipelineOptions:
         MetadataSource.AUTO,
         VIDEO,
         "Where each video's telemetry comes from: auto (the first found of <video>_metadata.csv, "
-        "the video's Parrot metadata track, a DJI <video>.SRT beside it, PDrAW's vmeta-extract "
-        "with --nw), or one of them forced (csv, parrot, srt, pdraw), or none.",
+        "the video's Parrot metadata track, its GoPro GPMF track, a DJI <video>.SRT beside it, "
+        "PDrAW's vmeta-extract with --nw), or one of them forced (csv, parrot, gopro, srt, "
+        "pdraw), or none.",
         type=MetadataSource,
         choices=list(MetadataSource),
     )

@@ -118,8 +118,9 @@ def _video_pixels(videos: Sequence[Path]) -> float:
 def check_video_metadata(input_folder: Path, vid_ext: Sequence[str], source: str = "auto") -> int:
     """Read every video's telemetry, before any work: with `source` "auto" (the order of
     `rdc.media.telemetry`) its `<stem>_metadata.csv` against the video, else its Parrot
-    metadata track, else its DJI SRT sidecar; with "csv", "parrot" or "srt" (the
-    `--metadata_source` forced) that one only; with "pdraw" or "none", nothing.
+    metadata track, else its GoPro GPMF track, else its DJI SRT sidecar; with "csv",
+    "parrot", "gopro" or "srt" (the `--metadata_source` forced) that one only; with "pdraw"
+    or "none", nothing.
 
     A wrong row count, a missing column or a bad value, a track or SRT file mostly bad,
     stops the run here, naming the file and the line, record or cue, instead of in step 3
@@ -129,7 +130,12 @@ def check_video_metadata(input_folder: Path, vid_ext: Sequence[str], source: str
     from rdc.media.probe import probe_video
     from rdc.media.telemetry.dji_srt import read_srt, srt_for
     from rdc.media.telemetry.mp4 import Mp4Error, read_movie
-    from rdc.media.telemetry.sources import parrot_track, read_parrot_track
+    from rdc.media.telemetry.sources import (
+        gopro_track,
+        parrot_track,
+        read_gopro_track,
+        read_parrot_track,
+    )
 
     checked = 0
     for video in _files(Path(input_folder) / "Videos", vid_ext):
@@ -138,15 +144,19 @@ def check_video_metadata(input_folder: Path, vid_ext: Sequence[str], source: str
             read_metadata_csv(csv, probe_video(video))
             checked += 1
             continue
-        if source in ("auto", "parrot"):
+        if source in ("auto", "parrot", "gopro"):
             try:
                 movie = read_movie(video)
             except Mp4Error:
                 movie = None  # not for us to judge: probing the video says what is wrong
-            if movie is not None and parrot_track(movie) is not None:
+            if movie is not None and source != "gopro" and parrot_track(movie) is not None:
                 read_parrot_track(video, movie)
                 checked += 1
                 continue
+            if movie is not None and source != "parrot" and gopro_track(movie) is not None:
+                if read_gopro_track(video, movie) is not None:
+                    checked += 1
+                    continue
         srt = srt_for(video) if source in ("auto", "srt") else None
         if srt is not None:
             read_srt(srt)

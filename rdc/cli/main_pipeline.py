@@ -42,11 +42,11 @@ def build_parser() -> argparse.ArgumentParser:
     )
     demo.add_argument(
         "--demo_telemetry",
-        choices=("csv", "parrot", "srt", "mixed"),
+        choices=("csv", "parrot", "gopro", "srt", "mixed"),
         default="csv",
         help="How the demo's videos carry their GPS and attitude: metadata CSVs, Parrot metadata "
-        "tracks, DJI SRT sidecars (positions only), or a mix (`python -m rdc.cli.synthetic "
-        "--telemetry`).",
+        "tracks, GoPro GPMF tracks or DJI SRT sidecars (both positions only), or a mix "
+        "(`python -m rdc.cli.synthetic --telemetry`).",
     )
     demo.add_argument(
         "--demo_capture",

@@ -74,10 +74,11 @@ def build_parser() -> argparse.ArgumentParser:
     )
     parser.add_argument(
         "--telemetry",
-        choices=("csv", "parrot", "srt", "mixed"),
+        choices=("csv", "parrot", "gopro", "srt", "mixed"),
         default="csv",
         help="how the videos' GPS and attitude are written: csv (<stem>_metadata.csv), parrot "
-        "(a Parrot metadata track of v3 records in each MP4), srt (a DJI per-frame SRT "
+        "(a Parrot metadata track of v3 records in each MP4), gopro (a GoPro GPMF track of "
+        "GPS5 samples in each MP4, positions only), srt (a DJI per-frame SRT "
         "sidecar, positions only), mixed (Parrot, DJI 1 Hz SRT with gimbal angles, DJI "
         "per-frame SRT and CSV in turn)",
     )

@@ -1,6 +1,6 @@
-"""`python -m rdc.cli.telemetry SOURCE --out OUT.csv`: a video's, an SRT file's or a
-Parrot record's telemetry as a CSV, one row per record or cue (`TELEMETRY_COLUMNS`),
-read by `rdc.media.telemetry`."""
+"""`python -m rdc.cli.telemetry SOURCE --out OUT.csv`: a video's (its Parrot or GoPro
+track, else its SRT), an SRT file's or a Parrot record's telemetry as a CSV, one row per
+record or cue (`TELEMETRY_COLUMNS`), read by `rdc.media.telemetry`."""
 
 from __future__ import annotations
 
@@ -40,6 +40,9 @@ TELEMETRY_COLUMNS = (
     "hfov_deg",
     "vfov_deg",
     "focal_length_35mm",
+    "drone_yaw_deg",
+    "drone_pitch_deg",
+    "drone_roll_deg",
 )
 """The columns of `python -m rdc.cli.telemetry`'s CSV (`telemetry_table`)."""
 
@@ -75,19 +78,26 @@ def telemetry_table(telemetry: Telemetry, size: tuple[int, int] | None = None) -
         table[column] = telemetry.gimbal_deg[:, i]
     table["hfov_deg"], table["vfov_deg"] = hfov, vfov
     table["focal_length_35mm"] = telemetry.focal_35mm
+    drone = (
+        telemetry.drone_deg if telemetry.drone_deg is not None else np.full((len(table), 3), np.nan)
+    )
+    for i, column in enumerate(("drone_yaw_deg", "drone_pitch_deg", "drone_roll_deg")):
+        table[column] = drone[:, i]
     return table[list(TELEMETRY_COLUMNS)]
 
 
-FORMATS = ("auto", "parrot-mp4", "parrot-record", "srt")
+FORMATS = ("auto", "parrot-mp4", "gopro-mp4", "parrot-record", "srt")
 """The values of the telemetry command's `--format`."""
 
 
 def read_source(path: Path | str, fmt: str = "auto") -> tuple[Telemetry, tuple[int, int] | None]:
-    """The telemetry of a video (its Parrot track, else its SRT sidecar), an SRT file or a
-    raw Parrot record file, and the video's size when `path` is a video."""
+    """The telemetry of a video (its Parrot track, else its GoPro GPMF track, else its SRT
+    sidecar; `parrot-mp4`: Parrot's or the SRT; `gopro-mp4`: the GPMF track only), an SRT
+    file or a raw Parrot record file, and the video's size when `path` is a video."""
     from rdc.media.telemetry.dji_srt import srt_for
     from rdc.media.telemetry.mp4 import read_movie
     from rdc.media.telemetry.sources import (
+        read_gopro_track,
         read_parrot_record_file,
         read_parrot_track,
         read_srt_telemetry,
@@ -96,29 +106,42 @@ def read_source(path: Path | str, fmt: str = "auto") -> tuple[Telemetry, tuple[i
     path = Path(path)
     if not path.is_file():
         raise RdcError("no such file", path=path, fix="give a video, an SRT file or a record")
+    video = fmt == "auto"
     if fmt == "auto":
         suffix = path.suffix.lower()
         fmt = "srt" if suffix == ".srt" else "parrot-mp4" if suffix in (".mp4", ".mov") else ""
         if not fmt:
             fmt = "parrot-record" if path.stat().st_size < 4096 else "parrot-mp4"
+        video = fmt == "parrot-mp4"
     if fmt == "srt":
         return read_srt_telemetry(path), None
     if fmt == "parrot-record":
         return read_parrot_record_file(path), None
-    if fmt != "parrot-mp4":
+    if fmt not in ("parrot-mp4", "gopro-mp4"):
         raise RdcError(f"unknown format {fmt!r}", fix=f"use one of {', '.join(FORMATS)}")
     movie = read_movie(path)
     size = _video_size(path)
-    telemetry = read_parrot_track(path, movie)
+    telemetry = read_parrot_track(path, movie) if fmt == "parrot-mp4" else None
+    if telemetry is None and (video or fmt == "gopro-mp4"):
+        telemetry = read_gopro_track(path, movie)
     if telemetry is not None:
         return telemetry, size
+    if fmt == "gopro-mp4":
+        raise RdcError(
+            "no GoPro GPMF track with positions in this video",
+            path=path,
+            fix="give a GoPro video recorded with its GPS on (or a Karma drone's)",
+        )
     srt = srt_for(path)
     if srt is not None:
         return read_srt_telemetry(srt), size
     raise RdcError(
-        "no Parrot metadata track in this video, and no SRT file beside it",
+        "no Parrot metadata track"
+        + (" nor GoPro GPMF track with positions" if video else "")
+        + " in this video, and no SRT file beside it",
         path=path,
-        fix="give a Parrot video, a DJI .SRT file, or --format parrot-record with a record",
+        fix="give a Parrot or GoPro video, a DJI .SRT file, or --format parrot-record with a "
+        "record",
     )
 
 
@@ -134,9 +157,11 @@ def _video_size(path: Path) -> tuple[int, int] | None:
 
 def build_parser() -> argparse.ArgumentParser:
     p = parser(
-        "Write the telemetry of a drone video (its Parrot metadata track, else the DJI SRT "
-        "file beside it), of an SRT file, or of one raw Parrot metadata record, as a CSV "
-        "with one row per record or cue: " + ", ".join(TELEMETRY_COLUMNS) + " (empty where "
+        "Write the telemetry of a drone video (its Parrot metadata track, else its GoPro GPMF "
+        "track, else the DJI SRT file beside it), of an SRT file, or of one raw Parrot "
+        "metadata record, as a CSV with one row per record or cue: "
+        + ", ".join(TELEMETRY_COLUMNS)
+        + " (empty where "
         "the source does not say).",
         RULES,
     )
@@ -147,8 +172,9 @@ def build_parser() -> argparse.ArgumentParser:
         "--format",
         choices=FORMATS,
         default="auto",
-        help="what SOURCE is: auto (from its extension), parrot-mp4 (a video), parrot-record "
-        "(the raw bytes of one metadata sample) or srt",
+        help="what SOURCE is: auto (from its extension), parrot-mp4 (a video: its Parrot "
+        "track, else its SRT), gopro-mp4 (a video's GPMF track), parrot-record (the raw bytes "
+        "of one metadata sample) or srt",
     )
     add_verbosity(p)
     return p

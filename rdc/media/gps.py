@@ -13,7 +13,13 @@ import numpy as np
 import numpy.typing as npt
 import pyproj
 
-from rdc.formats.crs import horizontal_crs, parse_system
+from rdc.formats.crs import (
+    crs_label,
+    horizontal_crs,
+    is_far_outside,
+    parse_system,
+    projected_bounds,
+)
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -47,6 +53,39 @@ def gps_to_system(
     out = np.stack([np.asarray(x, dtype=np.float64), np.asarray(y, dtype=np.float64), alt], axis=-1)
     out[~np.isfinite(lat) | ~np.isfinite(lon)] = np.nan
     return out
+
+
+def outside_system(
+    latitude_deg: npt.ArrayLike, longitude_deg: npt.ArrayLike, system: str
+) -> str | None:
+    """What is wrong when GPS positions lie far outside `--system`'s area of use (by the
+    rule of the lidar files' CRS check, `rdc.formats.crs.is_far_outside`): the CRS, where
+    the positions are, how far the projection's scale is off there, and the UTM zone to
+    use instead; None when they lie inside (or nothing is known of the area)."""
+    lat = np.atleast_1d(np.asarray(latitude_deg, dtype=np.float64))
+    lon = np.atleast_1d(np.asarray(longitude_deg, dtype=np.float64))
+    known = np.isfinite(lat) & np.isfinite(lon)
+    if not known.any():
+        return None
+    crs = parse_system(system)
+    assert crs is not None
+    bounds = projected_bounds(crs)
+    if bounds is None:
+        return None
+    xy = gps_to_system(lat[known], lon[known], np.zeros(int(known.sum())), system)[:, :2]
+    if not is_far_outside(xy.min(axis=0), xy.max(axis=0), bounds, geographic=False):
+        return None
+    mid_lat, mid_lon = float(np.median(lat[known])), float(np.median(lon[known]))
+    factors = pyproj.Proj(horizontal_crs(crs)).get_factors(mid_lon, mid_lat)
+    scale = float(factors.meridional_scale)
+    zone = int((mid_lon + 180.0) // 6.0) % 60 + 1
+    utm = f"EPSG:{32600 + zone if mid_lat >= 0 else 32700 + zone}"
+    return (
+        f"the GPS positions (latitude {mid_lat:.4f}, longitude {mid_lon:.4f}) lie far outside "
+        f"the area of use of --system {crs_label(crs)}: distances there are "
+        f"{100 * (scale - 1):+.2f} % off (the projection's scale factor {scale:.4f}), and so "
+        f"is the georegistration's scale; give --system the site's CRS (its UTM zone: {utm})"
+    )
 
 
 @lru_cache(maxsize=8)

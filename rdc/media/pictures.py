@@ -40,7 +40,7 @@ from rdc.layout import INDIVIDUAL_PICTURES, Workspace
 from rdc.media.cameras import default_camera
 from rdc.media.centroid import first_valid, workspace_centroid
 from rdc.media.exif import ExifInfo, read_exif
-from rdc.media.gps import check_system, gps_to_system
+from rdc.media.gps import check_system, gps_to_system, outside_system
 from rdc.media.sky import generate_sky_masks
 from rdc.step_options import PicturesStepOptions
 
@@ -363,6 +363,9 @@ def gps_positions(pictures: Sequence[Picture], system: str) -> np.ndarray:
             "%d picture(s) have a GPS position without altitude: not georeferenced",
             int(missing_altitude.sum()),
         )
+    far = outside_system(lat, lon, system)
+    if far is not None:
+        logger.warning("pictures: %s", far)
     xyz = gps_to_system(lat, lon, alt, system)
     xyz[~np.isfinite(xyz).all(axis=1)] = np.nan
     return xyz

@@ -113,7 +113,7 @@ class Video:
 
     source: VideoSource
     info: VideoInfo
-    kind: str  # "csv", "parrot", "srt", "anafi" (PDrAW) or "generic"
+    kind: str  # "csv", "parrot", "gopro", "srt", "anafi" (PDrAW) or "generic"
     table: pd.DataFrame
     intrinsics: str = "telemetry"
     """Where the camera parameters come from (`rdc.media.telemetry.sources.INTRINSICS_ORIGINS`): a

@@ -33,6 +33,7 @@ from rdc.synthetic.telemetry import (
     frame_times_s,
     srt_one_hz,
     srt_per_frame,
+    write_gopro_track,
     write_parrot_track,
 )
 from rdc.synthetic.texture import TextureBank
@@ -53,7 +54,7 @@ FORMAT = "rdc-synthetic/1"
 SYSTEM = "EPSG:2154"
 PICTURE_TIME = datetime.datetime(2024, 5, 14, 10, 0, 0)
 BATCH_FRAMES = 24
-TELEMETRY = ("csv", "parrot", "srt", "mixed")
+TELEMETRY = ("csv", "parrot", "gopro", "srt", "mixed")
 """The values of `--telemetry`: how the videos' telemetry is written (`rdc.synthetic.telemetry`)."""
 
 
@@ -87,7 +88,8 @@ def generate(
     other content is only replaced with `overwrite`. The folder appears complete
     or not at all. `telemetry` (`TELEMETRY`) says how the videos' noisy GPS and
     attitude are written: `csv` (`<stem>_metadata.csv`), `parrot` (a Parrot metadata
-    track in each MP4), `srt` (a DJI per-frame SRT sidecar, positions only) or `mixed`
+    track in each MP4), `gopro` (a GoPro GPMF track of GPS5 samples in each MP4,
+    positions only), `srt` (a DJI per-frame SRT sidecar, positions only) or `mixed`
     (the videos take Parrot, DJI 1 Hz SRT with gimbal angles, DJI per-frame SRT and CSV
     in turn). `srt_focal` says how a per-frame SRT writes its `focal_len`: by which 35 mm
     convention and how far off, as real drones write it (`SrtFocal`). `capture` says how
@@ -561,7 +563,7 @@ def _write_telemetry(
     srt_focal: SrtFocal = EXACT_SRT_FOCAL,
 ) -> str | None:
     """Write a video's telemetry of `kind` (`rdc.synthetic.telemetry`); the file beside the
-    video, relative to `input_dir` (None for a Parrot track, inside the video)."""
+    video, relative to `input_dir` (None for a Parrot or GoPro track, inside the video)."""
     stem = relative.removesuffix(".mp4")
     if kind == "csv":
         write_metadata(input_dir / f"{stem}_metadata.csv", rows)
@@ -571,6 +573,9 @@ def _write_telemetry(
     video = input_dir / relative
     if kind == "parrot":
         write_parrot_track(video, camera, xyz, quats, true_centres_system)
+        return None
+    if kind == "gopro":
+        write_gopro_track(video, xyz)
         return None
     times = frame_times_s(video)
     times = times - times[0]

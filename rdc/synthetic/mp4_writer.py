@@ -11,7 +11,8 @@ trak/tkhd                      the next track id, duration
     /mdia/mdhd                 the video's media timescale
          /hdlr                 'meta'
          /minf/nmhd, dinf/dref/url
-              /stbl/stsd/mett  content encoding "", MIME format (e.g. Parrot's)
+              /stbl/stsd/mett  content encoding "", MIME format (e.g. Parrot's); or a bare
+                               entry of another type (GoPro's `gpmd`)
                    /stts, stsc (one chunk), stsz, stco or co64
 ```
 
@@ -73,6 +74,7 @@ def _metadata_trak(
     mime: str,
     encoding: str,
     name: str,
+    sample_entry: str = "mett",
 ) -> bytes:
     n = len(sizes)
     durations = np.diff(ticks) if n > 1 else np.zeros(0, np.int64)
@@ -102,9 +104,11 @@ def _metadata_trak(
     mdhd = full_box("mdhd", 0, 0, struct.pack(">IIIIHH", 0, 0, timescale, media_duration, _UND, 0))
     hdlr = full_box("hdlr", 0, 0, b"\0\0\0\0meta" + bytes(12) + name.encode() + b"\0")
     dinf = box("dinf", full_box("dref", 0, 0, struct.pack(">I", 1) + full_box("url ", 0, 1, b"")))
-    entry = box(
-        "mett", bytes(6) + struct.pack(">H", 1) + encoding.encode() + b"\0" + mime.encode() + b"\0"
-    )
+    header = bytes(6) + struct.pack(">H", 1)  # reserved, data reference index 1
+    if sample_entry == "mett":
+        entry = box("mett", header + encoding.encode() + b"\0" + mime.encode() + b"\0")
+    else:
+        entry = box(sample_entry, header)
     stsd = full_box("stsd", 0, 0, struct.pack(">I", 1) + entry)
     stsc = full_box("stsc", 0, 0, struct.pack(">IIII", 1, 1, n, 1))
     if n and len(set(sizes)) == 1:
@@ -173,10 +177,12 @@ def add_metadata_track(
     encoding: str = "",
     items: Mapping[str, str] | None = None,
     handler_name: str = "Timed metadata",
+    sample_entry: str = "mett",
 ) -> None:
     """Rewrite the MP4 at `path` (in place, through a temporary sibling) with a `mett` track
     of `samples` at presentation times `times_s` (movie timeline, seconds, increasing)
-    describing its first video track, and `items` as `moov/meta` keys.
+    describing its first video track, and `items` as `moov/meta` keys. Another
+    `sample_entry` (`gpmd`) writes a bare sample entry of that type (`mime` unused).
 
     Raises `RdcError` when the file has no video track or the times do not increase."""
     path = Path(path)
@@ -214,6 +220,7 @@ def add_metadata_track(
         mime,
         encoding,
         handler_name,
+        sample_entry,
     )
     extra = trak + (_meta_box(items) if items else b"")
     new_moov = _Rewriter(data, path, shifts, track_id + 1).copy(moov, extra)

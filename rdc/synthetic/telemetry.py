@@ -13,6 +13,9 @@ same values the metadata CSV holds), write one of:
   no orientation), six decimals of a degree as DJI writes them; the focal length by the
   diagonal or the width convention and off by a chosen share (`SrtFocal`), as drones
   write it;
+- `gopro`: a GoPro GPMF track in the MP4 itself (`rdc.synthetic.gpmf_writer`): the
+  positions as a camera's `GPS5` samples at the frames' times, in payloads of one second
+  (positions only, as a GoPro video gives them);
 - `srt_1hz`: a DJI SRT sidecar of the 1 Hz one-line form of the Phantom 4 RTK (`GPS (lon,
   lat, satellites)`, `HOME (lon, lat, altitude m)`, `H` the height above it, `G.PRY` the
   gimbal's pitch, roll and yaw in tenths of a degree), one cue a second, no focal length.
@@ -31,13 +34,14 @@ from scipy.spatial.transform import Rotation
 from rdc.media.telemetry.mp4 import read_movie
 from rdc.media.telemetry.parrot import MIME_V3
 from rdc.synthetic.cameras import SyntheticCamera
+from rdc.synthetic.gpmf_writer import add_gpmf_track, gps5_payloads
 from rdc.synthetic.mp4_writer import add_metadata_track
 from rdc.synthetic.parrot_writer import encode_v3
 from rdc.synthetic.pictures import system_to_wgs84
 
 F64 = NDArray[np.float64]
 
-KINDS = ("csv", "parrot", "srt", "srt_1hz")
+KINDS = ("csv", "parrot", "gopro", "srt", "srt_1hz")
 """What a synthetic video's telemetry can be."""
 MIXED_CYCLE = ("parrot", "srt_1hz", "srt", "csv")
 """`--telemetry mixed`: the videos with telemetry take these in turn."""
@@ -152,6 +156,19 @@ def write_parrot_track(
     add_metadata_track(
         video, samples, times, MIME_V3, items=items, handler_name="Parrot Video Metadata"
     )
+
+
+def write_gopro_track(video: Path, xyz_system: F64, times_s: F64 | None = None) -> None:
+    """Add a GoPro GPMF track to `video`: one `GPS5` sample per frame, at the frames'
+    presentation times (or at `times_s`), in payloads of one second from the first."""
+    times = frame_times_s(video) if times_s is None else np.asarray(times_s, dtype=np.float64)
+    if len(times) != len(xyz_system):
+        raise RuntimeError(f"{video}: {len(times)} frames but {len(xyz_system)} positions")
+    lon_lat_alt = system_to_wgs84(xyz_system)
+    payloads, starts = gps5_payloads(
+        times - times[0], lon_lat_alt[:, 1], lon_lat_alt[:, 0], lon_lat_alt[:, 2]
+    )
+    add_gpmf_track(video, payloads, starts + times[0])
 
 
 def _timecode(seconds: float) -> str:

@@ -1,4 +1,4 @@
-"""The synthetic scenes' real telemetry (`--telemetry`): Parrot MP4s and DJI SRT files
+"""The synthetic scenes' real telemetry (`--telemetry`): Parrot and GoPro MP4s and DJI SRT files
 read back through `rdc.media.telemetry.sources` to the values written, within their quantization."""
 
 from __future__ import annotations
@@ -22,6 +22,7 @@ from rdc.synthetic.telemetry import (
     frame_times_s,
     srt_one_hz,
     srt_per_frame,
+    write_gopro_track,
     write_parrot_track,
 )
 from tests.media.helpers import write_video
@@ -62,6 +63,18 @@ def test_a_parrot_mp4_reads_back_within_the_v3_quantization(tmp_path: Path) -> N
     fx, fy, cx, cy = table["camera_params"][0]
     assert (fx, fy) == pytest.approx((55.0, 55.0), rel=2e-4)  # fields of view: 1/256 degree
     assert (cx, cy) == (32.0, 24.0)
+
+
+def test_a_gopro_mp4_reads_back_within_the_gps5_scale(tmp_path: Path) -> None:
+    video = write_video(tmp_path / "GH010001.MP4", n_frames=25, fps=10)
+    xyz, _ = _flight(25, 10)
+    write_gopro_track(video, xyz)
+    found = read_telemetry(probe_video(video), system=SYSTEM)
+    assert found.kind == "gopro" and found.frames_with_position == 25
+    assert found.frames_with_orientation == 0 and found.intrinsics == "guess"
+    error = np.abs(found.table[["x", "y", "z"]].to_numpy() - xyz)
+    assert error[:, :2].max() < 0.01  # latitude, longitude: 1e-7 degrees, about 1.1 cm
+    assert error[:, 2].max() <= 5e-4 + 1e-9  # altitude: 1 mm
 
 
 def test_a_per_frame_srt_reads_back_within_six_decimals(tmp_path: Path) -> None:

@@ -118,6 +118,8 @@ class Track:
     sizes: I64 = field(default_factory=lambda: np.zeros(0, np.int64))
     decode_ticks: I64 = field(default_factory=lambda: np.zeros(0, np.int64))
     composition_ticks: I64 = field(default_factory=lambda: np.zeros(0, np.int64))
+    duration_ticks: I64 = field(default_factory=lambda: np.zeros(0, np.int64))
+    """Every sample's decode duration (`stts`), media timescale."""
     edit_media_ticks: int = 0
     """Media time where the first non-empty edit starts (`elst`), media timescale."""
     edit_empty_s: float = 0.0
@@ -233,6 +235,7 @@ def _sample_table(r: _Reader, stbl: Box, track: Track) -> None:
         composition[: min(n, len(offsets))] = offsets[:n]
     track.sizes = sizes
     track.decode_ticks = decode.astype(np.int64)
+    track.duration_ticks = durations[:n].astype(np.int64)
     track.composition_ticks = composition
     track.offsets = _offsets(r, stbl, boxes, sizes)
 

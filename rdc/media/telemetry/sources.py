@@ -8,11 +8,13 @@ this order, the first one found wins (`--metadata_source auto`):
 1. `csv`: `<stem>_metadata.csv` beside the video (docs/formats.md), as it is;
 2. `parrot`: the video's own timed-metadata track of Parrot records
    (`rdc.media.telemetry.parrot`), read from the MP4's boxes (`rdc.media.telemetry.mp4`);
-3. `srt`: a DJI SRT sidecar, `<stem>.SRT` or `<stem>.srt` (`rdc.media.telemetry.dji_srt`);
-4. `pdraw`: PDrAW's `vmeta-extract`, when `--nw` is given (`rdc.media.telemetry.pdraw`);
-5. `none`: no telemetry, a generic video.
+3. `gopro`: the video's own GPMF track (`gpmd`) of a GoPro camera, or of a GoPro Karma
+   drone's flight controller (`rdc.media.telemetry.gpmf`): positions only;
+4. `srt`: a DJI SRT sidecar, `<stem>.SRT` or `<stem>.srt` (`rdc.media.telemetry.dji_srt`);
+5. `pdraw`: PDrAW's `vmeta-extract`, when `--nw` is given (`rdc.media.telemetry.pdraw`);
+6. `none`: no telemetry, a generic video.
 
-`--metadata_source csv|parrot|srt|pdraw|none` forces one; a video without it has no
+`--metadata_source csv|parrot|gopro|srt|pdraw|none` forces one; a video without it has no
 telemetry (a warning says so).
 
 Records are placed on the video's frames by time (`frames_from_telemetry`; a Parrot
@@ -59,7 +61,7 @@ from scipy.spatial.transform import Rotation
 
 from rdc.errors import RdcError
 from rdc.media.cameras import check_model_name, param_count
-from rdc.media.gps import gps_to_system
+from rdc.media.gps import gps_to_system, outside_system
 from rdc.media.metadata import (
     QUATERNION_COLUMNS,
     generic_metadata,
@@ -69,6 +71,8 @@ from rdc.media.metadata import (
 from rdc.media.probe import VideoInfo
 from rdc.media.telemetry import pdraw
 from rdc.media.telemetry.dji_srt import SrtCues, read_srt, srt_for
+from rdc.media.telemetry.gpmf import SAMPLE_ENTRY as GPMF_SAMPLE_ENTRY
+from rdc.media.telemetry.gpmf import decode_gpmf_track
 from rdc.media.telemetry.mp4 import Movie, Mp4Error, Track, read_movie
 from rdc.media.telemetry.parrot import (
     MIME_PROTO,
@@ -86,7 +90,7 @@ logger = logging.getLogger(__name__)
 
 F64 = npt.NDArray[np.float64]
 
-SOURCES = ("auto", "csv", "parrot", "srt", "pdraw", "none")
+SOURCES = ("auto", "csv", "parrot", "gopro", "srt", "pdraw", "none")
 """The values of `--metadata_source`."""
 #: The share of bad records above which a Parrot track is refused.
 MAX_BAD_SHARE = 0.5
@@ -98,6 +102,7 @@ MAX_GAP_INTERVALS = 3.0
 SOURCE_NAMES = {
     "csv": "metadata CSV",
     "parrot": "Parrot metadata track",
+    "gopro": "GoPro GPMF track",
     "srt": "DJI SRT sidecar",
     "pdraw": "PDrAW vmeta-extract",
     "none": "none",
@@ -109,7 +114,7 @@ class Telemetry:
     """The records of one source, in time order (arrays of one value per record)."""
 
     source: str
-    """`parrot` or `srt`."""
+    """`parrot`, `gopro` or `srt`."""
     path: Path
     description: str
     number: npt.NDArray[np.int64]
@@ -131,6 +136,10 @@ class Telemetry:
     """`(N, 3)` north, east, down (m/s), NaN where unknown."""
     end_s: F64 | None = None
     """When each record stops holding (an SRT cue's end), None for instants (Parrot)."""
+    drone_deg: F64 | None = None
+    """`(N, 3)` the aircraft's yaw, pitch, roll (degrees; DJI's `F.PRY` or `[Drone: ...]`,
+    the GoPro Karma's `ATTD`), NaN where unknown; None when the source has none. Read, not
+    used: the camera hangs on a gimbal."""
     altitude_reference: str = "absolute"
     session: SessionMetadata | None = None
     notes: list[str] = field(default_factory=list)
@@ -302,6 +311,69 @@ def read_parrot_record_file(path: Path | str, mime: str | None = None) -> Teleme
     )
 
 
+# --------------------------------------------------------------------------- GoPro
+
+
+def gopro_track(movie: Movie) -> Track | None:
+    """The GPMF track (sample entry `gpmd`) of `movie`, or None."""
+    return next((t for t in movie.tracks if t.sample_entry == GPMF_SAMPLE_ENTRY), None)
+
+
+def read_gopro_track(path: Path | str, movie: Movie | None = None) -> Telemetry | None:
+    """The positions of a GoPro MP4's GPMF track (`rdc.media.telemetry.gpmf`), or None
+    when it has no such track, or one without any position stream (GPS off).
+
+    A payload that does not decode is skipped with a warning naming it when few are bad;
+    `RdcError` names the file when more than half are."""
+    path = Path(path)
+    movie = read_movie(path) if movie is None else movie
+    track = gopro_track(movie)
+    if track is None:
+        return None
+    starts = track.presentation_s()
+    durations = track.duration_ticks.astype(np.float64) / track.timescale
+    with open(path, "rb") as f, mmap.mmap(f.fileno(), 0, access=mmap.ACCESS_READ) as data:
+        buffer = np.frombuffer(data, dtype=np.uint8)
+        try:
+            gpmf = decode_gpmf_track(buffer, track.offsets, track.sizes, starts, durations)
+        finally:
+            del buffer  # the mmap closes only once no array holds it
+    _check_bad(path, gpmf.bad, track.n_samples, "GPMF payloads", "payload")
+    if not gpmf.key:
+        logger.info(
+            "%s: a GPMF track without positions (no GPS5, GPS9, GLPI or GPRI: the camera's "
+            "GPS was off)",
+            path,
+        )
+        return None
+    n = len(gpmf)
+    attitude = np.isfinite(gpmf.drone_deg).all(axis=1).any()
+    description = f"track {track.track_id}: {n} {gpmf.key} positions of " + (
+        f"{gpmf.device}" if gpmf.device else "the camera"
+    )
+    if attitude:
+        description += ", the aircraft's ATTD attitude"
+    return Telemetry(
+        source="gopro",
+        path=path,
+        description=description,
+        number=np.arange(1, n + 1, dtype=np.int64),
+        time_s=gpmf.time_s - _video_start_s(movie, track),
+        latitude=gpmf.latitude,
+        longitude=gpmf.longitude,
+        altitude_m=gpmf.altitude_m,
+        location_valid=gpmf.location_valid,
+        quat=_nan(n, 4),
+        gimbal_deg=_nan(n, 3),
+        hfov_deg=_nan(n),
+        vfov_deg=_nan(n),
+        focal_35mm=_nan(n),
+        speed_ned=gpmf.speed_ned,
+        drone_deg=gpmf.drone_deg if attitude else None,
+        notes=list(gpmf.notes),
+    )
+
+
 def _check_bad(path: Path, bad: list[tuple[int, str]], total: int, what: str, one: str) -> None:
     if not bad:
         return
@@ -362,6 +434,7 @@ def srt_telemetry(cues: SrtCues) -> Telemetry:
         focal_35mm=cues.focal_35mm,
         speed_ned=_nan(n, 3),
         end_s=cues.end_s,
+        drone_deg=cues.drone_deg,
         altitude_reference=cues.altitude_reference,
         notes=list(cues.notes),
     )
@@ -611,7 +684,8 @@ class VideoTelemetry:
     def summary(self, video: Path) -> str:
         n = len(self.table)
         source = SOURCE_NAMES[self.kind] if self.kind != "none" else "no telemetry"
-        where = f" {self.path.name}" if self.path is not None and self.kind != "parrot" else ""
+        inside = self.kind in ("parrot", "gopro")  # the video's own track
+        where = f" {self.path.name}" if self.path is not None and not inside else ""
         detail = f" ({self.description})" if self.description else ""
         return (
             f"{video.name}: {source}{where}{detail}: {self.frames_with_position} of {n} frames "
@@ -738,12 +812,13 @@ def _try_source(
         table = _with_calibration(table, calibration)
         return VideoTelemetry("pdraw", table, nw, intrinsics=_origin(True, calibration))
     telemetry: Telemetry | None
-    if kind == "parrot":
+    if kind in ("parrot", "gopro"):
         try:
             movie = read_movie(path)
         except Mp4Error:
-            return None  # not an ISO-BMFF file: PyAV reads it, it has no Parrot track
-        telemetry = read_parrot_track(path, movie)
+            return None  # not an ISO-BMFF file: PyAV reads it, it has no such track
+        reader = read_parrot_track if kind == "parrot" else read_gopro_track
+        telemetry = reader(path, movie)
     else:
         srt = srt_for(path)
         telemetry = None if srt is None else read_srt_telemetry(srt)
@@ -764,6 +839,10 @@ def _try_source(
             "cues" if telemetry.source == "srt" else "records",
             path.name,
         )
+    valid = telemetry.location_valid
+    far = outside_system(telemetry.latitude[valid], telemetry.longitude[valid], system)
+    if far is not None:
+        logger.warning("%s: %s", path.name, far)
     if telemetry.altitude_reference != "absolute" and table["location_valid"].any():
         logger.warning(
             "%s: the altitudes are heights above the take-off point, used as the system's z",
