@@ -19,6 +19,8 @@ SCRIPTS = [
     "videos_to_colmap", "generate_sky_masks", "filter_colmap_model", "convert_dataset",
     "construct_evaluation_metadata", "meshlab_xml_writer", "add_video_to_db",
     "extract_video_from_model", "resize_colmap_cameras", "split_dataset", "align_scans",
+    "edit_exif", "extract_video_with_gps", "dxf_to_ply",
+    "extract_pictures_from_model", "add_video_to_model", "read_model", "convert_euroc",
 ]  # fmt: skip
 
 

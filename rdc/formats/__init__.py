@@ -21,4 +21,6 @@ any stage may read what another wrote without importing it. An algorithm stays i
   every picture and frame, read and trimmed by the sfm.
 - `depth_maps`: the depth map files (ETH3D's: float32, gzip or raw), written by the gt,
   read by the dataset and the report.
+- `euroc`: the EuRoC MAV dataset's sensor files (`sensor.yaml`, `data.csv`), read by the
+  media's `euroc` (`convert_euroc.py`), written by `rdc.synthetic.euroc`.
 """

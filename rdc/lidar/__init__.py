@@ -11,6 +11,8 @@ Modules, by what they do (the clouds' files and their type are in `rdc.formats`)
 - `project_cloud`: a project merged into one PLY, with normals (NormalEstimator's role).
 - `neighbours`: chunked k-nearest-neighbour queries on a Morton-sorted cKDTree.
 - `prepare`: step 1 of the pipeline in one call; `registration`: step 8.
+- `dxf_mesh`: a CAD model's DXF wireframe (and faces) as a centred triangle mesh
+  (`dxf_to_ply.py`).
 - `step`: the adapters of step 1 and the no-lidar step 8 for the step runner (step 8's is
   `rdc.gt.step`'s, for its inspection images).
 - `from_reconstruction`: step 8 of `main_pipeline_no_lidar.py`, the reconstruction's cloud

@@ -11,7 +11,10 @@
   low-fps frames and the localization chunks (their list files: `rdc.formats.lists`).
 - `add_frames`: the COLMAP database rows (`rdc.formats.database`) reserved for every frame
   (`add_video_to_db.py`); `model`: the inspection model of the metadata poses.
-- `extraction`: frames to `<stem>_<frame:05d>.jpg` with PyAV (or ffmpeg).
+- `extraction`: frames to `<stem>_<frame:05d>.jpg` with PyAV (or ffmpeg);
+  `frames_with_gps`: those frames with the telemetry's GPS in their EXIF
+  (`extract_video_with_gps.py`; `exif` writes a JPEG's GPS, `edit_exif.py`).
+- `euroc`: EuRoC MAV sequences as the pipeline's input (`convert_euroc.py`).
 - `sky`: sky masks (classical detector; `sky_network`: the torch network).
 - `videos`: `videos_to_colmap`, the whole of step 3; `pictures.prepare_pictures`, step 2;
   `new_pictures`, `picture_localization.py`'s step 1 (its adapter, which extracts the
