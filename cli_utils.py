@@ -19,6 +19,7 @@ from rdc.steps import format_steps
 set_full_argparser = full_parser
 set_full_argparser_no_lidar = no_lidar_parser
 set_new_images_argparser = new_images_parser
+set_new_images_arparser = new_images_parser  # the original's spelling
 
 
 def print_workflow() -> None:
@@ -40,4 +41,5 @@ __all__ = [
     "set_full_argparser",
     "set_full_argparser_no_lidar",
     "set_new_images_argparser",
+    "set_new_images_arparser",
 ]

@@ -314,9 +314,10 @@ def build_parser() -> argparse.ArgumentParser:
         "--output_dir",
         "--output_figures",
         type=Path,
-        required=True,
+        default=None,
         metavar="DIR",
-        help="where the results and plots go (--output_figures: the original's name)",
+        help="where the results, plots and samples go (--output_figures: the original's "
+        "name); without it the results are printed only",
     )
     p.add_argument("--min_depth", type=float, default=1e-2, metavar="M")
     p.add_argument("--max_depth", type=float, default=250.0, metavar="M")
@@ -358,6 +359,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             raise EvaluationError(f"--algorithm_names must be distinct: {names}")
         if args.output_samples < 0:
             raise EvaluationError(f"--output_samples must be >= 0, not {args.output_samples}")
+        if args.output_samples and args.output_dir is None:
+            raise EvaluationError("--output_samples needs --output_dir (or --output_figures)")
         test_files = read_list(args.evaluation_list_path)
         if not test_files:
             raise EvaluationError(f"{args.evaluation_list_path}: empty evaluation list")
@@ -379,15 +382,16 @@ def main(argv: Sequence[str] | None = None) -> int:
             fpv,
             options,
         )
-        write_results(result, args.output_dir, plots=not args.no_plots)
-        write_samples(
-            args.dataset_root,
-            dict(zip(names, args.est_depth, strict=True)),
-            test_files,
-            args.output_samples,
-            args.max_depth,
-            args.output_dir,
-        )
+        if args.output_dir is not None:
+            write_results(result, args.output_dir, plots=not args.no_plots)
+            write_samples(
+                args.dataset_root,
+                dict(zip(names, args.est_depth, strict=True)),
+                test_files,
+                args.output_samples,
+                args.max_depth,
+                args.output_dir,
+            )
     except EvaluationError as error:
         print(f"error: {error}", file=sys.stderr)
         return 2

@@ -23,7 +23,7 @@ from pathlib import Path
 from rdc.cli import entry_point
 from rdc.cli._common import add_verbosity, parser
 from rdc.errors import RdcError
-from rdc.formats.colmap_model import ModelFormat, read_model, write_model
+from rdc.formats.colmap_model import FORMAT_NAMES, read_model, write_model
 from rdc.logs import setup_logging
 from rdc.option_rules import ExistingFile, ExistingFolder, Rule, output_folder
 
@@ -36,9 +36,6 @@ RULES: dict[str, Rule] = {
     "picture_list_path": ExistingFile(),
 }
 """What the options' values may be (`rdc.option_rules`), checked when parsed."""
-
-FORMATS: dict[str, ModelFormat] = {".txt": "txt", ".bin": "bin", "txt": "txt", "bin": "bin"}
-"""`--output_format`'s values: the original's `.txt`, `.bin`, or without the dot."""
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -62,7 +59,10 @@ def build_parser() -> argparse.ArgumentParser:
         help="folder of the model to write (replaced when it holds one)",
     )
     p.add_argument(
-        "--output_format", choices=list(FORMATS), default=".txt", help="format of the written model"
+        "--output_format",
+        choices=list(FORMAT_NAMES),
+        default=".txt",
+        help="format of the written model",
     )
     pictures = p.add_mutually_exclusive_group(required=True)
     pictures.add_argument(
@@ -108,6 +108,6 @@ def main(argv: Sequence[str] | None = None) -> int:
             "only one picture in the model: ETH3D's GroundTruthCreator needs two "
             "(rdc's ground truth does not)"
         )
-    write_model(pictures, args.output_model, FORMATS[args.output_format])
+    write_model(pictures, args.output_model, FORMAT_NAMES[args.output_format])
     print(f"{pictures.num_images()} pictures written to {args.output_model}")
     return 0

@@ -13,7 +13,7 @@ from pathlib import Path
 
 from rdc.cli import entry_point
 from rdc.cli._common import add_verbosity, parser
-from rdc.formats.colmap_model import read_model, write_model
+from rdc.formats.colmap_model import FORMAT_NAMES, read_model, write_model
 from rdc.logs import setup_logging
 from rdc.option_rules import ExistingFile, ExistingFolder, Rule, output_folder
 from rdc.sfm.video_model import (
@@ -58,7 +58,10 @@ def build_parser() -> argparse.ArgumentParser:
         "the image root (as the model's image names)",
     )
     p.add_argument(
-        "--output_format", choices=["bin", "txt"], default="txt", help="format of the written model"
+        "--output_format",
+        choices=list(FORMAT_NAMES),
+        default="txt",
+        help="format of the written model (the original's .txt and .bin too)",
     )
     add_verbosity(p)
     return p  # fmt: skip
@@ -74,6 +77,6 @@ def main(argv: Sequence[str] | None = None) -> int:
         video = extract_pictures(rec, names, args.picture_list_path)
     else:
         video = extract_video(rec, read_frames_in_time_order(args.metadata_path))
-    write_model(video, args.output_model, args.output_format)
+    write_model(video, args.output_model, FORMAT_NAMES[args.output_format])
     print(f"{video.num_images()} frames written to {args.output_model}")
     return 0

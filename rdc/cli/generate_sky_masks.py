@@ -49,7 +49,7 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="DIR",
         help="where masks are written (mirror of the image root)",
     )
-    p.add_argument("--batch_size", type=int, default=8, help="images per network batch")
+    p.add_argument("-b", "--batch_size", type=int, default=8, help="images per network batch")
     p.add_argument(
         "--method",
         choices=["classical", "network"],

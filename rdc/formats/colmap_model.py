@@ -18,6 +18,9 @@ from rdc.fsutil import atomic_path
 logger = logging.getLogger(__name__)
 
 ModelFormat = Literal["bin", "txt"]
+
+FORMAT_NAMES: dict[str, ModelFormat] = {"txt": "txt", "bin": "bin", ".txt": "txt", ".bin": "bin"}
+"""What the scripts' `--output_format` takes: `txt`, `bin`, or the original's `.txt`, `.bin`."""
 _MODEL_FILES = ("cameras", "images")
 
 
