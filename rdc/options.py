@@ -647,8 +647,8 @@ class PipelineOptions:
         0.0,
         GROUND_TRUTH,
         "Rolling shutter of the videos' cameras: the time (seconds) their sensor takes to "
-        "read the image from the top row to the bottom row (about 0.03 for a DJI-class 4K "
-        "camera: README, 'Input'). Step 10 then renders each row of a frame from its own "
+        "read the image from the top row to the bottom row (consumer CMOS cameras take 1/60 "
+        "to 1/10 s: README, 'Input'). Step 10 then renders each row of a frame from its own "
         "pose along the video's trajectory. 0: a global shutter, one pose a frame.",
         type=float,
         metavar="S",

@@ -5,7 +5,7 @@ input, the cloud is the lidar; bad sequences are refused with clear messages."""
 from __future__ import annotations
 
 import shutil
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -31,27 +31,15 @@ from rdc.synthetic.euroc import (
     write_euroc,
 )
 from rdc.synthetic.generate import generate
-from rdc.synthetic.presets import FlightStyle, Preset, VideoSpec, get_preset
+from rdc.synthetic.presets import Preset
 from rdc.synthetic.truth import load_truth
+from tests.synthetic.synthetic_support import micro_preset
 
 FRAMES = 15  # half a second at 30 fps
 
 
 def _micro() -> Preset:
-    return replace(
-        get_preset("tiny"),
-        name="micro-euroc",
-        texture_size=512,
-        video_size=(96, 72),
-        videos=(
-            VideoSpec(stem="flight_01", duration_s=0.5, style=FlightStyle.ORBIT),
-            VideoSpec(stem="flight_02", duration_s=0.5, style=FlightStyle.FLYOVER),
-        ),
-        picture_size=(64, 48),
-        grid_shape=(1, 1),
-        orbit_pictures=1,
-        lidar_points=5000,
-    )
+    return micro_preset("micro-euroc")
 
 
 @dataclass(frozen=True)

@@ -30,34 +30,20 @@ from rdc.synthetic.capture import (
     samples_for,
 )
 from rdc.synthetic.generate import _already_there, generate
-from rdc.synthetic.presets import FlightStyle, Preset, VideoSpec, get_preset
+from rdc.synthetic.presets import Preset
 from rdc.synthetic.render import RayCaster, Renderer
 from rdc.synthetic.scene import build_scene
 from rdc.synthetic.seeding import rng_for
 from rdc.synthetic.texture import TextureBank
 from rdc.synthetic.trajectories import video_path
 from rdc.synthetic.truth import SceneTruth, VideoTruth, load_truth, read_mesh_ply
+from tests.synthetic.synthetic_support import micro_preset
 
 FPS = 30
 
 
 def _micro() -> Preset:
-    return replace(
-        get_preset("tiny"),
-        name="micro",
-        texture_size=512,
-        video_size=(96, 72),
-        videos=(
-            VideoSpec(stem="flight_01", duration_s=0.5, style=FlightStyle.ORBIT),
-            VideoSpec(stem="flight_02", duration_s=0.5, style=FlightStyle.FLYOVER),
-        ),
-        picture_size=(64, 48),
-        grid_shape=(1, 1),
-        orbit_pictures=1,
-        lidar_points=5000,
-        gps_noise_m=0.0,
-        orientation_noise_deg=0.0,
-    )
+    return micro_preset("micro", gps_noise_m=0.0, orientation_noise_deg=0.0)
 
 
 TELEMETRY_ONLY = Capture(
